@@ -1,0 +1,1 @@
+"""The ``placebench`` command line."""

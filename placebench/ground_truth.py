@@ -1,0 +1,195 @@
+"""`GroundTruth`: for each query, the database indices that count as the same place.
+
+Each query has a *hard* positive set (an answer in it is correct) and optionally a wider *soft* set (a
+superset of the hard one, e.g. VPR_Tutorial's ``GTsoft``: answers there are not punished in training or
+in soft evaluations). Either may be empty: "this place is not in the database".
+
+Storage is CSR-like (one offsets array and one indices array per set), so 250,000 queries cost two numpy
+arrays, not 250,000 Python objects.
+
+Dense matrices follow VPR_Tutorial's axis order: ``[n_db, n_queries]`` boolean, ``M[j, i]`` is true when
+database image ``j`` is a positive of query ``i``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from placebench.errors import GroundTruthError
+
+
+def _to_csr(lists: Sequence[Sequence[int] | np.ndarray], n_db: int, what: str) -> tuple[np.ndarray, np.ndarray]:
+    offsets = np.zeros(len(lists) + 1, dtype=np.int64)
+    chunks = []
+    for i, item in enumerate(lists):
+        arr = np.asarray(item if item is not None else [], dtype=np.float64).ravel()
+        if arr.size:
+            if not np.all(np.isfinite(arr)) or not np.all(arr == np.round(arr)):
+                raise GroundTruthError(f"{what} positives of query {i} must be integer indices, got {arr[:5]}")
+            ints = np.unique(arr.astype(np.int64))
+            if ints[0] < 0 or ints[-1] >= n_db:
+                bad = ints[(ints < 0) | (ints >= n_db)][0]
+                raise GroundTruthError(f"{what} positive {bad} of query {i} is outside the database "
+                                       f"index range [0, {n_db})")
+        else:
+            ints = np.zeros(0, dtype=np.int64)
+        chunks.append(ints)
+        offsets[i + 1] = offsets[i] + ints.size
+    indices = np.concatenate(chunks) if chunks else np.zeros(0, dtype=np.int64)
+    return offsets, indices
+
+
+class GroundTruth:
+    """Positive database indices per query (hard, and optionally soft ⊇ hard)."""
+
+    def __init__(self, hard: Sequence[Sequence[int] | np.ndarray], n_db: int,
+                 soft: Sequence[Sequence[int] | np.ndarray] | None = None, *, rule: str = "explicit") -> None:
+        if int(n_db) <= 0:
+            raise GroundTruthError(f"ground truth needs a non-empty database, got n_db={n_db}")
+        self.n_db = int(n_db)
+        self.rule = rule
+        self._hard = _to_csr(hard, self.n_db, "hard")
+        self._soft = None
+        if soft is not None:
+            if len(soft) != len(hard):
+                raise GroundTruthError(f"soft ground truth has {len(soft)} queries, hard has {len(hard)}")
+            self._soft = _to_csr(soft, self.n_db, "soft")
+            for i in range(self.n_queries):
+                if not np.isin(self.positives(i), self.positives(i, soft=True)).all():
+                    raise GroundTruthError(f"soft positives of query {i} must include its hard positives")
+
+    # --- builders -----------------------------------------------------------------------------------
+    @classmethod
+    def from_lists(cls, hard: Sequence[Sequence[int]], n_db: int, soft: Sequence[Sequence[int]] | None = None,
+                   ) -> GroundTruth:
+        """Explicit positive lists, one per query (empty = no positive)."""
+        return cls(hard, n_db, soft, rule="explicit")
+
+    @classmethod
+    def from_tolerance(cls, n_queries: int, n_db: int, tolerance: int, *,
+                       mapping: Sequence[int] | np.ndarray | None = None,
+                       soft_tolerance: int | None = None) -> GroundTruth:
+        """Positives of query i: ``[m_i - tol, m_i + tol] ∩ [0, n_db)``.
+
+        ``m_i = mapping[i]`` (``-1`` = no match), or ``m_i = i`` for frame-aligned traverses, which then
+        need ``n_queries == n_db``... unless a mapping is given.
+        """
+        if tolerance < 0 or (soft_tolerance is not None and soft_tolerance < tolerance):
+            raise GroundTruthError(f"tolerance must be >= 0 and soft_tolerance >= tolerance, got "
+                                   f"{tolerance} and {soft_tolerance}")
+        if mapping is None:
+            if n_queries != n_db:
+                raise GroundTruthError(f"frame-aligned ground truth needs as many queries as database images, "
+                                       f"got {n_queries} and {n_db}; pass an explicit mapping")
+            centres = np.arange(n_queries, dtype=np.int64)
+        else:
+            centres = np.asarray(mapping, dtype=np.int64).ravel()
+            if centres.size != n_queries:
+                raise GroundTruthError(f"mapping has {centres.size} entries for {n_queries} queries")
+            bad = np.flatnonzero((centres < -1) | (centres >= n_db))
+            if bad.size:
+                raise GroundTruthError(f"mapping of query {int(bad[0])} is {int(centres[bad[0]])}, outside "
+                                       f"[0, {n_db}) (use -1 for no match)")
+
+        def windows(tol: int) -> list[np.ndarray]:
+            return [np.arange(max(0, c - tol), min(n_db, c + tol + 1)) if c >= 0 else np.zeros(0, np.int64)
+                    for c in centres]
+
+        soft = windows(soft_tolerance) if soft_tolerance is not None else None
+        gt = cls(windows(tolerance), n_db, soft, rule=f"tolerance={tolerance}")
+        gt.centres = centres
+        return gt
+
+    @classmethod
+    def from_radius(cls, query_positions: np.ndarray, db_positions: np.ndarray, radius: float, *,
+                    soft_radius: float | None = None) -> GroundTruth:
+        """Positives of query i: database images within ``radius`` metres (Euclidean, ``<=``).
+
+        Uses scipy's KD-tree. Positions are ``[N, 2]`` (east, north) and must be finite.
+        """
+        from scipy.spatial import cKDTree
+
+        q = np.asarray(query_positions, dtype=np.float64)
+        d = np.asarray(db_positions, dtype=np.float64)
+        for what, arr in (("query", q), ("database", d)):
+            if arr.ndim != 2 or arr.shape[0] == 0:
+                raise GroundTruthError(f"{what} positions must be a non-empty [N, D] array, got {arr.shape}")
+            if not np.all(np.isfinite(arr)):
+                raise GroundTruthError(f"{what} positions contain NaN or inf; expected finite metres")
+        if radius <= 0 or (soft_radius is not None and soft_radius < radius):
+            raise GroundTruthError(f"radius must be > 0 and soft_radius >= radius, got {radius}, {soft_radius}")
+        tree = cKDTree(d)
+        hard = tree.query_ball_point(q, r=radius)
+        soft = tree.query_ball_point(q, r=soft_radius) if soft_radius is not None else None
+        return cls(hard, len(d), soft, rule=f"radius={radius:g}m")
+
+    @classmethod
+    def from_matrix(cls, hard: np.ndarray, soft: np.ndarray | None = None) -> GroundTruth:
+        """From dense boolean ``[n_db, n_queries]`` matrices (VPR_Tutorial's ``GThard`` / ``GTsoft``)."""
+        hard = np.asarray(hard)
+        if hard.ndim != 2:
+            raise GroundTruthError(f"ground-truth matrix must be 2-D [n_db, n_queries], got shape {hard.shape}")
+        if soft is not None:
+            soft = np.asarray(soft)
+            if soft.shape != hard.shape:
+                raise GroundTruthError(f"GTsoft shape {soft.shape} differs from GThard shape {hard.shape}")
+            soft = soft.astype(bool) | hard.astype(bool)  # soft includes hard by definition
+        h = [np.flatnonzero(hard[:, i]) for i in range(hard.shape[1])]
+        s = [np.flatnonzero(soft[:, i]) for i in range(soft.shape[1])] if soft is not None else None
+        return cls(h, hard.shape[0], s, rule="matrix")
+
+    # --- queries ------------------------------------------------------------------------------------
+    @property
+    def n_queries(self) -> int:
+        return len(self._hard[0]) - 1
+
+    def __len__(self) -> int:
+        return self.n_queries
+
+    @property
+    def has_soft(self) -> bool:
+        return self._soft is not None
+
+    def positives(self, i: int, *, soft: bool = False) -> np.ndarray:
+        """Sorted int64 database indices that are positives of query ``i`` (soft set if ``soft``)."""
+        if not 0 <= int(i) < self.n_queries:
+            raise IndexError(f"query index {i} outside [0, {self.n_queries})")
+        offsets, indices = self._soft if (soft and self._soft is not None) else self._hard
+        return indices[offsets[i]:offsets[i + 1]]
+
+    def all_positives(self, *, soft: bool = False) -> list[np.ndarray]:
+        return [self.positives(i, soft=soft) for i in range(self.n_queries)]
+
+    def has_positive(self) -> np.ndarray:
+        """Boolean ``[n_queries]``: whether query i has at least one hard positive."""
+        return np.diff(self._hard[0]) > 0
+
+    def to_matrix(self, *, soft: bool = False) -> np.ndarray:
+        """Dense boolean ``[n_db, n_queries]`` matrix (VPR_Tutorial's axis order)."""
+        m = np.zeros((self.n_db, self.n_queries), dtype=bool)
+        offsets, indices = self._soft if (soft and self._soft is not None) else self._hard
+        cols = np.repeat(np.arange(self.n_queries), np.diff(offsets))
+        m[indices, cols] = True
+        return m
+
+    def subset(self, query_indices: Sequence[int] | np.ndarray) -> GroundTruth:
+        """Ground truth of the queries at ``query_indices`` (same database)."""
+        idx = np.asarray(query_indices, dtype=np.int64)
+        soft = [self.positives(i, soft=True) for i in idx] if self.has_soft else None
+        return GroundTruth([self.positives(i) for i in idx], self.n_db, soft, rule=self.rule)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, GroundTruth):
+            return NotImplemented
+        same = self.n_db == other.n_db and all(np.array_equal(a, b) for a, b in zip(self._hard, other._hard))
+        if self.has_soft != other.has_soft:
+            return False
+        if self.has_soft:
+            same = same and all(np.array_equal(a, b) for a, b in zip(self._soft, other._soft))  # type: ignore[arg-type]
+        return same
+
+    def __repr__(self) -> str:
+        return (f"GroundTruth(n_queries={self.n_queries}, n_db={self.n_db}, rule={self.rule!r}, "
+                f"with_positive={int(self.has_positive().sum())}, soft={self.has_soft})")

@@ -1,0 +1,73 @@
+"""The localizer protocol: what a method must do to be benchmarked.
+
+A localizer is built once per database, reset at the start of every episode, and asked one frame at a
+time. It may keep state between frames of an episode (sequence matching does), but it only ever sees the
+frames of the past and the present::
+
+    localizer.build(database)          # a Traverse: images + metadata, never the query ground truth
+    localizer.reset()                  # a new episode starts (hidden random offset under random-starts)
+    answer = localizer.localize(obs)   # obs = {"image": uint8 H x W x 3}; returns an Answer
+
+Register a localizer under the entry-point group ``placebench.localizers`` (see the README).
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from placebench.traverse import Traverse
+
+
+@dataclass(frozen=True)
+class Answer:
+    """A localizer's answer for one frame.
+
+    Attributes:
+        match: the database index it believes the frame shows, or ``None`` to abstain ("I don't know").
+        confidence: higher = surer; the PR curve thresholds it. Must be finite or ``+inf``.
+        ranking: optional ranked database indices, best first (for Recall@K).
+        scenes: optional ranked scene guesses, best first, as class indices or class names.
+    """
+
+    match: int | None
+    confidence: float = 0.0
+    ranking: Sequence[int] | np.ndarray | None = None
+    scenes: Sequence[int | str] | None = None
+
+    @classmethod
+    def abstain(cls, confidence: float = 0.0, **kwargs: Any) -> Answer:
+        return cls(None, confidence, **kwargs)
+
+
+class Localizer(abc.ABC):
+    """Base class for localizers (subclassing is optional: duck typing with these methods works too).
+
+    Subclasses set ``name`` and implement :meth:`build` and :meth:`localize`; :meth:`reset` clears
+    per-episode state (the default does nothing). :meth:`config` returns the parameters that define the
+    method, recorded in every report.
+    """
+
+    name: ClassVar[str] = "localizer"
+    version: ClassVar[str] = "0"
+    #: Scene-class vocabulary the localizer's scene guesses refer to by index (if it makes any).
+    scene_classes: tuple[str, ...] = ()
+
+    @abc.abstractmethod
+    def build(self, database: Traverse) -> None:
+        """Index the database traverse (extract descriptors, fit anything that needs the map)."""
+
+    def reset(self) -> None:  # noqa: B027 - an intentionally empty default
+        """Forget per-episode state; called before the first frame of every episode."""
+
+    @abc.abstractmethod
+    def localize(self, observation: Mapping[str, np.ndarray]) -> Answer:
+        """Answer "where am I?" (and optionally "what is around me?") for the current frame."""
+
+    def config(self) -> dict[str, Any]:
+        """JSON-serialisable parameters of this localizer (recorded in reports)."""
+        return {}
