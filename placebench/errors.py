@@ -77,3 +77,8 @@ class WeightsNotFoundError(PlacebenchError, FileNotFoundError):
 
 class CheckpointError(PlacebenchError, ValueError):
     """A checkpoint exists but does not match the model (keys, shapes, backbone)."""
+
+
+class TrainingDataError(PlacebenchError, ValueError):
+    """Training input cannot be used for the requested recipe (one class, no positions or ground truth,
+    no query with a positive, malformed class list); raised before any training starts."""
