@@ -82,3 +82,8 @@ class CheckpointError(PlacebenchError, ValueError):
 class TrainingDataError(PlacebenchError, ValueError):
     """Training input cannot be used for the requested recipe (one class, no positions or ground truth,
     no query with a positive, malformed class list); raised before any training starts."""
+
+
+class MatcherInputError(PlacebenchError, ValueError):
+    """Parameters or similarity input handed to a matcher (sequence matching, retrieval) are malformed:
+    wrong shape, NaN/negative similarities, database indices out of range, non-positive speeds."""
