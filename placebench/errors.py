@@ -87,3 +87,8 @@ class TrainingDataError(PlacebenchError, ValueError):
 class MatcherInputError(PlacebenchError, ValueError):
     """Parameters or similarity input handed to a matcher (sequence matching, retrieval) are malformed:
     wrong shape, NaN/negative similarities, database indices out of range, non-positive speeds."""
+
+
+class RetrievalInputError(PlacebenchError, ValueError):
+    """Descriptors, queries or search parameters are unusable (wrong shape or dimension, NaN/inf values,
+    k < 1, an unknown storage name); raised before any search runs."""
