@@ -1,0 +1,529 @@
+"""Every placebench metric, exactly defined (pure numpy; no torch).
+
+Benchmarks in visual place recognition disagree on what "recall" means and on how queries without ground
+truth count. Here each name means exactly one formula, stated in its docstring, and every function takes
+keyword-only arguments so two conventions cannot be swapped by argument order.
+
+Inputs, per query ``i`` (one row per step; a query index may repeat across episodes):
+
+- ``answers[i]``: the database index the localizer answered, or ``-1`` for "abstain" (``ABSTAIN``);
+- ``confidences[i]``: higher = surer; finite or ``+inf`` ("surest", e.g. the paper's uniqueness ratio
+  when the second-best score is 0). ``NaN`` and ``-inf`` raise :class:`MetricInputError`;
+- ``positives[i]``: the database indices that count as the same place (possibly empty: "this place is not
+  in the database");
+- optionally ``rankings[i]``: ranked candidate database indices, best first (for Recall@K).
+
+Outcomes follow the paper's Table 10 (ALGORITHMS.md section 8):
+
+======================  ==================  ==================
+\\                       query has positive  no positive
+======================  ==================  ==================
+answered, in positives  TP                  --
+answered, not in them   FP                  FP
+abstained               FN                  TN
+======================  ==================  ==================
+
+A wrong answer counts once, as FP only. Hence two recalls: ``recall_paper = TP / (TP + FN)`` (only
+abstentions are misses; it can exceed precision) and the VPR literature's ``recall = TP / Q+`` where ``Q+``
+is the number of queries with at least one positive (a wrong answer is a miss too). When every query has a
+positive, ``Q+ = Q >= TP + FP`` so ``recall <= precision``; ``recall_paper`` has no such bound.
+
+Zero denominators: every ratio ``0 / 0`` is defined as ``0.0`` ("no credit without evidence"), so a
+localizer that never answers scores 0 on every summary number. The only exception is the PR curve's anchor
+point (recall 0, precision 1), which the curve definition fixes and which is never reported as a summary.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from placebench.errors import MetricInputError, UnknownNameError
+
+#: The answer value meaning "abstain" ("I don't know").
+ABSTAIN = -1
+
+#: Outcome labels, as stored in reports.
+OUTCOMES = ("TP", "FP", "FN", "TN")
+
+DEFAULT_RECALL_KS = (1, 5, 10, 20)
+DEFAULT_SCENE_KS = (1, 3, 5)
+
+
+# --- input validation -----------------------------------------------------------------------------------
+def _ratio(num: float, den: float) -> float:
+    """``num / den``, with ``0 / 0 := 0`` (see the module docstring)."""
+    return float(num) / float(den) if den else 0.0
+
+
+def _f1(p: float, r: float) -> float:
+    """Harmonic mean ``2 P R / (P + R)``, ``0`` when ``P + R = 0``."""
+    return 2.0 * p * r / (p + r) if (p + r) > 0 else 0.0
+
+
+def _int_vector(values: Any, what: str) -> np.ndarray:
+    arr = np.asarray(values)
+    if arr.ndim != 1:
+        arr = arr.ravel() if arr.ndim == 0 else arr
+        if arr.ndim != 1:
+            raise MetricInputError(f"{what} must be a 1-D array, got shape {arr.shape}")
+    if arr.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
+        raise MetricInputError(f"{what} must hold integer indices, got dtype {arr.dtype}")
+    if np.issubdtype(arr.dtype, np.floating):
+        bad = ~np.isfinite(arr) | (arr != np.round(arr))
+        if bad.any():
+            j = int(np.flatnonzero(bad)[0])
+            raise MetricInputError(f"{what}[{j}] = {arr[j]!r} is not an integer index")
+    return arr.astype(np.int64)
+
+
+def _check_n_db(n_db: int | None) -> int | None:
+    if n_db is None:
+        return None
+    if int(n_db) != n_db or int(n_db) <= 0:
+        raise MetricInputError(f"n_db must be a positive integer, got {n_db!r}")
+    return int(n_db)
+
+
+def _answers(answers: Any, n_db: int | None) -> np.ndarray:
+    a = _int_vector(answers, "answers")
+    bad = np.flatnonzero((a < ABSTAIN) | ((a >= n_db) if n_db is not None else False))
+    if bad.size:
+        j = int(bad[0])
+        rng = f"[0, {n_db})" if n_db is not None else "[0, n_db)"
+        raise MetricInputError(f"answers[{j}] = {int(a[j])} is neither -1 (abstain) nor a database index in {rng}")
+    return a
+
+
+def _confidences(confidences: Any, n: int) -> np.ndarray:
+    try:
+        c = np.asarray(confidences, dtype=np.float64).ravel()
+    except (TypeError, ValueError) as exc:
+        raise MetricInputError(f"confidences must be numbers: {exc}") from None
+    if c.size != n:
+        raise MetricInputError(f"confidences has {c.size} entries but answers has {n}; expected one per query")
+    bad = np.flatnonzero(np.isnan(c) | (c == -np.inf))
+    if bad.size:
+        j = int(bad[0])
+        raise MetricInputError(f"confidences[{j}] = {c[j]!r}; expected a finite number or +inf (higher = surer)")
+    return c
+
+
+def _positives(positives: Sequence[Any], n: int, n_db: int | None) -> list[np.ndarray]:
+    if isinstance(positives, np.ndarray) and positives.ndim == 2 and positives.dtype == bool:
+        raise MetricInputError("positives must be a sequence of index arrays, one per query, not a boolean matrix "
+                               "(use GroundTruth.from_matrix(...).all_positives())")
+    if len(positives) != n:
+        raise MetricInputError(f"positives has {len(positives)} entries but there are {n} queries; "
+                               "expected one (possibly empty) index array per query")
+    out = []
+    for i, p in enumerate(positives):
+        arr = _int_vector([] if p is None else p, f"positives[{i}]")
+        if arr.size:
+            lo, hi = int(arr.min()), int(arr.max())
+            if lo < 0 or (n_db is not None and hi >= n_db):
+                v = lo if lo < 0 else hi
+                rng = f"[0, {n_db})" if n_db is not None else "[0, n_db)"
+                raise MetricInputError(f"positives[{i}] contains {v}, outside the database index range {rng}")
+        out.append(arr)
+    return out
+
+
+def _rankings(rankings: Sequence[Any], n: int, n_db: int | None) -> list[np.ndarray]:
+    if len(rankings) != n:
+        raise MetricInputError(f"rankings has {len(rankings)} entries but positives has {n}; expected one per query")
+    out = []
+    for i, r in enumerate(rankings):
+        arr = _int_vector([] if r is None else r, f"rankings[{i}]")
+        if arr.size and (arr.min() < 0 or (n_db is not None and arr.max() >= n_db)):
+            v = int(arr.min()) if arr.min() < 0 else int(arr.max())
+            raise MetricInputError(f"rankings[{i}] contains {v}, outside the database index range")
+        out.append(arr)
+    return out
+
+
+def _ks(ks: Iterable[int], what: str) -> tuple[int, ...]:
+    out = tuple(ks)
+    if not out or any(not isinstance(k, (int, np.integer)) or isinstance(k, bool) or k < 1 for k in out):
+        raise MetricInputError(f"{what} must be positive integers, got {out!r}")
+    return tuple(sorted({int(k) for k in out}))
+
+
+def _correct(answers: np.ndarray, positives: list[np.ndarray]) -> np.ndarray:
+    """Boolean per query: answered and the answer is one of its positives."""
+    return np.fromiter(((a >= 0 and bool(np.any(p == a))) for a, p in zip(answers, positives)),
+                       dtype=bool, count=len(answers))
+
+
+# --- outcomes and the single operating point ------------------------------------------------------------
+def outcomes(*, answers: Any, positives: Sequence[Any], n_db: int | None = None) -> np.ndarray:
+    """Per-query outcome labels ``"TP" | "FP" | "FN" | "TN"`` (the paper's Table 10).
+
+    - ``TP``: answered (``answers[i] >= 0``) and ``answers[i] in positives[i]``;
+    - ``FP``: answered and ``answers[i] not in positives[i]`` (including ``positives[i]`` empty);
+    - ``FN``: abstained (``answers[i] == -1``) and ``positives[i]`` non-empty;
+    - ``TN``: abstained and ``positives[i]`` empty.
+
+    Returns an object array of strings, one per query.
+    """
+    n_db = _check_n_db(n_db)
+    a = _answers(answers, n_db)
+    pos = _positives(positives, a.size, n_db)
+    has_pos = np.array([p.size > 0 for p in pos], dtype=bool)
+    correct = _correct(a, pos)
+    answered = a >= 0
+    out = np.where(answered, np.where(correct, "TP", "FP"), np.where(has_pos, "FN", "TN")).astype(object)
+    return out
+
+
+def _counts(answered: np.ndarray, correct: np.ndarray, has_pos: np.ndarray) -> dict[str, int]:
+    tp = int(np.sum(answered & correct))
+    fp = int(np.sum(answered & ~correct))
+    fn = int(np.sum(~answered & has_pos))
+    tn = int(np.sum(~answered & ~has_pos))
+    return {"tp": tp, "fp": fp, "fn": fn, "tn": tn}
+
+
+# --- the PR curve ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PRCurve:
+    """A precision-recall curve from thresholding the confidence (see :func:`pr_curve`).
+
+    All arrays have one entry per point; point 0 is the anchor (nothing predicted) with ``threshold`` NaN,
+    precision 1 and both recalls 0. Point ``k >= 1`` predicts the answered queries with
+    ``confidence >= threshold[k]``; thresholds strictly decrease (``+inf`` may be the first).
+    """
+
+    thresholds: np.ndarray
+    precision: np.ndarray
+    recall: np.ndarray
+    recall_paper: np.ndarray
+    tp: np.ndarray
+    fp: np.ndarray
+    fn: np.ndarray
+    tn: np.ndarray
+
+    @property
+    def f1(self) -> np.ndarray:
+        """Standard F1 per point: ``2 P R / (P + R)`` (0 where ``P + R = 0``)."""
+        return _f1_array(self.precision, self.recall)
+
+    @property
+    def f1_paper(self) -> np.ndarray:
+        """Paper F1 per point: ``2 P R_paper / (P + R_paper)``."""
+        return _f1_array(self.precision, self.recall_paper)
+
+    def to_frame(self) -> Any:
+        """The curve as a pandas DataFrame (one row per point)."""
+        import pandas as pd
+
+        return pd.DataFrame({"threshold": self.thresholds, "precision": self.precision, "recall": self.recall,
+                             "recall_paper": self.recall_paper, "f1": self.f1, "f1_paper": self.f1_paper,
+                             "tp": self.tp, "fp": self.fp, "fn": self.fn, "tn": self.tn})
+
+    def __len__(self) -> int:
+        return int(self.thresholds.size)
+
+
+def _f1_array(p: np.ndarray, r: np.ndarray) -> np.ndarray:
+    s = p + r
+    return np.divide(2.0 * p * r, s, out=np.zeros_like(s, dtype=np.float64), where=s > 0)
+
+
+def _safe_div(num: np.ndarray, den: np.ndarray) -> np.ndarray:
+    num = num.astype(np.float64)
+    return np.divide(num, den, out=np.zeros_like(num), where=den > 0)
+
+
+def _curve(answers: np.ndarray, conf: np.ndarray, pos: list[np.ndarray]) -> PRCurve:
+    has_pos = np.array([p.size > 0 for p in pos], dtype=bool)
+    correct = _correct(answers, pos)
+    answered = answers >= 0
+    n_pos = int(has_pos.sum())
+    n_no_pos = int((~has_pos).sum())
+    idx = np.flatnonzero(answered)
+    c = conf[idx]
+    order = np.argsort(-c, kind="stable")
+    c_sorted = c[order]
+    is_tp = correct[idx][order]
+    wrong_pos = (~correct[idx] & has_pos[idx])[order]
+    wrong_nopos = (~has_pos[idx])[order]
+    # group ends: the last position of each distinct confidence (ties move together)
+    if c_sorted.size:
+        ends = np.flatnonzero(np.r_[c_sorted[1:] != c_sorted[:-1], True])
+        thresholds = c_sorted[ends]
+        tp = np.cumsum(is_tp)[ends]
+        fp_pos = np.cumsum(wrong_pos)[ends]
+        fp_nopos = np.cumsum(wrong_nopos)[ends]
+    else:
+        thresholds = tp = fp_pos = fp_nopos = np.zeros(0, dtype=np.int64)
+    thresholds = np.r_[np.nan, thresholds.astype(np.float64)]
+    tp = np.r_[0, tp].astype(np.int64)
+    fp_pos = np.r_[0, fp_pos].astype(np.int64)
+    fp_nopos = np.r_[0, fp_nopos].astype(np.int64)
+    fp = fp_pos + fp_nopos
+    fn = n_pos - tp - fp_pos  # queries with a positive that are not predicted at this threshold
+    tn = n_no_pos - fp_nopos
+    precision = _safe_div(tp, tp + fp)
+    precision[0] = 1.0  # the anchor
+    recall = _safe_div(tp, np.full(tp.shape, n_pos))
+    recall_paper = _safe_div(tp, tp + fn)
+    return PRCurve(thresholds, precision, recall, recall_paper, tp, fp, fn, tn)
+
+
+def pr_curve(*, answers: Any, confidences: Any, positives: Sequence[Any], n_db: int | None = None) -> PRCurve:
+    """The precision-recall curve by thresholding the confidence.
+
+    For every distinct confidence ``t`` among the *answered* queries (in decreasing order), the answered
+    queries with ``confidence >= t`` are predictions and all others abstain (queries tied at ``t`` move
+    together; a query the localizer abstained on never becomes a prediction). At each ``t``, with the
+    outcomes of the module docstring: ``P(t) = TP / (TP + FP)``, ``R(t) = TP / Q+`` (``Q+`` = queries with
+    at least one positive) and ``R_paper(t) = TP / (TP + FN)``. The curve starts at the anchor
+    (``R = R_paper = 0``, ``P = 1``; threshold NaN). Both recalls are non-decreasing along the curve.
+
+    ``+inf`` confidences form the first (surest) threshold; ``NaN`` / ``-inf`` raise
+    :class:`MetricInputError`. With all confidences equal the curve is the anchor plus one point; with no
+    answered query it is the anchor alone.
+    """
+    n_db = _check_n_db(n_db)
+    a = _answers(answers, n_db)
+    conf = _confidences(confidences, a.size)
+    pos = _positives(positives, a.size, n_db)
+    return _curve(a, conf, pos)
+
+
+def _trapezoid(x: np.ndarray, y: np.ndarray) -> float:
+    return float(np.sum(np.diff(x) * (y[1:] + y[:-1]) / 2.0)) if x.size > 1 else 0.0
+
+
+def curve_summary(curve: PRCurve) -> dict[str, float]:
+    """Threshold-free numbers from a :class:`PRCurve` (see :func:`localization_summary` for formulas)."""
+    p, r, rp = curve.precision, curve.recall, curve.recall_paper
+    perfect = curve.fp == 0  # precision exactly 1 (the anchor included), decided on integer counts
+    r_p100 = float(r[perfect].max())
+    has_point = len(curve) > 1
+    p_r0 = float(p[1]) if has_point else 0.0
+    return {
+        "max_f1": float(curve.f1.max()),
+        "max_f1_paper": float(curve.f1_paper.max()),
+        "auprc": _trapezoid(r, p),
+        "auprc_paper": _trapezoid(rp, p),
+        "recall_at_100p": r_p100,
+        "recall_paper_at_100p": float(rp[perfect].max()),
+        "precision_at_top": p_r0,
+        "extended_precision": (p_r0 + (r_p100 if p_r0 >= 1.0 else 0.0)) / 2.0,
+    }
+
+
+# --- the summary ----------------------------------------------------------------------------------------
+def localization_summary(*, answers: Any, confidences: Any, positives: Sequence[Any],
+                         n_db: int | None = None) -> dict[str, float | int]:
+    """Every localization metric of one run, at its operating point and over the confidence sweep.
+
+    With TP/FP/FN/TN from :func:`outcomes`, ``Q`` queries and ``Q+`` of them with at least one positive
+    (``0 / 0 := 0`` throughout):
+
+    - ``precision = TP / (TP + FP)``;
+    - ``recall = TP / Q+`` (VPR literature: a wrong answer is a miss too);
+    - ``recall_paper = TP / (TP + FN)`` (the paper's Eq. 6: only abstentions are misses);
+    - ``f1 = 2 precision recall / (precision + recall)``; ``f1_paper`` the same with ``recall_paper``;
+    - from :func:`pr_curve` (points ``k = 0..m``, point 0 the anchor):
+      ``max_f1 = max_k F1_k`` (standard recall), ``max_f1_paper`` (paper recall);
+      ``auprc = sum_k (R_k+1 - R_k) (P_k+1 + P_k) / 2`` (trapezoids over standard recall, anchor included;
+      ``<= 1``), ``auprc_paper`` the same over ``R_paper``;
+      ``recall_at_100p = max {R_k : FP_k = 0}`` (0 if only the anchor has precision 1),
+      ``recall_paper_at_100p`` likewise;
+      ``precision_at_top = P_1`` (precision of the most confident answers: VPR-Bench's ``P_R0``; 0 when
+      nothing is answered);
+      ``extended_precision = (P_R0 + R_P100) / 2`` with ``R_P100 = recall_at_100p`` if ``P_R0 = 1`` else 0
+      (VPR-Bench's EP);
+    - counts ``tp, fp, fn, tn``, ``n_queries = Q``, ``n_with_positive = Q+``, ``n_answered = TP + FP``.
+
+    Args:
+        answers: int per query, ``-1`` = abstain.
+        confidences: float per query, higher = surer; finite or ``+inf``.
+        positives: one array of positive database indices per query (may be empty).
+        n_db: the database size; when given, answers and positives must lie in ``[0, n_db)``.
+    """
+    n_db = _check_n_db(n_db)
+    a = _answers(answers, n_db)
+    conf = _confidences(confidences, a.size)
+    pos = _positives(positives, a.size, n_db)
+    has_pos = np.array([p.size > 0 for p in pos], dtype=bool)
+    counts = _counts(a >= 0, _correct(a, pos), has_pos)
+    tp, fp, fn = counts["tp"], counts["fp"], counts["fn"]
+    n_pos = int(has_pos.sum())
+    precision = _ratio(tp, tp + fp)
+    recall = _ratio(tp, n_pos)
+    recall_paper = _ratio(tp, tp + fn)
+    out: dict[str, float | int] = {
+        "precision": precision,
+        "recall": recall,
+        "recall_paper": recall_paper,
+        "f1": _f1(precision, recall),
+        "f1_paper": _f1(precision, recall_paper),
+    }
+    out.update(curve_summary(_curve(a, conf, pos)))
+    out.update(counts)
+    out.update({"n_queries": int(a.size), "n_with_positive": n_pos, "n_answered": tp + fp})
+    return out
+
+
+# --- Recall@K -------------------------------------------------------------------------------------------
+def recall_at_k(*, rankings: Sequence[Any], positives: Sequence[Any], ks: Iterable[int] = DEFAULT_RECALL_KS,
+                n_db: int | None = None) -> dict[str, float]:
+    """Recall@K from ranked candidates, with both denominators under separate names.
+
+    A query is a hit at K when any of ``rankings[i][:K]`` is in ``positives[i]`` (a ranking shorter than K
+    uses what it has; ``None`` or empty = no candidates). With ``H_K`` hits, ``Q`` queries and ``Q+`` of
+    them with at least one positive (``0 / 0 := 0``):
+
+    - ``recall_at_{K}_with_positive = H_K / Q+`` (NetVLAD's "Recall@N", the VPR standard);
+    - ``recall_at_{K}_all_queries = H_K / Q``.
+
+    Both are non-decreasing in K.
+    """
+    n_db = _check_n_db(n_db)
+    ks = _ks(ks, "ks")
+    pos = _positives(positives, len(positives), n_db)
+    ranks = _rankings(rankings, len(pos), n_db)
+    n_pos = sum(p.size > 0 for p in pos)
+    # rank of the first positive per query (inf if none): hit at K iff first_hit < K
+    first = np.array([(np.flatnonzero(np.isin(r, p))[:1].tolist() or [np.inf])[0] if p.size else np.inf
+                      for r, p in zip(ranks, pos)], dtype=np.float64)
+    out: dict[str, float] = {}
+    for k in ks:
+        hits = int(np.sum(first < k))
+        out[f"recall_at_{k}_with_positive"] = _ratio(hits, n_pos)
+        out[f"recall_at_{k}_all_queries"] = _ratio(hits, len(pos))
+    return out
+
+
+# --- scene recognition ----------------------------------------------------------------------------------
+def _label_kind(values: Iterable[Any]) -> set[str]:
+    kinds = set()
+    for v in values:
+        if isinstance(v, str):
+            kinds.add("name")
+        elif isinstance(v, (int, np.integer)) and not isinstance(v, bool):
+            kinds.add("index")
+        else:
+            raise MetricInputError(f"scene guesses and labels must be class indices or class names, got {v!r}")
+    return kinds
+
+
+def scene_precision_at_k(*, guesses: Sequence[Sequence[Any] | None], labels: Sequence[Iterable[Any] | None],
+                         ks: Iterable[int] = DEFAULT_SCENE_KS) -> dict[str, float | int]:
+    """Top-K scene precision with multi-label ground truth.
+
+    Image ``i`` is a hit at K when any of ``guesses[i][:K]`` is in ``labels[i]``. Images whose label set is
+    empty or ``None`` are unlabelled and excluded from both counts. With ``H_K`` hits over ``L`` labelled
+    images: ``scene_precision_at_{K} = H_K / L`` (``0 / 0 := 0``); ``scene_n_labelled = L``.
+
+    Guesses and labels are both class indices or both class names; mixing the two raises
+    :class:`MetricInputError` (they could never match).
+    """
+    ks = _ks(ks, "ks")
+    if len(guesses) != len(labels):
+        raise MetricInputError(f"guesses has {len(guesses)} entries but labels has {len(labels)}; "
+                               "expected one per image")
+    guess_lists = [list(g) if g is not None else [] for g in guesses]
+    label_sets = [set(lab) if lab is not None else set() for lab in labels]
+    gk = _label_kind(v for g in guess_lists for v in g)
+    lk = _label_kind(v for s in label_sets for v in s)
+    if gk and lk and not (gk & lk):
+        raise MetricInputError(f"scene guesses are class {'/'.join(sorted(gk))}s but labels are class "
+                               f"{'/'.join(sorted(lk))}s; convert one to the other")
+    first = []
+    for g, s in zip(guess_lists, label_sets):
+        if not s:
+            continue
+        first.append(next((j for j, v in enumerate(g) if v in s), np.inf))
+    first_arr = np.asarray(first, dtype=np.float64)
+    out: dict[str, float | int] = {}
+    for k in ks:
+        out[f"scene_precision_at_{k}"] = _ratio(int(np.sum(first_arr < k)), first_arr.size)
+    out["scene_n_labelled"] = int(first_arr.size)
+    return out
+
+
+# --- the registry of metric names -----------------------------------------------------------------------
+@dataclass(frozen=True)
+class Metric:
+    """A registered metric name: what it means, which function computes it and what it needs."""
+
+    name: str
+    description: str
+    function: Callable[..., Mapping[str, Any]]
+    needs: str  # "answers", "rankings" or "scenes"
+    higher_is_better: bool = True
+
+
+def _register() -> dict[str, Metric]:
+    loc = [
+        ("precision", "TP / (TP + FP)"),
+        ("recall", "TP / #queries with a positive (VPR standard)"),
+        ("recall_paper", "TP / (TP + FN) (the paper's recall; can exceed precision)"),
+        ("f1", "2 P R / (P + R) with the standard recall"),
+        ("f1_paper", "2 P R / (P + R) with the paper recall"),
+        ("max_f1", "max F1 (standard recall) over the confidence sweep"),
+        ("max_f1_paper", "max F1 (paper recall) over the confidence sweep"),
+        ("auprc", "trapezoidal area under precision vs standard recall, from (0, 1)"),
+        ("auprc_paper", "trapezoidal area under precision vs paper recall, from (0, 1)"),
+        ("recall_at_100p", "largest standard recall at precision 1"),
+        ("recall_paper_at_100p", "largest paper recall at precision 1"),
+        ("precision_at_top", "precision of the most confident answers (VPR-Bench P_R0)"),
+        ("extended_precision", "(P_R0 + R_P100) / 2, R_P100 = 0 unless P_R0 = 1 (VPR-Bench EP)"),
+    ]
+    counts = [("tp", "true positives"), ("fp", "false positives"), ("fn", "false negatives"),
+              ("tn", "true negatives"), ("n_queries", "queries scored"),
+              ("n_with_positive", "queries with at least one positive"), ("n_answered", "queries answered")]
+    reg: dict[str, Metric] = {}
+    for name, desc in loc:
+        reg[name] = Metric(name, desc, localization_summary, "answers")
+    for name, desc in counts:
+        reg[name] = Metric(name, desc, localization_summary, "answers", higher_is_better=name in ("tp", "tn"))
+    for k in DEFAULT_RECALL_KS:
+        reg[f"recall_at_{k}_with_positive"] = Metric(
+            f"recall_at_{k}_with_positive", f"hits in top {k} / #queries with a positive", recall_at_k, "rankings")
+        reg[f"recall_at_{k}_all_queries"] = Metric(
+            f"recall_at_{k}_all_queries", f"hits in top {k} / #queries", recall_at_k, "rankings")
+    for k in DEFAULT_SCENE_KS:
+        reg[f"scene_precision_at_{k}"] = Metric(
+            f"scene_precision_at_{k}", f"images with a label among the top {k} scene guesses / labelled images",
+            scene_precision_at_k, "scenes")
+    reg["scene_n_labelled"] = Metric("scene_n_labelled", "images with scene labels", scene_precision_at_k,
+                                     "scenes")
+    return reg
+
+
+#: metric name -> :class:`Metric` (data, not code paths: the leaderboard and reports look names up here).
+METRICS: dict[str, Metric] = _register()
+
+
+def get_metric(name: str) -> Metric:
+    """The registered :class:`Metric` called ``name``; :class:`UnknownNameError` lists the known names."""
+    try:
+        return METRICS[name]
+    except KeyError:
+        raise UnknownNameError("metric", name, list(METRICS)) from None
+
+
+def check_metric_names(names: Iterable[str]) -> list[str]:
+    """Validate metric names (raises :class:`UnknownNameError` on the first unknown one)."""
+    names = list(names)
+    for name in names:
+        get_metric(name)
+    return names
+
+
+__all__ = [
+    "ABSTAIN", "DEFAULT_RECALL_KS", "DEFAULT_SCENE_KS", "METRICS", "OUTCOMES", "Metric", "PRCurve",
+    "check_metric_names", "curve_summary", "get_metric", "localization_summary", "outcomes", "pr_curve",
+    "recall_at_k", "scene_precision_at_k",
+]
