@@ -1,0 +1,264 @@
+"""Sanity localizers: ``random``, ``oracle`` and ``pixel-nn``. They prove the scoring is right.
+
+- :class:`RandomLocalizer` (``random``): a uniformly random database index with a random confidence. Its
+  precision is the chance rate, the mean fraction of the database that is a positive.
+- :class:`OracleLocalizer` (``oracle``): reads the ground truth and answers a true positive for every query
+  that has one (abstains otherwise). It must score precision = recall = 1 and AUPRC = 1; anything else
+  is a bug in the environment or the metrics.
+- :class:`PixelNNLocalizer` (``pixel-nn``): raw pixels, downsampled and patch-normalised
+  (:func:`pixel_descriptor`), matched by nearest neighbour with cosine similarity; the confidence is that
+  similarity. The weakest real method: a learnt descriptor that does not beat it is broken.
+
+Only numpy, Pillow and placebench's public API are used here.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from PIL import Image
+
+from placebench import Answer, EpisodeData, Localizer, Traverse
+from placebench.errors import LocalizerError
+
+__all__ = ["OracleLocalizer", "PixelNNLocalizer", "RandomLocalizer", "pixel_descriptor", "pixel_descriptors"]
+
+
+# --------------------------------------------------------------------------------------------------------
+# pixel descriptors
+# --------------------------------------------------------------------------------------------------------
+def pixel_descriptor(image: np.ndarray, size: tuple[int, int] = (32, 64), patch: int = 8) -> np.ndarray:
+    """A downsampled, patch-normalised, unit-length grey-level descriptor of one image.
+
+    Steps (SeqSLAM's image pre-processing, Milford & Wyeth 2012):
+
+    1. grey level ``g = mean(R, G, B)`` (a 2-D image is taken as grey already);
+    2. area-average downsampling (Pillow ``BOX``) to ``size = (H, W)``;
+    3. patch normalisation: the image is cut into non-overlapping ``patch x patch`` blocks (the last
+       row/column of blocks may be smaller) and each block is mapped to ``(g - mean) / std``; a flat block
+       (``std < 1e-6``) becomes zeros;
+    4. flattened (row-major) and scaled to unit L2 norm (an all-zero descriptor stays zero), so the dot
+       product of two descriptors is their cosine similarity.
+
+    Args:
+        image: ``H x W x 3`` (or ``H x W``) array, any numeric dtype (uint8 0..255 expected).
+        size: ``(H, W)`` after downsampling.
+        patch: side of the normalisation blocks in downsampled pixels (``patch >= 1``).
+
+    Returns:
+        float32 array of length ``H * W``.
+    """
+    arr = np.asarray(image)
+    if arr.ndim == 3:
+        grey = arr.astype(np.float32).mean(axis=2)
+    elif arr.ndim == 2:
+        grey = arr.astype(np.float32)
+    else:
+        raise ValueError(f"pixel_descriptor expects an H x W x C or H x W image, got shape {arr.shape}")
+    h, w = int(size[0]), int(size[1])
+    if h <= 0 or w <= 0 or int(patch) <= 0:
+        raise ValueError(f"pixel_descriptor: size and patch must be positive, got size={size}, patch={patch}")
+    small = np.asarray(Image.fromarray(grey, mode="F").resize((w, h), Image.Resampling.BOX), dtype=np.float32)
+    out = np.empty_like(small)
+    p = int(patch)
+    for y in range(0, h, p):
+        for x in range(0, w, p):
+            block = small[y:y + p, x:x + p]
+            std = float(block.std())
+            out[y:y + p, x:x + p] = (block - block.mean()) / std if std >= 1e-6 else 0.0
+    vec = out.ravel()
+    norm = float(np.linalg.norm(vec))
+    return vec / norm if norm > 0 else vec
+
+
+def pixel_descriptors(images: Iterable[np.ndarray], size: tuple[int, int] = (32, 64), patch: int = 8,
+                      *, total: int | None = None, progress: bool = False) -> np.ndarray:
+    """:func:`pixel_descriptor` of every image, stacked into a float32 ``[N, H * W]`` matrix."""
+    from tqdm.auto import tqdm
+
+    rows = [pixel_descriptor(img, size, patch)
+            for img in tqdm(images, total=total, desc="pixel descriptors", disable=not progress, leave=False)]
+    if not rows:
+        return np.zeros((0, int(size[0]) * int(size[1])), dtype=np.float32)
+    return np.stack(rows).astype(np.float32, copy=False)
+
+
+def _top_k(scores: np.ndarray, k: int) -> np.ndarray:
+    """Indices of the ``k`` highest scores, best first (ties: lower index first)."""
+    k = min(int(k), scores.size)
+    if k <= 0:
+        return np.zeros(0, dtype=np.int64)
+    part = np.argpartition(-scores, k - 1)[:k] if k < scores.size else np.arange(scores.size)
+    order = np.lexsort((part, -scores[part]))
+    return part[order].astype(np.int64)
+
+
+# --------------------------------------------------------------------------------------------------------
+# localizers
+# --------------------------------------------------------------------------------------------------------
+class PixelNNLocalizer(Localizer):
+    """Nearest neighbour on :func:`pixel_descriptor`; always answers, confidence = cosine similarity.
+
+    Args:
+        size: ``(H, W)`` of the downsampled image.
+        patch: patch-normalisation block size.
+        ranking_k: how many ranked candidates each answer carries (for Recall@K).
+    """
+
+    name = "pixel-nn"
+    version = "1"
+
+    def __init__(self, size: Sequence[int] = (32, 64), patch: int = 8, ranking_k: int = 20) -> None:
+        self.size = (int(size[0]), int(size[1]))
+        self.patch = int(patch)
+        self.ranking_k = int(ranking_k)
+        self._db: np.ndarray | None = None
+
+    def build(self, database: Traverse) -> None:
+        self._db = pixel_descriptors(database, self.size, self.patch, total=len(database),
+                                     progress=len(database) > 500)
+
+    def localize(self, observation: Mapping[str, np.ndarray]) -> Answer:
+        if self._db is None:
+            raise LocalizerError("pixel-nn: localize() called before build()")
+        q = pixel_descriptor(observation["image"], self.size, self.patch)
+        sims = self._db @ q
+        ranking = _top_k(sims, self.ranking_k)
+        best = int(ranking[0])
+        return Answer(best, float(sims[best]), ranking=ranking)
+
+    def config(self) -> dict[str, Any]:
+        return {"size": list(self.size), "patch": self.patch, "ranking_k": self.ranking_k}
+
+
+class RandomLocalizer(Localizer):
+    """Uniformly random answers: the chance level every real method must beat.
+
+    Each frame gets a random database index (or, with probability ``abstain_rate``, an abstention), a
+    confidence uniform in [0, 1) and a random ranking of ``ranking_k`` distinct indices. The generator is
+    seeded at :meth:`build`, so a run is reproducible; episodes continue the same stream.
+    """
+
+    name = "random"
+    version = "1"
+
+    def __init__(self, seed: int = 0, abstain_rate: float = 0.0, ranking_k: int = 20) -> None:
+        if not 0.0 <= float(abstain_rate) <= 1.0:
+            raise ValueError(f"random: abstain_rate must lie in [0, 1], got {abstain_rate}")
+        self.seed = int(seed)
+        self.abstain_rate = float(abstain_rate)
+        self.ranking_k = int(ranking_k)
+        self._n_db = 0
+        self._rng = np.random.default_rng(self.seed)
+
+    def build(self, database: Traverse) -> None:
+        self._n_db = len(database)
+        self._rng = np.random.default_rng(self.seed)
+
+    def localize(self, observation: Mapping[str, np.ndarray]) -> Answer:
+        if self._n_db == 0:
+            raise LocalizerError("random: localize() called before build()")
+        ranking = self._rng.permutation(self._n_db)[: self.ranking_k].astype(np.int64)
+        confidence = float(self._rng.random())
+        if self._rng.random() < self.abstain_rate:
+            return Answer(None, confidence, ranking=ranking)
+        return Answer(int(ranking[0]), confidence, ranking=ranking)
+
+    def config(self) -> dict[str, Any]:
+        return {"seed": self.seed, "abstain_rate": self.abstain_rate, "ranking_k": self.ranking_k}
+
+
+def _frame_key(image: np.ndarray) -> bytes:
+    arr = np.ascontiguousarray(image)
+    return hashlib.blake2b(arr.tobytes() + str(arr.shape).encode(), digest_size=16).digest()
+
+
+class OracleLocalizer(Localizer):
+    """Answers from the ground truth: it exists to test the scoring, never as a method.
+
+    The oracle is not told where an episode starts (``random-starts`` hides it), so it recognises each
+    query frame by the exact bytes of the image the environment emits: at :meth:`build` it renders every
+    query frame through the same environment configuration and maps its digest to the frame's positives.
+    It answers the middle positive (the centre of a tolerance window) with confidence 1, ranks all
+    positives first, guesses the frame's true scene classes, and abstains (confidence 0) on queries with
+    no positive. If two query frames are byte-identical but have different positives, it answers a
+    positive they share, or the first frame's.
+
+    Construct it with the same environment the run uses, either
+
+    - ``OracleLocalizer(env="placebench/Synthetic-v0", env_kwargs={...})`` (what ``placebench run oracle
+      --env ID --arg env=ID --arg env_kwargs='{...}'`` does), or
+    - ``OracleLocalizer(episode_data=data, env_kwargs={"image_size": (H, W)})`` for an env made with
+      ``placebench.make_env(data, **env_kwargs)``.
+
+    A frame the oracle has never seen raises :class:`~placebench.errors.LocalizerError`: the oracle was
+    built for a different environment.
+    """
+
+    name = "oracle"
+    version = "1"
+
+    def __init__(self, env: str | None = None, env_kwargs: Mapping[str, Any] | None = None, *,
+                 episode_data: EpisodeData | None = None, ranking_k: int = 20) -> None:
+        if (env is None) == (episode_data is None):
+            raise ValueError("oracle: pass exactly one of env=<env id> or episode_data=<EpisodeData> "
+                             "(the oracle needs the ground truth of the environment it is run on)")
+        self.env_id = env
+        self.env_kwargs = dict(env_kwargs or {})
+        self.episode_data = episode_data
+        self.ranking_k = int(ranking_k)
+        self._table: dict[bytes, tuple[np.ndarray, list[int]]] | None = None
+        self._n_db = 0
+
+    def build(self, database: Traverse) -> None:
+        import gymnasium
+
+        from placebench import make_env
+
+        env = (gymnasium.make(self.env_id, **self.env_kwargs) if self.env_id is not None
+               else make_env(self.episode_data, **self.env_kwargs))
+        try:
+            core = env.unwrapped
+            data, query = core.episode_data, core.query
+            if len(core.database) != len(database):
+                raise LocalizerError(f"oracle: built for a database of {len(core.database)} images but given "
+                                     f"{len(database)}; construct it with the run's env id and kwargs")
+            classes = {name: k for k, name in enumerate(data.scene_classes)}
+            labels = query.scene_labels
+            table: dict[bytes, tuple[np.ndarray, list[int]]] = {}
+            for i in range(len(query)):
+                pos = data.ground_truth.positives(i)
+                scenes = sorted(classes[s] for s in labels[i]) if labels is not None and classes else []
+                key = _frame_key(query[i])
+                if key in table:
+                    shared = np.intersect1d(table[key][0], pos)
+                    if shared.size:
+                        table[key] = (shared, table[key][1])
+                    continue
+                table[key] = (pos, scenes)
+        finally:
+            env.close()
+        self._table = table
+        self._n_db = len(database)
+
+    def localize(self, observation: Mapping[str, np.ndarray]) -> Answer:
+        if self._table is None:
+            raise LocalizerError("oracle: localize() called before build()")
+        entry = self._table.get(_frame_key(observation["image"]))
+        if entry is None:
+            raise LocalizerError("oracle: this frame is not one of the query frames it was built with; "
+                                 "construct the oracle with the run's env id and env kwargs")
+        pos, scenes = entry
+        if pos.size == 0:
+            return Answer(None, 0.0, ranking=np.arange(min(self.ranking_k, self._n_db)), scenes=scenes or None)
+        best = int(pos[pos.size // 2])
+        rest = np.setdiff1d(np.arange(self._n_db), pos)
+        ranking = np.concatenate([[best], pos[pos != best], rest])[: self.ranking_k].astype(np.int64)
+        return Answer(best, 1.0, ranking=ranking, scenes=scenes or None)
+
+    def config(self) -> dict[str, Any]:
+        return {"env": self.env_id, "env_kwargs": self.env_kwargs, "ranking_k": self.ranking_k,
+                "episode_data": None if self.episode_data is None else self.episode_data.name}
