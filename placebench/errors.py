@@ -92,3 +92,11 @@ class MatcherInputError(PlacebenchError, ValueError):
 class RetrievalInputError(PlacebenchError, ValueError):
     """Descriptors, queries or search parameters are unusable (wrong shape or dimension, NaN/inf values,
     k < 1, an unknown storage name); raised before any search runs."""
+
+
+class DatasetOptionError(PlacebenchError, ValueError):
+    """An option passed to ``placebench.datasets.load`` is unknown to the dataset's manifest or has a bad value."""
+
+
+class EnvConfigError(PlacebenchError, ValueError):
+    """An environment keyword argument or reset option is malformed or out of range (issue 4)."""
