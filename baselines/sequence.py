@@ -1,0 +1,318 @@
+"""Online cone sequence matching and windowed uniqueness (ALGORITHMS.md sections 6 and 7), numpy only.
+
+Descriptor-agnostic: the input is a similarity (higher = more alike, non-negative, 0 = "not retrieved")
+between each query frame and each database frame, either as a dense ``[n_queries, n_db]`` array
+(:func:`cone_match`) or one sparse row per frame (:class:`ConeMatcher`, e.g. the top-K retrieval hits).
+
+**Cone score** (Eq. 5 of the paper). When query ``i`` arrives, for every database index ``j``::
+
+    s[i, j] = (1 / n_q) * sum_{k = max(0, i - n_q + 1)}^{i}  sum_{x in I(i - k, j)}  S[k, x]
+    I(0, j) = {j}
+    I(d, j) = {x : max(0, T(j - d * v_max)) <= x <= T(j - d * v_min)}   for d >= 1   (empty if hi < lo)
+
+with ``T`` truncation toward zero (the C++ ``int`` cast of the reference code; it makes ``hi = 0`` when
+``j - d * v_min`` lies in ``(-1, 0)``, a quirk kept on purpose). Only rows ``<= i`` are used (online), the
+first rows use what exists (no warm-up), and the divisor is always ``n_q``.
+
+**Best match**: ``best[i] = argmax_j s[i, j]``, the first index on ties.
+
+**Uniqueness ratio** (similarities, higher is better)::
+
+    s2 = max{ s[i, j] : j outside [best - h, best + h] }   with h = window // 2, clipped to [0, n_db - 1];
+    s2 = 0 when that complement is empty
+    ratio = s[i, best] / s2,   +inf when s2 == 0 < s[i, best],   0.0 when s[i, best] == 0
+
+The decision is ``best[i]`` when ``ratio[i] > mu`` (``mu = 1.2`` in the paper), otherwise abstain. Because
+``s[i, best]`` is the row maximum, a ratio is always ``0.0`` (nothing scored: abstain for every ``mu >= 0``)
+or ``>= 1`` (possibly ``inf``); :func:`decide` applies the rule.
+
+**How it is computed.** Each nonzero ``(k, x, v)`` adds ``v`` to every ``j`` whose interval contains ``x``;
+the intervals' bounds are non-decreasing in ``j``, so that set of ``j`` is one contiguous range
+``[ja, jb]`` (tabulated once per ``(d, x)`` from the very same truncated bounds). A step therefore turns
+the ``E <= n_q * K`` window entries into ``2E`` range events and evaluates the piecewise-constant score by
+sorting them: ``O(E log E)`` per step, independent of the database size apart from the ``O(n_q * n_db)``
+table built once. Exactly-zero regions are tracked with an integer coverage count, so "nothing scores
+outside the window" gives exactly ``inf`` (no floating-point residue), and database indices that share the
+same contributing entries share bit-identical scores (so structural ties go to the first index exactly).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from placebench.errors import MatcherInputError
+
+__all__ = ["ConeMatcher", "ConeResult", "cone_match", "decide", "uniqueness_ratio"]
+
+
+class ConeResult(NamedTuple):
+    """One step's outcome: ``best`` database index (first argmax) and its uniqueness ``ratio``."""
+
+    best: int
+    ratio: float
+
+
+@dataclass(frozen=True)
+class _Params:
+    n_db: int
+    n_q: int
+    v_min: float
+    v_max: float
+    window: int
+
+
+def _check_params(n_db: int, n_q: int, v_min: float, v_max: float, window: int) -> _Params:
+    def _int(name: str, value: object, minimum: int) -> int:
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or int(value) < minimum:
+            raise MatcherInputError(f"cone matching: {name} must be an integer >= {minimum}, got {value!r}")
+        return int(value)
+
+    n_db, n_q, window = _int("n_db", n_db, 1), _int("n_q", n_q, 1), _int("window", window, 0)
+    try:
+        v_min, v_max = float(v_min), float(v_max)
+    except (TypeError, ValueError) as exc:
+        raise MatcherInputError(f"cone matching: v_min/v_max must be numbers, got {v_min!r}, {v_max!r}") from exc
+    if not (np.isfinite(v_min) and np.isfinite(v_max) and 0.0 <= v_min <= v_max):
+        raise MatcherInputError(
+            f"cone matching: speeds must satisfy 0 <= v_min <= v_max < inf, got v_min={v_min}, v_max={v_max}")
+    return _Params(n_db, n_q, v_min, v_max, window)
+
+
+def _range_tables(p: _Params) -> tuple[np.ndarray, np.ndarray]:
+    """``ja[d, x]``, ``jb[d, x]``: the database indices ``j`` whose interval ``I(d, j)`` contains ``x``.
+
+    ``I(d, j) = [max(0, T(j - d v_max)), T(j - d v_min)]``; both bounds are non-decreasing in ``j``, so
+    ``{j : lo(j) <= x <= hi(j)} = [first j with hi(j) >= x, last j with lo(j) <= x]`` (empty when
+    ``ja > jb``). The bounds are evaluated with the same float64 expression as the specification.
+    """
+    js = np.arange(p.n_db, dtype=np.float64)
+    xs = np.arange(p.n_db, dtype=np.int64)
+    ja = np.empty((p.n_q, p.n_db), dtype=np.int64)
+    jb = np.empty((p.n_q, p.n_db), dtype=np.int64)
+    ja[0] = xs
+    jb[0] = xs
+    for d in range(1, p.n_q):
+        hi = np.trunc(js - d * p.v_min).astype(np.int64)
+        lo = np.maximum(0, np.trunc(js - d * p.v_max).astype(np.int64))
+        ja[d] = np.searchsorted(hi, xs, side="left")
+        jb[d] = np.searchsorted(lo, xs, side="right") - 1
+    return ja, jb
+
+
+class ConeMatcher:
+    """Online cone sequence matcher over a database of ``n_db`` frames (ALGORITHMS 6 and 7).
+
+    Call :meth:`reset` at the start of an episode and :meth:`step` once per query frame with that frame's
+    nonzero similarities (e.g. the retrieval top-K: database indices and ``1 / distance``). It keeps the
+    last ``n_q`` rows only. ``step`` returns :class:`ConeResult` ``(best, ratio)``; see the module
+    docstring for the formulas and :func:`decide` for the answer rule.
+    """
+
+    def __init__(self, n_db: int, *, n_q: int = 10, v_min: float = 0.4, v_max: float = 2.5,
+                 window: int = 10) -> None:
+        self._p = _check_params(n_db, n_q, v_min, v_max, window)
+        self._ja, self._jb = _range_tables(self._p)
+        self._rows: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=self._p.n_q)
+        self._segments: tuple[np.ndarray, np.ndarray] = (np.zeros(0, np.int64), np.zeros(0))
+        self.steps = 0
+
+    # --- parameters ---------------------------------------------------------------------------------
+    @property
+    def n_db(self) -> int:
+        return self._p.n_db
+
+    @property
+    def n_q(self) -> int:
+        return self._p.n_q
+
+    @property
+    def v_min(self) -> float:
+        return self._p.v_min
+
+    @property
+    def v_max(self) -> float:
+        return self._p.v_max
+
+    @property
+    def window(self) -> int:
+        return self._p.window
+
+    def config(self) -> dict[str, float | int]:
+        return {"n_q": self.n_q, "v_min": self.v_min, "v_max": self.v_max, "window": self.window}
+
+    def reset(self) -> None:
+        """Forget all past rows (a new episode starts)."""
+        self._rows.clear()
+        self._segments = (np.zeros(0, np.int64), np.zeros(0))
+        self.steps = 0
+
+    # --- one frame ----------------------------------------------------------------------------------
+    def step(self, indices: np.ndarray | list[int], similarities: np.ndarray | list[float]) -> ConeResult:
+        """Add the current frame's sparse similarity row and return ``(best, ratio)`` for it.
+
+        ``indices``: distinct database indices in ``[0, n_db)``; ``similarities``: their values, finite
+        and ``>= 0`` (zeros are ignored). Any order; an empty row is allowed.
+        """
+        x = np.asarray(indices)
+        v = np.asarray(similarities, dtype=np.float64)
+        if x.ndim != 1 or v.ndim != 1 or x.shape != v.shape:
+            raise MatcherInputError(f"ConeMatcher.step: indices and similarities must be 1-D of equal length, "
+                                    f"got shapes {x.shape} and {v.shape}")
+        if x.size:
+            if not np.issubdtype(x.dtype, np.integer):
+                raise MatcherInputError(f"ConeMatcher.step: indices must be integers, got dtype {x.dtype}")
+            x = x.astype(np.int64, copy=False)
+            if x.min() < 0 or x.max() >= self._p.n_db:
+                raise MatcherInputError(f"ConeMatcher.step: database index out of range [0, {self._p.n_db}): "
+                                        f"min {int(x.min())}, max {int(x.max())}")
+            if not np.all(np.isfinite(v)) or v.min() < 0:
+                raise MatcherInputError("ConeMatcher.step: similarities must be finite and >= 0, got "
+                                        f"min {v.min()!r}, max {v.max()!r}")
+            order = np.argsort(x, kind="stable")
+            x, v = x[order], v[order]
+            if x.size > 1 and np.any(x[1:] == x[:-1]):
+                raise MatcherInputError("ConeMatcher.step: duplicate database indices in one row: "
+                                        f"{np.unique(x[1:][x[1:] == x[:-1]])[:5].tolist()}")
+            keep = v > 0
+            if not keep.all():
+                x, v = x[keep], v[keep]
+        else:
+            x = np.zeros(0, np.int64)
+            v = np.zeros(0)
+        self._rows.append((x, v))
+        self.steps += 1
+        return self._evaluate()
+
+    def _evaluate(self) -> ConeResult:
+        p = self._p
+        n_rows = len(self._rows)
+        xs = [r[0] for r in self._rows]  # oldest first; row r has age d = n_rows - 1 - r
+        sizes = [a.size for a in xs]
+        total = sum(sizes)
+        if total == 0:
+            self._segments = (np.zeros(0, np.int64), np.zeros(0))
+            return ConeResult(0, 0.0)
+        x = np.concatenate(xs)
+        v = np.concatenate([r[1] for r in self._rows])
+        d = np.repeat(np.arange(n_rows - 1, -1, -1), sizes)
+        ja = self._ja[d, x]
+        jb = self._jb[d, x]
+        ok = ja <= jb
+        if not ok.all():
+            ja, jb, v = ja[ok], jb[ok], v[ok]
+            if ja.size == 0:
+                self._segments = (np.zeros(0, np.int64), np.zeros(0))
+                return ConeResult(0, 0.0)
+        m = ja.size
+        pos = np.concatenate((ja, jb + 1))
+        weight = np.concatenate((v, -v))
+        order = np.argsort(pos, kind="stable")
+        pos = pos[order]
+        new = np.empty(pos.size, dtype=bool)
+        new[0] = True
+        np.not_equal(pos[1:], pos[:-1], out=new[1:])
+        starts = np.flatnonzero(new)
+        seg_start = pos[starts]
+        values = np.cumsum(np.add.reduceat(weight[order], starts))
+        coverage = np.cumsum(np.add.reduceat(np.where(order < m, 1, -1), starts))
+        values[coverage == 0] = 0.0
+        inside = seg_start < p.n_db  # the last event may sit at n_db (a range ending at the border)
+        if not inside.all():
+            seg_start, values = seg_start[inside], values[inside]
+        self._segments = (seg_start, values)
+        best_seg = int(np.argmax(values))
+        s_best = float(values[best_seg])
+        best = int(seg_start[best_seg])
+        if s_best <= 0.0:  # nothing scored (cannot happen with positive entries; kept for safety)
+            return ConeResult(0, 0.0)
+        # the segments are [seg_start[t], seg_start[t+1] - 1]; uncovered gaps (value 0) never raise s2
+        seg_end = np.empty_like(seg_start)
+        seg_end[:-1] = seg_start[1:] - 1
+        seg_end[-1] = p.n_db - 1
+        half = p.window // 2
+        outside = (seg_start < best - half) | (seg_end > best + half)
+        s2 = float(values[outside].max()) if outside.any() else 0.0
+        ratio = float(s_best / s2) if s2 > 0.0 else float("inf")
+        return ConeResult(best, ratio)
+
+    def scores(self) -> np.ndarray:
+        """The last step's dense cone scores ``s[i, :]`` (Eq. 5, divided by ``n_q``), shape ``[n_db]``."""
+        out = np.zeros(self._p.n_db)
+        seg_start, values = self._segments
+        if seg_start.size:
+            lengths = np.diff(np.append(seg_start, self._p.n_db))
+            out[seg_start[0]:] = np.repeat(values, lengths)
+        return out / self._p.n_q
+
+
+def _check_similarity(similarity: np.ndarray) -> np.ndarray:
+    s = np.asarray(similarity, dtype=np.float64)
+    if s.ndim != 2 or s.shape[1] == 0:
+        raise MatcherInputError(f"cone_match: similarity must be a 2-D [n_queries, n_db] array with n_db >= 1, "
+                                f"got shape {s.shape}")
+    if s.size and (not np.all(np.isfinite(s)) or s.min() < 0):
+        bad = np.argwhere(~np.isfinite(s) | (s < 0))[0]
+        raise MatcherInputError(f"cone_match: similarities must be finite and >= 0; first bad entry at "
+                                f"(query {int(bad[0])}, db {int(bad[1])}) = {s[bad[0], bad[1]]!r}")
+    return s
+
+
+def cone_match(similarity: np.ndarray, *, n_q: int = 10, v_min: float = 0.4, v_max: float = 2.5,
+               window: int = 10, return_scores: bool = False
+               ) -> tuple[np.ndarray, np.ndarray] | tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cone-match every row of a dense ``[n_queries, n_db]`` similarity array, online (row ``i`` uses rows
+    ``<= i`` only).
+
+    Returns ``best`` (int64 ``[n_queries]``, the first-index argmax of the cone scores) and ``ratio``
+    (float64, the windowed uniqueness ratio: ``inf`` when nothing scores outside ``best +- window // 2``,
+    ``0.0`` when the best score is 0). Answer ``best[i]`` when ``ratio[i] > mu``, else abstain
+    (:func:`decide`). With ``return_scores=True`` also the dense cone scores ``[n_queries, n_db]``.
+    Bit-identical to feeding each row's nonzeros to :meth:`ConeMatcher.step`.
+    """
+    s = _check_similarity(similarity)
+    matcher = ConeMatcher(s.shape[1], n_q=n_q, v_min=v_min, v_max=v_max, window=window)
+    n = s.shape[0]
+    best = np.zeros(n, dtype=np.int64)
+    ratio = np.zeros(n, dtype=np.float64)
+    scores = np.zeros(s.shape) if return_scores else None
+    for i in range(n):
+        nz = np.flatnonzero(s[i])
+        best[i], ratio[i] = matcher.step(nz, s[i, nz])
+        if scores is not None:
+            scores[i] = matcher.scores()
+    if scores is not None:
+        return best, ratio, scores
+    return best, ratio
+
+
+def uniqueness_ratio(scores: np.ndarray, *, window: int = 10) -> tuple[int, float]:
+    """ALGORITHMS 7 on one dense score row: ``(best, ratio)`` with the first-index argmax ``best``.
+
+    Useful for matchers that produce dense scores themselves; same conventions as :func:`cone_match`.
+    """
+    s = np.asarray(scores, dtype=np.float64)
+    if s.ndim != 1 or s.size == 0:
+        raise MatcherInputError(f"uniqueness_ratio: scores must be a non-empty 1-D array, got shape {s.shape}")
+    if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 0:
+        raise MatcherInputError(f"uniqueness_ratio: window must be an integer >= 0, got {window!r}")
+    best = int(np.argmax(s))
+    s_best = float(s[best])
+    if not s_best > 0.0:
+        return best, 0.0
+    half = int(window) // 2
+    outside = np.concatenate((s[:max(0, best - half)], s[best + half + 1:]))
+    s2 = float(outside.max()) if outside.size else 0.0
+    if s2 <= 0.0:
+        return best, float("inf")
+    return best, s_best / s2
+
+
+def decide(best: np.ndarray | int, ratio: np.ndarray | float, mu: float = 1.2) -> np.ndarray:
+    """The answer rule: ``best`` where ``ratio > mu``, else ``-1`` (abstain). Works on scalars and arrays."""
+    b = np.asarray(best, dtype=np.int64)
+    r = np.asarray(ratio, dtype=np.float64)
+    return np.where(r > mu, b, -1)

@@ -1,0 +1,234 @@
+"""The cone sequence matcher against a literal transcription of ALGORITHMS.md sections 6 and 7."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from baselines.sequence import ConeMatcher, cone_match, decide, uniqueness_ratio
+from placebench.errors import MatcherInputError, PlacebenchError
+
+
+def brute_force(S: np.ndarray, n_q: int = 10, v_min: float = 0.4, v_max: float = 2.5, window: int = 10):
+    """ALGORITHMS 6 and 7 written out loop by loop (scores, best, ratio)."""
+    n, N = S.shape
+    scores = np.zeros((n, N))
+    best = np.zeros(n, dtype=np.int64)
+    ratio = np.zeros(n)
+    for i in range(n):
+        k_lo = max(0, i - n_q + 1)
+        for j in range(N):
+            total = 0.0
+            for k in range(k_lo, i + 1):
+                delta = i - k
+                if delta == 0:
+                    lo = hi = j
+                else:
+                    lo = max(0, math.trunc(j - delta * v_max))
+                    hi = math.trunc(j - delta * v_min)
+                for x in range(lo, hi + 1):
+                    total += S[k, x]
+            scores[i, j] = total / n_q
+        row = scores[i]
+        j_star = max(range(N), key=lambda j: (row[j], -j))  # first index on ties
+        s_star = row[j_star]
+        half = window // 2
+        outside = [row[j] for j in range(N) if j < j_star - half or j > j_star + half]
+        s2 = max(outside) if outside else 0.0
+        best[i] = j_star
+        if s_star == 0:
+            ratio[i] = 0.0
+        elif s2 == 0:
+            ratio[i] = math.inf
+        else:
+            ratio[i] = s_star / s2
+    return scores, best, ratio
+
+
+def sparse_topk(rng: np.random.Generator, n: int, N: int, k: int, dyadic: bool) -> np.ndarray:
+    """Random similarity rows with ``k`` nonzeros each (dyadic values make every float sum exact)."""
+    S = np.zeros((n, N))
+    for i in range(n):
+        cols = rng.choice(N, size=min(k, N), replace=False)
+        if dyadic:
+            S[i, cols] = rng.integers(1, 9, size=cols.size) / 4.0
+        else:
+            S[i, cols] = rng.uniform(0.05, 2.0, size=cols.size)
+    return S
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_exact_on_dyadic_values_including_ties(seed: int) -> None:
+    # values k/4 make every sum exact, so many exact ties between different cones occur
+    rng = np.random.default_rng(seed)
+    n, N = int(rng.integers(5, 30)), int(rng.integers(1, 45))
+    S = sparse_topk(rng, n, N, k=int(rng.integers(1, 6)), dyadic=True)
+    ref_scores, ref_best, ref_ratio = brute_force(S)
+    best, ratio, scores = cone_match(S, return_scores=True)
+    np.testing.assert_array_equal(scores, ref_scores)
+    np.testing.assert_array_equal(best, ref_best)
+    # the matcher takes the ratio before dividing by n_q: equal up to one rounding
+    np.testing.assert_allclose(ratio, ref_ratio, rtol=1e-15)
+
+
+@pytest.mark.parametrize("params", [dict(), dict(n_q=4, v_min=0.5, v_max=1.5, window=4),
+                                    dict(n_q=1, window=0), dict(n_q=7, v_min=0.0, v_max=3.0, window=15),
+                                    dict(n_q=3, v_min=1.0, v_max=1.0, window=3)])
+@pytest.mark.parametrize("seed", range(3))
+def test_random_continuous_values(params: dict, seed: int) -> None:
+    rng = np.random.default_rng(100 + seed)
+    S = sparse_topk(rng, 25, 60, k=5, dyadic=False)
+    S[rng.random(S.shape) < 0.02] = 0.3  # a few extra hits
+    ref_scores, ref_best, ref_ratio = brute_force(S, **params)
+    best, ratio, scores = cone_match(S, return_scores=True, **params)
+    np.testing.assert_allclose(scores, ref_scores, rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(best, ref_best)
+    np.testing.assert_allclose(ratio, ref_ratio, rtol=1e-12)
+
+
+def test_dense_rows() -> None:
+    rng = np.random.default_rng(7)
+    S = rng.uniform(0, 1, size=(14, 33))
+    S[S < 0.3] = 0
+    ref_scores, ref_best, ref_ratio = brute_force(S, n_q=5)
+    best, ratio, scores = cone_match(S, n_q=5, return_scores=True)
+    np.testing.assert_allclose(scores, ref_scores, rtol=1e-12)
+    np.testing.assert_array_equal(best, ref_best)
+    np.testing.assert_allclose(ratio, ref_ratio, rtol=1e-12)
+
+
+def test_sequence_start_uses_available_rows_and_divides_by_n_q() -> None:
+    S = np.zeros((3, 20))
+    S[0, 4] = 1.0
+    S[1, 6] = 1.0
+    S[2, 8] = 1.0
+    best, ratio, scores = cone_match(S, return_scores=True)
+    # row 0: only itself, divided by the constant n_q = 10 (no warm-up)
+    assert best[0] == 4 and scores[0, 4] == pytest.approx(0.1)
+    assert ratio[0] == math.inf  # nothing outside [4-5, 4+5] scores
+    # row 2 at j=8: delta=0 hits x=8, delta=1 interval [8-2.5, 8-0.4] -> [5, 7] holds 6, delta=2 [3, 7] holds 4
+    assert scores[2, 8] == pytest.approx(0.3)
+    assert best[2] == 8
+
+
+def test_window_drops_rows_older_than_n_q() -> None:
+    S = np.zeros((5, 30))
+    S[0, 0] = 5.0  # only visible while i - 0 < n_q
+    S[1:, 20] = 1.0
+    _, _, scores = cone_match(S, n_q=3, return_scores=True)
+    assert scores[2].max() > 0 and scores[2, :20].sum() > 0
+    # at i = 3 row 0 has left the window: only x=20 entries remain, cones reach j >= 20 only
+    assert scores[3, :20].sum() == 0
+
+
+def test_database_border_and_truncation_quirk() -> None:
+    # delta = 1, j = 0: j - 0.4 = -0.4 truncates to hi = 0 (the C++ int cast), so x = 0 of the previous
+    # row counts for j = 0; floor would make the interval empty.
+    S = np.zeros((2, 12))
+    S[0, 0] = 1.0
+    _, _, scores = cone_match(S, return_scores=True)
+    assert scores[1, 0] == pytest.approx(0.1)
+    assert scores[1, 1] == pytest.approx(0.1)  # j=1: [max(0, T(-1.5)), T(0.6)] = [0, 0]
+    ref, _, _ = brute_force(S)
+    np.testing.assert_allclose(scores, ref)
+    # the upper border: a hit at the last index still counts and nothing goes past n_db - 1
+    S = np.zeros((4, 9))
+    S[:, 8] = 1.0
+    best, ratio, scores = cone_match(S, return_scores=True)
+    assert best.tolist() == [8, 8, 8, 8]
+    assert scores.shape == (4, 9)
+    assert np.isinf(ratio).all()  # earlier rows' x=8 only reach j >= 9: nothing outside [3, 8] scores
+
+
+def test_zero_best_score_abstains() -> None:
+    S = np.zeros((3, 10))
+    best, ratio = cone_match(S)
+    assert ratio.tolist() == [0.0, 0.0, 0.0]
+    assert (decide(best, ratio, mu=0.0) == -1).all()
+    # hits that fall outside every cone (x > j for all earlier rows' intervals) do not score at delta >= 1
+    m = ConeMatcher(10)
+    assert m.step([9], [1.0]).best == 9
+    r = m.step([], [])
+    # the previous row's x=9 reaches no j (j - 0.4 >= 9 needs j >= 10): nothing scores
+    assert r == (0, 0.0)
+
+
+def test_empty_complement_gives_infinite_ratio() -> None:
+    S = np.zeros((2, 11))  # window 10 excludes [j*-5, j*+5]: 11 indices cover the whole database
+    S[0, 3] = 1.0
+    S[1, 9] = 2.0
+    _, ratio = cone_match(S)
+    assert ratio.tolist() == [math.inf, math.inf]
+    # one more database frame and the complement is no longer empty
+    S = np.zeros((1, 12))
+    S[0, 0] = 2.0
+    S[0, 11] = 1.0
+    _, ratio = cone_match(S)
+    assert ratio[0] == pytest.approx(2.0)
+
+
+def test_ties_take_first_index() -> None:
+    S = np.zeros((1, 40))
+    S[0, 30] = 1.0
+    S[0, 10] = 1.0
+    best, ratio = cone_match(S)
+    assert best[0] == 10 and ratio[0] == pytest.approx(1.0)
+    assert decide(best, ratio, mu=1.2)[0] == -1
+
+
+def test_incremental_equals_batch_bitwise() -> None:
+    rng = np.random.default_rng(3)
+    n, N, K = 60, 200, 5
+    idx = np.stack([rng.choice(N, K, replace=False) for _ in range(n)])
+    val = rng.uniform(0.1, 3.0, size=(n, K))
+    dense = np.zeros((n, N))
+    np.put_along_axis(dense, idx, val, axis=1)
+    best, ratio, scores = cone_match(dense, n_q=8, window=12, return_scores=True)
+    m = ConeMatcher(N, n_q=8, window=12)
+    for i in range(n):
+        r = m.step(idx[i], val[i])  # top-K order, not sorted: the matcher sorts
+        assert r.best == best[i]
+        assert r.ratio == ratio[i]
+        np.testing.assert_array_equal(m.scores(), scores[i])
+    m.reset()
+    assert m.step(idx[0], val[0]) == (best[0], ratio[0])
+
+
+def test_uniqueness_ratio_on_dense_scores() -> None:
+    s = np.array([0.0, 1.0, 4.0, 1.0, 0.0, 0.0, 2.0])
+    assert uniqueness_ratio(s, window=2) == (2, 2.0)
+    assert uniqueness_ratio(s, window=8) == (2, math.inf)
+    assert uniqueness_ratio(np.zeros(4)) == (0, 0.0)
+
+
+def test_decide() -> None:
+    assert decide(np.array([3, 4, 5]), np.array([1.2, 1.3, math.inf])).tolist() == [-1, 4, 5]
+    assert int(decide(2, 0.0, mu=-1.0)) == 2
+
+
+@pytest.mark.parametrize("kwargs", [dict(n_q=0), dict(v_min=-0.1), dict(v_min=3.0, v_max=2.0),
+                                    dict(window=-1), dict(v_max=math.inf), dict(n_q=2.5)])
+def test_bad_parameters(kwargs: dict) -> None:
+    with pytest.raises(MatcherInputError):
+        ConeMatcher(10, **kwargs)
+
+
+def test_bad_inputs() -> None:
+    with pytest.raises(MatcherInputError, match="2-D"):
+        cone_match(np.zeros(5))
+    with pytest.raises(MatcherInputError, match=r"query 1, db 2"):
+        cone_match(np.array([[0.0, 1, 0], [0, 0, np.nan]]))
+    with pytest.raises(PlacebenchError, match=">= 0"):
+        cone_match(-np.ones((2, 2)))
+    m = ConeMatcher(5)
+    with pytest.raises(MatcherInputError, match="out of range"):
+        m.step([5], [1.0])
+    with pytest.raises(MatcherInputError, match="duplicate"):
+        m.step([1, 1], [1.0, 2.0])
+    with pytest.raises(MatcherInputError, match="equal length"):
+        m.step([1, 2], [1.0])
+    with pytest.raises(MatcherInputError, match="integers"):
+        m.step(np.array([1.5]), [1.0])
+    assert m.steps == 0  # rejected rows are not recorded
