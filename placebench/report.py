@@ -1,0 +1,620 @@
+"""`Report`: a run's per-query results, summary metrics and metadata, saved so they outlive the run.
+
+A report holds everything needed to recompute any metric later without rerunning the localizer: one row
+per scored step (answer, confidence, ranked candidates, scene guesses, positives, and, for tolerance-based
+ground truth, the centre index from which the positives can be rebuilt at another tolerance).
+
+On disk (``Report.save(dir)`` / ``Report.load(dir)``)::
+
+    dir/queries.csv     one row per step; list cells are JSON arrays ("[3, 4, 5]", '["road", "tree"]')
+    dir/metadata.json   placebench version, env, dataset, localizer, timings, machine, protocol, ground truth
+    dir/summary.json    format version, n_db, tolerance, the metrics, and the SHA-256 of the two files above
+
+``summary.json`` is written last and names the exact bytes of the other two, so a load never silently mixes
+two runs: a truncated, hand-edited or inconsistent file raises :class:`ReportError` naming the file and field.
+
+Metadata keys the leaderboard reads (the runner fills them; all optional, all JSON)::
+
+    {"placebench_version": "0.1.0",
+     "env": {"id": "placebench/Synthetic-v0", "kwargs": {...}},
+     "dataset": {"name": "synthetic", "fingerprint": "sha256..."},
+     "localizer": {"name": "pixel-nn", "config": {...}, "version": "1"},
+     "ground_truth": {"rule": "tolerance=3", "tolerance": 3},      # filled from ``tolerance`` if missing
+     "protocol": {"name": "full", ...},                             # how episodes were cut and scored
+     "timings": {"build_s": 1.2, "step_latency_ms": {"p50": ..., "p90": ..., "p99": ..., "mean": ...},
+                 "images_per_s": 830.0},
+     "machine": {...},                                              # filled by :func:`machine_info` if missing
+     "scene_classes": ["road", ...]}                                # maps scene names <-> indices
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import platform
+import tempfile
+import uuid
+from collections.abc import Iterable, Mapping, Sequence
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from placebench import metrics as M
+from placebench.errors import MetricInputError, ReportError
+
+FORMAT = "placebench-report"
+FORMAT_VERSION = 1
+SUMMARY_FILE, QUERIES_FILE, METADATA_FILE = "summary.json", "queries.csv", "metadata.json"
+
+#: record key -> (required, kind); kinds: int, float, list (of ints), labels (ints or names)
+RECORD_KEYS: dict[str, tuple[bool, str]] = {
+    "episode": (True, "int"),
+    "query": (True, "int"),
+    "answer": (True, "int"),
+    "confidence": (True, "float"),
+    "positives": (True, "list"),
+    "ranking": (False, "list"),
+    "scenes": (False, "labels"),
+    "scene_labels": (False, "labels"),
+    "step": (False, "int"),
+    "centre": (False, "int"),
+    "latency_s": (False, "float"),
+}
+#: column order of the per-query table (``outcome`` is derived)
+COLUMNS = ("episode", "step", "query", "answer", "confidence", "ranking", "scenes", "positives",
+           "scene_labels", "centre", "latency_s", "outcome")
+_LIST_COLUMNS = ("ranking", "scenes", "positives", "scene_labels")
+_ABSENT_CENTRE = -1
+
+
+# --- helpers the runner can use -------------------------------------------------------------------------
+def machine_info() -> dict[str, Any]:
+    """The machine a run used: CPU, thread counts and library versions (no torch import)."""
+    import sys
+    from importlib.metadata import PackageNotFoundError, version
+
+    libs = {}
+    for name in ("placebench", "numpy", "pandas", "scipy", "faiss-cpu", "gymnasium", "Pillow", "torch",
+                 "torchvision"):
+        try:
+            libs[name] = version(name)
+        except PackageNotFoundError:
+            continue
+    env_threads = {k: os.environ[k] for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS") if k in os.environ}
+    return {"cpu": platform.processor() or platform.machine(), "machine": platform.machine(),
+            "platform": platform.platform(), "python": sys.version.split()[0], "cpu_count": os.cpu_count(),
+            "threads": env_threads, "libraries": libs}
+
+
+def latency_summary(latencies_s: Iterable[float]) -> dict[str, float]:
+    """Per-step latency percentiles in milliseconds: ``{"p50", "p90", "p99", "mean", "max", "n"}``."""
+    lat = np.asarray(list(latencies_s), dtype=np.float64) * 1000.0
+    lat = lat[np.isfinite(lat)]
+    if lat.size == 0:
+        return {}
+    p50, p90, p99 = np.percentile(lat, [50, 90, 99])
+    return {"p50": float(p50), "p90": float(p90), "p99": float(p99), "mean": float(lat.mean()),
+            "max": float(lat.max()), "n": int(lat.size)}
+
+
+def _jsonable(value: Any, where: str) -> Any:
+    """A JSON-safe deep copy: numpy scalars/arrays -> Python, tuples -> lists, non-finite floats -> None."""
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v, f"{where}.{k}") for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_jsonable(v, f"{where}[{i}]") for i, v in enumerate(list(value))]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if value is None or isinstance(value, str):
+        return value
+    if isinstance(value, Path):
+        return str(value)
+    raise ReportError(f"metadata field {where} = {value!r} ({type(value).__name__}) is not JSON-serialisable; "
+                      "expected numbers, strings, lists or dicts")
+
+
+def _dumps(obj: Any) -> bytes:
+    return (json.dumps(obj, indent=2, sort_keys=True, allow_nan=False) + "\n").encode("utf-8")
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+# --- the report -----------------------------------------------------------------------------------------
+class Report:
+    """One run: the per-query table, its summary metrics and metadata.
+
+    Build it with :meth:`from_records` (the runner) or :meth:`load` (a saved run). The summary is always
+    computed from the per-query table, never passed in, so it cannot disagree with it.
+
+    Attributes:
+        queries: pandas DataFrame, one row per step, columns :data:`COLUMNS`. List cells are tuples;
+            ``answer == -1`` means abstain; ``centre == -1`` means no ground-truth centre (no positive, or
+            not tolerance-based); ``outcome`` is TP/FP/FN/TN (see :mod:`placebench.metrics`).
+        n_db: database size (positives, answers and rankings lie in ``[0, n_db)``).
+        tolerance: the frame tolerance the positives were built with, if tolerance-based.
+        metadata: JSON-safe dict (see the module docstring for the keys the leaderboard reads).
+        summary: metric name -> value, from :meth:`metrics`.
+    """
+
+    def __init__(self, queries: pd.DataFrame, *, n_db: int, metadata: Mapping[str, Any] | None = None,
+                 tolerance: int | None = None) -> None:
+        if int(n_db) != n_db or int(n_db) <= 0:
+            raise ReportError(f"n_db must be a positive integer, got {n_db!r}")
+        if tolerance is not None and (int(tolerance) != tolerance or tolerance < 0):
+            raise ReportError(f"tolerance must be a non-negative integer or None, got {tolerance!r}")
+        self.n_db = int(n_db)
+        self.tolerance = None if tolerance is None else int(tolerance)
+        self.queries = self._normalise(queries)
+        md = _jsonable(dict(metadata or {}), "metadata")
+        md.setdefault("placebench_version", _version())
+        gt = md.setdefault("ground_truth", {})
+        if self.tolerance is not None:
+            gt.setdefault("rule", f"tolerance={self.tolerance}")
+            gt["tolerance"] = self.tolerance
+        self.metadata: dict[str, Any] = md
+        self.queries["outcome"] = M.outcomes(answers=self.queries["answer"].to_numpy(),
+                                             positives=self._positives(), n_db=self.n_db)
+        self.summary: dict[str, float | int] = self.metrics()
+
+    # --- construction -----------------------------------------------------------------------------------
+    @classmethod
+    def from_records(cls, records: Iterable[Mapping[str, Any]], *, n_db: int,
+                     metadata: Mapping[str, Any] | None = None, tolerance: int | None = None) -> Report:
+        """Build a report from one dict per scored step (what ``placebench.evaluate`` collects).
+
+        Each record has the keys (required first):
+
+        - ``episode`` (int), ``query`` (int: index in the query traverse), ``answer`` (int, ``-1`` = abstain),
+          ``confidence`` (float, finite or ``+inf``), ``positives`` (list of int database indices);
+        - optional ``ranking`` (list of int, best first), ``scenes`` (ranked scene guesses: class indices or
+          names), ``scene_labels`` (the image's ground-truth scene set), ``step`` (position in the episode;
+          default: order of arrival within the episode), ``centre`` (int ground-truth centre for
+          tolerance-based ground truth, ``-1`` = none: lets :meth:`recompute` rebuild positives at another
+          tolerance), ``latency_s`` (seconds this step took).
+
+        ``tolerance``: the frame tolerance the positives come from (then each positive set must equal
+        ``[centre - tolerance, centre + tolerance] ∩ [0, n_db)``, and records need ``centre``).
+        ``metadata``: see the module docstring; ``placebench_version``, ``machine`` and
+        ``timings.step_latency_ms`` (from ``latency_s``) are filled in when missing.
+
+        Raises :class:`ReportError` for a missing/unknown key or a value of the wrong type, and
+        :class:`placebench.errors.MetricInputError` for answers/positives outside ``[0, n_db)`` or a NaN /
+        ``-inf`` confidence.
+        """
+        rows: dict[str, list[Any]] = {k: [] for k in RECORD_KEYS}
+        steps: dict[int, int] = {}
+        n = 0
+        for i, rec in enumerate(records):
+            if not isinstance(rec, Mapping):
+                raise ReportError(f"record {i} is a {type(rec).__name__}; expected a dict with keys "
+                                  f"{', '.join(RECORD_KEYS)}")
+            unknown = set(rec) - set(RECORD_KEYS)
+            if unknown:
+                raise ReportError(f"record {i} has unknown key(s) {sorted(unknown)}; known: {', '.join(RECORD_KEYS)}")
+            for key, (required, kind) in RECORD_KEYS.items():
+                if key not in rec or rec[key] is None:
+                    if required and not (key == "positives" and key in rec):
+                        raise ReportError(f"record {i} lacks the required key {key!r}")
+                    value = _default(key, rec, steps)
+                else:
+                    value = _coerce(rec[key], kind, f"record {i} field {key!r}")
+                rows[key].append(value)
+            steps[rows["episode"][-1]] = rows["step"][-1] + 1
+            n += 1
+        frame = pd.DataFrame(rows)
+        md = dict(metadata or {})
+        md.setdefault("machine", machine_info())
+        timings = dict(md.get("timings") or {})
+        if "step_latency_ms" not in timings and n and any(not math.isnan(x) for x in rows["latency_s"]):
+            timings["step_latency_ms"] = latency_summary(rows["latency_s"])
+        if timings:
+            md["timings"] = timings
+        report = cls(frame, n_db=n_db, metadata=md, tolerance=tolerance)
+        if tolerance is not None:
+            report._check_tolerance_positives()
+        return report
+
+    @staticmethod
+    def _normalise(queries: pd.DataFrame) -> pd.DataFrame:
+        missing = [c for c in ("episode", "query", "answer", "confidence", "positives") if c not in queries]
+        if missing:
+            raise ReportError(f"per-query table lacks column(s) {missing}")
+        q = pd.DataFrame(index=pd.RangeIndex(len(queries)))
+        for col in COLUMNS[:-1]:
+            kind = RECORD_KEYS[col][1]
+            if col in queries:
+                values = list(queries[col])
+            elif col == "step":
+                values = list(queries.groupby("episode", sort=False).cumcount())
+            else:
+                values = [_default(col, {}, {})] * len(queries)
+            if kind in ("list", "labels"):
+                q[col] = pd.Series([tuple(v) for v in values], dtype=object)
+            elif kind == "int":
+                q[col] = np.asarray(values, dtype=np.int64) if values else np.zeros(0, np.int64)
+            else:
+                q[col] = np.asarray(values, dtype=np.float64) if values else np.zeros(0, np.float64)
+        return q
+
+    def _check_tolerance_positives(self) -> None:
+        centres = self.queries["centre"].to_numpy()
+        expected = _windows(centres, self.tolerance, self.n_db)  # type: ignore[arg-type]
+        for i, (have, want) in enumerate(zip(self.queries["positives"], expected)):
+            if tuple(want) != tuple(sorted(have)):
+                raise ReportError(f"row {i}: positives {list(have)} are not [centre - {self.tolerance}, "
+                                  f"centre + {self.tolerance}] ∩ [0, {self.n_db}) for centre {int(centres[i])}; "
+                                  "pass the records' 'centre' or tolerance=None")
+
+    # --- metrics ----------------------------------------------------------------------------------------
+    def _positives(self, tolerance: int | None = None) -> list[np.ndarray]:
+        if tolerance is None or tolerance == self.tolerance:
+            return [np.asarray(p, dtype=np.int64) for p in self.queries["positives"]]
+        centres = self.queries["centre"].to_numpy()
+        has_pos = np.array([len(p) > 0 for p in self.queries["positives"]])
+        if np.any(has_pos & (centres < 0)):
+            raise ReportError(f"cannot recompute at tolerance={tolerance}: this report's per-query data has no "
+                              "ground-truth centre (ground truth was not tolerance-based, or the runner did not "
+                              "record 'centre')")
+        return [np.asarray(w, dtype=np.int64) for w in _windows(centres, tolerance, self.n_db)]
+
+    def _scene_inputs(self) -> tuple[list[list[Any]], list[set[Any]]] | None:
+        guesses = [list(g) for g in self.queries["scenes"]]
+        labels = [set(s) for s in self.queries["scene_labels"]]
+        if not any(guesses) or not any(labels):
+            return None
+        classes = self.metadata.get("scene_classes") or []
+        if classes:
+            index = {name: i for i, name in enumerate(classes)}
+            guesses = [[index.get(v, v) for v in g] for g in guesses]
+            labels = [{index.get(v, v) for v in s} for s in labels]
+        return guesses, labels
+
+    def metrics(self, names: Sequence[str] | None = None, *, tolerance: int | None = None,
+                recall_ks: Sequence[int] = M.DEFAULT_RECALL_KS,
+                scene_ks: Sequence[int] = M.DEFAULT_SCENE_KS) -> dict[str, float | int]:
+        """Metrics recomputed from the per-query table alone.
+
+        ``names``: registered metric names (:data:`placebench.metrics.METRICS`; unknown names raise
+        :class:`placebench.errors.UnknownNameError`), or ``None`` for all that the data supports (Recall@K
+        only when some row has a ranking, scene precision only when some row has both guesses and labels).
+        ``tolerance``: score against positives rebuilt from the stored centres at this frame tolerance.
+        """
+        if names is not None:
+            M.check_metric_names(names)
+        positives = self._positives(tolerance)
+        answers = self.queries["answer"].to_numpy()
+        out: dict[str, float | int] = dict(M.localization_summary(
+            answers=answers, confidences=self.queries["confidence"].to_numpy(), positives=positives,
+            n_db=self.n_db))
+        if any(len(r) for r in self.queries["ranking"]):
+            out.update(M.recall_at_k(rankings=list(self.queries["ranking"]), positives=positives, ks=recall_ks,
+                                     n_db=self.n_db))
+        scenes = self._scene_inputs()
+        if scenes is not None:
+            out.update(M.scene_precision_at_k(guesses=scenes[0], labels=scenes[1], ks=scene_ks))
+        if names is None:
+            return out
+        missing = [n for n in names if n not in out]
+        if missing:
+            raise ReportError(f"metric(s) {missing} need data this report lacks (rankings or scene labels)")
+        return {n: out[n] for n in names}
+
+    def pr_curve(self, *, tolerance: int | None = None) -> M.PRCurve:
+        """The PR curve of this run (see :func:`placebench.metrics.pr_curve`)."""
+        return M.pr_curve(answers=self.queries["answer"].to_numpy(),
+                          confidences=self.queries["confidence"].to_numpy(),
+                          positives=self._positives(tolerance), n_db=self.n_db)
+
+    def recompute(self, *, tolerance: int) -> Report:
+        """A new report scored at another frame tolerance, from the stored ground-truth centres alone."""
+        if int(tolerance) != tolerance or tolerance < 0:
+            raise ReportError(f"tolerance must be a non-negative integer, got {tolerance!r}")
+        q = self.queries.drop(columns=["outcome"]).copy()
+        q["positives"] = [tuple(int(x) for x in p) for p in self._positives(int(tolerance))]
+        md = json.loads(json.dumps(self.metadata))
+        md["ground_truth"] = {**md.get("ground_truth", {}), "rule": f"tolerance={int(tolerance)}",
+                              "tolerance": int(tolerance), "recomputed_from": self.metadata.get("ground_truth")}
+        return Report(q, n_db=self.n_db, metadata=md, tolerance=int(tolerance))
+
+    # --- convenience ------------------------------------------------------------------------------------
+    @property
+    def localizer(self) -> str:
+        return str((self.metadata.get("localizer") or {}).get("name", "?"))
+
+    @property
+    def dataset(self) -> str:
+        return str((self.metadata.get("dataset") or {}).get("name", "?"))
+
+    def __len__(self) -> int:
+        return len(self.queries)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Report):
+            return NotImplemented
+        return (self.n_db == other.n_db and self.tolerance == other.tolerance and self.metadata == other.metadata
+                and self.summary == other.summary and _frames_equal(self.queries, other.queries))
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        s = self.summary
+        return (f"Report(localizer={self.localizer!r}, dataset={self.dataset!r}, rows={len(self)}, "
+                f"n_db={self.n_db}, tolerance={self.tolerance}, precision={s['precision']:.3f}, "
+                f"recall={s['recall']:.3f}, max_f1={s['max_f1']:.3f})")
+
+    # --- persistence ------------------------------------------------------------------------------------
+    def _files(self) -> dict[str, bytes]:
+        table = self.queries.copy()
+        for col in _LIST_COLUMNS:
+            table[col] = [json.dumps(list(v)) for v in table[col]]
+        table["confidence"] = [repr(float(c)) for c in table["confidence"]]
+        table["latency_s"] = [repr(float(c)) for c in table["latency_s"]]
+        queries = table.to_csv(index=False, lineterminator="\n").encode("utf-8")
+        metadata = _dumps(self.metadata)
+        summary = _dumps({
+            "format": FORMAT, "format_version": FORMAT_VERSION, "n_db": self.n_db, "tolerance": self.tolerance,
+            "n_rows": len(self), "localizer": self.localizer, "dataset": self.dataset,
+            "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "metrics": self.summary,
+            "files": {QUERIES_FILE: {"sha256": _sha256(queries), "bytes": len(queries)},
+                      METADATA_FILE: {"sha256": _sha256(metadata), "bytes": len(metadata)}},
+        })
+        return {QUERIES_FILE: queries, METADATA_FILE: metadata, SUMMARY_FILE: summary}
+
+    def save(self, directory: str | os.PathLike[str]) -> Path:
+        """Write ``queries.csv``, ``metadata.json`` and ``summary.json`` into ``directory`` (created if needed).
+
+        Atomic per report: all three are first written in full to temporary files in the same directory
+        (and fsynced); only then are they moved into place with ``os.replace``, ``summary.json`` last. An
+        exception at any point (while serialising, writing or renaming) restores the files that were there
+        before, so an earlier report in ``directory`` stays intact. A hard crash between the renames leaves
+        a ``summary.json`` whose SHA-256 fields do not match, which :meth:`load` reports. Other files in
+        ``directory`` are left alone. Returns the directory.
+        """
+        target = Path(directory)
+        target.mkdir(parents=True, exist_ok=True)
+        token = uuid.uuid4().hex[:12]
+        staged: dict[str, Path] = {}
+        backups: dict[str, Path] = {}
+        placed: list[str] = []
+        try:
+            for name, data in self._files().items():
+                fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=target)
+                staged[name] = Path(tmp)
+                with os.fdopen(fd, "wb") as fh:
+                    fh.write(data)
+                    fh.flush()
+                    os.fsync(fh.fileno())
+            for name in (QUERIES_FILE, METADATA_FILE, SUMMARY_FILE):
+                final = target / name
+                if final.exists():
+                    bak = target / f".{name}.{token}.bak"
+                    os.link(final, bak)
+                    backups[name] = bak
+                os.replace(staged.pop(name), final)
+                placed.append(name)
+        except BaseException:
+            for name in reversed(placed):
+                final = target / name
+                if name in backups:
+                    os.replace(backups.pop(name), final)
+                else:
+                    final.unlink(missing_ok=True)
+            raise
+        finally:
+            for path in (*staged.values(), *backups.values()):
+                path.unlink(missing_ok=True)
+        _fsync_dir(target)
+        return target
+
+    @classmethod
+    def load(cls, directory: str | os.PathLike[str]) -> Report:
+        """Read a report saved by :meth:`save`; the result ``==`` the saved report.
+
+        Checks the format version, that ``queries.csv`` and ``metadata.json`` are the bytes
+        ``summary.json`` names (SHA-256), every field's type, and that the stored metrics equal those
+        recomputed from ``queries.csv``. Any failure raises :class:`ReportError` naming the file and field.
+        """
+        d = Path(directory)
+        summary = _read_json(d / SUMMARY_FILE)
+        _field(summary, "format", str, d / SUMMARY_FILE, lambda v: v == FORMAT, f"{FORMAT!r}")
+        _field(summary, "format_version", int, d / SUMMARY_FILE, lambda v: v == FORMAT_VERSION,
+               f"{FORMAT_VERSION} (this placebench reads format {FORMAT_VERSION})")
+        n_db = _field(summary, "n_db", int, d / SUMMARY_FILE, lambda v: v > 0, "a positive integer")
+        tol = _field(summary, "tolerance", (int, type(None)), d / SUMMARY_FILE,
+                     lambda v: v is None or v >= 0, "a non-negative integer or null")
+        n_rows = _field(summary, "n_rows", int, d / SUMMARY_FILE, lambda v: v >= 0, "a non-negative integer")
+        stored = _field(summary, "metrics", dict, d / SUMMARY_FILE, lambda v: True, "an object")
+        files = _field(summary, "files", dict, d / SUMMARY_FILE, lambda v: True, "an object")
+        raw: dict[str, bytes] = {}
+        for name in (QUERIES_FILE, METADATA_FILE):
+            path = d / name
+            if not path.is_file():
+                raise ReportError(f"{path}: missing (summary.json names it); the report directory is incomplete")
+            raw[name] = path.read_bytes()
+            want = files.get(name, {}).get("sha256") if isinstance(files.get(name), dict) else None
+            if want != _sha256(raw[name]):
+                raise ReportError(f"{path}: its SHA-256 does not match field files.{name}.sha256 in "
+                                  f"{d / SUMMARY_FILE} (file edited, or a save was interrupted)")
+        try:
+            metadata = json.loads(raw[METADATA_FILE])
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise ReportError(f"{d / METADATA_FILE}: not valid JSON ({exc})") from None
+        if not isinstance(metadata, dict):
+            raise ReportError(f"{d / METADATA_FILE}: expected a JSON object at the top level")
+        table = _read_queries(d / QUERIES_FILE)
+        if len(table) != n_rows:
+            raise ReportError(f"{d / SUMMARY_FILE}: field n_rows = {n_rows} but {d / QUERIES_FILE} has "
+                              f"{len(table)} rows")
+        try:
+            report = cls(table, n_db=n_db, metadata=metadata, tolerance=tol)
+        except MetricInputError as exc:
+            raise ReportError(f"{d / QUERIES_FILE}: {exc}") from None
+        for key, value in report.summary.items():
+            if key not in stored:
+                raise ReportError(f"{d / SUMMARY_FILE}: field metrics.{key} is missing")
+            if not _same_number(stored[key], value):
+                raise ReportError(f"{d / SUMMARY_FILE}: field metrics.{key} = {stored[key]!r} but the per-query "
+                                  f"data in {QUERIES_FILE} give {value!r} (hand-edited?)")
+        extra = set(stored) - set(report.summary)
+        if extra:
+            raise ReportError(f"{d / SUMMARY_FILE}: unknown field(s) metrics.{sorted(extra)[0]}")
+        return report
+
+
+# --- module helpers -------------------------------------------------------------------------------------
+def _version() -> str:
+    from placebench import __version__
+
+    return __version__
+
+
+def _default(key: str, rec: Mapping[str, Any], steps: Mapping[int, int]) -> Any:
+    kind = RECORD_KEYS[key][1]
+    if key == "step":
+        return steps.get(int(rec.get("episode", 0)), 0)
+    if key == "centre":
+        return _ABSENT_CENTRE
+    if kind == "float":
+        return math.nan
+    return ()
+
+
+def _coerce(value: Any, kind: str, where: str) -> Any:
+    try:
+        if kind == "int":
+            if isinstance(value, (bool, np.bool_)) or int(value) != value:
+                raise ValueError
+            return int(value)
+        if kind == "float":
+            return float(value)
+        items = list(np.asarray(value).ravel().tolist() if isinstance(value, np.ndarray) else value)
+        if isinstance(value, (str, bytes)):
+            raise ValueError
+        if kind == "list":
+            if any(isinstance(v, (bool, str)) or int(v) != v for v in items):
+                raise ValueError
+            return tuple(int(v) for v in items)
+        out = []
+        for v in items:
+            if isinstance(v, str):
+                out.append(v)
+            elif isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)):
+                out.append(int(v))
+            else:
+                raise ValueError
+        return tuple(out)
+    except (TypeError, ValueError, OverflowError):
+        expected = {"int": "an integer", "float": "a number", "list": "a list of integer indices",
+                    "labels": "a list of class indices or class names"}[kind]
+        raise ReportError(f"{where} = {value!r}; expected {expected}") from None
+
+
+def _windows(centres: np.ndarray, tolerance: int, n_db: int) -> list[tuple[int, ...]]:
+    return [tuple(range(max(0, int(c) - tolerance), min(n_db, int(c) + tolerance + 1))) if c >= 0 else ()
+            for c in centres]
+
+
+def _frames_equal(a: pd.DataFrame, b: pd.DataFrame) -> bool:
+    if list(a.columns) != list(b.columns) or len(a) != len(b):
+        return False
+    for col in a.columns:
+        x, y = a[col].to_numpy(), b[col].to_numpy()
+        if x.dtype.kind == "f":
+            if not np.array_equal(x, y, equal_nan=True):
+                return False
+        elif list(x) != list(y):
+            return False
+    return True
+
+
+def _same_number(a: Any, b: Any) -> bool:
+    if isinstance(a, bool) or not isinstance(a, (int, float)):
+        return False
+    return a == b or math.isclose(float(a), float(b), rel_tol=1e-12, abs_tol=1e-15)
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise ReportError(f"{path}: not found; expected a report directory written by Report.save")
+    try:
+        obj = json.loads(path.read_bytes())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ReportError(f"{path}: not valid JSON (truncated or hand-edited?): {exc}") from None
+    if not isinstance(obj, dict):
+        raise ReportError(f"{path}: expected a JSON object at the top level, got {type(obj).__name__}")
+    return obj
+
+
+def _field(obj: Mapping[str, Any], key: str, types: Any, path: Path, ok: Any, expected: str) -> Any:
+    if key not in obj:
+        raise ReportError(f"{path}: field {key!r} is missing; expected {expected}")
+    value = obj[key]
+    bad_type = isinstance(value, bool) or not isinstance(value, types)
+    if bad_type or not ok(value):
+        raise ReportError(f"{path}: field {key!r} = {value!r}; expected {expected}")
+    return value
+
+
+def _read_queries(path: Path) -> pd.DataFrame:
+    try:
+        table = pd.read_csv(path, dtype=str, keep_default_na=False)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise ReportError(f"{path}: not a readable CSV table ({exc})") from None
+    missing = [c for c in COLUMNS if c not in table.columns]
+    if missing:
+        raise ReportError(f"{path}: column(s) {missing} missing")
+    out: dict[str, list[Any]] = {}
+    for col in COLUMNS[:-1]:
+        kind = RECORD_KEYS[col][1]
+        values = []
+        for row, cell in enumerate(table[col]):
+            where = f"{path}: row {row + 1} column {col!r}"
+            try:
+                value = json.loads(cell) if kind in ("list", "labels") else cell
+            except json.JSONDecodeError:
+                raise ReportError(f"{where} = {cell!r}; expected a JSON array") from None
+            if kind == "float":
+                try:
+                    values.append(float(value))
+                except ValueError:
+                    raise ReportError(f"{where} = {cell!r}; expected a number") from None
+                continue
+            if kind == "int":
+                try:
+                    values.append(int(value))
+                except ValueError:
+                    raise ReportError(f"{where} = {cell!r}; expected an integer") from None
+                continue
+            if not isinstance(value, list):
+                raise ReportError(f"{where} = {cell!r}; expected a JSON array")
+            values.append(_coerce(value, kind, where))
+        out[col] = values
+    return pd.DataFrame(out)
+
+
+__all__ = ["COLUMNS", "RECORD_KEYS", "Report", "latency_summary", "machine_info"]
