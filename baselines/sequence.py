@@ -48,6 +48,9 @@ from placebench.errors import MatcherInputError
 
 __all__ = ["ConeMatcher", "ConeResult", "cone_match", "decide", "uniqueness_ratio"]
 
+_EMPTY_INT = np.zeros(0, dtype=np.int64)
+_EMPTY_FLOAT = np.zeros(0, dtype=np.float64)
+
 
 class ConeResult(NamedTuple):
     """One step's outcome: ``best`` database index (first argmax) and its uniqueness ``ratio``."""
@@ -163,26 +166,25 @@ class ConeMatcher:
             raise MatcherInputError(f"ConeMatcher.step: indices and similarities must be 1-D of equal length, "
                                     f"got shapes {x.shape} and {v.shape}")
         if x.size:
-            if not np.issubdtype(x.dtype, np.integer):
+            if x.dtype.kind not in "iu":
                 raise MatcherInputError(f"ConeMatcher.step: indices must be integers, got dtype {x.dtype}")
-            x = x.astype(np.int64, copy=False)
-            if x.min() < 0 or x.max() >= self._p.n_db:
+            order = x.argsort(kind="stable")
+            x, v = x[order].astype(np.int64, copy=False), v[order]
+            if x[0] < 0 or x[-1] >= self._p.n_db:
                 raise MatcherInputError(f"ConeMatcher.step: database index out of range [0, {self._p.n_db}): "
-                                        f"min {int(x.min())}, max {int(x.max())}")
-            if not np.all(np.isfinite(v)) or v.min() < 0:
+                                        f"min {int(x[0])}, max {int(x[-1])}")
+            if not np.isfinite(v).all() or v.min() < 0:
                 raise MatcherInputError("ConeMatcher.step: similarities must be finite and >= 0, got "
                                         f"min {v.min()!r}, max {v.max()!r}")
-            order = np.argsort(x, kind="stable")
-            x, v = x[order], v[order]
-            if x.size > 1 and np.any(x[1:] == x[:-1]):
+            if x.size > 1 and (x[1:] == x[:-1]).any():
                 raise MatcherInputError("ConeMatcher.step: duplicate database indices in one row: "
                                         f"{np.unique(x[1:][x[1:] == x[:-1]])[:5].tolist()}")
             keep = v > 0
             if not keep.all():
                 x, v = x[keep], v[keep]
         else:
-            x = np.zeros(0, np.int64)
-            v = np.zeros(0)
+            x = _EMPTY_INT
+            v = _EMPTY_FLOAT
         self._rows.append((x, v))
         self.steps += 1
         return self._evaluate()
@@ -210,15 +212,15 @@ class ConeMatcher:
         m = ja.size
         pos = np.concatenate((ja, jb + 1))
         weight = np.concatenate((v, -v))
-        order = np.argsort(pos, kind="stable")
+        order = pos.argsort(kind="stable")
         pos = pos[order]
         new = np.empty(pos.size, dtype=bool)
         new[0] = True
         np.not_equal(pos[1:], pos[:-1], out=new[1:])
-        starts = np.flatnonzero(new)
+        starts = new.nonzero()[0]
         seg_start = pos[starts]
-        values = np.cumsum(np.add.reduceat(weight[order], starts))
-        coverage = np.cumsum(np.add.reduceat(np.where(order < m, 1, -1), starts))
+        values = np.add.reduceat(weight[order], starts).cumsum()
+        coverage = np.add.reduceat(np.where(order < m, 1, -1), starts).cumsum()
         values[coverage == 0] = 0.0
         inside = seg_start < p.n_db  # the last event may sit at n_db (a range ending at the border)
         if not inside.all():
