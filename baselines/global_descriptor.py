@@ -1,0 +1,190 @@
+"""Shared machinery for "one CNN descriptor per image + nearest neighbour" localizers.
+
+:class:`GlobalDescriptorLocalizer` is the base of ``alexnet-fc6`` and ``gem-lite0``: it turns frames into
+network input (:func:`to_network_input`), describes the database in batches at :meth:`build`, and answers
+each query either
+
+- by **single-image nearest neighbour** (the default): descriptors are L2-normalised, so the cosine
+  similarity to database image ``j`` is ``c_j = <q, d_j>``; the match is ``argmax_j c_j`` (first index on
+  ties) and the confidence is that best cosine similarity (ALGORITHMS.md section 9); or
+- by **online cone sequence matching** (``sequence=True``, ALGORITHMS.md sections 5-7): the top ``top_k``
+  database hits of each frame get the similarity ``1 / max(||q - d_x||_2, 1e-12)`` (for unit vectors
+  ``||q - d_x||^2 = 2 - 2 c_x``), they are fed to the shared :class:`baselines.sequence.ConeMatcher`, the
+  match is the cone's best index and the confidence its uniqueness ratio; with ``mu`` set, the localizer
+  abstains when the ratio is ``<= mu``.
+
+Weights are never downloaded: :func:`find_checkpoint` looks in the local torch hub cache and otherwise
+raises :class:`~placebench.errors.WeightsNotFoundError` saying how to get the file.
+"""
+
+from __future__ import annotations
+
+import abc
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from placebench import Answer, Localizer, Traverse
+from placebench.errors import InvalidActionError, LocalizerError, WeightsNotFoundError
+
+IMAGENET_MEAN: tuple[float, float, float] = (0.485, 0.456, 0.406)
+IMAGENET_STD: tuple[float, float, float] = (0.229, 0.224, 0.225)
+
+
+def to_network_input(images: Sequence[np.ndarray], *, resize: int | None = 224, crop: int | None = 224,
+                     mean: Sequence[float] = IMAGENET_MEAN, std: Sequence[float] = IMAGENET_STD) -> torch.Tensor:
+    """RGB uint8 frames -> a normalised float batch ``[B, 3, H, W]`` (ALGORITHMS.md section 1.3).
+
+    Each frame is resized so that its *smaller* edge is ``resize`` (bilinear, antialiased, aspect kept),
+    centre-cropped to ``crop x crop``, scaled to [0, 1] and normalised with ``mean``/``std``. ``None``
+    skips the resize or the crop (all frames must then share a size).
+    """
+    from torchvision.transforms.v2 import functional as tvf
+
+    out = []
+    for img in images:
+        arr = np.asarray(img)
+        if arr.ndim != 3 or arr.shape[2] != 3:
+            raise InvalidActionError(f"expected an RGB frame of shape H x W x 3, got {arr.shape}")
+        t = torch.from_numpy(np.ascontiguousarray(arr, dtype=np.uint8)).permute(2, 0, 1).float().div_(255.0)
+        if resize is not None:
+            t = tvf.resize(t, [int(resize)], interpolation=tvf.InterpolationMode.BILINEAR, antialias=True)
+        if crop is not None:
+            t = tvf.center_crop(t, [int(crop), int(crop)])
+        out.append(t)
+    batch = torch.stack(out)
+    m = torch.tensor(mean, dtype=batch.dtype).view(1, 3, 1, 1)
+    s = torch.tensor(std, dtype=batch.dtype).view(1, 3, 1, 1)
+    return (batch - m) / s
+
+
+def find_checkpoint(filename: str, *, what: str, how_to_get: str) -> Path:
+    """The path of ``filename`` in the local torch hub cache (``$TORCH_HOME/hub/checkpoints``).
+
+    Raises :class:`WeightsNotFoundError` naming the directory searched and ``how_to_get`` when it is absent.
+    """
+    directory = Path(torch.hub.get_dir()) / "checkpoints"
+    path = directory / filename
+    if not path.is_file():
+        raise WeightsNotFoundError(
+            f"{what}: weights file {filename!r} not found in {str(directory)!r} (the torch hub cache; set "
+            f"TORCH_HOME to move it). {how_to_get} Or pass weights=PATH, or random_init=True for an "
+            f"untrained network (only meaningful for tests).")
+    return path
+
+
+def load_state_dict(path: str | os.PathLike[str], *, what: str) -> dict[str, torch.Tensor]:
+    """``torch.load`` a state dict on the CPU (``weights_only``), with a clear error for a missing file."""
+    p = Path(path)
+    if not p.is_file():
+        raise WeightsNotFoundError(f"{what}: weights file {str(p)!r} does not exist")
+    state = torch.load(p, map_location="cpu", weights_only=True)
+    if isinstance(state, Mapping) and "state_dict" in state and isinstance(state["state_dict"], Mapping):
+        state = state["state_dict"]
+    return dict(state)
+
+
+def _top_k(scores: np.ndarray, k: int) -> np.ndarray:
+    """Indices of the ``k`` highest scores, best first (ties: the lower index first)."""
+    k = min(int(k), scores.size)
+    part = np.argpartition(-scores, k - 1)[:k] if k < scores.size else np.arange(scores.size)
+    return part[np.lexsort((part, -scores[part]))].astype(np.int64)
+
+
+class GlobalDescriptorLocalizer(Localizer):
+    """Base class: subclasses implement :meth:`describe` (a batch tensor -> ``[B, D]`` descriptors).
+
+    Args:
+        batch_size: images per forward pass at :meth:`build`.
+        device: torch device string ("cpu", "cuda").
+        resize, crop: preprocessing (:func:`to_network_input`); ``None`` keeps the frame size.
+        ranking_k: length of the ranked candidate list in each answer (Recall@K).
+        sequence: use online cone sequence matching instead of single-image NN.
+        top_k, n_q, v_min, v_max, window, mu: sequence-matching parameters (ALGORITHMS.md sections 5-7);
+            ``mu=None`` always answers (the PR sweep thresholds the ratio).
+    """
+
+    mean: Sequence[float] = IMAGENET_MEAN
+    std: Sequence[float] = IMAGENET_STD
+
+    def __init__(self, *, batch_size: int = 32, device: str = "cpu", resize: int | None = 224,
+                 crop: int | None = 224, ranking_k: int = 20, sequence: bool = False, top_k: int = 5,
+                 n_q: int = 10, v_min: float = 0.4, v_max: float = 2.5, window: int = 10,
+                 mu: float | None = None) -> None:
+        if batch_size < 1 or ranking_k < 1 or top_k < 1:
+            raise ValueError(f"{self.name}: batch_size, ranking_k and top_k must be >= 1")
+        self.batch_size, self.device = int(batch_size), str(device)
+        self.resize = None if resize is None else int(resize)
+        self.crop = None if crop is None else int(crop)
+        self.ranking_k = int(ranking_k)
+        self.sequence = bool(sequence)
+        self.top_k, self.n_q, self.v_min, self.v_max, self.window = int(top_k), int(n_q), float(v_min), \
+            float(v_max), int(window)
+        self.mu = None if mu is None else float(mu)
+        self._db: np.ndarray | None = None
+        self._matcher: Any = None
+
+    # --- to implement -------------------------------------------------------------------------------
+    @abc.abstractmethod
+    def describe(self, batch: torch.Tensor) -> torch.Tensor:
+        """``[B, 3, H, W]`` normalised images -> ``[B, D]`` descriptors (any scale; normalised afterwards)."""
+
+    def network_config(self) -> dict[str, Any]:
+        """The subclass's own parameters for :meth:`config`."""
+        return {}
+
+    # --- descriptors --------------------------------------------------------------------------------
+    @torch.inference_mode()
+    def descriptors(self, images: Sequence[np.ndarray]) -> np.ndarray:
+        """L2-normalised float32 descriptors ``[len(images), D]`` of RGB uint8 frames."""
+        batch = to_network_input(images, resize=self.resize, crop=self.crop, mean=self.mean, std=self.std)
+        desc = self.describe(batch.to(self.device)).float()
+        desc = torch.nn.functional.normalize(desc.flatten(1), dim=1)
+        return desc.cpu().numpy().astype(np.float32, copy=False)
+
+    def build(self, database: Traverse) -> None:
+        from tqdm.auto import tqdm
+
+        n = len(database)
+        chunks = []
+        for start in tqdm(range(0, n, self.batch_size), desc=f"{self.name}: database", leave=False,
+                          disable=n < 4 * self.batch_size):
+            chunks.append(self.descriptors([database[i] for i in range(start, min(n, start + self.batch_size))]))
+        self._db = np.concatenate(chunks)
+        if self.sequence:
+            from baselines.sequence import ConeMatcher
+
+            self._matcher = ConeMatcher(n, n_q=self.n_q, v_min=self.v_min, v_max=self.v_max, window=self.window)
+
+    def reset(self) -> None:
+        if self._matcher is not None:
+            self._matcher.reset()
+
+    def localize(self, observation: Mapping[str, np.ndarray]) -> Answer:
+        if self._db is None:
+            raise LocalizerError(f"{self.name}: localize() called before build(database)")
+        q = self.descriptors([observation["image"]])[0]
+        cos = self._db @ q
+        ranking = _top_k(cos, self.ranking_k)
+        if not self.sequence:
+            best = int(ranking[0])
+            return Answer(best, float(cos[best]), ranking=ranking)
+        hits = _top_k(cos, self.top_k)
+        dist = np.sqrt(np.maximum(2.0 - 2.0 * cos[hits].astype(np.float64), 0.0))
+        result = self._matcher.step(hits, 1.0 / np.maximum(dist, 1e-12))
+        ratio = float(result.ratio)
+        if self.mu is not None and not ratio > self.mu:
+            return Answer.abstain(ratio, ranking=ranking)
+        return Answer(int(result.best), ratio, ranking=ranking)
+
+    def config(self) -> dict[str, Any]:
+        cfg: dict[str, Any] = {**self.network_config(), "resize": self.resize, "crop": self.crop,
+                               "ranking_k": self.ranking_k, "sequence": self.sequence}
+        if self.sequence:
+            cfg.update(top_k=self.top_k, n_q=self.n_q, v_min=self.v_min, v_max=self.v_max, window=self.window,
+                       mu=self.mu)
+        return cfg
