@@ -1,0 +1,554 @@
+"""Nearest-neighbour search over descriptor databases: exact, fast for single online queries, memory-bounded.
+
+The localizers answer one frame at a time, so the path that matters is the latency of *one* query against
+the whole database. :class:`ExactIndex` is that path.
+
+Conventions (every search function in this module):
+
+* ``search(query, k)`` takes a 1-D query of length ``dim`` (returns 1-D arrays of length ``min(k, n)``) or a
+  2-D batch ``(m, dim)`` (returns ``(m, min(k, n))`` arrays). ``k`` larger than the database is clipped to
+  ``n`` (no ``-1`` padding, unlike faiss).
+* ``distances`` are **plain Euclidean** (L2, *not* squared): ``sqrt(sum_j (q_j - d_j)^2)``, computed in
+  float64 from the stored values (float32/float16 descriptors are converted to float64 exactly), returned as
+  float64. The unified localizer's similarity 1/d uses them directly.
+* Results are sorted by distance, ascending; **ties are broken by the lowest database index first**.
+* ``storage="float32"`` is *exact*: the answer equals the brute-force answer ``lexsort((index, d))[:k]`` of the
+  float64 distances to every database row, including ties. See :class:`ExactIndex` for the proof sketch.
+
+Why faiss is slow for single queries here (measured on the project's 2-core machine, faiss-cpu 1.15.1):
+``IndexFlatL2.search`` with one query does not use BLAS (its BLAS path starts at
+``faiss.cvar.distance_compute_blas_threshold`` query*database products and, forced on, runs a 1-row sgemm
+that is slower still) and it parallelises over *queries*, so one query runs its own scalar-per-row distance
+loop on one core while the other core idles: about 8-9 ms at 10,000 x 2560, versus about 2 ms for one
+OpenBLAS ``sgemv`` (two threads, memory-bandwidth bound). :class:`ExactIndex` therefore computes
+``||d||^2 - 2 q.d`` with one BLAS mat-vec over the (contiguous, float32) database with ``||d||^2``
+precomputed, selects candidates with ``argpartition``-style selection, and re-ranks the few candidates
+exactly. See docs/performance.md for the measurements.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import numbers
+import os
+import tempfile
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from placebench.errors import RetrievalInputError
+
+__all__ = [
+    "STORAGES",
+    "ApproximateIndex",
+    "ExactIndex",
+    "faiss_threads",
+    "load_descriptors",
+    "save_descriptors",
+    "top_k_agreement",
+    "write_descriptors",
+]
+
+Storage = Literal["float32", "float16", "int8", "binary", "pq", "prefix"]
+#: First-pass storages. ``float32`` is exact; the others scan compressed codes, keep the best ``candidates``
+#: rows and re-rank them exactly in float64 from the original descriptors (which may stay on disk, memory-mapped).
+STORAGES: tuple[str, ...] = ("float32", "float16", "int8", "binary", "pq", "prefix")
+
+_U32 = float(np.finfo(np.float32).eps) / 2  # unit roundoff of float32
+_U64 = float(np.finfo(np.float64).eps) / 2
+#: Elements per block of float64 work (about 128 MB): bounds the temporary memory of chunked passes.
+_BLOCK_ELEMENTS = 1 << 24
+
+
+def _gamma(n: int, u: float) -> float:
+    """Higham's gamma_n = n u / (1 - n u): bounds the rounding error of any n-term dot product ordering."""
+    nu = n * u
+    if nu >= 0.5:
+        return float("inf")
+    return nu / (1.0 - nu)
+
+
+@contextlib.contextmanager
+def faiss_threads(n: int) -> Iterator[None]:
+    """Temporarily set faiss's OpenMP thread count (restored afterwards, also on error)."""
+    import faiss
+
+    old = faiss.omp_get_max_threads()
+    faiss.omp_set_num_threads(int(n))
+    try:
+        yield
+    finally:
+        faiss.omp_set_num_threads(old)
+
+
+def _check_k(k: object) -> int:
+    if isinstance(k, bool) or not isinstance(k, numbers.Integral):
+        raise RetrievalInputError(f"k must be a positive integer, got {k!r} ({type(k).__name__})")
+    if int(k) < 1:
+        raise RetrievalInputError(f"k must be >= 1, got {k}")
+    return int(k)
+
+
+def _check_descriptors(descriptors: object, what: str = "descriptors") -> np.ndarray:
+    if not isinstance(descriptors, np.ndarray):
+        descriptors = np.asarray(descriptors)
+    if descriptors.ndim != 2:
+        raise RetrievalInputError(f"{what} must be a 2-D array (n, dim), got shape {descriptors.shape}")
+    n, dim = descriptors.shape
+    if n < 1 or dim < 1:
+        raise RetrievalInputError(f"{what} must hold at least one row and one column, got shape {descriptors.shape}")
+    if descriptors.dtype.kind not in "fiu":
+        raise RetrievalInputError(f"{what} must be a real numeric array, got dtype {descriptors.dtype}")
+    return descriptors
+
+
+def _row_chunks(n: int, dim: int, elements: int = _BLOCK_ELEMENTS) -> Iterator[tuple[int, int]]:
+    step = max(1, elements // max(dim, 1))
+    for start in range(0, n, step):
+        yield start, min(n, start + step)
+
+
+def _squared_norms(descriptors: np.ndarray, what: str) -> np.ndarray:
+    """float64 ||d||^2 of every row, computed chunk by chunk; raises on NaN/inf rows (naming the first)."""
+    n, dim = descriptors.shape
+    out = np.empty(n, dtype=np.float64)
+    for start, stop in _row_chunks(n, dim):
+        chunk = np.asarray(descriptors[start:stop], dtype=np.float64)
+        out[start:stop] = np.einsum("ij,ij->i", chunk, chunk)
+        bad = ~np.isfinite(out[start:stop])
+        if bad.any():
+            row = start + int(np.flatnonzero(bad)[0])
+            raise RetrievalInputError(f"{what} row {row} holds NaN or inf (or values too large to square)")
+    return out
+
+
+class ExactIndex:
+    """Exact L2 nearest-neighbour search, fast for one query at a time; optional compressed first pass.
+
+    Args:
+        descriptors: ``(n, dim)`` array: float32 in memory or memory-mapped (``np.load(..., mmap_mode="r")``)
+            is the fast path; any other dtype (e.g. a float16 memmap) or ``chunk_rows`` set is searched in
+            row chunks, so the database is never converted or loaded whole. The array is *not* copied: the
+            caller must not modify it while the index is in use.
+        storage: ``"float32"``: exact search (below). Otherwise a compressed first pass keeps the
+            ``candidates`` best rows, which are then re-ranked exactly (float64 distances from
+            ``descriptors``): ``"float16"``/``"int8"`` (faiss scalar quantizers), ``"binary"`` (sign bits of
+            the mean-centred descriptor, Hamming scan with faiss ``IndexBinaryFlat``), ``"pq"`` (faiss
+            product quantizer, ``pq_m`` sub-vectors of 8 bits), ``"prefix"`` (float32 BLAS scan of the first
+            ``prefix_dim`` coordinates: effective for PCA-whitened descriptors, whose leading coordinates
+            carry the most variance). A compressed pass can miss a true neighbour; with ``candidates >= n``
+            every row is re-ranked and the answer is exact.
+        candidates: number of first-pass candidates re-ranked exactly (ignored for ``float32``; at least k).
+        chunk_rows: force chunked search with this many rows per chunk (default: only for non-float32 or
+            non-contiguous arrays, about 2^24 elements per chunk).
+        pq_m: number of PQ sub-vectors (must divide dim; default: the largest divisor of dim <= dim / 16).
+        prefix_dim: leading coordinates scanned by ``"prefix"`` (default: dim / 8, at least 1).
+        seed: seed of the quantizer training samples.
+
+    Exactness of ``"float32"``: the first pass computes ``a_i = ||d_i||^2 - 2 fl32(q . d_i)`` (BLAS, float32
+    accumulation, norms in float64). Any summation order of an n-term float32 dot product errs by at most
+    ``gamma_n ||q|| ||d_i||`` (Higham, Thm 3.5), so ``|a_i - (e_i - ||q||^2)| <= tau`` with
+    ``tau = 2 (2 gamma_dim ||q|| max||d|| + ...)`` (conversion and float64 terms included, factor 2 of safety
+    margin). Every true top-k row then satisfies ``a_i <= a_(k) + 2 tau`` (``a_(k)``: k-th smallest ``a``),
+    so re-ranking exactly all rows under that threshold returns the brute-force answer, ties included; the
+    threshold keeps typically k to a few dozen rows.
+    """
+
+    def __init__(
+        self,
+        descriptors: np.ndarray,
+        storage: Storage | str = "float32",
+        *,
+        candidates: int = 100,
+        chunk_rows: int | None = None,
+        pq_m: int | None = None,
+        prefix_dim: int | None = None,
+        seed: int = 0,
+    ) -> None:
+        db = _check_descriptors(descriptors)
+        if storage not in STORAGES:
+            raise RetrievalInputError(f"unknown storage {storage!r}; expected one of {', '.join(STORAGES)}")
+        if chunk_rows is not None and (isinstance(chunk_rows, bool) or int(chunk_rows) < 1):
+            raise RetrievalInputError(f"chunk_rows must be a positive integer or None, got {chunk_rows!r}")
+        self.storage: str = storage
+        self.candidates: int = _check_k(candidates)
+        self._db = db
+        self.n, self.dim = (int(s) for s in db.shape)
+        self._chunk_rows = int(chunk_rows) if chunk_rows is not None else max(1, _BLOCK_ELEMENTS // self.dim)
+        self._direct = chunk_rows is None and db.dtype == np.float32 and db.flags.c_contiguous
+        self._sqnorms = _squared_norms(db, "descriptors")
+        self._sqnorms32 = self._sqnorms.astype(np.float32)
+        self._max_norm = float(np.sqrt(self._sqnorms.max()))
+        self._seed = int(seed)
+        self._first_pass = None
+        if storage != "float32":
+            self._first_pass = _FIRST_PASSES[storage](self, pq_m=pq_m, prefix_dim=prefix_dim)
+
+    # ------------------------------------------------------------------ public API
+
+    @property
+    def descriptors(self) -> np.ndarray:
+        """The database array searched (not a copy)."""
+        return self._db
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __repr__(self) -> str:
+        extra = "" if self.storage == "float32" else f", candidates={self.candidates}"
+        return f"ExactIndex(n={self.n}, dim={self.dim}, storage={self.storage!r}{extra})"
+
+    def search(self, query: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """The k nearest database rows of ``query``: ``(indices int64, distances float64 plain L2)``.
+
+        A 1-D query gives 1-D arrays of length ``min(k, n)``; a 2-D ``(m, dim)`` batch gives ``(m, min(k, n))``
+        arrays. Sorted by distance, ties by lowest index.
+        """
+        k = _check_k(k)
+        q, single = self._check_query(query)
+        kk = min(k, self.n)
+        if single and self._first_pass is None:  # the online path: as little work as possible after the scan
+            raw = np.asarray(query)
+            q32 = raw if raw.dtype == np.float32 and raw.flags.c_contiguous else q.astype(np.float32)
+            approx = self._approx_sq(q32[None, :])[0]
+            return self._rerank(q, self._exact_candidates(q, approx, kk), kk)
+        q2 = q[None, :] if single else q
+        m = q2.shape[0]
+        indices = np.empty((m, kk), dtype=np.int64)
+        distances = np.empty((m, kk), dtype=np.float64)
+        block = max(1, _BLOCK_ELEMENTS // self.n)
+        for start in range(0, m, block):
+            stop = min(m, start + block)
+            q32 = q2[start:stop].astype(np.float32)
+            if self._first_pass is None:
+                approx = self._approx_sq(q32)
+                for r in range(stop - start):
+                    i = start + r
+                    cand = self._exact_candidates(q2[i], approx[r], kk)
+                    indices[i], distances[i] = self._rerank(q2[i], cand, kk)
+            else:
+                ncand = max(self.candidates, kk)
+                cands = None if ncand >= self.n else self._first_pass.search(q32, ncand)
+                for r in range(stop - start):
+                    i = start + r
+                    if cands is None:
+                        cand = np.arange(self.n)
+                    else:
+                        row = cands[r]
+                        cand = np.unique(row[row >= 0])
+                    indices[i], distances[i] = self._rerank(q2[i], cand, kk)
+        if single:
+            return indices[0], distances[0]
+        return indices, distances
+
+    # ------------------------------------------------------------------ internals
+
+    def _check_query(self, query: np.ndarray) -> tuple[np.ndarray, bool]:
+        """float64 query, (dim,) or (m, dim); whether it was a single 1-D query."""
+        q = np.asarray(query)
+        if q.dtype.kind not in "fiu":
+            raise RetrievalInputError(f"query must be a real numeric array, got dtype {q.dtype}")
+        if q.ndim not in (1, 2):
+            raise RetrievalInputError(f"query must be 1-D (dim,) or 2-D (m, dim), got shape {q.shape}")
+        if q.shape[-1] != self.dim:
+            raise RetrievalInputError(f"query has dimension {q.shape[-1]}, the database has dimension {self.dim}")
+        q = q.astype(np.float64, copy=False)
+        finite = np.isfinite(q @ q) if q.ndim == 1 else np.isfinite(q).all()
+        if not finite:
+            where = "" if q.ndim == 1 else f" row {int(np.flatnonzero(~np.isfinite(q).all(axis=1))[0])}"
+            raise RetrievalInputError(f"query{where} holds NaN or inf (or values too large to square)")
+        return q, q.ndim == 1
+
+    def _row_blocks(self) -> Iterator[tuple[int, int, np.ndarray]]:
+        """(start, stop, float32 rows) chunks of the database."""
+        for start in range(0, self.n, self._chunk_rows):
+            stop = min(self.n, start + self._chunk_rows)
+            yield start, stop, np.asarray(self._db[start:stop], dtype=np.float32)
+
+    def _approx_sq(self, q32: np.ndarray) -> np.ndarray:
+        """a[r, i] = fl32(||d_i||^2 - 2 q_r . d_i), shape (m, n), float32 (one BLAS scan, then in place)."""
+        m = q32.shape[0]
+        if self._direct:
+            dots = (self._db @ q32[0])[None, :] if m == 1 else q32 @ self._db.T
+        else:
+            dots = np.empty((m, self.n), dtype=np.float32)
+            for start, stop, rows in self._row_blocks():
+                dots[:, start:stop] = q32 @ rows.T
+        dots *= -2.0
+        dots += self._sqnorms32
+        return dots
+
+    def _tau(self, q: np.ndarray) -> float:
+        """Bound on |a_i - (e_i - ||q||^2)| for every row i (see the class docstring)."""
+        qn = float(np.sqrt(q @ q))
+        big = self._max_norm
+        t = 2.0 * _gamma(self.dim, _U32) * qn * big  # float32 dot product (times 2 in a)
+        t += 4.0 * _U32 * qn * big  # float64 -> float32 conversion of query (and database, if not float32)
+        t += 2.0 * _U32 * (big * big + qn * big)  # float32 norms and the in-place float32 combination
+        t += 4.0 * _gamma(self.dim + 2, _U64) * (qn + big) ** 2  # float64 norms and exact distances
+        return 2.0 * t + 1e-30  # factor 2: safety margin
+
+    def _exact_candidates(self, q: np.ndarray, approx: np.ndarray, k: int) -> np.ndarray:
+        """Every row whose approximate distance is within 2 tau of the k-th smallest: a superset of the top k."""
+        if k >= self.n:
+            return np.arange(self.n)
+        kth = float(np.partition(approx, k - 1)[k - 1])
+        return np.flatnonzero(approx <= kth + 2.0 * self._tau(q))
+
+    def _rerank(self, q: np.ndarray, cand: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Exact float64 distances of the (sorted, unique) candidate rows; the k best by (distance, index).
+
+        The distance is ``sqrt(((d - q) ** 2).sum())`` evaluated in float64 (numpy's pairwise sum)."""
+        if len(cand) <= self._chunk_rows:
+            diff = np.asarray(self._db[cand], dtype=np.float64)
+            diff -= q
+            diff *= diff
+            sq = diff.sum(axis=1)
+        else:
+            sq = np.empty(len(cand), dtype=np.float64)
+            for start in range(0, len(cand), self._chunk_rows):
+                diff = np.asarray(self._db[cand[start : start + self._chunk_rows]], dtype=np.float64)
+                diff -= q
+                diff *= diff
+                sq[start : start + self._chunk_rows] = diff.sum(axis=1)
+        order = np.lexsort((cand, sq))[:k]
+        return cand[order], np.sqrt(sq[order])
+
+
+# ---------------------------------------------------------------------- compressed first passes
+
+
+def _training_sample(index: ExactIndex, size: int = 20_000) -> np.ndarray:
+    n = index.n
+    if n <= size:
+        return np.asarray(index.descriptors, dtype=np.float32)
+    rng = np.random.default_rng(index._seed)
+    rows = np.sort(rng.choice(n, size=size, replace=False))
+    return np.asarray(index.descriptors[rows], dtype=np.float32)
+
+
+class _FaissPass:
+    """A faiss index over the database, searched single-threaded for single queries."""
+
+    def __init__(self, faiss_index: object, encode: object = None) -> None:
+        self.index = faiss_index
+        self.encode = encode
+
+    def search(self, q32: np.ndarray, ncand: int) -> np.ndarray:
+        x = q32 if self.encode is None else self.encode(q32)
+        threads = 1 if q32.shape[0] == 1 else None
+        with faiss_threads(threads) if threads else contextlib.nullcontext():
+            _, idx = self.index.search(np.ascontiguousarray(x), ncand)
+        return idx
+
+
+def _scalar_pass(qtype_name: str):
+    def build(index: ExactIndex, **_: object) -> _FaissPass:
+        import faiss
+
+        sq = faiss.IndexScalarQuantizer(index.dim, getattr(faiss.ScalarQuantizer, qtype_name), faiss.METRIC_L2)
+        sq.train(_training_sample(index))
+        for _, _, rows in index._row_blocks():
+            sq.add(rows)
+        return _FaissPass(sq)
+
+    return build
+
+
+def _binary_pass(index: ExactIndex, **_: object) -> _FaissPass:
+    import faiss
+
+    mean = np.zeros(index.dim, dtype=np.float64)
+    for _, _, rows in index._row_blocks():
+        mean += rows.sum(axis=0, dtype=np.float64)
+    mean = (mean / index.n).astype(np.float32)
+    nbits = 8 * ((index.dim + 7) // 8)
+    binary = faiss.IndexBinaryFlat(nbits)
+
+    def encode(x: np.ndarray) -> np.ndarray:
+        return np.packbits(x > mean, axis=1)
+
+    for _, _, rows in index._row_blocks():
+        binary.add(encode(rows))
+    return _FaissPass(binary, encode)
+
+
+def _pq_pass(index: ExactIndex, *, pq_m: int | None = None, **_: object) -> _FaissPass:
+    import faiss
+
+    dim = index.dim
+    if pq_m is None:
+        pq_m = max(m for m in range(1, max(1, dim // 16) + 1) if dim % m == 0)
+    if dim % int(pq_m) != 0:
+        raise RetrievalInputError(f"pq_m={pq_m} must divide the descriptor dimension {dim}")
+    nbits = 8 if index.n >= 256 else max(1, int(np.log2(index.n)))
+    pq = faiss.IndexPQ(dim, int(pq_m), nbits)
+    pq.train(_training_sample(index))
+    for _, _, rows in index._row_blocks():
+        pq.add(rows)
+    return _FaissPass(pq)
+
+
+class _PrefixPass:
+    """float32 BLAS scan of the leading coordinates: ||p||^2 - 2 q_p . p."""
+
+    def __init__(self, index: ExactIndex, *, prefix_dim: int | None = None, **_: object) -> None:
+        p = max(1, index.dim // 8) if prefix_dim is None else int(prefix_dim)
+        if not 1 <= p <= index.dim:
+            raise RetrievalInputError(f"prefix_dim must be in [1, {index.dim}], got {prefix_dim}")
+        self.p = p
+        self.codes = np.empty((index.n, p), dtype=np.float32)
+        for start, stop, rows in index._row_blocks():
+            self.codes[start:stop] = rows[:, :p]
+        self.sqnorms = np.einsum("ij,ij->i", self.codes, self.codes)
+
+    def search(self, q32: np.ndarray, ncand: int) -> np.ndarray:
+        qp = np.ascontiguousarray(q32[:, : self.p])
+        dots = (self.codes @ qp[0])[None, :] if qp.shape[0] == 1 else qp @ self.codes.T
+        approx = self.sqnorms - 2.0 * dots
+        return np.argpartition(approx, ncand - 1, axis=1)[:, :ncand]
+
+
+_FIRST_PASSES = {
+    "float16": _scalar_pass("QT_fp16"),
+    "int8": _scalar_pass("QT_8bit"),
+    "binary": _binary_pass,
+    "pq": _pq_pass,
+    "prefix": _PrefixPass,
+}
+
+
+# ---------------------------------------------------------------------- approximate faiss indexes
+
+
+class ApproximateIndex:
+    """An approximate faiss index chosen by an index-factory string (``"IVF256,Flat"``, ``"IVF256,PQ64"``,
+    ``"HNSW32,Flat"``...), with the module's search conventions (plain L2 distances, clipped k).
+
+    ``nprobe`` (IVF) and ``ef_search`` (HNSW) trade recall for speed. The distances are those faiss computes
+    (exact for Flat codes, quantized for PQ), square-rooted. Missing results (faiss's ``-1``) are dropped only
+    when k > n; otherwise a ``-1`` may remain where the index found fewer than k rows (IVF with few probes).
+    """
+
+    def __init__(
+        self,
+        descriptors: np.ndarray,
+        factory: str,
+        *,
+        nprobe: int | None = None,
+        ef_search: int | None = None,
+        seed: int = 0,
+    ) -> None:
+        import faiss
+
+        db = _check_descriptors(descriptors)
+        _squared_norms(db, "descriptors")
+        self.n, self.dim = (int(s) for s in db.shape)
+        self.factory = factory
+        try:
+            self.index = faiss.index_factory(self.dim, factory, faiss.METRIC_L2)
+        except RuntimeError as exc:
+            raise RetrievalInputError(f"faiss cannot build index factory string {factory!r}: {exc}") from exc
+        self._seed = int(seed)
+        self.descriptors = db
+        sample = _training_sample(self)  # type: ignore[arg-type]
+        if not self.index.is_trained:
+            self.index.train(sample)
+        for start, stop in _row_chunks(self.n, self.dim):
+            self.index.add(np.asarray(db[start:stop], dtype=np.float32))
+        ivf = faiss.try_extract_index_ivf(self.index) if "IVF" in factory else None
+        if ivf is not None and nprobe is not None:
+            ivf.nprobe = int(nprobe)
+        if ef_search is not None and hasattr(self.index, "hnsw"):
+            self.index.hnsw.efSearch = int(ef_search)
+
+    def search(self, query: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Like :meth:`ExactIndex.search`, approximately."""
+        k = _check_k(k)
+        q = np.asarray(query)
+        single = q.ndim == 1
+        q2 = q[None, :] if single else q
+        if q2.ndim != 2 or q2.shape[1] != self.dim:
+            raise RetrievalInputError(f"query must have shape (dim,) or (m, dim) with dim={self.dim}, got {q.shape}")
+        if not np.isfinite(q2).all():
+            raise RetrievalInputError("query holds NaN or inf")
+        kk = min(k, self.n)
+        threads = 1 if q2.shape[0] == 1 else None
+        with faiss_threads(threads) if threads else contextlib.nullcontext():
+            d2, idx = self.index.search(np.ascontiguousarray(q2, dtype=np.float32), kk)
+        dist = np.sqrt(np.maximum(d2.astype(np.float64), 0.0))
+        if single:
+            return idx[0].astype(np.int64), dist[0]
+        return idx.astype(np.int64), dist
+
+
+def top_k_agreement(approx_indices: np.ndarray, exact_indices: np.ndarray) -> float:
+    """Fraction of queries whose approximate top-k *set* equals the exact top-k set (rows of 2-D arrays)."""
+    a = np.sort(np.atleast_2d(approx_indices), axis=1)
+    e = np.sort(np.atleast_2d(exact_indices), axis=1)
+    if a.shape != e.shape:
+        raise RetrievalInputError(f"index arrays differ in shape: {a.shape} vs {e.shape}")
+    return float(np.mean(np.all(a == e, axis=1)))
+
+
+# ---------------------------------------------------------------------- descriptor cache on disk
+
+
+def save_descriptors(path: str | os.PathLike[str], descriptors: np.ndarray) -> Path:
+    """Write a descriptor array to ``path`` (.npy) atomically (temp file + rename)."""
+    arr = _check_descriptors(descriptors)
+    return write_descriptors(path, arr.shape[0], arr.shape[1], [arr], dtype=arr.dtype)
+
+
+def write_descriptors(
+    path: str | os.PathLike[str],
+    n: int,
+    dim: int,
+    batches: Iterable[np.ndarray],
+    *,
+    dtype: np.dtype | str = "float32",
+) -> Path:
+    """Stream row batches (e.g. one per extraction batch) into an ``(n, dim)`` .npy file without holding the
+    whole array in memory; written to a temp file and renamed into place only when exactly n rows arrived."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    os.close(fd)
+    try:
+        out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.dtype(dtype), shape=(int(n), int(dim)))
+        filled = 0
+        for batch in batches:
+            b = np.asarray(batch)
+            if b.ndim != 2 or b.shape[1] != dim:
+                raise RetrievalInputError(f"descriptor batch has shape {b.shape}, expected (rows, {dim})")
+            if filled + b.shape[0] > n:
+                raise RetrievalInputError(f"more than the declared {n} descriptor rows were written to {path}")
+            out[filled : filled + b.shape[0]] = b
+            filled += b.shape[0]
+        if filled != n:
+            raise RetrievalInputError(f"{filled} descriptor rows were written to {path}, expected {n}")
+        out.flush()
+        del out
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def load_descriptors(path: str | os.PathLike[str], *, mmap: bool = True) -> np.ndarray:
+    """Open a descriptor .npy file, memory-mapped read-only by default (pages are read on demand, so a
+    database larger than RAM is searchable with :class:`ExactIndex`'s chunked path)."""
+    path = Path(path)
+    if not path.is_file():
+        from placebench.errors import DatasetNotFoundError
+
+        raise DatasetNotFoundError(f"descriptor file {path} does not exist")
+    try:
+        arr = np.load(path, mmap_mode="r" if mmap else None, allow_pickle=False)
+    except ValueError as exc:
+        raise RetrievalInputError(f"{path} is not a numeric .npy descriptor file: {exc}") from exc
+    return _check_descriptors(arr, what=f"descriptors in {path}")
