@@ -545,6 +545,22 @@ def _same_number(a: Any, b: Any) -> bool:
     return a == b or math.isclose(float(a), float(b), rel_tol=1e-12, abs_tol=1e-15)
 
 
+def atomic_write(path: str | os.PathLike[str], data: bytes | str) -> Path:
+    """Write ``data`` to ``path`` via a temporary file in the same folder and ``os.replace``."""
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data.encode("utf-8") if isinstance(data, str) else data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+    return target
+
+
 def _fsync_dir(path: Path) -> None:
     try:
         fd = os.open(path, os.O_RDONLY)
@@ -617,4 +633,4 @@ def _read_queries(path: Path) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
-__all__ = ["COLUMNS", "RECORD_KEYS", "Report", "latency_summary", "machine_info"]
+__all__ = ["COLUMNS", "RECORD_KEYS", "Report", "atomic_write", "latency_summary", "machine_info"]

@@ -1,0 +1,59 @@
+"""``placebench leaderboard RUN_DIR... [--format markdown|csv] [--sort COLUMN] [--plot FILE.png]``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    from placebench.leaderboard import DEFAULT_SORT
+
+    p = subparsers.add_parser(
+        "leaderboard", help="merge saved runs into one ranked table (and plots)",
+        description="Merge saved run directories (written by `placebench run`) into one table: a row per "
+                    "localizer x dataset x ground truth, ranked only within groups that share the dataset "
+                    "fingerprint, ground-truth rule and protocol (column 'group'; 'note' says what differs).")
+    p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="report directories, or folders holding them")
+    p.add_argument("--format", choices=("markdown", "csv"), default="markdown", help="output format (markdown)")
+    p.add_argument("--sort", default=DEFAULT_SORT, metavar="COLUMN",
+                   help=f"column to rank by within each group (default {DEFAULT_SORT})")
+    p.add_argument("--metrics", default=None, metavar="NAME[,NAME...]",
+                   help="comma-separated metric names to show (default: the standard set)")
+    p.add_argument("--plot", default=None, metavar="FILE.png",
+                   help="also write a figure: PR curves per group and a bar chart of --plot-metric")
+    p.add_argument("--plot-metric", default=None, metavar="NAME", help="metric of the bar chart (default: --sort)")
+    p.add_argument("--recall", choices=("standard", "paper"), default="standard",
+                   help="recall on the PR curves' x axis (default: standard)")
+    p.add_argument("--output", "-o", default=None, metavar="FILE", help="write the table here instead of stdout")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from placebench.leaderboard import build_table, load_runs, to_markdown
+    from placebench.metrics import get_metric
+
+    metrics = [m.strip() for m in args.metrics.split(",") if m.strip()] if args.metrics else None
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        runs = load_runs(args.runs)
+    for w in caught:
+        print(f"placebench leaderboard: {w.message}", file=sys.stderr)
+    table = build_table(runs, metrics=metrics, sort=args.sort)
+    text = to_markdown(table) if args.format == "markdown" else table.to_csv(index=False, lineterminator="\n")
+    if args.output:
+        from placebench.report import atomic_write
+
+        atomic_write(args.output, text)
+    else:
+        sys.stdout.write(text)
+    if args.plot:
+        from placebench.plots import leaderboard_figure
+
+        metric = args.plot_metric or args.sort
+        get_metric(metric)
+        path = leaderboard_figure(runs, table, args.plot, metric=metric, recall=args.recall)
+        print(f"placebench leaderboard: wrote {path}", file=sys.stderr)
+    return 0

@@ -1,0 +1,186 @@
+"""The leaderboard: saved reports merged into one table, ranked only where the ground truth is the same.
+
+Two runs are *comparable* when they share the dataset name, dataset fingerprint, ground-truth rule (e.g.
+``tolerance=3``) and evaluation protocol. Rows are grouped by that key (column ``group``), sorted and ranked
+within their group (column ``rank``), and every row whose dataset also appears under another key carries a
+``note`` saying what differs, so numbers scored against different ground truth are never ranked in one
+column silently.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import warnings
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from placebench import metrics as M
+from placebench.errors import ReportError, UnknownNameError
+from placebench.report import SUMMARY_FILE, Report
+
+#: metric columns shown by default (those no report has are dropped)
+DEFAULT_METRICS: tuple[str, ...] = (
+    "precision", "recall", "recall_paper", "f1", "f1_paper", "max_f1", "max_f1_paper", "auprc",
+    "recall_at_100p", "extended_precision", "recall_at_1_with_positive", "recall_at_5_with_positive",
+    "recall_at_10_with_positive", "scene_precision_at_1", "scene_precision_at_5",
+)
+DEFAULT_SORT = "max_f1"
+#: identity columns, in order, before the metrics
+ID_COLUMNS = ("group", "rank", "localizer", "dataset", "ground_truth", "protocol", "fingerprint")
+TAIL_COLUMNS = ("n_queries", "step_ms_p50", "run", "note")
+
+
+def find_runs(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
+    """Report directories under ``paths``.
+
+    A path is a report directory (has ``summary.json``), a ``summary.json`` file, or a folder searched
+    recursively for report directories. Other files (``runs/leaderboard.png`` matched by ``runs/*``) are
+    skipped with a warning. Raises :class:`ReportError` when a named directory does not exist or nothing is
+    found.
+    """
+    found: list[Path] = []
+    for raw in paths:
+        p = Path(raw)
+        if p.is_file():
+            if p.name == SUMMARY_FILE:
+                found.append(p.parent)
+            else:
+                warnings.warn(f"{p}: not a report directory; skipped", stacklevel=2)
+        elif p.is_dir():
+            if (p / SUMMARY_FILE).is_file():
+                found.append(p)
+            else:
+                found.extend(sorted(s.parent for s in p.rglob(SUMMARY_FILE)))
+        else:
+            raise ReportError(f"{p}: no such report directory")
+    unique = list({f.resolve(): f for f in reversed(found)}.values())[::-1]  # dedupe, keep first spelling
+    if not unique:
+        raise ReportError(f"no report (a directory with {SUMMARY_FILE}) under {', '.join(map(str, paths))}")
+    return unique
+
+
+def load_runs(paths: Iterable[str | os.PathLike[str]]) -> list[tuple[Path, Report]]:
+    """``(directory, Report)`` for every report under ``paths`` (see :func:`find_runs`)."""
+    return [(d, Report.load(d)) for d in find_runs(paths)]
+
+
+def _describe(value: Any) -> str:
+    if value is None or value == {}:
+        return "-"
+    if isinstance(value, dict):
+        if "name" in value and len(value) == 1:
+            return str(value["name"])
+        return json.dumps(value, sort_keys=True, separators=(",", ":"))
+    return str(value)
+
+
+def _identity(report: Report) -> dict[str, Any]:
+    md = report.metadata
+    dataset = md.get("dataset") or {}
+    gt = md.get("ground_truth") or {}
+    rule = gt.get("rule") or ("tolerance=" + str(report.tolerance) if report.tolerance is not None else None)
+    protocol = md.get("protocol")
+    if protocol is None:
+        env_kwargs = (md.get("env") or {}).get("kwargs") or {}
+        protocol = env_kwargs.get("protocol")
+    return {
+        "localizer": report.localizer,
+        "dataset": str(dataset.get("name", "?")),
+        "ground_truth": _describe(rule),
+        "protocol": _describe(protocol),
+        "fingerprint": str(dataset.get("fingerprint") or "-")[:12],
+    }
+
+
+def build_table(runs: Sequence[tuple[Path | str, Report]], *, metrics: Sequence[str] | None = None,
+                sort: str = DEFAULT_SORT, ascending: bool | None = None) -> pd.DataFrame:
+    """The leaderboard table from already-loaded ``(directory, Report)`` pairs (see :func:`leaderboard`)."""
+    explicit = metrics is not None
+    names = list(metrics) if explicit else list(DEFAULT_METRICS)
+    M.check_metric_names(names)
+    rows = []
+    for path, report in runs:
+        row = _identity(report)
+        for name in names:
+            row[name] = report.summary.get(name, math.nan)
+        row["n_queries"] = report.summary.get("n_queries")
+        latency = ((report.metadata.get("timings") or {}).get("step_latency_ms") or {}).get("p50")
+        row["step_ms_p50"] = math.nan if latency is None else float(latency)
+        row["run"] = str(path)
+        rows.append(row)
+    table = pd.DataFrame(rows)
+    if not explicit:  # drop default metrics no run has (e.g. Recall@K without rankings)
+        names = [n for n in names if table[n].notna().any()]
+    key_cols = ["dataset", "fingerprint", "ground_truth", "protocol"]
+    keys = table[key_cols].apply(tuple, axis=1)
+    # group ids: dataset name plus a counter when the dataset has several ground truths
+    group_of: dict[tuple, str] = {}
+    for ds, sub in table.groupby("dataset", sort=True):
+        distinct = list(dict.fromkeys(keys[sub.index]))
+        for j, key in enumerate(distinct):
+            group_of[key] = ds if len(distinct) == 1 else f"{ds}#{j + 1}"
+    table["group"] = [group_of[k] for k in keys]
+    notes = []
+    for i, key in enumerate(keys):
+        parts = []
+        for other in (k for k in group_of if k[0] == key[0] and k != key):
+            diffs = "; ".join(f"{col} {b} there vs {a} here" for col, a, b in zip(key_cols, key, other) if a != b)
+            parts.append(f"not ranked with {group_of[other]} ({diffs})")
+        dup = (keys == key) & (table["localizer"] == table.at[i, "localizer"])
+        if dup.sum() > 1:
+            parts.append(f"{int(dup.sum())} runs of this localizer on this ground truth")
+        notes.append("; ".join(parts))
+    table["note"] = notes
+    if sort not in table.columns:
+        raise UnknownNameError("sort column", sort, [c for c in table.columns if c not in ("note", "run")])
+    if ascending is None:
+        lower_first = (*ID_COLUMNS, "run", "step_ms_p50")
+        ascending = not M.METRICS[sort].higher_is_better if sort in M.METRICS else sort in lower_first
+    table = table.sort_values(["group", sort], ascending=[True, ascending], na_position="last", kind="stable")
+    table["rank"] = table.groupby("group", sort=False).cumcount() + 1
+    return table[[*ID_COLUMNS, *names, *TAIL_COLUMNS]].reset_index(drop=True)
+
+
+def leaderboard(paths: Iterable[str | os.PathLike[str]], *, metrics: Sequence[str] | None = None,
+                sort: str = DEFAULT_SORT, ascending: bool | None = None) -> pd.DataFrame:
+    """One row per saved run (localizer x dataset x ground truth), ranked within comparable groups.
+
+    Args:
+        paths: report directories, or folders holding them (see :func:`find_runs`).
+        metrics: registered metric names to show (:data:`placebench.metrics.METRICS`); default
+            :data:`DEFAULT_METRICS` minus those no run has. Unknown names raise
+            :class:`placebench.errors.UnknownNameError` listing the known ones.
+        sort: the column to rank by within each group (default ``max_f1``).
+        ascending: sort direction; default: best first by the metric's direction.
+
+    Columns: ``group`` (rows with the same group share dataset, fingerprint, ground-truth rule and
+    protocol; only they are ranked against each other), ``rank`` (within the group), ``localizer``,
+    ``dataset``, ``ground_truth``, ``protocol``, ``fingerprint`` (first 12 characters), the metrics,
+    ``n_queries``, ``step_ms_p50`` (median per-step latency, when recorded), ``run`` (directory) and
+    ``note`` (what differs from the dataset's other groups; duplicate runs).
+    """
+    return build_table(load_runs(paths), metrics=metrics, sort=sort, ascending=ascending)
+
+
+def to_markdown(table: pd.DataFrame, *, floatfmt: str = ".3f") -> str:
+    """A GitHub-flavoured markdown table (no dependency on ``tabulate``); NaN prints as ``-``."""
+    def cell(v: Any) -> str:
+        if isinstance(v, float):
+            return "-" if math.isnan(v) else format(v, floatfmt)
+        return str(v).replace("|", "\\|").replace("\n", " ")
+
+    header = [str(c) for c in table.columns]
+    body = [[cell(v) for v in row] for row in table.itertuples(index=False)]
+    numeric = [pd.api.types.is_numeric_dtype(table[c]) for c in table.columns]
+    lines = ["| " + " | ".join(header) + " |",
+             "|" + "|".join("---:" if num else "---" for num in numeric) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in body]
+    return "\n".join(lines) + "\n"
+
+
+__all__ = ["DEFAULT_METRICS", "DEFAULT_SORT", "build_table", "find_runs", "leaderboard", "load_runs", "to_markdown"]
