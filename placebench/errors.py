@@ -100,3 +100,7 @@ class DatasetOptionError(PlacebenchError, ValueError):
 
 class EnvConfigError(PlacebenchError, ValueError):
     """An environment keyword argument or reset option is malformed or out of range (issue 4)."""
+
+
+class ModelStateError(PlacebenchError, RuntimeError):
+    """A model part is used before it holds real parameters (e.g. an unfitted PCA-whitening layer)."""
