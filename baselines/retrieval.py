@@ -385,6 +385,7 @@ def _pq_pass(index: ExactIndex, *, pq_m: int | None = None, **_: object) -> _Fai
         raise RetrievalInputError(f"pq_m={pq_m} must divide the descriptor dimension {dim}")
     nbits = 8 if index.n >= 256 else max(1, int(np.log2(index.n)))
     pq = faiss.IndexPQ(dim, int(pq_m), nbits)
+    pq.pq.cp.min_points_per_centroid = 1  # small databases: train anyway, without faiss's stderr warning
     pq.train(_training_sample(index))
     for _, _, rows in index._row_blocks():
         pq.add(rows)

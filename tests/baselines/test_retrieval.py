@@ -1,0 +1,247 @@
+"""Every search path of baselines.retrieval returns exactly the brute-force answer (and bad input fails clearly)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from baselines.retrieval import (
+    STORAGES,
+    ApproximateIndex,
+    ExactIndex,
+    load_descriptors,
+    save_descriptors,
+    top_k_agreement,
+    write_descriptors,
+)
+from placebench.errors import DatasetNotFoundError, PlacebenchError, RetrievalInputError
+
+
+def brute_force(db: np.ndarray, q: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The reference: float64 Euclidean distance to every row, sorted by (distance, index)."""
+    d = np.sqrt(((np.asarray(db, dtype=np.float64) - np.asarray(q, dtype=np.float64)) ** 2).sum(axis=1))
+    order = np.lexsort((np.arange(len(db)), d))[:k]
+    return order, d[order]
+
+
+def assert_same(result: tuple[np.ndarray, np.ndarray], db: np.ndarray, queries: np.ndarray, k: int) -> None:
+    idx, dist = result
+    queries = np.atleast_2d(queries)
+    idx, dist = np.atleast_2d(idx), np.atleast_2d(dist)
+    assert idx.dtype == np.int64 and dist.dtype == np.float64
+    for r, q in enumerate(queries):
+        ref_i, ref_d = brute_force(db, q, k)
+        np.testing.assert_array_equal(idx[r], ref_i)
+        np.testing.assert_allclose(dist[r], ref_d, rtol=1e-12, atol=0)
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(1234)
+
+
+@pytest.fixture
+def tied_db(rng: np.random.Generator) -> np.ndarray:
+    """Random rows with exact duplicates (ties) and a row equal to the query used below."""
+    db = rng.standard_normal((200, 48)).astype(np.float32)
+    db[[17, 3, 150]] = db[90]  # four identical rows: 3, 17, 90, 150
+    db[60] = db[61]
+    return db
+
+
+@pytest.mark.parametrize("k", [1, 4, 5, 199, 200, 201, 1000])
+def test_exact_single_query_matches_brute_force_with_ties(tied_db: np.ndarray, k: int) -> None:
+    index = ExactIndex(tied_db)
+    for q in (tied_db[90], tied_db[90] + 1e-4, tied_db[61], np.zeros(48, np.float32)):
+        idx, dist = index.search(q, k)
+        assert idx.shape == dist.shape == (min(k, 200),)
+        assert_same((idx, dist), tied_db, q, k)
+    idx, _ = index.search(tied_db[90], 4)
+    assert idx.tolist() == [3, 17, 90, 150]  # ties: lowest index first
+
+
+@pytest.mark.parametrize("k", [1, 3, 200, 250])
+def test_exact_batch_matches_brute_force(tied_db: np.ndarray, rng: np.random.Generator, k: int) -> None:
+    queries = np.vstack([rng.standard_normal((6, 48)), tied_db[[90, 60]]])
+    idx, dist = ExactIndex(tied_db).search(queries, k)
+    assert idx.shape == dist.shape == (8, min(k, 200))
+    assert_same((idx, dist), tied_db, queries, k)
+
+
+def test_distances_are_plain_euclidean() -> None:
+    db = np.array([[0.0, 0.0], [3.0, 4.0]], dtype=np.float32)
+    idx, dist = ExactIndex(db).search(np.zeros(2, np.float32), 2)
+    assert idx.tolist() == [0, 1]
+    assert dist.tolist() == [0.0, 5.0]  # not 25: distances are not squared
+
+
+def test_near_ties_at_float32_resolution(rng: np.random.Generator) -> None:
+    """Rows whose distances differ by less than float32 rounding of the BLAS pass still come out exact."""
+    base = rng.standard_normal(256)
+    db = np.repeat(base[None, :], 50, axis=0)
+    db += rng.standard_normal((50, 256)) * 1e-6
+    db = db.astype(np.float32)
+    q = (base + 1e-3).astype(np.float32)
+    for k in (1, 5, 17):
+        assert_same(ExactIndex(db).search(q, k), db, q, k)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float16, np.int16])
+def test_other_dtypes_and_chunked_search_are_exact(rng: np.random.Generator, dtype: type) -> None:
+    db = (rng.standard_normal((300, 40)) * (30 if dtype is np.int16 else 1)).astype(dtype)
+    queries = rng.standard_normal((5, 40))
+    for chunk_rows in (None, 1, 7, 300, 1000):
+        index = ExactIndex(db, chunk_rows=chunk_rows)
+        assert_same(index.search(queries, 6), db, queries, 6)
+        assert_same(index.search(queries[0], 6), db, queries[0], 6)
+
+
+def test_memmap_chunked_equals_in_memory(tmp_path, rng: np.random.Generator) -> None:
+    db = rng.standard_normal((500, 64)).astype(np.float16)
+    db[[10, 400]] = db[250]
+    path = save_descriptors(tmp_path / "db.npy", db)
+    mm = load_descriptors(path)
+    assert isinstance(mm, np.memmap) and mm.dtype == np.float16
+    queries = np.vstack([rng.standard_normal((4, 64)), db[[250]].astype(np.float64)])
+    in_memory = ExactIndex(np.asarray(db, dtype=np.float32)).search(queries, 10)
+    chunked = ExactIndex(mm, chunk_rows=64).search(queries, 10)
+    np.testing.assert_array_equal(chunked[0], in_memory[0])
+    np.testing.assert_array_equal(chunked[1], in_memory[1])
+    assert chunked[0][-1][:3].tolist() == [10, 250, 400]
+    assert_same(chunked, db, queries, 10)
+
+
+def test_float32_memmap_uses_the_file_without_copy(tmp_path, rng: np.random.Generator) -> None:
+    db = rng.standard_normal((120, 16)).astype(np.float32)
+    mm = load_descriptors(save_descriptors(tmp_path / "d.npy", db))
+    index = ExactIndex(mm)
+    assert index.descriptors is mm
+    assert_same(index.search(db[5], 3), db, db[5], 3)
+
+
+@pytest.mark.parametrize("storage", [s for s in STORAGES if s != "float32"])
+def test_compressed_first_pass_is_exact_when_candidates_cover_the_database(
+    tied_db: np.ndarray, rng: np.random.Generator, storage: str
+) -> None:
+    queries = np.vstack([rng.standard_normal((3, 48)), tied_db[[90]]])
+    for candidates in (200, 500):
+        index = ExactIndex(tied_db, storage, candidates=candidates, pq_m=8)
+        assert_same(index.search(queries, 5), tied_db, queries, 5)
+        assert_same(index.search(queries[3], 4), tied_db, queries[3], 4)
+
+
+@pytest.mark.parametrize("storage", [s for s in STORAGES if s != "float32"])
+def test_compressed_first_pass_reranks_exactly(rng: np.random.Generator, storage: str) -> None:
+    """With fewer candidates the result may differ from exact search, but its distances are exact and sorted,
+    and on well-separated clusters the top-k is found."""
+    centres = rng.standard_normal((20, 64)) * 5
+    db = (np.repeat(centres, 30, axis=0) + rng.standard_normal((600, 64)) * 0.1).astype(np.float32)
+    index = ExactIndex(db, storage, candidates=60, pq_m=8, prefix_dim=16)
+    queries = centres[[0, 7, 19]] + rng.standard_normal((3, 64)) * 0.1
+    idx, dist = index.search(queries, 5)
+    exact_idx, _ = ExactIndex(db).search(queries, 5)
+    assert top_k_agreement(idx, exact_idx) == 1.0
+    for r in range(3):
+        ref = np.sqrt(((db[idx[r]].astype(np.float64) - queries[r]) ** 2).sum(axis=1))
+        np.testing.assert_allclose(dist[r], ref, rtol=1e-12)
+        assert np.all(np.diff(dist[r]) >= 0)
+
+
+def test_compressed_first_pass_on_memmap(tmp_path, rng: np.random.Generator) -> None:
+    db = rng.standard_normal((300, 32)).astype(np.float16)
+    mm = load_descriptors(save_descriptors(tmp_path / "d.npy", db))
+    q = rng.standard_normal(32)
+    assert_same(ExactIndex(mm, "binary", candidates=300).search(q, 7), db, q, 7)
+
+
+def test_approximate_index_follows_conventions(rng: np.random.Generator) -> None:
+    db = rng.standard_normal((400, 16)).astype(np.float32)
+    q = rng.standard_normal((3, 16)).astype(np.float32)
+    approx = ApproximateIndex(db, "IVF4,Flat", nprobe=4)  # all lists probed: exact up to float32 rounding
+    idx, dist = approx.search(q, 5)
+    exact_idx, exact_dist = ExactIndex(db).search(q, 5)
+    np.testing.assert_array_equal(idx, exact_idx)
+    np.testing.assert_allclose(dist, exact_dist, rtol=1e-4)
+    single_idx, _ = approx.search(q[0], 500)
+    assert single_idx.shape == (400,)
+    hnsw = ApproximateIndex(db, "HNSW16,Flat", ef_search=64)
+    assert top_k_agreement(hnsw.search(q, 1)[0], exact_idx[:, :1]) >= 2 / 3
+    with pytest.raises(RetrievalInputError, match="factory"):
+        ApproximateIndex(db, "NotAnIndex")
+
+
+def test_write_descriptors_streams_batches_atomically(tmp_path, rng: np.random.Generator) -> None:
+    rows = rng.standard_normal((10, 4)).astype(np.float32)
+    path = write_descriptors(tmp_path / "sub" / "c.npy", 10, 4, [rows[:3], rows[3:]], dtype="float16")
+    np.testing.assert_array_equal(load_descriptors(path, mmap=False), rows.astype(np.float16))
+    with pytest.raises(RetrievalInputError, match="expected 11"):
+        write_descriptors(tmp_path / "bad.npy", 11, 4, [rows])
+    with pytest.raises(RetrievalInputError, match=r"expected \(rows, 4\)"):
+        write_descriptors(tmp_path / "bad.npy", 10, 4, [rows[:, :3]])
+    assert not (tmp_path / "bad.npy").exists()
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_load_descriptors_errors(tmp_path) -> None:
+    with pytest.raises(DatasetNotFoundError, match=r"missing\.npy"):
+        load_descriptors(tmp_path / "missing.npy")
+    np.save(tmp_path / "one_d.npy", np.zeros(5))
+    with pytest.raises(RetrievalInputError, match="2-D"):
+        load_descriptors(tmp_path / "one_d.npy")
+
+
+@pytest.mark.parametrize(
+    ("descriptors", "match"),
+    [
+        (np.zeros(5, np.float32), "2-D"),
+        (np.zeros((0, 4), np.float32), "at least one row"),
+        (np.array([["a", "b"]]), "numeric"),
+        (np.array([[1.0, np.nan], [0.0, 0.0]], np.float32), "row 0 holds NaN"),
+        (np.array([[1.0, 0.0], [np.inf, 0.0]], np.float32), "row 1 holds NaN or inf"),
+    ],
+)
+def test_bad_descriptors(descriptors: np.ndarray, match: str) -> None:
+    with pytest.raises(RetrievalInputError, match=match):
+        ExactIndex(descriptors)
+
+
+def test_bad_queries_and_parameters(tied_db: np.ndarray) -> None:
+    index = ExactIndex(tied_db)
+    q = tied_db[0]
+    for k in (0, -1, 2.5, True, "3"):
+        with pytest.raises(RetrievalInputError, match="k must"):
+            index.search(q, k)  # type: ignore[arg-type]
+    with pytest.raises(RetrievalInputError, match="dimension 47, the database has dimension 48"):
+        index.search(q[:47], 1)
+    with pytest.raises(RetrievalInputError, match="dimension 49"):
+        index.search(np.zeros((2, 49)), 1)
+    with pytest.raises(RetrievalInputError, match="1-D"):
+        index.search(np.zeros((1, 1, 48)), 1)
+    bad = q.astype(np.float64).copy()
+    bad[3] = np.nan
+    with pytest.raises(RetrievalInputError, match="NaN"):
+        index.search(bad, 1)
+    with pytest.raises(RetrievalInputError, match="row 1 holds NaN"):
+        index.search(np.vstack([q, bad]), 1)
+    with pytest.raises(RetrievalInputError, match="numeric"):
+        index.search(np.array(["x"] * 48), 1)
+    with pytest.raises(RetrievalInputError, match="unknown storage 'int4'"):
+        ExactIndex(tied_db, "int4")
+    with pytest.raises(RetrievalInputError, match="pq_m=7 must divide"):
+        ExactIndex(tied_db, "pq", pq_m=7)
+    with pytest.raises(RetrievalInputError, match="prefix_dim"):
+        ExactIndex(tied_db, "prefix", prefix_dim=100)
+    with pytest.raises(RetrievalInputError, match="chunk_rows"):
+        ExactIndex(tied_db, chunk_rows=0)
+    assert issubclass(RetrievalInputError, PlacebenchError) and issubclass(RetrievalInputError, ValueError)
+
+
+def test_empty_batch(tied_db: np.ndarray) -> None:
+    idx, dist = ExactIndex(tied_db).search(np.zeros((0, 48), np.float32), 3)
+    assert idx.shape == dist.shape == (0, 3)
+
+
+def test_top_k_agreement() -> None:
+    assert top_k_agreement(np.array([[1, 2], [3, 4]]), np.array([[2, 1], [3, 5]])) == 0.5
+    with pytest.raises(RetrievalInputError, match="shape"):
+        top_k_agreement(np.array([[1, 2]]), np.array([[1, 2, 3]]))
