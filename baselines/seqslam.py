@@ -42,7 +42,7 @@ trajectories so that they stay inside the database; we drop the out-of-range ter
 the rest, so every database index can be the current place.
 
 Cost per query: ``O(N * pixels)`` for the difference column and ``O(N * |velocities| * L)`` for the
-search, all vectorised (about 20 ms at N = 10,000 with the defaults on one core).
+search, all vectorised (about 25 ms per query at N = 10,000 with the defaults on one core).
 """
 
 from __future__ import annotations
@@ -85,14 +85,23 @@ def patch_normalise(image: np.ndarray, patch: int) -> np.ndarray:
     return out.reshape(h, w).astype(np.float32)
 
 
-def difference_column(database: np.ndarray, query: np.ndarray, *, chunk: int = 2048) -> np.ndarray:
-    """``D[j] = mean_p |query(p) - database[j, p]|`` for every database row ``j`` (``float64``, length N)."""
-    n = database.shape[0]
+def difference_column(database: np.ndarray, query: np.ndarray, *, chunk: int = 256) -> np.ndarray:
+    """``D[j] = mean_p |query(p) - database[j, p]|`` for every database row ``j`` (``float64``, length N).
+
+    Computed in float32 in a reused cache-sized buffer (numpy's pairwise summation keeps the relative
+    error near 1e-7), about 20 ms for 10,000 x 2048 on one core.
+    """
+    n, p = database.shape
     out = np.empty(n, dtype=np.float64)
+    buf = np.empty((min(chunk, n), p), dtype=np.float32)
+    q = np.asarray(query, dtype=np.float32)
     for start in range(0, n, chunk):
         block = database[start:start + chunk]
-        out[start:start + chunk] = np.abs(block - query[None, :]).mean(axis=1, dtype=np.float64)
-    return out
+        tmp = buf[:len(block)]
+        np.subtract(block, q, out=tmp)
+        np.abs(tmp, out=tmp)
+        out[start:start + len(block)] = tmp.sum(axis=1)
+    return out / p
 
 
 def enhance_contrast(column: np.ndarray, window: int) -> np.ndarray:
