@@ -40,3 +40,8 @@ def __getattr__(name: str) -> Any:
 
 def __dir__() -> list[str]:
     return __all__
+
+
+# Register the placebench/... Gymnasium ids (imports gymnasium only, not the environment or pandas), so that
+# ``gymnasium.make("placebench/Synthetic-v0")`` works after ``import placebench``.
+importlib.import_module("placebench.env.registration")

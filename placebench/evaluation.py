@@ -1,0 +1,342 @@
+"""`evaluate`: run a localizer through place-recognition episodes and collect a :class:`~placebench.report.Report`.
+
+The runner is the only party that sees both sides: it hands the localizer the database and then one
+observation at a time, turns each :class:`~placebench.localizer.Answer` into an action, and records the
+environment's verdict. The localizer never gets the environment, the step ``info`` or the ground truth,
+and frame ``i + 1`` only exists once the answer for frame ``i`` has been given to ``env.step``.
+
+Timings are taken here, outside the environment (its ``info`` stays deterministic): ``build_s`` for
+``localizer.build(database)``, and per step the wall time of ``localizer.localize(observation)`` alone.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import time
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import gymnasium
+import numpy as np
+
+from placebench.env.core import PROTOCOLS, PlaceRecognitionEnv
+from placebench.env.registration import DEFAULT_ENV_ID, env_ids
+from placebench.errors import EnvConfigError, LocalizerError, UnknownNameError
+from placebench.localizer import Answer
+from placebench.report import Report
+
+__all__ = ["answer_to_action", "evaluate", "resolve_env_id"]
+
+
+def resolve_env_id(env_id: str) -> str:
+    """``env_id`` if Gymnasium knows it, else :class:`UnknownNameError` listing the placebench ids."""
+    if env_id in gymnasium.registry:
+        return env_id
+    others = sorted(k for k in gymnasium.registry if k.startswith("placebench/"))
+    raise UnknownNameError("environment id", env_id, sorted(set(env_ids()) | set(others)))
+
+
+def answer_to_action(answer: Any, *, n_db: int, ranking_k: int, scene_classes: Sequence[str]) -> dict[str, Any]:
+    """The environment action for a localizer's :class:`Answer`.
+
+    ``match=None`` becomes ``-1`` (abstain); the ranking is cut to ``ranking_k`` and padded with ``-1``;
+    scene guesses given by name are mapped to class indices and cut to 5. Range checks are left to
+    ``env.step`` (so a bad answer fails there, with the environment's error message); type errors that
+    cannot be converted raise :class:`LocalizerError`.
+    """
+    if not isinstance(answer, Answer):
+        if not all(hasattr(answer, a) for a in ("match", "confidence")):
+            raise LocalizerError(f"localize() returned {type(answer).__name__} {answer!r}; expected a "
+                                 "placebench.Answer(match, confidence, ranking=None, scenes=None)")
+    match = -1 if answer.match is None else answer.match
+    action: dict[str, Any] = {"match": match, "confidence": answer.confidence}
+    ranking = getattr(answer, "ranking", None)
+    if ranking is not None:
+        arr = np.asarray(ranking)
+        if arr.ndim != 1 or (arr.size and (arr.dtype == bool or not np.issubdtype(arr.dtype, np.integer))):
+            raise LocalizerError(f"Answer.ranking must be a 1-D sequence of database indices, got shape "
+                                 f"{arr.shape} dtype {arr.dtype}")
+        out = np.full(ranking_k, -1, dtype=np.int64)
+        arr = arr[:ranking_k].astype(np.int64)
+        out[:arr.size] = arr
+        action["ranking"] = out
+    scenes = getattr(answer, "scenes", None)
+    if scenes is not None:
+        index = {name: k for k, name in enumerate(scene_classes)}
+        guesses = []
+        for s in list(scenes)[:5]:
+            if isinstance(s, str):
+                if s not in index:
+                    raise LocalizerError(f"Answer.scenes guess {s!r} is not a scene class of this environment; "
+                                         f"known: {', '.join(scene_classes) or '(none)'}")
+                guesses.append(index[s])
+            elif isinstance(s, (int, np.integer)) and not isinstance(s, (bool, np.bool_)):
+                guesses.append(int(s))
+            else:
+                raise LocalizerError(f"Answer.scenes entries must be class indices or names, got {s!r}")
+        out = np.full(5, -1, dtype=np.int64)
+        out[:len(guesses)] = guesses
+        action["scenes"] = out
+    return action
+
+
+def _timed_localize(localizer: Any, obs: Mapping[str, np.ndarray]) -> tuple[Any, float]:
+    t0 = time.perf_counter()
+    answer = localizer.localize(obs)
+    return answer, time.perf_counter() - t0
+
+
+def _record(episode: int, info: Mapping[str, Any], latency: float, scored_ranking: bool,
+            scored_scenes: bool, action: Mapping[str, Any]) -> dict[str, Any]:
+    rec: dict[str, Any] = {
+        "episode": episode, "step": int(info["step"]), "query": int(info["query_index"]),
+        "answer": int(info["answer"]), "confidence": float(info["confidence"]),
+        "positives": [int(p) for p in info["positives"]], "centre": int(info["centre"]), "latency_s": latency,
+    }
+    if scored_ranking and "ranking" in action:
+        rec["ranking"] = [int(r) for r in action["ranking"] if r >= 0]
+    if scored_scenes:
+        rec["scenes"] = [int(s) for s in action.get("scenes", ()) if s >= 0]
+        rec["scene_labels"] = [int(s) for s in info["scene_labels"]]
+    return rec
+
+
+def _json_safe(value: Any) -> Any:
+    return json.loads(json.dumps(value, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
+
+
+def _localizer_meta(localizer: Any, name: str | None) -> dict[str, Any]:
+    config = localizer.config() if callable(getattr(localizer, "config", None)) else {}
+    return {"name": name or getattr(localizer, "name", None) or type(localizer).__name__,
+            "class": f"{type(localizer).__module__}.{type(localizer).__qualname__}",
+            "version": str(getattr(localizer, "version", "")), "config": _json_safe(config)}
+
+
+def _check_episodes(episodes: int) -> int:
+    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
+        raise EnvConfigError(f"episodes must be an integer >= 1, got {episodes!r}")
+    return int(episodes)
+
+
+def evaluate(localizer: Any, env_or_id: str | gymnasium.Env | gymnasium.vector.VectorEnv = DEFAULT_ENV_ID, *,
+             protocol: str = "full", episodes: int = 1, seed: int = 0, progress: bool = True,
+             num_envs: int = 1, vectorization_mode: str = "sync", localizer_name: str | None = None,
+             **env_kwargs: Any) -> Report:
+    """Run ``localizer`` for ``episodes`` episodes and return the scored :class:`Report`.
+
+    Args:
+        localizer: any object with ``build(database)``, ``localize(observation) -> Answer`` and optionally
+            ``reset()`` and ``config()`` (see :class:`placebench.Localizer`).
+        env_or_id: a registered id (made with ``protocol`` and ``env_kwargs``), a made environment whose
+            unwrapped core is a :class:`PlaceRecognitionEnv`, or a Gymnasium vector environment of them.
+        protocol: ``"full"`` (each episode is the whole query traverse, the paper's setting) or
+            ``"random-starts"`` (sub-sequences of ``episode_length`` frames at hidden random offsets; pass
+            ``episode_length=`` among the env kwargs to choose it). A made environment must already use it.
+        episodes: how many episodes to score (each frame of an episode is scored once).
+        seed: seeds the first reset (later resets continue the environment's generator, so a run is
+            reproducible; a vector env seeds sub-env ``k`` with ``seed + k``).
+        progress: show a tqdm bar over the scored frames.
+        num_envs, vectorization_mode: with an id and ``num_envs > 1``, run ``gymnasium.make_vec(id,
+            num_envs, vectorization_mode)`` ("sync" or "async"). Each sub-env gets a deep copy of the built
+            localizer (per-episode state never mixes); the autoreset step, whose action Gymnasium ignores,
+            is never scored.
+        localizer_name: the name recorded in the report (default: ``localizer.name``).
+        env_kwargs: keyword arguments for the environment (``image_size``, ``episode_length``, dataset
+            options...).
+    """
+    if protocol not in PROTOCOLS:
+        raise EnvConfigError(f"unknown protocol {protocol!r}; known: {', '.join(PROTOCOLS)}")
+    episodes = _check_episodes(episodes)
+    env_id: str | None = None
+    owned = False
+    if isinstance(env_or_id, str):
+        env_id = resolve_env_id(env_or_id)
+        kwargs = {**env_kwargs, "protocol": protocol}
+        if int(num_envs) > 1:
+            env: Any = gymnasium.make_vec(env_id, num_envs=int(num_envs), vectorization_mode=vectorization_mode,
+                                          **kwargs)
+        else:
+            env = gymnasium.make(env_id, **kwargs)
+        owned = True
+    else:
+        if env_kwargs:
+            raise EnvConfigError(f"env kwargs {sorted(env_kwargs)} can only be given with an env id, not with a "
+                                 "made environment")
+        env = env_or_id
+        env_id = getattr(getattr(env, "spec", None), "id", None)
+    try:
+        if isinstance(env, gymnasium.vector.VectorEnv):
+            return _evaluate_vector(localizer, env, env_id, env_kwargs, protocol, episodes, seed, progress,
+                                    localizer_name)
+        return _evaluate_single(localizer, env, env_id, env_kwargs, protocol, episodes, seed, progress,
+                                localizer_name)
+    finally:
+        if owned:
+            env.close()
+
+
+def _core(env: gymnasium.Env) -> PlaceRecognitionEnv:
+    core = env.unwrapped
+    if not isinstance(core, PlaceRecognitionEnv):
+        raise EnvConfigError(f"evaluate() needs a PlaceRecognitionEnv, got {type(core).__name__}")
+    return core
+
+
+def _metadata(*, env_id: str | None, env_kwargs: Mapping[str, Any], dataset: Mapping[str, Any], protocol: str,
+              episodes: int, episode_length: int, seed: int, num_envs: int, localizer: Mapping[str, Any],
+              build_s: float, latencies: Sequence[float], wall_s: float) -> dict[str, Any]:
+    total = float(np.sum(latencies)) if latencies else 0.0
+    return {
+        "env": {"id": env_id, "kwargs": _json_safe({**env_kwargs, "protocol": protocol})},
+        "dataset": _json_safe(dict(dataset)),
+        "localizer": dict(localizer),
+        "protocol": {"name": protocol, "episodes": episodes, "episode_length": episode_length, "seed": seed,
+                     "num_envs": num_envs, "frame_aligned": bool(dataset.get("frame_aligned"))},
+        "timings": {"build_s": build_s, "localize_total_s": total, "wall_s": wall_s,
+                    "images_per_s": (len(latencies) / total) if total > 0 else None},
+        "scene_classes": list(dataset.get("scene_classes") or []),
+        "ground_truth": {"rule": dataset.get("ground_truth_rule"), "tolerance": dataset.get("tolerance")},
+    }
+
+
+def _build(localizer: Any, database: Any) -> float:
+    t0 = time.perf_counter()
+    localizer.build(database)
+    return time.perf_counter() - t0
+
+
+def _reset(localizer: Any) -> None:
+    reset = getattr(localizer, "reset", None)
+    if callable(reset):
+        reset()
+
+
+def _evaluate_single(localizer: Any, env: gymnasium.Env, env_id: str | None, env_kwargs: Mapping[str, Any],
+                     protocol: str, episodes: int, seed: int, progress: bool, name: str | None) -> Report:
+    from tqdm.auto import tqdm
+
+    core = _core(env)
+    if core.protocol != protocol:
+        raise EnvConfigError(f"the environment uses protocol {core.protocol!r} but evaluate() was asked for "
+                             f"{protocol!r}; make the env with protocol={protocol!r}")
+    wall0 = time.perf_counter()
+    obs, info = env.reset(seed=int(seed))
+    build_s = _build(localizer, info["database"])
+    classes = core.scene_classes
+    records: list[dict[str, Any]] = []
+    latencies: list[float] = []
+    bar = tqdm(total=episodes * core.episode_length, desc=f"{name or getattr(localizer, 'name', 'localizer')}",
+               unit="frame", disable=not progress, leave=False)
+    try:
+        for episode in range(episodes):
+            if episode:
+                obs, info = env.reset()
+            _reset(localizer)
+            while True:
+                answer, latency = _timed_localize(localizer, obs)
+                action = answer_to_action(answer, n_db=core.n_db, ranking_k=core.ranking_k, scene_classes=classes)
+                obs, _, terminated, truncated, step_info = env.step(action)
+                latencies.append(latency)
+                records.append(_record(episode, step_info, latency, True, bool(classes), action))
+                bar.update(1)
+                if terminated or truncated:
+                    break
+    finally:
+        bar.close()
+    dataset = core.dataset_info
+    md = _metadata(env_id=env_id, env_kwargs=env_kwargs, dataset=dataset, protocol=protocol, episodes=episodes,
+                   episode_length=core.episode_length, seed=int(seed), num_envs=1,
+                   localizer=_localizer_meta(localizer, name), build_s=build_s, latencies=latencies,
+                   wall_s=time.perf_counter() - wall0)
+    return Report.from_records(records, n_db=core.n_db, metadata=md, tolerance=dataset["tolerance"])
+
+
+def _sub_info(infos: Mapping[str, Any], k: int) -> dict[str, Any]:
+    """Sub-env ``k``'s entries of a vector env's merged ``info`` dict."""
+    return {key: value[k] for key, value in infos.items()
+            if not key.startswith("_") and not isinstance(value, Mapping) and infos.get(f"_{key}", [True] * (k + 1))[k]}
+
+
+def _evaluate_vector(localizer: Any, venv: gymnasium.vector.VectorEnv, env_id: str | None,
+                     env_kwargs: Mapping[str, Any], protocol: str, episodes: int, seed: int, progress: bool,
+                     name: str | None) -> Report:
+    from gymnasium.vector import AutoresetMode
+    from tqdm.auto import tqdm
+
+    mode = venv.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
+    if mode != AutoresetMode.NEXT_STEP:
+        raise EnvConfigError(f"evaluate() runs vector envs in autoreset mode NEXT_STEP (Gymnasium's default), "
+                             f"got {mode}")
+    n = venv.num_envs
+    facts = venv.get_attr("dataset_info")
+    protocols = venv.get_attr("protocol")
+    if any(p != protocol for p in protocols):
+        raise EnvConfigError(f"the vector env's sub-envs use protocol(s) {sorted(set(protocols))} but evaluate() "
+                             f"was asked for {protocol!r}")
+    if len({f["fingerprint"] for f in facts}) != 1:
+        raise EnvConfigError("the sub-envs of the vector env hold different episode data; evaluate() builds the "
+                             "localizer once, so they must share one database")
+    dataset = facts[0]
+    n_db, ranking_k = venv.get_attr("n_db")[0], venv.get_attr("ranking_k")[0]
+    length = venv.get_attr("episode_length")[0]
+    classes = tuple(dataset["scene_classes"])
+
+    wall0 = time.perf_counter()
+    obs, infos = venv.reset(seed=int(seed))
+    build_s = _build(localizer, infos["database"][0])
+    locs = [localizer] + [copy.deepcopy(localizer) for _ in range(n - 1)]
+    next_episode = 0
+    episode_of: list[int | None] = []
+    for k in range(n):
+        episode_of.append(next_episode if next_episode < episodes else None)
+        next_episode += 1
+        if episode_of[k] is not None:
+            _reset(locs[k])
+    autoreset = [False] * n
+    records: list[dict[str, Any]] = []
+    latencies: list[float] = []
+    abstain = answer_to_action(Answer(None), n_db=n_db, ranking_k=ranking_k, scene_classes=classes)
+    bar = tqdm(total=episodes * length, desc=f"{name or getattr(localizer, 'name', 'localizer')} x{n}",
+               unit="frame", disable=not progress, leave=False)
+    try:
+        while any(e is not None for e in episode_of) or any(autoreset):
+            actions, lat = [], [math.nan] * n
+            for k in range(n):
+                if autoreset[k] or episode_of[k] is None:
+                    actions.append(abstain)  # ignored by the autoreset step / an unscored spare stream
+                    continue
+                sub_obs = {key: value[k] for key, value in obs.items()}
+                answer, lat[k] = _timed_localize(locs[k], sub_obs)
+                actions.append(answer_to_action(answer, n_db=n_db, ranking_k=ranking_k, scene_classes=classes))
+            batched = {key: np.stack([np.asarray(a.get(key, abstain[key])) for a in actions])
+                       for key in ("match", "confidence", "ranking", "scenes")}
+            obs, _, terms, truncs, infos = venv.step(batched)
+            for k in range(n):
+                if autoreset[k]:  # this step reset sub-env k: its observation starts a new episode
+                    autoreset[k] = False
+                    episode_of[k] = next_episode if next_episode < episodes else None
+                    next_episode += 1
+                    if episode_of[k] is not None:
+                        _reset(locs[k])
+                    continue
+                if episode_of[k] is None:
+                    if terms[k] or truncs[k]:
+                        autoreset[k] = True
+                    continue
+                records.append(_record(int(episode_of[k]), _sub_info(infos, k), lat[k], True, bool(classes),
+                                       actions[k]))
+                latencies.append(lat[k])
+                bar.update(1)
+                if terms[k] or truncs[k]:
+                    autoreset[k] = True
+                    episode_of[k] = None
+            if all(e is None for e in episode_of) and next_episode >= episodes:
+                break
+    finally:
+        bar.close()
+    md = _metadata(env_id=env_id, env_kwargs=env_kwargs, dataset=dataset, protocol=protocol, episodes=episodes,
+                   episode_length=length, seed=int(seed), num_envs=n, localizer=_localizer_meta(localizer, name),
+                   build_s=build_s, latencies=latencies, wall_s=time.perf_counter() - wall0)
+    return Report.from_records(records, n_db=n_db, metadata=md, tolerance=dataset["tolerance"])
