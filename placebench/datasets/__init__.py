@@ -11,6 +11,17 @@ from typing import Any
 #: public name -> module that defines it
 _EXPORTS: dict[str, str] = {
     "synthetic": "placebench.synthetic.route",
+    "load": "placebench.datasets.loading",
+    "list_datasets": "placebench.datasets.loading",
+    "describe": "placebench.datasets.loading",
+    "get_manifest": "placebench.datasets.manifest",
+    "list_manifests": "placebench.datasets.manifest",
+    "Manifest": "placebench.datasets.manifest",
+    "verify": "placebench.datasets.layout",
+    "from_vprbench": "placebench.datasets.importers",
+    "from_vpr_tutorial": "placebench.datasets.importers",
+    "from_utm_folder": "placebench.datasets.importers",
+    "from_netvlad_mat": "placebench.datasets.importers",
 }
 
 __all__ = sorted(_EXPORTS)
