@@ -402,7 +402,8 @@ class Report:
                     bak = target / f".{name}.{token}.bak"
                     os.link(final, bak)
                     backups[name] = bak
-                os.replace(staged.pop(name), final)
+                os.replace(staged[name], final)
+                del staged[name]
                 placed.append(name)
         except BaseException:
             for name in reversed(placed):
