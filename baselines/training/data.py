@@ -312,10 +312,10 @@ class TripletData:
             raise TrainingDataError(f"{name}: no query has a positive database image; triplet training needs "
                                     "at least one (check the radius / ground truth)")
         n_db = len(database)
-        full = [i for i in keep if len(nonneg[i]) >= n_db]
-        if full:
-            raise TrainingDataError(f"{name}: {len(full)} queries (first: {full[0]}) have no negative: every "
-                                    "database image lies within the negative radius; use a larger database")
+        keep = [i for i in keep if len(np.union1d(nonneg[i], pos[i])) < n_db]
+        if not keep:
+            raise TrainingDataError(f"{name}: no query has a negative: every database image lies within the "
+                                    "negative radius of every query; use a larger database or a smaller radius")
         q = queries if len(keep) == len(queries) else queries.subset(keep)
         return cls(database, q, [np.asarray(pos[i], np.int64) for i in keep],
                    [np.union1d(nonneg[i], pos[i]).astype(np.int64) for i in keep], name,

@@ -267,7 +267,7 @@ def train_netvlad(frozen: nn.Module, trained: nn.Module, train: TripletData, val
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
-                total += float(loss) * len(owner)
+                total += loss.item() * len(owner)
                 n_neg_total += len(owner)
                 n_tuples += b
         bar.close()

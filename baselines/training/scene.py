@@ -135,7 +135,7 @@ def train_scene(net: nn.Module, train: SceneData, val: SceneData, out_dir: str |
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
-            total += float(loss) * len(y)
+            total += loss.item() * len(y)
             correct += int((logits.argmax(1) == y).sum())
             seen += len(y)
         sched.step()

@@ -134,8 +134,11 @@ def test_triplets_need_positions_or_ground_truth():
 
 def test_triplets_without_any_negative_rejected():
     db = _gen_traverse(3, east=[0.0, 1.0, 2.0], name="db")
-    with pytest.raises(TrainingDataError, match="no negative"):
+    with pytest.raises(TrainingDataError, match="no query has a negative"):
         TripletData.from_positions(_gen_traverse(1, east=[0.0], name="q"), db)
+    far = _gen_traverse(4, east=[0.0, 1.0, 2.0, 60.0], name="db")
+    tr = TripletData.from_positions(_gen_traverse(2, east=[0.0, 59.0], name="q"), far)
+    assert tr.n_queries == 2 and tr.dropped == 0
 
 
 def test_concat_offsets_routes():
