@@ -1,0 +1,120 @@
+"""Leaderboard table, grouping by ground truth, the CLI, and the PR-curve figure from saved reports."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from placebench import leaderboard as LB
+from placebench.cli.main import main
+from placebench.errors import ReportError, UnknownNameError
+from placebench.report import Report
+
+N = 40
+
+
+def save_run(root, name: str, *, error_rate: float, tolerance: int = 2, fingerprint: str = "fp-1",
+             dataset: str = "toyset", seed: int = 0):
+    rng = np.random.default_rng(seed)
+    recs = []
+    for i in range(N):
+        right = rng.random() > error_rate
+        answer = i if right else int((i + N // 2) % N)
+        recs.append({"episode": 0, "query": i, "answer": answer,
+                     "confidence": float(rng.random() + (1.0 if right else 0.0)),
+                     "ranking": [answer, (answer + 7) % N],
+                     "positives": list(range(max(0, i - tolerance), min(N, i + tolerance + 1))), "centre": i})
+    md = {"localizer": {"name": name, "config": {}, "version": "1"},
+          "dataset": {"name": dataset, "fingerprint": fingerprint}, "protocol": {"name": "full"},
+          "timings": {"step_latency_ms": {"p50": 1.5}}}
+    report = Report.from_records(recs, n_db=N, metadata=md, tolerance=tolerance)
+    path = root / f"{name}-{dataset}-{tolerance}-{fingerprint}"
+    report.save(path)
+    return path, report
+
+
+@pytest.fixture
+def two_runs(tmp_path):
+    good = save_run(tmp_path, "good", error_rate=0.1, seed=1)
+    bad = save_run(tmp_path, "bad", error_rate=0.5, seed=2)
+    return tmp_path, good, bad
+
+
+def test_two_runs_are_ranked_within_one_group(two_runs):
+    root, (good_dir, good), (bad_dir, bad) = two_runs
+    table = LB.leaderboard([bad_dir, good_dir])
+    assert list(table["localizer"]) == ["good", "bad"] and list(table["rank"]) == [1, 2]
+    assert set(table["group"]) == {"toyset"} and (table["note"] == "").all()
+    assert table.loc[0, "max_f1"] == good.summary["max_f1"]
+    assert table.loc[1, "precision"] == bad.summary["precision"]
+    assert table.loc[0, "step_ms_p50"] == 1.5 and table.loc[0, "ground_truth"] == "tolerance=2"
+    assert "scene_precision_at_1" not in table.columns  # no run has scene data
+    # a folder holding runs works the same
+    assert LB.leaderboard([root])["localizer"].tolist() == ["good", "bad"]
+    by_precision = LB.leaderboard([root], metrics=["precision"], sort="precision", ascending=True)
+    assert by_precision["precision"].is_monotonic_increasing
+    assert list(by_precision.columns) == [*LB.ID_COLUMNS, "precision", *LB.TAIL_COLUMNS]
+
+
+def test_other_ground_truth_is_never_ranked_in_the_same_group(two_runs):
+    root, _, _ = two_runs
+    save_run(root, "good", error_rate=0.1, tolerance=5, seed=1)  # same localizer, another tolerance
+    save_run(root, "best", error_rate=0.0, fingerprint="fp-2", seed=3)  # another dataset version
+    table = LB.leaderboard([root])
+    groups = table.groupby("group")["localizer"].apply(list).to_dict()
+    assert groups == {"toyset#1": ["good", "bad"], "toyset#2": ["best"], "toyset#3": ["good"]}
+    assert table.groupby("group")["rank"].apply(list).to_dict() == {
+        "toyset#1": [1, 2], "toyset#2": [1], "toyset#3": [1]}
+    notes = dict(zip(table["group"], table["note"]))
+    assert "fingerprint fp-2 there vs fp-1 here" in notes["toyset#1"]
+    assert "ground_truth tolerance=5 there vs tolerance=2 here" in notes["toyset#1"]
+    assert "not ranked with toyset#1" in notes["toyset#3"]
+
+
+def test_bad_arguments(tmp_path, two_runs):
+    root, _, _ = two_runs
+    with pytest.raises(UnknownNameError, match=r"known: .*max_f1"):
+        LB.leaderboard([root], metrics=["max_f2"])
+    with pytest.raises(UnknownNameError, match="sort column"):
+        LB.leaderboard([root], sort="speed")
+    with pytest.raises(ReportError, match="no such report directory"):
+        LB.leaderboard([tmp_path / "missing"])
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ReportError, match="no report"):
+        LB.leaderboard([tmp_path / "empty"])
+
+
+def test_non_report_files_are_skipped(two_runs):
+    root, _, _ = two_runs
+    (root / "leaderboard.png").write_bytes(b"not a run")
+    with pytest.warns(UserWarning, match="not a report directory"):
+        runs = LB.find_runs(sorted(root.iterdir()))
+    assert len(runs) == 2
+
+
+def test_to_markdown_formats_and_escapes():
+    text = LB.to_markdown(pd.DataFrame({"name": ["a|b", "c"], "x": [0.5, math.nan], "n": [1, 2]}))
+    lines = text.splitlines()
+    assert lines[0] == "| name | x | n |" and lines[1] == "|---|---:|---:|"
+    assert lines[2] == "| a\\|b | 0.500 | 1 |" and lines[3] == "| c | - | 2 |"
+
+
+def test_cli_markdown_csv_and_plot(two_runs, tmp_path, capsys):
+    root, _, _ = two_runs
+    runs = [str(p) for p in sorted(root.iterdir())]
+    assert main(["leaderboard", *runs]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("| group | rank | localizer") and "| good |" in out
+    assert main(["leaderboard", *runs, "--format", "csv", "--metrics", "precision,recall", "--sort",
+                 "recall"]) == 0
+    csv = capsys.readouterr().out.splitlines()
+    assert csv[0].split(",")[7:9] == ["precision", "recall"] and len(csv) == 3
+    png = tmp_path / "figs" / "lb.png"
+    assert main(["leaderboard", *runs, "--plot", str(png), "--output", str(tmp_path / "lb.md")]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+    assert (tmp_path / "lb.md").read_text().startswith("| group |")
+    assert main(["leaderboard", *runs, "--metrics", "nope"]) == 2
+    assert "unknown metric 'nope'" in capsys.readouterr().err
