@@ -9,7 +9,10 @@ from torch import nn
 from torchvision.models import alexnet
 
 from baselines.alexnet import ALEXNET_WEIGHTS_FILE, AlexNetLocalizer, AlexNetTrunk
+from placebench.episode_data import EpisodeData
 from placebench.errors import CheckpointError, LocalizerError, WeightsNotFoundError
+from placebench.ground_truth import GroundTruth
+from placebench.testing import check_localizer
 from placebench.traverse import Traverse
 
 
@@ -126,3 +129,21 @@ def test_bad_arguments_and_order() -> None:
     loc = AlexNetLocalizer(random_init=True, resize=64, crop=64)
     with pytest.raises(LocalizerError, match="before build"):
         loc.localize({"image": _frames(1)[0]})
+
+
+def _route(n: int = 24, seed: int = 0) -> EpisodeData:
+    """A sliding window over a random strip: database frame i and query frame i show the same place."""
+    rng = np.random.default_rng(seed)
+    strip = rng.integers(0, 256, size=(64, 64 + 4 * n, 3)).astype(np.float64)
+    db = np.stack([strip[:, 4 * i:4 * i + 64] for i in range(n)]).astype(np.uint8)
+    q = np.clip(0.8 * db + 30 + rng.normal(0, 10, db.shape), 0, 255).astype(np.uint8)
+    return EpisodeData(query=Traverse.from_function(n, lambda i: q[i], fingerprint_source=f"q{seed}", name="q"),
+                       database=Traverse.from_function(n, lambda i: db[i], fingerprint_source=f"d{seed}", name="d"),
+                       ground_truth=GroundTruth.from_tolerance(n, n, 2), tolerance=2, name="strip")
+
+
+@pytest.mark.parametrize("sequence", [False, True])
+def test_passes_check_localizer(sequence: bool) -> None:
+    loc = AlexNetLocalizer(random_init=True, resize=64, crop=64, sequence=sequence)
+    facts = check_localizer(loc, _route(), check_determinism=True)
+    assert facts["frames"] == 2 * 24

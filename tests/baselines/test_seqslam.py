@@ -16,7 +16,10 @@ from baselines.seqslam import (
     sequence_scores,
     uniqueness,
 )
+from placebench.episode_data import EpisodeData
 from placebench.errors import LocalizerError
+from placebench.ground_truth import GroundTruth
+from placebench.testing import check_localizer
 from placebench.traverse import Traverse
 
 
@@ -171,3 +174,19 @@ def test_bad_input_is_rejected() -> None:
     loc.build(Traverse(pd.DataFrame({"path": [None]}), frame_function=lambda i: np.zeros((8, 8, 3), np.uint8)))
     with pytest.raises(ValueError, match="image"):
         loc.localize({"image": np.zeros((2, 2, 2, 2), np.uint8)})
+
+
+def _route(n: int = 30, seed: int = 0) -> EpisodeData:
+    """A sliding window over a random strip: database frame i and query frame i show the same place."""
+    rng = np.random.default_rng(seed)
+    strip = rng.integers(0, 256, size=(32, 48 + 4 * n, 3)).astype(np.float64)
+    db = np.stack([strip[:, 4 * i:4 * i + 48] for i in range(n)]).astype(np.uint8)
+    q = np.clip(0.7 * db + 40 + rng.normal(0, 20, db.shape), 0, 255).astype(np.uint8)
+    return EpisodeData(query=Traverse.from_function(n, lambda i: q[i], fingerprint_source=f"q{seed}", name="q"),
+                       database=Traverse.from_function(n, lambda i: db[i], fingerprint_source=f"d{seed}", name="d"),
+                       ground_truth=GroundTruth.from_tolerance(n, n, 2), tolerance=2, name="strip")
+
+
+def test_passes_check_localizer() -> None:
+    facts = check_localizer(SeqSLAMLocalizer(width=16, height=8, patch=4), _route(), check_determinism=True)
+    assert facts["precision"] > 0.9
