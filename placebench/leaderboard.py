@@ -79,20 +79,32 @@ def _describe(value: Any) -> str:
     return str(value)
 
 
+def _protocol(md: dict[str, Any]) -> str:
+    """What was scored: the protocol name, plus the episode length for sub-sequence protocols.
+
+    Seed, episode count and number of vector envs change the sample, not what is measured, so they do not
+    split groups.
+    """
+    protocol = md.get("protocol")
+    if protocol is None:
+        protocol = ((md.get("env") or {}).get("kwargs") or {}).get("protocol")
+    if isinstance(protocol, dict) and "name" in protocol:
+        name = str(protocol["name"])
+        length = protocol.get("episode_length")
+        return name if name == "full" or length is None else f"{name}(episode_length={length})"
+    return _describe(protocol)
+
+
 def _identity(report: Report) -> dict[str, Any]:
     md = report.metadata
     dataset = md.get("dataset") or {}
     gt = md.get("ground_truth") or {}
     rule = gt.get("rule") or ("tolerance=" + str(report.tolerance) if report.tolerance is not None else None)
-    protocol = md.get("protocol")
-    if protocol is None:
-        env_kwargs = (md.get("env") or {}).get("kwargs") or {}
-        protocol = env_kwargs.get("protocol")
     return {
         "localizer": report.localizer,
         "dataset": str(dataset.get("name", "?")),
         "ground_truth": _describe(rule),
-        "protocol": _describe(protocol),
+        "protocol": _protocol(md),
         "fingerprint": str(dataset.get("fingerprint") or "-")[:12],
     }
 

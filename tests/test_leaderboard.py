@@ -74,6 +74,23 @@ def test_other_ground_truth_is_never_ranked_in_the_same_group(two_runs):
     assert "not ranked with toyset#1" in notes["toyset#3"]
 
 
+def test_protocol_key_ignores_seed_but_not_episode_length(tmp_path):
+    def run(name, protocol):
+        path, rep = save_run(tmp_path, name, error_rate=0.2)
+        rep.metadata["protocol"] = protocol
+        rep.save(path)
+        return path
+
+    run("a", {"name": "full", "seed": 0, "episodes": 1, "episode_length": 40, "num_envs": 1})
+    run("b", {"name": "full", "seed": 5, "episodes": 1, "episode_length": 40, "num_envs": 2})
+    run("c", {"name": "random-starts", "seed": 0, "episodes": 4, "episode_length": 10})
+    table = LB.leaderboard([tmp_path])
+    assert dict(zip(table["localizer"], table["protocol"])) == {
+        "a": "full", "b": "full", "c": "random-starts(episode_length=10)"}
+    assert table.groupby("group")["localizer"].apply(sorted).to_dict() == {"toyset#1": ["a", "b"],
+                                                                          "toyset#2": ["c"]}
+
+
 def test_bad_arguments(tmp_path, two_runs):
     root, _, _ = two_runs
     with pytest.raises(UnknownNameError, match=r"known: .*max_f1"):
