@@ -21,24 +21,53 @@ from placebench.errors import GroundTruthError
 
 
 def _to_csr(lists: Sequence[Sequence[int] | np.ndarray], n_db: int, what: str) -> tuple[np.ndarray, np.ndarray]:
-    offsets = np.zeros(len(lists) + 1, dtype=np.int64)
-    chunks = []
-    for i, item in enumerate(lists):
-        arr = np.asarray(item if item is not None else [], dtype=np.float64).ravel()
-        if arr.size:
-            if not np.all(np.isfinite(arr)) or not np.all(arr == np.round(arr)):
-                raise GroundTruthError(f"{what} positives of query {i} must be integer indices, got {arr[:5]}")
-            ints = np.unique(arr.astype(np.int64))
-            if ints[0] < 0 or ints[-1] >= n_db:
-                bad = ints[(ints < 0) | (ints >= n_db)][0]
-                raise GroundTruthError(f"{what} positive {bad} of query {i} is outside the database "
-                                       f"index range [0, {n_db})")
-        else:
-            ints = np.zeros(0, dtype=np.int64)
-        chunks.append(ints)
-        offsets[i + 1] = offsets[i] + ints.size
-    indices = np.concatenate(chunks) if chunks else np.zeros(0, dtype=np.int64)
-    return offsets, indices
+    """Validate per-query index lists and pack them as (offsets, indices), each row sorted and unique.
+
+    Vectorised over all queries (one concatenation, one range check, one sort only when needed), so 250,000
+    queries cost well under a second.
+    """
+    n = len(lists)
+    arrays = [np.asarray(item if item is not None else [], ).ravel() for item in lists]
+    lengths = np.fromiter((a.size for a in arrays), dtype=np.int64, count=n)
+    flat = np.concatenate(arrays) if n and lengths.sum() else np.zeros(0, dtype=np.int64)
+    rows = np.repeat(np.arange(n, dtype=np.int64), lengths)
+    if flat.dtype.kind not in "iu":
+        try:
+            f = flat.astype(np.float64)
+        except (TypeError, ValueError) as exc:
+            raise GroundTruthError(f"{what} positives must be integer indices, got dtype {flat.dtype}") from exc
+        bad = np.flatnonzero(~np.isfinite(f) | (f != np.round(f)))
+        if bad.size:
+            i = int(rows[bad[0]])
+            raise GroundTruthError(f"{what} positives of query {i} must be integer indices, got "
+                                   f"{f[rows == i][:5]}")
+        flat = f.astype(np.int64)
+    else:
+        flat = flat.astype(np.int64, copy=False)
+    bad = np.flatnonzero((flat < 0) | (flat >= n_db))
+    if bad.size:
+        raise GroundTruthError(f"{what} positive {int(flat[bad[0]])} of query {int(rows[bad[0]])} is outside the "
+                               f"database index range [0, {n_db})")
+    if flat.size > 1 and not np.all((np.diff(flat) > 0) | (np.diff(rows) != 0)):
+        order = np.lexsort((flat, rows))
+        flat, rows = flat[order], rows[order]
+        keep = np.ones(flat.size, dtype=bool)
+        keep[1:] = (flat[1:] != flat[:-1]) | (rows[1:] != rows[:-1])
+        flat, rows = flat[keep], rows[keep]
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(rows, minlength=n), out=offsets[1:])
+    return offsets, np.ascontiguousarray(flat)
+
+
+def _windows_csr(centres: np.ndarray, tol: int, n_db: int) -> tuple[np.ndarray, np.ndarray]:
+    """CSR of ``[c - tol, c + tol] ∩ [0, n_db)`` per centre (empty where ``c < 0``), without a Python loop."""
+    lo = np.clip(centres - tol, 0, n_db)
+    hi = np.clip(centres + tol + 1, 0, n_db)
+    lengths = np.where(centres >= 0, hi - lo, 0)
+    offsets = np.zeros(centres.size + 1, dtype=np.int64)
+    np.cumsum(lengths, out=offsets[1:])
+    within = np.arange(offsets[-1], dtype=np.int64) - np.repeat(offsets[:-1], lengths)
+    return offsets, np.repeat(lo, lengths) + within
 
 
 class GroundTruth:
@@ -56,9 +85,31 @@ class GroundTruth:
             if len(soft) != len(hard):
                 raise GroundTruthError(f"soft ground truth has {len(soft)} queries, hard has {len(hard)}")
             self._soft = _to_csr(soft, self.n_db, "soft")
-            for i in range(self.n_queries):
-                if not np.isin(self.positives(i), self.positives(i, soft=True)).all():
-                    raise GroundTruthError(f"soft positives of query {i} must include its hard positives")
+            self._check_soft_includes_hard()
+
+    @classmethod
+    def _from_csr(cls, hard: tuple[np.ndarray, np.ndarray], n_db: int,
+                  soft: tuple[np.ndarray, np.ndarray] | None, rule: str) -> GroundTruth:
+        """Wrap already valid CSR arrays (rows sorted and unique, indices in range) without re-validating."""
+        gt = cls.__new__(cls)
+        gt.n_db, gt.rule, gt._hard, gt._soft = int(n_db), rule, hard, soft
+        if soft is not None:
+            gt._check_soft_includes_hard()
+        return gt
+
+    def _check_soft_includes_hard(self) -> None:
+        assert self._soft is not None
+        keys = []
+        for offsets, indices in (self._hard, self._soft):
+            rows = np.repeat(np.arange(offsets.size - 1, dtype=np.int64), np.diff(offsets))
+            keys.append(rows * self.n_db + indices)
+        # both key arrays are sorted (rows ascending, indices sorted within a row): a binary search suffices
+        pos = np.minimum(np.searchsorted(keys[1], keys[0]), max(keys[1].size - 1, 0))
+        found = keys[1][pos] == keys[0] if keys[1].size else np.zeros(keys[0].size, dtype=bool)
+        missing = np.flatnonzero(~found)
+        if missing.size:
+            i = int(keys[0][missing[0]] // self.n_db)
+            raise GroundTruthError(f"soft positives of query {i} must include its hard positives")
 
     # --- builders -----------------------------------------------------------------------------------
     @classmethod
@@ -85,7 +136,13 @@ class GroundTruth:
                                        f"got {n_queries} and {n_db}; pass an explicit mapping")
             centres = np.arange(n_queries, dtype=np.int64)
         else:
-            centres = np.asarray(mapping, dtype=np.int64).ravel()
+            raw = np.asarray(mapping).ravel()
+            if raw.dtype.kind not in "iu":
+                as_float = raw.astype(np.float64)
+                if not np.all(np.isfinite(as_float) & (as_float == np.round(as_float))):
+                    raise GroundTruthError(f"mapping must hold integer database indices (-1 = no match), got "
+                                           f"{raw[:5]}")
+            centres = raw.astype(np.int64)
             if centres.size != n_queries:
                 raise GroundTruthError(f"mapping has {centres.size} entries for {n_queries} queries")
             bad = np.flatnonzero((centres < -1) | (centres >= n_db))
@@ -93,12 +150,11 @@ class GroundTruth:
                 raise GroundTruthError(f"mapping of query {int(bad[0])} is {int(centres[bad[0]])}, outside "
                                        f"[0, {n_db}) (use -1 for no match)")
 
-        def windows(tol: int) -> list[np.ndarray]:
-            return [np.arange(max(0, c - tol), min(n_db, c + tol + 1)) if c >= 0 else np.zeros(0, np.int64)
-                    for c in centres]
-
-        soft = windows(soft_tolerance) if soft_tolerance is not None else None
-        gt = cls(windows(tolerance), n_db, soft, rule=f"tolerance={tolerance}")
+        if int(n_db) <= 0:
+            raise GroundTruthError(f"ground truth needs a non-empty database, got n_db={n_db}")
+        soft = _windows_csr(centres, int(soft_tolerance), int(n_db)) if soft_tolerance is not None else None
+        gt = cls._from_csr(_windows_csr(centres, int(tolerance), int(n_db)), n_db, soft,
+                           rule=f"tolerance={tolerance}")
         gt.centres = centres
         return gt
 

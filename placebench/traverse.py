@@ -58,7 +58,9 @@ def list_images(folder: str | os.PathLike[str], *, suffixes: Sequence[str] = IMA
     folder = Path(folder)
     if not folder.is_dir():
         raise DatasetNotFoundError(f"image folder {str(folder)!r} does not exist or is not a directory")
-    files = [p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in suffixes]
+    # hidden files (macOS "._Image000.jpg" resource forks, ".DS_Store") are not images of the dataset
+    files = [p for p in folder.iterdir()
+             if p.is_file() and p.suffix.lower() in suffixes and not p.name.startswith(".")]
     if not files:
         raise EmptyDatasetError(f"image folder {str(folder)!r} holds no images ({', '.join(suffixes)})")
     return sorted(files, key=natural_key)
@@ -176,6 +178,8 @@ class Traverse(Sequence[np.ndarray]):
         """
         meta = pd.DataFrame({"path": pd.Series([None] * int(num_frames), dtype=object)})
         for key, values in columns.items():
+            if values is None:
+                continue
             if len(values) != num_frames:
                 raise MetadataError(f"traverse {name!r}: metadata column {key!r} has {len(values)} values "
                                     f"for {num_frames} frames")

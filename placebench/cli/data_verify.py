@@ -36,6 +36,14 @@ def run(args: argparse.Namespace) -> int:
     if counts:
         print(format_table(["part", "found", "expected"], counts))
         print()
+    if report.notes:
+        shown = report.notes if args.all else report.notes[:MAX_ROWS_PER_KIND]
+        rows = [[n.kind, n.path, n.detail] for n in shown]
+        if len(shown) < len(report.notes):
+            rows.append(["", f"... and {len(report.notes) - len(shown)} more", "(use --all)"])
+        print("notes (these do not make the copy unusable):")
+        print(format_table(["note", "path", "detail"], rows))
+        print()
     if report.ok:
         print(f"{report.dataset}: the copy at {report.root} is usable")
         return 0

@@ -58,10 +58,13 @@ class FileGroup:
 
 @dataclass
 class Layout:
-    """The expected file groups of a copy plus the problems found while building them."""
+    """The expected file groups of a copy, the problems found while building them, and notes: findings
+    that are worth saying but do not make a copy unusable (extra images in a tree shared with other
+    datasets)."""
 
     groups: list[FileGroup] = field(default_factory=list)
     problems: list[Problem] = field(default_factory=list)
+    notes: list[Problem] = field(default_factory=list)
 
 
 @dataclass
@@ -72,6 +75,7 @@ class VerifyReport:
     root: Path
     problems: list[Problem]
     counts: dict[str, tuple[int, int]]  # part -> (found, expected)
+    notes: list[Problem] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -185,4 +189,5 @@ def verify(dataset: str | Manifest, root: str | os.PathLike[str], *, part: str |
     groups = [g for g in layout.groups if selected(g.part)]
     pre = [p for p in layout.problems if selected(p.part) or not p.part]
     problems, counts = check_groups(groups, decode=decode, progress=progress)
-    return VerifyReport(manifest.name, root, pre + problems, counts)
+    notes = [n for n in layout.notes if selected(n.part) or not n.part]
+    return VerifyReport(manifest.name, root, pre + problems, counts, notes)

@@ -17,6 +17,7 @@ Positives: database images within ``radius`` (25 m) of the query in UTM, via a K
 from __future__ import annotations
 
 import importlib.util
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,7 +29,7 @@ from placebench.datasets.netvlad_mat import read_dbstruct
 from placebench.episode_data import EpisodeData
 from placebench.errors import DatasetNotFoundError, GroundTruthError, MetadataError, PlacebenchError
 from placebench.ground_truth import GroundTruth
-from placebench.traverse import Traverse
+from placebench.traverse import IMAGE_SUFFIXES, Traverse
 
 
 @dataclass(frozen=True)
@@ -97,8 +98,8 @@ def read_patchnetvlad(folder: Path, spec: PatchNetVladSpec) -> SplitLists:
 def read_mat_lists(root: Path, split: SplitSpec) -> SplitLists:
     """Image lists (relative to ROOT) and UTM from the split's dbStruct ``.mat``."""
     s = read_dbstruct(root / split.mat)
-    db = [str(Path(split.database_folder) / n) if split.database_folder != "." else n for n in s.db_images]
-    q = [str(Path(split.query_folder) / n) for n in s.q_images]
+    db = [n if split.database_folder == "." else f"{split.database_folder}/{n}" for n in s.db_images]
+    q = [n if split.query_folder == "." else f"{split.query_folder}/{n}" for n in s.q_images]
     return SplitLists(db, s.utm_db, q, s.utm_q, "mat")
 
 
@@ -151,6 +152,7 @@ def layout(manifest: Manifest, root: Path) -> Layout:
     """Every split's ``.mat`` (or patchnetvlad lists) and the images it names; extra images are not counted
     as problems (the image tree is shared by all splits and by Pittsburgh 250k)."""
     out = Layout()
+    listed: set[str] = set()
     for spec in manifest.splits:
         mat = root / spec.mat
         lists: SplitLists | None = None
@@ -161,13 +163,31 @@ def layout(manifest: Manifest, root: Path) -> Layout:
             out.problems.append(Problem(kind, str(mat), str(exc), f"{spec.name}/mat"))
         if lists is None:
             continue
+        listed.update(lists.db_images)
+        listed.update(lists.q_images)
         out.groups.append(FileGroup(f"{spec.name}/database", root, tuple(lists.db_images), exclusive=False))
         out.groups.append(FileGroup(f"{spec.name}/query", root, tuple(lists.q_images), exclusive=False))
         if lists.source == "mat" and spec.patchnetvlad is not None:
             folder = patchnetvlad_dir()
             if folder is not None and (folder / spec.patchnetvlad.index_list).is_file():
                 out.problems.extend(cross_check(lists, read_patchnetvlad(folder, spec.patchnetvlad), spec.name))
+    if listed:
+        for extra in sorted(_tree_images(root) - listed):
+            out.notes.append(Problem("extra", str(root / extra), f"image not used by any {manifest.name} split "
+                                     f"(the tree may be shared with other Pittsburgh datasets)"))
     return out
+
+
+def _tree_images(root: Path) -> set[str]:
+    """Image files under ``root`` as POSIX paths relative to it (hidden files and folders skipped)."""
+    found = set()
+    for d, dirs, files in os.walk(root):
+        dirs[:] = [x for x in dirs if not x.startswith(".")]
+        rel = Path(d).relative_to(root)
+        for f in files:
+            if not f.startswith(".") and Path(f).suffix.lower() in IMAGE_SUFFIXES:
+                found.add((rel / f).as_posix() if rel.parts else f)
+    return found
 
 
 def cross_check(a: SplitLists, b: SplitLists, part: str, *, tol_m: float = 0.01) -> list[Problem]:
