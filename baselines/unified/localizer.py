@@ -1,0 +1,366 @@
+"""The ``unified`` localizer: UnifiedNet descriptors, exact top-K retrieval, online cone sequence matching.
+
+Per episode (ALGORITHMS.md sections 1.3 and 5-7)::
+
+    build(database):  preprocess every database image, run BaseNet + Branch-2 + NetVLAD (+ PCA), batched;
+                      cache the descriptors on disk under a key of (model fingerprint, Traverse.fingerprint(),
+                      input size), so a second build on the same database runs the network on no image
+    localize(frame):  one forward (BaseNet once: descriptor and scene logits)
+                      top-K (K = 5) exact L2 retrieval -> sparse similarity S[i, x] = 1 / max(d, 1e-12)
+                      cone matching over the last n_q = 10 rows (v_min 0.4, v_max 2.5) -> best j*, ratio
+                      answer j* if ratio > mu (1.2), else abstain; confidence = ratio (inf when unique)
+                      ranking = the retrieval top-K; scenes = the top-5 scene classes
+
+``sequence=False`` (non-sequential data such as Pittsburgh): the answer is the retrieval top-1 and the
+confidence its similarity ``1 / d``.
+
+**Where the network comes from** (``checkpoint`` / ``weights``):
+
+* ``checkpoint="path.pt"``: a trained unified network (``baselines.unified.checkpoint``), the paper's model.
+* no checkpoint, ``weights="IMAGENET1K_V1"`` (the default): torchvision ImageNet weights from the local torch
+  hub cache (never downloaded; a missing file raises ``WeightsNotFoundError`` saying how to get it), or
+  ``weights="random"``: a seeded random initialisation, only when asked for explicitly. Neither has trained
+  NetVLAD clusters, so ``build`` initialises them from the *database* images by the recipe of ALGORITHMS 2
+  (local Branch-2 features at random positions of up to ``cluster_images`` images, k-means, Eq. 3 init),
+  and there is no PCA (the descriptor is the raw K*D NetVLAD vector). The fitted clusters are cached too.
+  Such a network has no trained scene head, so it reports no scene guesses.
+
+Scene guesses are class names. The environment only accepts names from its own vocabulary, so by default
+(``scene_vocabulary="database"``) the top-5 is taken over the classes that occur in the database's scene
+labels (a ranking restricted to the dataset's label set); ``"model"`` ranks all of the network's classes
+and can only be used where the environment knows all of them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import tempfile
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from PIL import Image
+from torchvision.transforms import InterpolationMode
+from torchvision.transforms import functional as TF
+from tqdm.auto import tqdm
+
+from baselines.retrieval import ExactIndex, load_descriptors, write_descriptors
+from baselines.sequence import ConeMatcher
+from baselines.unified.checkpoint import load_checkpoint, model_fingerprint
+from baselines.unified.net import UnifiedNet
+from baselines.unified.netvlad import INIT_VARIANTS, kmeans_centroids, sample_local_features
+from placebench.errors import EnvStateError, LocalizerError, TrainingDataError
+from placebench.localizer import Answer, Localizer
+from placebench.traverse import Traverse
+
+__all__ = ["IMAGENET_MEAN", "IMAGENET_STD", "UnifiedLocalizer", "default_cache_dir", "preprocess"]
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+#: bump when the cached content's meaning changes
+_CACHE_VERSION = 1
+
+
+def preprocess(image: np.ndarray, size: int = 224) -> torch.Tensor:
+    """ALGORITHMS 1.3: ``Resize(size)`` of the smaller edge (PIL bilinear, aspect kept), ``CenterCrop(size)``,
+    ``ToTensor``, ImageNet ``Normalize``. ``image``: RGB uint8 ``H x W x 3``; returns ``[3, size, size]``."""
+    arr = np.asarray(image)
+    if arr.ndim != 3 or arr.shape[2] != 3 or arr.dtype != np.uint8:
+        raise LocalizerError(f"unified: an image must be an RGB uint8 array H x W x 3, got shape {arr.shape} "
+                             f"dtype {arr.dtype}")
+    img = TF.resize(Image.fromarray(arr), int(size), interpolation=InterpolationMode.BILINEAR)
+    img = TF.center_crop(img, [int(size), int(size)])
+    return TF.normalize(TF.to_tensor(img), IMAGENET_MEAN, IMAGENET_STD)
+
+
+def default_cache_dir() -> Path:
+    """``$PLACEBENCH_CACHE/unified`` (default ``~/.cache/placebench/unified``)."""
+    root = os.environ.get("PLACEBENCH_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "placebench")
+    return Path(root) / "unified"
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+class UnifiedLocalizer(Localizer):
+    """The paper's localizer: UnifiedNet + NetVLAD descriptors, top-K retrieval, cone sequence matching.
+
+    Args:
+        checkpoint: path of a unified checkpoint (trained network); ``None`` builds one from ``weights``.
+        weights: without a checkpoint, ``"IMAGENET1K_V1"`` (torchvision weights, local cache only) or
+            ``"random"`` (explicitly untrained, seeded by ``seed``).
+        backbone, volume, num_clusters: architecture when no checkpoint is given.
+        net: an already built :class:`UnifiedNet` (overrides checkpoint/weights; used by training code).
+        input_size: square crop of the preprocessing (default: the network's, 224).
+        batch_size: database extraction batch size.
+        top_k: retrieval depth K (the ranking length and the sparse similarity's support).
+        sequence: cone sequence matching (``False``: answer the retrieval top-1).
+        n_q, v_min, v_max, window, mu: sequence length, speed bounds, uniqueness window, ratio threshold.
+        num_scenes: scene guesses per frame (5); ``report_scenes`` (default: when the network has named,
+            trained scene classes) and ``scene_vocabulary`` (``"database"``/``"model"``, see the module doc).
+        cache_dir: descriptor cache folder (default :func:`default_cache_dir`); ``cache=False`` disables it.
+        cluster_images, cluster_per_image, cluster_iterations, init_variant: the database cluster fit used
+            when the network has no trained NetVLAD (ALGORITHMS 2: 500 images, 100 positions, 100 k-means
+            iterations, ``"eq3"`` or ``"code"`` initialisation).
+        device: torch device for the network.
+        progress: tqdm bars during extraction.
+        seed: seeds the random initialisation and the cluster sampling.
+    """
+
+    name = "unified"
+    version = "1"
+
+    def __init__(self, checkpoint: str | os.PathLike[str] | None = None, *, weights: str = "IMAGENET1K_V1",
+                 backbone: str = "mobilenet_v2", volume: int = 11, num_clusters: int = 64,
+                 net: UnifiedNet | None = None, input_size: int | None = None, batch_size: int = 16,
+                 top_k: int = 5, sequence: bool = True, n_q: int = 10, v_min: float = 0.4, v_max: float = 2.5,
+                 window: int = 10, mu: float = 1.2, num_scenes: int = 5, report_scenes: bool | None = None,
+                 scene_vocabulary: str = "database", cache_dir: str | os.PathLike[str] | None = None,
+                 cache: bool = True, cluster_images: int = 500, cluster_per_image: int = 100,
+                 cluster_iterations: int = 100, init_variant: str = "eq3", device: str = "cpu",
+                 progress: bool = True, seed: int = 0) -> None:
+        self._check_options(batch_size=batch_size, top_k=top_k, num_scenes=num_scenes, mu=mu,
+                            scene_vocabulary=scene_vocabulary, init_variant=init_variant,
+                            cluster_images=cluster_images, cluster_per_image=cluster_per_image,
+                            cluster_iterations=cluster_iterations)
+        self.device = torch.device(device)
+        self.checkpoint = None if checkpoint is None else str(checkpoint)
+        if net is not None:
+            self.net, source = net, f"net:{getattr(net, 'weights', None)}"
+            self._trained = bool(getattr(net, "netvlad_trained", True))
+        elif checkpoint is not None:
+            self.net, source = load_checkpoint(checkpoint), f"checkpoint:{self.checkpoint}"
+            self._trained = True
+        else:
+            if not isinstance(weights, str):
+                raise LocalizerError(f"unified: weights must be a torchvision weight name or 'random', got {weights!r}")
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(int(seed))
+                self.net = UnifiedNet(backbone, volume=volume, num_clusters=num_clusters, pca_dim=None,
+                                      weights=None if weights == "random" else weights)
+            source = weights
+            self._trained = False
+        self.net = self.net.to(self.device).eval()
+        self.source = source
+        self.input_size = int(input_size if input_size is not None else self.net.config.input_size)
+        if self.input_size < 16:
+            raise LocalizerError(f"unified: input_size must be >= 16, got {self.input_size}")
+        self.batch_size, self.top_k, self.sequence = int(batch_size), int(top_k), bool(sequence)
+        self.matcher_params = {"n_q": n_q, "v_min": v_min, "v_max": v_max, "window": window}
+        ConeMatcher(1, **self.matcher_params)  # validate now, not at build time
+        self.mu, self.num_scenes = float(mu), int(num_scenes)
+        names = self.net.class_names
+        self.report_scenes = bool(self._trained and names is not None) if report_scenes is None else bool(
+            report_scenes)
+        if self.report_scenes and names is None:
+            raise LocalizerError("unified: report_scenes=True needs a network with class names")
+        self.scene_vocabulary = scene_vocabulary
+        self.cache = bool(cache)
+        self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+        self.cluster_images, self.cluster_per_image = int(cluster_images), int(cluster_per_image)
+        self.cluster_iterations, self.init_variant = int(cluster_iterations), init_variant
+        self.progress, self.seed = bool(progress), int(seed)
+        self.scene_classes: tuple[str, ...] = tuple(names) if names is not None else ()
+        self._scene_mask: torch.Tensor | None = None
+        self._index: ExactIndex | None = None
+        self._matcher: ConeMatcher | None = None
+        self._fingerprint: str | None = None
+        self.extracted = 0  # images run through the network by the last build()
+        self.cache_hits: list[str] = []  # what the last build() took from the cache
+
+    @staticmethod
+    def _check_options(**opts: Any) -> None:
+        for key in ("batch_size", "top_k", "num_scenes", "cluster_images", "cluster_per_image",
+                    "cluster_iterations"):
+            v = opts[key]
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < (0 if key == "num_scenes" else 1):
+                raise LocalizerError(f"unified: {key} must be a positive integer, got {v!r}")
+        mu = opts["mu"]
+        if not isinstance(mu, (int, float)) or math.isnan(mu):
+            raise LocalizerError(f"unified: mu must be a number, got {mu!r}")
+        if opts["scene_vocabulary"] not in ("database", "model"):
+            raise LocalizerError(f"unified: scene_vocabulary must be 'database' or 'model', "
+                                 f"got {opts['scene_vocabulary']!r}")
+        if opts["init_variant"] not in INIT_VARIANTS:
+            raise LocalizerError(f"unified: init_variant must be one of {INIT_VARIANTS}, got {opts['init_variant']!r}")
+
+    # --- the protocol -------------------------------------------------------------------------------
+    def build(self, database: Traverse) -> None:
+        """Extract (or load from the cache) the database descriptors and index them."""
+        n = len(database)
+        if n == 0:
+            raise LocalizerError("unified: the database traverse is empty")
+        self.extracted = 0
+        self.cache_hits = []
+        db_fp = database.fingerprint() if callable(getattr(database, "fingerprint", None)) else None
+        if not self._trained:
+            self._fit_clusters(database, db_fp)
+        self._fingerprint = model_fingerprint(self.net)
+        descriptors = self._database_descriptors(database, db_fp)
+        self._index = ExactIndex(descriptors, storage="float32")
+        self._matcher = ConeMatcher(n, **self.matcher_params)
+        self._scene_mask = self._make_scene_mask(database)
+
+    def reset(self) -> None:
+        if self._matcher is not None:
+            self._matcher.reset()
+
+    def localize(self, observation: Mapping[str, np.ndarray]) -> Answer:
+        if self._index is None or self._matcher is None:
+            raise EnvStateError("unified: localize() before build(database)")
+        if "image" not in observation:
+            raise LocalizerError(f"unified: the observation has no 'image' (keys: {sorted(observation)})")
+        x = preprocess(observation["image"], self.input_size).unsqueeze(0).to(self.device)
+        with torch.inference_mode():
+            out = self.net(x, scenes=self.report_scenes)
+        descriptor = out.descriptor[0].float().cpu().numpy()
+        indices, distances = self._index.search(descriptor, self.top_k)
+        similarity = 1.0 / np.maximum(distances, 1e-12)
+        scenes = self._scenes(out.logits[0]) if out.logits is not None else None
+        if self.sequence:
+            best, ratio = self._matcher.step(indices, similarity)
+            match = best if ratio > self.mu else None
+            return Answer(match, float(ratio), ranking=indices, scenes=scenes)
+        return Answer(int(indices[0]), float(similarity[0]), ranking=indices, scenes=scenes)
+
+    def config(self) -> dict[str, Any]:
+        cfg = self.net.config
+        return {
+            "source": self.source, "backbone": cfg.backbone, "volume": cfg.volume,
+            "num_clusters": cfg.num_clusters, "pca_dim": cfg.pca_dim, "whitening": cfg.whitening,
+            "descriptor_dim": cfg.descriptor_dim, "input_size": self.input_size, "batch_size": self.batch_size,
+            "top_k": self.top_k, "similarity": "1/L2", "sequence": self.sequence, **self.matcher_params,
+            "mu": self.mu, "num_scenes": self.num_scenes if self.report_scenes else 0,
+            "scene_vocabulary": self.scene_vocabulary, "trained_netvlad": self._trained,
+            "cluster_fit": None if self._trained else {
+                "images": self.cluster_images, "per_image": self.cluster_per_image,
+                "iterations": self.cluster_iterations, "init_variant": self.init_variant, "seed": self.seed},
+            "model_fingerprint": self._fingerprint, "device": str(self.device),
+        }
+
+    # --- internals ----------------------------------------------------------------------------------
+    def _batches(self, database: Traverse, indices: Sequence[int], desc: str) -> Iterator[torch.Tensor]:
+        bar = tqdm(total=len(indices), desc=desc, unit="img", disable=not self.progress, leave=False)
+        try:
+            for start in range(0, len(indices), self.batch_size):
+                chunk = indices[start:start + self.batch_size]
+                batch = torch.stack([preprocess(database[int(i)], self.input_size) for i in chunk])
+                yield batch.to(self.device)
+                self.extracted += len(chunk)
+                bar.update(len(chunk))
+        finally:
+            bar.close()
+
+    def _cache_path(self, kind: str, *parts: object) -> Path:
+        key = hashlib.sha256("|".join(map(str, (_CACHE_VERSION, kind, *parts))).encode()).hexdigest()[:24]
+        return self.cache_dir / f"{kind}-{key}"
+
+    def _database_descriptors(self, database: Traverse, db_fp: str | None) -> np.ndarray:
+        n, dim = len(database), self.net.descriptor_dim
+        path = None
+        if self.cache and db_fp is not None:
+            path = self._cache_path("descriptors", self._fingerprint, db_fp, self.input_size).with_suffix(".npy")
+            if path.is_file():
+                try:
+                    arr = load_descriptors(path, mmap=True)
+                    if arr.shape == (n, dim) and arr.dtype == np.float32:
+                        self.cache_hits.append("descriptors")
+                        return arr
+                except Exception:  # a damaged cache entry is recomputed, never trusted
+                    pass
+
+        def batches() -> Iterator[np.ndarray]:
+            with torch.inference_mode():
+                for x in self._batches(database, range(n), "unified: database descriptors"):
+                    yield self.net(x, scenes=False).descriptor.float().cpu().numpy()
+
+        if path is None:
+            return np.ascontiguousarray(np.concatenate(list(batches()), axis=0), dtype=np.float32)
+        write_descriptors(path, n, dim, batches(), dtype="float32")
+        _atomic_write_bytes(path.with_suffix(".json"), json.dumps(
+            {"database": db_fp, "model": self._fingerprint, "input_size": self.input_size, "n": n, "dim": dim,
+             "database_name": getattr(database, "name", None)}, indent=1).encode())
+        return load_descriptors(path, mmap=True)
+
+    def _fit_clusters(self, database: Traverse, db_fp: str | None) -> None:
+        """Initialise NetVLAD from k-means on the database's Branch-2 features (untrained networks only)."""
+        netvlad = self.net.netvlad
+        base_fp = model_fingerprint(self.net)
+        path = None
+        if self.cache and db_fp is not None:
+            path = self._cache_path("clusters", base_fp, db_fp, self.input_size, self.cluster_images,
+                                    self.cluster_per_image, self.cluster_iterations, self.init_variant,
+                                    self.seed).with_suffix(".pt")
+            if path.is_file():
+                try:
+                    state = torch.load(path, map_location="cpu", weights_only=True)
+                    netvlad.load_state_dict(state, strict=True)
+                    self.cache_hits.append("clusters")
+                    return
+                except Exception:  # damaged entry: refit
+                    pass
+        rng = np.random.default_rng(self.seed)
+        n = len(database)
+        chosen = np.sort(rng.choice(n, size=min(n, self.cluster_images), replace=False))
+        gen = torch.Generator().manual_seed(self.seed)
+        feats = []
+        with torch.inference_mode():
+            for x in self._batches(database, chosen.tolist(), "unified: cluster features"):
+                feats.append(sample_local_features(self.net.place_features(x).float().cpu(), self.cluster_per_image,
+                                                   generator=gen))
+        local = torch.cat(feats).numpy()
+        if local.shape[0] < netvlad.num_clusters:
+            raise TrainingDataError(
+                f"unified: the database gives {local.shape[0]} local features for {netvlad.num_clusters} NetVLAD "
+                f"clusters; use fewer clusters, a larger input_size or a trained checkpoint")
+        centroids = kmeans_centroids(local, netvlad.num_clusters, niter=self.cluster_iterations, seed=self.seed)
+        netvlad.init_from_clusters(centroids, local, variant=self.init_variant)
+        if path is not None:
+            buf_dir = path.parent
+            buf_dir.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=buf_dir)
+            os.close(fd)
+            try:
+                torch.save({k: v.detach().cpu() for k, v in netvlad.state_dict().items()}, tmp)
+                os.replace(tmp, path)
+            except BaseException:
+                if os.path.exists(tmp):
+                    os.unlink(tmp)
+                raise
+
+    def _make_scene_mask(self, database: Traverse) -> torch.Tensor | None:
+        if not self.report_scenes:
+            return None
+        if self.scene_vocabulary == "model":
+            return None
+        labels = getattr(database, "scene_labels", None) or []
+        vocab = set().union(*labels) if labels else set()
+        keep = torch.tensor([c in vocab for c in self.scene_classes], dtype=torch.bool)
+        return keep
+
+    def _scenes(self, logits: torch.Tensor) -> list[str] | None:
+        scores = logits.float().cpu()
+        if self._scene_mask is not None:
+            if not bool(self._scene_mask.any()):
+                return []
+            scores = scores.masked_fill(~self._scene_mask, float("-inf"))
+            k = min(self.num_scenes, int(self._scene_mask.sum()))
+        else:
+            k = min(self.num_scenes, scores.numel())
+        top = torch.topk(scores, k).indices.tolist()
+        return [self.scene_classes[i] for i in top]
