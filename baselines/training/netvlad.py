@@ -169,7 +169,7 @@ def evaluate_retrieval(net: nn.Module, data: RetrievalData, *, transform: Any, b
 def train_netvlad(frozen: nn.Module, trained: nn.Module, train: TripletData, val: RetrievalData,
                   out_dir: str | Path, config: NetVLADConfig, *, resume: bool = True,
                   on_best: Callable[[int, dict[str, float]], None] | None = None,
-                  stop_after: int | None = None) -> NetVLADResult:
+                  stop_after: int | None = None, identity: dict[str, Any] | None = None) -> NetVLADResult:
     """Train ``trained`` (BaseNet features -> descriptor) with ``frozen`` (images -> BaseNet features) fixed.
 
     ``out_dir`` receives ``netvlad_state.pt`` (resumable), ``netvlad_metrics.csv`` and ``netvlad_curve.png``;
@@ -193,11 +193,13 @@ def train_netvlad(frozen: nn.Module, trained: nn.Module, train: TripletData, val
     transform = plain_transform(config.image_size)
     result = NetVLADResult(state_path=out / STATE_FILE)
     cfg = asdict(config)
+    cfg.update({f"identity.{k}": v for k, v in (identity or {}).items()})
     cfg["image_size"] = None if config.image_size is None else list(config.image_size)
     since_best, start = 0, 0
     if resume and result.state_path.exists():
         saved = st.load_state(result.state_path, recipe="netvlad")
-        st.check_resume_config(saved["config"], cfg, RESUME_KEYS, str(result.state_path))
+        keys = RESUME_KEYS + tuple(k for k in cfg if k.startswith("identity."))
+        st.check_resume_config(saved["config"], cfg, keys, str(result.state_path))
         trained.load_state_dict(saved["model"])
         opt.load_state_dict(saved["optimizer"])
         sched.load_state_dict(saved["scheduler"])

@@ -84,7 +84,7 @@ def evaluate_scene(net: nn.Module, data: SceneData, *, input_size: int, batch_si
 
 def train_scene(net: nn.Module, train: SceneData, val: SceneData, out_dir: str | Path, config: SceneConfig, *,
                 resume: bool = True, on_best: Callable[[int, dict[str, float]], None] | None = None,
-                stop_after: int | None = None) -> SceneResult:
+                stop_after: int | None = None, identity: dict[str, Any] | None = None) -> SceneResult:
     """Train ``net`` (images ``[B, 3, s, s]`` -> ``[B, C]`` logits over ``train.classes``).
 
     ``out_dir`` receives ``scene_state.pt`` (resumable), ``scene_metrics.csv`` and ``scene_curve.png``;
@@ -106,9 +106,11 @@ def train_scene(net: nn.Module, train: SceneData, val: SceneData, out_dir: str |
     result = SceneResult(state_path=out / STATE_FILE)
     start = 0
     cfg = asdict(config)
+    cfg.update({f"identity.{k}": v for k, v in (identity or {}).items()})
     if resume and result.state_path.exists():
         saved = st.load_state(result.state_path, recipe="scene")
-        st.check_resume_config(saved["config"], cfg, RESUME_KEYS, str(result.state_path))
+        keys = RESUME_KEYS + tuple(k for k in cfg if k.startswith("identity."))
+        st.check_resume_config(saved["config"], cfg, keys, str(result.state_path))
         net.load_state_dict(saved["model"])
         opt.load_state_dict(saved["optimizer"])
         sched.load_state_dict(saved["scheduler"])
@@ -161,10 +163,13 @@ def train_scene(net: nn.Module, train: SceneData, val: SceneData, out_dir: str |
     return result
 
 
-def chance_top1(data: SceneData) -> dict[str, float]:
-    """Chance levels: uniform guessing (1 / #classes present) and always guessing the most frequent class."""
-    counts = np.bincount(data.labels, minlength=len(data.classes))
-    targets = data.targets()
+def chance_top1(train: SceneData, val: SceneData) -> dict[str, float]:
+    """Chance levels of top-1 on ``val``: uniform guessing over the classes seen in training, and always
+    guessing the most frequent training class."""
+    counts = np.bincount(train.labels, minlength=len(train.classes))
     majority = int(np.argmax(counts))
-    return {"uniform": 1.0 / max(1, int((counts > 0).sum())),
-            "majority": sum(majority in t for t in targets) / max(1, len(targets))}
+    targets = val.targets()
+    seen = np.flatnonzero(counts)
+    uniform = float(np.mean([len(t & set(seen.tolist())) / len(seen) for t in targets])) if targets else 0.0
+    return {"uniform": round(uniform, 4),
+            "majority": round(sum(majority in t for t in targets) / max(1, len(targets)), 4)}
