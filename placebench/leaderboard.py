@@ -12,6 +12,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
+import types
 import warnings
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -194,5 +196,18 @@ def to_markdown(table: pd.DataFrame, *, floatfmt: str = ".3f") -> str:
     lines += ["| " + " | ".join(r) + " |" for r in body]
     return "\n".join(lines) + "\n"
 
+
+class _CallableModule(types.ModuleType):
+    """``placebench.leaderboard`` is both this module and the function :func:`leaderboard`.
+
+    Importing the submodule rebinds the package attribute ``placebench.leaderboard`` to the module, so the
+    module itself is made callable: ``placebench.leaderboard(paths)`` works whatever was imported first.
+    """
+
+    def __call__(self, paths: Iterable[str | os.PathLike[str]], **kwargs: Any) -> pd.DataFrame:
+        return leaderboard(paths, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule
 
 __all__ = ["DEFAULT_METRICS", "DEFAULT_SORT", "build_table", "find_runs", "leaderboard", "load_runs", "to_markdown"]

@@ -59,6 +59,16 @@ def test_two_runs_are_ranked_within_one_group(two_runs):
     assert list(by_precision.columns) == [*LB.ID_COLUMNS, "precision", *LB.TAIL_COLUMNS]
 
 
+def test_placebench_leaderboard_is_callable_whatever_was_imported_first(two_runs):
+    import placebench
+
+    root, _, _ = two_runs
+    assert placebench.leaderboard([root])["localizer"].tolist() == ["good", "bad"]
+    from placebench import leaderboard
+
+    assert leaderboard([root]).shape == placebench.leaderboard([root]).shape
+
+
 def test_other_ground_truth_is_never_ranked_in_the_same_group(two_runs):
     root, _, _ = two_runs
     save_run(root, "good", error_rate=0.1, tolerance=5, seed=1)  # same localizer, another tolerance
