@@ -21,7 +21,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from placebench.env.core import PROTOCOLS, PlaceRecognitionEnv
+from placebench.env.core import PROTOCOLS, PlaceRecognitionEnv, parse_action
 from placebench.env.registration import DEFAULT_ENV_ID, env_ids
 from placebench.errors import EnvConfigError, LocalizerError, UnknownNameError
 from placebench.localizer import Answer
@@ -149,6 +149,10 @@ def evaluate(localizer: Any, env_or_id: str | gymnasium.Env | gymnasium.vector.V
     if protocol not in PROTOCOLS:
         raise EnvConfigError(f"unknown protocol {protocol!r}; known: {', '.join(PROTOCOLS)}")
     episodes = _check_episodes(episodes)
+    for method in ("build", "localize"):
+        if not callable(getattr(localizer, method, None)):
+            raise LocalizerError(f"{type(localizer).__name__} has no {method}() method; a localizer needs "
+                                 "build(database) and localize(observation) (see placebench.Localizer)")
     env_id: str | None = None
     owned = False
     if isinstance(env_or_id, str):
@@ -297,7 +301,7 @@ def _evaluate_vector(localizer: Any, venv: gymnasium.vector.VectorEnv, env_id: s
     autoreset = [False] * n
     records: list[dict[str, Any]] = []
     latencies: list[float] = []
-    abstain = answer_to_action(Answer(None), n_db=n_db, ranking_k=ranking_k, scene_classes=classes)
+    abstain = {"match": -1}
     bar = tqdm(total=episodes * length, desc=f"{name or getattr(localizer, 'name', 'localizer')} x{n}",
                unit="frame", disable=not progress, leave=False)
     try:
@@ -310,8 +314,10 @@ def _evaluate_vector(localizer: Any, venv: gymnasium.vector.VectorEnv, env_id: s
                 sub_obs = {key: value[k] for key, value in obs.items()}
                 answer, lat[k] = _timed_localize(locs[k], sub_obs)
                 actions.append(answer_to_action(answer, n_db=n_db, ranking_k=ranking_k, scene_classes=classes))
-            batched = {key: np.stack([np.asarray(a.get(key, abstain[key])) for a in actions])
-                       for key in ("match", "confidence", "ranking", "scenes")}
+            parsed = [parse_action(a, n_db=n_db, ranking_k=ranking_k, n_classes=len(classes)) for a in actions]
+            batched = {"match": np.array([p[0] for p in parsed], dtype=np.int64),
+                       "confidence": np.array([p[1] for p in parsed], dtype=np.float64),
+                       "ranking": np.stack([p[2] for p in parsed]), "scenes": np.stack([p[3] for p in parsed])}
             obs, _, terms, truncs, infos = venv.step(batched)
             for k in range(n):
                 if autoreset[k]:  # this step reset sub-env k: its observation starts a new episode

@@ -295,77 +295,8 @@ class PlaceRecognitionEnv(gymnasium.Env):
 
     # --- actions ------------------------------------------------------------------------------------
     def parse_action(self, action: Any) -> tuple[int, float, np.ndarray, np.ndarray]:
-        """Validate an action; returns ``(match, confidence, ranking[K], scenes[5])`` (``-1`` padded).
-
-        Raises :class:`InvalidActionError` naming the key, the value and what was expected.
-        """
-        ranking = np.full(self.ranking_k, -1, dtype=np.int64)
-        scenes = np.full(N_SCENE_GUESSES, -1, dtype=np.int64)
-        confidence = 0.0
-        if isinstance(action, Mapping):
-            unknown = [k for k in action if k not in ACTION_KEYS]
-            if unknown:
-                raise InvalidActionError(f"unknown action key(s) {sorted(map(str, unknown))}; "
-                                         f"expected a subset of {list(ACTION_KEYS)} including 'match'")
-            if "match" not in action:
-                raise InvalidActionError("the action dict has no 'match' key (the answered database index, "
-                                         "or -1 to abstain)")
-            match = self._action_int(action["match"], "action['match']")
-            if "confidence" in action:
-                confidence = self._action_confidence(action["confidence"])
-            if "ranking" in action:
-                ranking = self._action_indices(action["ranking"], "ranking", self.ranking_k, self.n_db)
-            if "scenes" in action:
-                scenes = self._action_indices(action["scenes"], "scenes", N_SCENE_GUESSES, len(self.scene_classes))
-        else:
-            match = self._action_int(action, "action")
-        if not -1 <= match < self.n_db:
-            raise InvalidActionError(f"match {match} is out of range: expected a database index in "
-                                     f"[0, {self.n_db}) or -1 to abstain")
-        return match, confidence, ranking, scenes
-
-    @staticmethod
-    def _action_int(value: Any, what: str) -> int:
-        arr = value if isinstance(value, np.ndarray) else None
-        if arr is not None and arr.size == 1 and arr.ndim <= 1:
-            value = arr.reshape(()).item() if np.issubdtype(arr.dtype, np.integer) else arr
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-            raise InvalidActionError(f"{what} must be an integer database index or -1 (abstain), got "
-                                     f"{type(value).__name__} {value!r}; the action is an int or a dict "
-                                     f"with keys {list(ACTION_KEYS)}")
-        return int(value)
-
-    @staticmethod
-    def _action_confidence(value: Any) -> float:
-        arr = np.asarray(value) if not isinstance(value, (str, bytes)) else None
-        if (arr is None or arr.size != 1 or arr.dtype == bool
-                or not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer))):
-            raise InvalidActionError(f"action['confidence'] must be one real number, got "
-                                     f"{type(value).__name__} {value!r}")
-        c = float(arr.reshape(()))
-        if np.isnan(c) or c == -np.inf:
-            raise InvalidActionError(f"action['confidence'] must be finite or +inf, got {c}")
-        return c
-
-    @staticmethod
-    def _action_indices(value: Any, key: str, length: int, n: int) -> np.ndarray:
-        if isinstance(value, (str, bytes, Mapping)):
-            raise InvalidActionError(f"action[{key!r}] must be a sequence of integer indices, got "
-                                     f"{type(value).__name__}")
-        arr = np.asarray(value)
-        if arr.ndim != 1 or arr.dtype == bool or not (arr.size == 0 or np.issubdtype(arr.dtype, np.integer)):
-            raise InvalidActionError(f"action[{key!r}] must be a 1-D sequence of integers, got shape {arr.shape} "
-                                     f"dtype {arr.dtype}")
-        if arr.size > length:
-            raise InvalidActionError(f"action[{key!r}] has {arr.size} entries; at most {length} are allowed")
-        arr = arr.astype(np.int64)
-        bad = np.flatnonzero((arr < -1) | (arr >= n))
-        if bad.size:
-            raise InvalidActionError(f"action[{key!r}][{int(bad[0])}] = {int(arr[bad[0]])} is out of range: "
-                                     f"expected indices in [0, {n}) with -1 as padding")
-        out = np.full(length, -1, dtype=np.int64)
-        out[:arr.size] = arr
-        return out
+        """Validate an action for this environment (see :func:`parse_action`)."""
+        return parse_action(action, n_db=self.n_db, ranking_k=self.ranking_k, n_classes=len(self.scene_classes))
 
     # --- internals ----------------------------------------------------------------------------------
     @staticmethod
@@ -412,6 +343,84 @@ class PlaceRecognitionEnv(gymnasium.Env):
                                                     labels=h["labels"]))
         out["return"] = float(out["tp"] - self.false_positive_penalty * out["fp"])
         return out
+
+
+def parse_action(action: Any, *, n_db: int, ranking_k: int, n_classes: int,
+                 ) -> tuple[int, float, np.ndarray, np.ndarray]:
+    """Validate an action; returns ``(match, confidence, ranking[K], scenes[5])`` (``-1`` padded).
+
+    ``K = ranking_k``; ``n_db`` database images; ``n_classes`` scene classes. Used by
+    :meth:`PlaceRecognitionEnv.step` and by the runner (to check vector-env actions before batching).
+
+    Raises :class:`InvalidActionError` naming the key, the value and what was expected.
+    """
+    ranking = np.full(ranking_k, -1, dtype=np.int64)
+    scenes = np.full(N_SCENE_GUESSES, -1, dtype=np.int64)
+    confidence = 0.0
+    if isinstance(action, Mapping):
+        unknown = [k for k in action if k not in ACTION_KEYS]
+        if unknown:
+            raise InvalidActionError(f"unknown action key(s) {sorted(map(str, unknown))}; "
+                                     f"expected a subset of {list(ACTION_KEYS)} including 'match'")
+        if "match" not in action:
+            raise InvalidActionError("the action dict has no 'match' key (the answered database index, "
+                                     "or -1 to abstain)")
+        match = _action_int(action["match"], "action['match']")
+        if "confidence" in action:
+            confidence = _action_confidence(action["confidence"])
+        if "ranking" in action:
+            ranking = _action_indices(action["ranking"], "ranking", ranking_k, n_db)
+        if "scenes" in action:
+            scenes = _action_indices(action["scenes"], "scenes", N_SCENE_GUESSES, n_classes)
+    else:
+        match = _action_int(action, "action")
+    if not -1 <= match < n_db:
+        raise InvalidActionError(f"match {match} is out of range: expected a database index in "
+                                 f"[0, {n_db}) or -1 to abstain")
+    return match, confidence, ranking, scenes
+
+
+def _action_int(value: Any, what: str) -> int:
+    arr = value if isinstance(value, np.ndarray) else None
+    if arr is not None and arr.size == 1 and arr.ndim <= 1:
+        value = arr.reshape(()).item() if np.issubdtype(arr.dtype, np.integer) else arr
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise InvalidActionError(f"{what} must be an integer database index or -1 (abstain), got "
+                                 f"{type(value).__name__} {value!r}; the action is an int or a dict "
+                                 f"with keys {list(ACTION_KEYS)}")
+    return int(value)
+
+
+def _action_confidence(value: Any) -> float:
+    arr = np.asarray(value) if not isinstance(value, (str, bytes)) else None
+    if (arr is None or arr.size != 1 or arr.dtype == bool
+            or not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer))):
+        raise InvalidActionError(f"action['confidence'] must be one real number, got "
+                                 f"{type(value).__name__} {value!r}")
+    c = float(arr.reshape(()))
+    if np.isnan(c) or c == -np.inf:
+        raise InvalidActionError(f"action['confidence'] must be finite or +inf, got {c}")
+    return c
+
+
+def _action_indices(value: Any, key: str, length: int, n: int) -> np.ndarray:
+    if isinstance(value, (str, bytes, Mapping)):
+        raise InvalidActionError(f"action[{key!r}] must be a sequence of integer indices, got "
+                                 f"{type(value).__name__}")
+    arr = np.asarray(value)
+    if arr.ndim != 1 or arr.dtype == bool or not (arr.size == 0 or np.issubdtype(arr.dtype, np.integer)):
+        raise InvalidActionError(f"action[{key!r}] must be a 1-D sequence of integers, got shape {arr.shape} "
+                                 f"dtype {arr.dtype}")
+    if arr.size > length:
+        raise InvalidActionError(f"action[{key!r}] has {arr.size} entries; at most {length} are allowed")
+    arr = arr.astype(np.int64)
+    bad = np.flatnonzero((arr < -1) | (arr >= n))
+    if bad.size:
+        raise InvalidActionError(f"action[{key!r}][{int(bad[0])}] = {int(arr[bad[0]])} is out of range: "
+                                 f"expected indices in [0, {n}) with -1 as padding")
+    out = np.full(length, -1, dtype=np.int64)
+    out[:arr.size] = arr
+    return out
 
 
 def make_env(episode_data: EpisodeData, **kwargs: Any) -> PlaceRecognitionEnv:
