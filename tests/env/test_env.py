@@ -209,7 +209,7 @@ def test_causality_no_future_frame_and_no_ground_truth_before_the_answer(episode
     for protocol in ("full", "random-starts"):
         env = make_env(data, protocol=protocol, episode_length=6 if protocol == "random-starts" else None)
         log.clear()
-        obs, _ = env.reset(seed=3)
+        env.reset(seed=3)
         assert [e for e in log if e[0] == "gt"] == []
         start = max(i for kind, i in log if kind == "frame")
         for t in range(env.unwrapped.episode_length):
