@@ -1,0 +1,66 @@
+"""`placebench train ...`: bad input fails with a clear message before any training starts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from placebench.cli.main import main
+
+pytest.importorskip("baselines.unified.net")
+
+
+def _tree(root, classes, n=2):
+    for c in classes:
+        (root / c).mkdir(parents=True)
+        for i in range(n):
+            Image.fromarray(np.full((12, 12, 3), 40 * i, np.uint8)).save(root / c / f"{i}.png")
+
+
+def test_scene_one_class_tree_rejected_before_training(tmp_path, capsys):
+    _tree(tmp_path / "train", ["forest_path"])
+    _tree(tmp_path / "val", ["forest_path"])
+    out = tmp_path / "run"
+    rc = main(["train", "scene", "--imagefolder", str(tmp_path / "train"), "--val-imagefolder",
+               str(tmp_path / "val"), "--init", "random", "--out", str(out), "--no-progress"])
+    assert rc == 2
+    assert "single class folder" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_netvlad_without_place_data_rejected(tmp_path, capsys):
+    rc = main(["train", "netvlad", "--checkpoint", str(tmp_path / "none.pt"), "--out", str(tmp_path / "r")])
+    assert rc == 2
+    assert "no training data" in capsys.readouterr().err
+
+
+def test_checkpoint_from_another_backbone_rejected(tmp_path, capsys):
+    from baselines.training import model as m
+
+    ckpt = m.save(m.build(backbone="shufflenet_v2_x1_0", init="random", pca_dim=None, num_classes=3),
+                  tmp_path / "shuffle.pt")
+    with pytest.raises(Exception, match="shufflenet_v2_x1_0 network"):
+        m.load(ckpt, expect_backbone="mobilenet_v2")
+    _tree(tmp_path / "train", ["a", "b"])
+    _tree(tmp_path / "val", ["a", "b"])
+    rc = main(["train", "scene", "--imagefolder", str(tmp_path / "train"), "--val-imagefolder",
+               str(tmp_path / "val"), "--checkpoint", str(ckpt), "--backbone", "mobilenet_v2",
+               "--out", str(tmp_path / "run"), "--no-progress"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "holds a shufflenet_v2_x1_0 network" in err and "--backbone mobilenet_v2" in err
+    assert not (tmp_path / "run").exists()
+
+
+def test_missing_checkpoint_and_both_sources(tmp_path, capsys):
+    _tree(tmp_path / "train", ["a", "b"])
+    _tree(tmp_path / "val", ["a", "b"])
+    args = ["train", "scene", "--imagefolder", str(tmp_path / "train"), "--val-imagefolder", str(tmp_path / "val"),
+            "--out", str(tmp_path / "run"), "--no-progress"]
+    assert main([*args, "--checkpoint", str(tmp_path / "x.pt")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert main([*args, "--checkpoint", str(tmp_path / "x.pt"), "--init", "random"]) == 2
+    assert "not both" in capsys.readouterr().err
+    assert main(args) == 2
+    assert "--init" in capsys.readouterr().err
