@@ -104,3 +104,7 @@ class EnvConfigError(PlacebenchError, ValueError):
 
 class ModelStateError(PlacebenchError, RuntimeError):
     """A model part is used before it holds real parameters (e.g. an unfitted PCA-whitening layer)."""
+
+
+class SyntheticConfigError(PlacebenchError, ValueError):
+    """A synthetic-route parameter has a bad value (wrong type, out of range, inconsistent with another)."""

@@ -1,0 +1,471 @@
+"""Procedural textures of the synthetic route, one painter per scene class.
+
+A segment's look is three (or four) texture maps, all indexed along the route by ``S_RES`` texels per
+metre:
+
+- ``left`` / ``right`` walls: ``[WALL_ROWS, n_s, 4]`` float32 RGB + alpha, row 0 at the ground and the last
+  row at the segment's wall height (alpha 0 = nothing there: the sky shows through);
+- ``ground``: ``[GROUND_ROWS, n_s, 3]`` over lateral positions ``[-GROUND_HALF_WIDTH, GROUND_HALF_WIDTH]``
+  metres (negative = left); beyond, the edge texel repeats;
+- ``ceiling`` (roofed classes only): same layout as ``ground``.
+
+Determinism: a painter draws *all* its random numbers from the generator it is given, in an order that
+does not depend on the season, so the same texture seed gives the same layout (buildings, trees, windows)
+in every season; only colours change (vegetation, snow). Two segments with the same seed look alike
+(perceptual aliasing).
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+WALL_ROWS = 96
+S_RES = 12.0
+GROUND_HALF_WIDTH = 16.0
+GROUND_RES = 4.0
+GROUND_ROWS = int(2 * GROUND_HALF_WIDTH * GROUND_RES)
+
+F32 = np.float32
+
+
+@dataclass(frozen=True)
+class Palette:
+    """Season-dependent colours: vegetation, grass, bark and how much snow lies on the ground."""
+
+    name: str
+    foliage: tuple[float, float, float]
+    foliage_density: float
+    grass: tuple[float, float, float]
+    bark: tuple[float, float, float]
+    snow: float
+
+
+SEASONS: dict[str, Palette] = {
+    "summer": Palette("summer", (0.16, 0.38, 0.12), 0.95, (0.28, 0.50, 0.16), (0.30, 0.22, 0.15), 0.0),
+    "spring": Palette("spring", (0.36, 0.62, 0.22), 0.80, (0.40, 0.62, 0.24), (0.32, 0.24, 0.17), 0.0),
+    "autumn": Palette("autumn", (0.72, 0.40, 0.10), 0.75, (0.50, 0.48, 0.22), (0.28, 0.20, 0.14), 0.0),
+    "winter": Palette("winter", (0.42, 0.38, 0.34), 0.35, (0.86, 0.88, 0.92), (0.24, 0.20, 0.18), 0.85),
+}
+
+
+@dataclass
+class SegmentTextures:
+    """The texture maps of one segment (see the module docstring for layouts)."""
+
+    left: np.ndarray
+    right: np.ndarray
+    ground: np.ndarray
+    ceiling: np.ndarray | None
+
+    @property
+    def n_s(self) -> int:
+        return int(self.ground.shape[1])
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """What a painter needs to know about its segment's shape (metres)."""
+
+    length: float
+    width_left: float
+    width_right: float
+    height: float
+    roof: bool
+
+
+# ---------------------------------------------------------------------------------------------------------
+# primitives
+# ---------------------------------------------------------------------------------------------------------
+def smooth_noise(rng: np.random.Generator, rows: int, cols: int, cell_r: float, cell_c: float) -> np.ndarray:
+    """Value noise in ``[0, 1]``: a random lattice every ``cell_r`` x ``cell_c`` texels, smoothstep-blended."""
+    cell_r, cell_c = max(cell_r, 1e-3), max(cell_c, 1e-3)
+    gr, gc = int(rows / cell_r) + 2, int(cols / cell_c) + 2
+    g = rng.random((gr, gc), dtype=F32)
+    y = np.arange(rows, dtype=F32) / F32(cell_r)
+    x = np.arange(cols, dtype=F32) / F32(cell_c)
+    y0, x0 = y.astype(np.int64), x.astype(np.int64)
+    fy, fx = y - y0, x - x0
+    fy, fx = (fy * fy * (3 - 2 * fy))[:, None], (fx * fx * (3 - 2 * fx))[None, :]
+    a, b = g[y0][:, x0], g[y0][:, x0 + 1]
+    c, d = g[y0 + 1][:, x0], g[y0 + 1][:, x0 + 1]
+    return (a * (1 - fx) + b * fx) * (1 - fy) + (c * (1 - fx) + d * fx) * fy
+
+
+def fractal_noise(rng: np.random.Generator, rows: int, cols: int, cell_r: float, cell_c: float,
+                  octaves: int = 3) -> np.ndarray:
+    """Sum of ``octaves`` value-noise layers, each half the cell size and half the weight, in ``[0, 1]``."""
+    out = np.zeros((rows, cols), dtype=F32)
+    total = 0.0
+    for o in range(octaves):
+        w = 0.5 ** o
+        out += F32(w) * smooth_noise(rng, rows, cols, cell_r / 2 ** o, cell_c / 2 ** o)
+        total += w
+    return out / F32(total)
+
+
+def spans(rng: np.random.Generator, n: int, lo: float, hi: float) -> np.ndarray:
+    """Boundaries ``[0, b1, ..., n]`` cutting ``n`` texels into pieces of ``lo..hi`` texels."""
+    cuts = [0]
+    while cuts[-1] < n:
+        cuts.append(cuts[-1] + max(1, int(rng.uniform(lo, hi))))
+    cuts[-1] = n
+    return np.asarray(cuts, dtype=np.int64)
+
+
+def _rgb(c: tuple[float, float, float] | np.ndarray) -> np.ndarray:
+    return np.asarray(c, dtype=F32).reshape(1, 1, 3)
+
+
+def _wall_heights(geom: Geometry) -> np.ndarray:
+    """Height in metres of each wall row (row 0 at the ground)."""
+    return ((np.arange(WALL_ROWS, dtype=F32) + 0.5) * F32(geom.height / WALL_ROWS))[:, None]
+
+
+def _along(n_s: int) -> np.ndarray:
+    """Position in metres of each texel column along the segment."""
+    return ((np.arange(n_s, dtype=F32) + 0.5) / F32(S_RES))[None, :]
+
+
+def _lateral() -> np.ndarray:
+    """Lateral position in metres of each ground row (negative = left)."""
+    return ((np.arange(GROUND_ROWS, dtype=F32) + 0.5) / F32(GROUND_RES) - F32(GROUND_HALF_WIDTH))[:, None]
+
+
+def _snow(rng: np.random.Generator, img: np.ndarray, amount: float, coverage: np.ndarray | float = 1.0
+          ) -> np.ndarray:
+    """Cover ``img`` with patchy snow (``amount`` 0..1); ``coverage`` scales it per texel (0 = none)."""
+    patches = smooth_noise(rng, img.shape[0], img.shape[1], 3.0, 20.0)
+    if amount <= 0:
+        return img
+    m = np.clip((patches - (1 - amount)) * 4 + amount, 0, 1) * coverage
+    return img * (1 - m[..., None]) + _rgb((0.90, 0.92, 0.96)) * m[..., None]
+
+
+# ---------------------------------------------------------------------------------------------------------
+# wall painters: (rng, n_s, geom, palette) -> [WALL_ROWS, n_s, 4]
+# ---------------------------------------------------------------------------------------------------------
+FACADE_COLOURS = np.asarray([(0.78, 0.70, 0.56), (0.62, 0.60, 0.58), (0.62, 0.32, 0.24), (0.85, 0.84, 0.80),
+                             (0.45, 0.48, 0.55), (0.80, 0.62, 0.40), (0.55, 0.62, 0.55), (0.70, 0.50, 0.50)],
+                            dtype=F32)
+SIGN_COLOURS = np.asarray([(0.85, 0.15, 0.12), (0.10, 0.35, 0.75), (0.95, 0.75, 0.10), (0.15, 0.55, 0.30),
+                           (0.90, 0.90, 0.90), (0.55, 0.20, 0.55)], dtype=F32)
+CAR_COLOURS = np.asarray([(0.75, 0.10, 0.10), (0.12, 0.20, 0.55), (0.85, 0.85, 0.85), (0.10, 0.10, 0.10),
+                          (0.55, 0.57, 0.60), (0.20, 0.45, 0.25), (0.90, 0.75, 0.20)], dtype=F32)
+
+
+def facade_wall(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette) -> np.ndarray:
+    """Buildings of 5-14 m frontage: coloured facades, window grids, shopfronts with signs, varied heights."""
+    y = _wall_heights(geom)
+    out = np.zeros((WALL_ROWS, n_s, 4), dtype=F32)
+    grime = fractal_noise(rng, WALL_ROWS, n_s, WALL_ROWS / 4, S_RES * 3)
+    bounds = spans(rng, n_s, 5 * S_RES, 14 * S_RES)
+    for a, b in itertools.pairwise(bounds):
+        colour = FACADE_COLOURS[rng.integers(len(FACADE_COLOURS))] * F32(rng.uniform(0.85, 1.1))
+        sign = SIGN_COLOURS[rng.integers(len(SIGN_COLOURS))]
+        top = geom.height * rng.uniform(0.55, 1.0)
+        floor_h = rng.uniform(2.8, 3.6)
+        pitch = rng.uniform(1.8, 3.2)
+        win_w = pitch * rng.uniform(0.35, 0.65)
+        win_h = floor_h * rng.uniform(0.35, 0.6)
+        shop = rng.random() < 0.7
+        xm = _along(b - a) + F32(rng.uniform(0, pitch))
+        img = np.broadcast_to(_rgb(colour), (WALL_ROWS, b - a, 3)).copy()
+        win = (((xm % pitch) < win_w) & ((y % floor_h) > floor_h * 0.3) & ((y % floor_h) < floor_h * 0.3 + win_h)
+               & (y > floor_h) & (y < top - 0.6))
+        img[win] = (0.16, 0.20, 0.26)
+        if shop:
+            glass = (y > 0.3) & (y < floor_h - 0.9) & ((xm % (pitch * 2)) > 0.3)
+            img[np.broadcast_to(glass, win.shape)] = (0.10, 0.12, 0.14)
+            band = (y > floor_h - 0.8) & (y < floor_h - 0.2)
+            img[np.broadcast_to(band, win.shape)] = sign
+        cornice = (y > top - 0.35) & (y < top)
+        img[np.broadcast_to(cornice, win.shape)] *= 0.7
+        img *= (0.85 + 0.3 * grime[:, a:b])[..., None]
+        out[:, a:b, :3] = img
+        out[:, a:b, 3] = np.broadcast_to(y < top, (WALL_ROWS, b - a))
+    return out
+
+
+def tree_wall(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette, *, dense: bool = True
+              ) -> np.ndarray:
+    """Woodland: trunks every 1.5-5 m, canopy with a ragged top (sky above), undergrowth when ``dense``."""
+    y = _wall_heights(geom)
+    xm = _along(n_s)
+    out = np.zeros((WALL_ROWS, n_s, 4), dtype=F32)
+    rows_per_m = WALL_ROWS / geom.height
+    leaves = fractal_noise(rng, WALL_ROWS, n_s, rows_per_m * 1.2, S_RES * 1.2, octaves=4)
+    top = geom.height * (0.55 + 0.45 * smooth_noise(rng, 1, n_s, 1, S_RES * 4))
+    low = 1.5 + 2.5 * smooth_noise(rng, 1, n_s, 1, S_RES * 3)
+    trunk_at = np.cumsum(rng.uniform(1.5, 5.0, size=int(geom.length / 1.5) + 2))
+    trunk_w = rng.uniform(0.25, 0.6, size=trunk_at.size)
+    trunk_tone = rng.uniform(0.7, 1.2, size=trunk_at.size).astype(F32)
+    bark_noise = smooth_noise(rng, WALL_ROWS, n_s, rows_per_m * 0.5, S_RES * 0.15)
+    # canopy: vegetation colour modulated by the noise, thinned by the season's foliage density
+    shade = (0.55 + 0.8 * leaves)[..., None]
+    canopy = _rgb(pal.foliage) * shade
+    thresh = 1.0 - pal.foliage_density
+    leafy = (leaves > thresh * 0.8) & (y > low) & (y < top)
+    under = (y <= low) if dense else (y < 0.9 * low) & (leaves > 0.45)
+    bare = (y > low) & (y < top) & ~leafy
+    img = np.zeros((WALL_ROWS, n_s, 3), dtype=F32)
+    img[leafy] = canopy[leafy]
+    img[bare] = (_rgb(pal.bark) * (0.9 + 0.5 * shade))[bare]  # bare branches against the sky-ish background
+    undergrowth = _rgb(pal.foliage) * (0.35 + 0.5 * shade) * 0.8
+    img[under] = undergrowth[under]
+    alpha = leafy | under | (bare & (leaves > 0.35))
+    # trunks
+    idx = np.searchsorted(trunk_at, xm[0])
+    idx = np.clip(idx, 0, trunk_at.size - 1)
+    dist = np.minimum(np.abs(xm[0] - trunk_at[idx]), np.abs(xm[0] - trunk_at[np.maximum(idx - 1, 0)]))
+    near = np.where(np.abs(xm[0] - trunk_at[idx]) < np.abs(xm[0] - trunk_at[np.maximum(idx - 1, 0)]),
+                    idx, np.maximum(idx - 1, 0))
+    is_trunk = (dist < trunk_w[near] / 2)[None, :] & (y < top * 0.9)
+    trunk_rgb = _rgb(pal.bark) * trunk_tone[near][None, :, None] * (0.7 + 0.6 * bark_noise)[..., None]
+    img[is_trunk] = trunk_rgb[is_trunk]
+    alpha = alpha | is_trunk
+    out[..., :3] = img
+    out[..., 3] = alpha
+    return out
+
+
+def hedge_wall(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette) -> np.ndarray:
+    """Park edge: a trimmed hedge, lamp posts every 10-16 m and clumps of trees behind."""
+    trees = tree_wall(rng, n_s, geom, pal, dense=False)
+    y = _wall_heights(geom)
+    xm = _along(n_s)
+    hedge_h = rng.uniform(0.9, 1.4)
+    leaves = fractal_noise(rng, WALL_ROWS, n_s, WALL_ROWS / geom.height * 0.4, S_RES * 0.4)
+    lamp_pitch = rng.uniform(10, 16)
+    lamp_off = rng.uniform(0, lamp_pitch)
+    clumps = smooth_noise(rng, 1, n_s, 1, S_RES * 6) > 0.5
+    out = trees.copy()
+    out[..., 3] *= np.broadcast_to(clumps, (WALL_ROWS, n_s))
+    hedge = np.broadcast_to(y < hedge_h, (WALL_ROWS, n_s))
+    green = _rgb(pal.foliage) * (0.6 + 0.6 * leaves)[..., None] * 0.9
+    out[..., :3][hedge] = green[hedge]
+    out[..., 3][hedge] = 1
+    lamp = (np.abs(((xm + lamp_off) % lamp_pitch) - lamp_pitch / 2) < 0.08) & (y < 4.0)
+    lamp = lamp | ((np.abs(((xm + lamp_off) % lamp_pitch) - lamp_pitch / 2) < 0.35) & (y > 3.7) & (y < 4.0))
+    out[..., :3][lamp] = (0.12, 0.12, 0.13)
+    out[..., 3][lamp] = 1
+    return out
+
+
+def arcade_wall(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette) -> np.ndarray:
+    """Arcade: stone columns with arches, lit shop interiors between them (the roof is the ceiling map)."""
+    y = _wall_heights(geom)
+    xm = _along(n_s)
+    stone = np.asarray((0.80, 0.74, 0.64), dtype=F32) * F32(rng.uniform(0.8, 1.1))
+    pitch = rng.uniform(3.0, 4.5)
+    col_w = rng.uniform(0.5, 0.9)
+    grain = fractal_noise(rng, WALL_ROWS, n_s, WALL_ROWS / 6, S_RES * 2)
+    shops = spans(rng, n_s, pitch * S_RES, pitch * 2 * S_RES)
+    shop_rgb = np.zeros((1, n_s, 3), dtype=F32)
+    for a, b in itertools.pairwise(shops):
+        shop_rgb[0, a:b] = SIGN_COLOURS[rng.integers(len(SIGN_COLOURS))] * F32(0.35) + F32(0.25)
+    u = xm % pitch
+    arch_c = (pitch + col_w) / 2
+    arch_r = (pitch - col_w) / 2
+    spring = geom.height - arch_r - 0.3
+    inside_arch = (u > col_w) & ((y < spring) | ((u - arch_c) ** 2 + (y - spring) ** 2 < arch_r ** 2))
+    img = np.broadcast_to(_rgb(stone), (WALL_ROWS, n_s, 3)) * (0.85 + 0.3 * grain)[..., None]
+    interior = np.broadcast_to(shop_rgb, (WALL_ROWS, n_s, 3)) * (0.7 + 0.3 * (y < 2.6))[..., None]
+    img = np.where(inside_arch[..., None], interior, img)
+    out = np.ones((WALL_ROWS, n_s, 4), dtype=F32)
+    out[..., :3] = img
+    return out
+
+
+def brick_wall(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette) -> np.ndarray:
+    """Alley: tall brick walls with drainpipes, doors and painted patches."""
+    y = _wall_heights(geom)
+    xm = _along(n_s)
+    base = np.asarray((0.55, 0.28, 0.20), dtype=F32) * F32(rng.uniform(0.75, 1.15))
+    course = 0.3
+    row = np.floor(y / course)
+    brick_len = 0.9
+    offset = (row % 2) * brick_len / 2
+    mortar = ((y % course) < 0.06) | (((xm + offset) % brick_len) < 0.07)
+    tone = smooth_noise(rng, WALL_ROWS, n_s, 2.0, S_RES * 0.8)
+    img = _rgb(base) * (0.8 + 0.4 * tone)[..., None]
+    img = np.where(mortar[..., None], _rgb((0.55, 0.52, 0.48)), img)
+    pipes = np.cumsum(rng.uniform(3, 9, size=int(geom.length / 3) + 2))
+    for p in pipes[pipes < geom.length]:
+        m = np.broadcast_to(np.abs(xm - p) < 0.08, y.shape[:1] + xm.shape[1:])
+        img[m] = (0.25, 0.27, 0.28)
+    doors = np.cumsum(rng.uniform(6, 15, size=int(geom.length / 6) + 2))
+    for d in doors[doors < geom.length - 1]:
+        m = (np.abs(xm - d) < 0.5) & (y < 2.1)
+        img[m] = SIGN_COLOURS[rng.integers(len(SIGN_COLOURS))] * F32(0.5)
+    paint = fractal_noise(rng, WALL_ROWS, n_s, WALL_ROWS / 5, S_RES * 2) > 0.72
+    paint &= np.broadcast_to(y < 3.0, paint.shape)
+    img[paint] = img[paint] * 0.3 + SIGN_COLOURS[rng.integers(len(SIGN_COLOURS))] * 0.7
+    out = np.ones((WALL_ROWS, n_s, 4), dtype=F32)
+    out[..., :3] = img
+    return out
+
+
+def car_wall(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette) -> np.ndarray:
+    """Parking lot: a row of parked cars in front of a low treeline."""
+    out = tree_wall(rng, n_s, geom, pal, dense=True)
+    y = _wall_heights(geom)
+    xm = _along(n_s)[0]
+    slots = np.cumsum(rng.uniform(2.3, 3.2, size=int(geom.length / 2.3) + 2))
+    filled = rng.random(slots.size) < 0.8
+    colour = CAR_COLOURS[rng.integers(len(CAR_COLOURS), size=slots.size)]
+    body_h = rng.uniform(1.2, 1.6, size=slots.size)
+    idx = np.clip(np.searchsorted(slots, xm), 0, slots.size - 1)
+    start = np.where(idx > 0, slots[np.maximum(idx - 1, 0)], 0.0)
+    u = xm - start  # metres into the slot
+    width = 1.9
+    car = (u > 0.3) & (u < 0.3 + width) & filled[idx]
+    h = body_h[idx]
+    body = car[None, :] & (y > 0.25) & (y < h[None, :])
+    wheel = car[None, :] & (y <= 0.35) & (((u - 0.3) % width) > 0.2)[None, :]
+    glass = body & (y > h[None, :] * 0.65) & (y < h[None, :] * 0.95)
+    rgb = out[..., :3]
+    rgb[body] = np.broadcast_to(colour[idx][None, :, :], rgb.shape)[body]
+    rgb[glass] = (0.12, 0.15, 0.18)
+    rgb[wheel] = (0.05, 0.05, 0.05)
+    out[..., 3][body | wheel] = 1
+    return out
+
+
+def shore_wall(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette) -> np.ndarray:
+    """The far shore of a lake: a low band of distant trees and the odd building."""
+    out = tree_wall(rng, n_s, geom, pal, dense=True)
+    hazy = out[..., :3] * 0.6 + F32(0.25)
+    out[..., :3] = hazy
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------------
+# ground painters: (rng, n_s, geom, palette) -> [GROUND_ROWS, n_s, 3]
+# ---------------------------------------------------------------------------------------------------------
+def _ground_noise(rng: np.random.Generator, n_s: int, cell_m: float = 0.6) -> np.ndarray:
+    return fractal_noise(rng, GROUND_ROWS, n_s, GROUND_RES * cell_m, S_RES * cell_m)
+
+
+def street_ground(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette) -> np.ndarray:
+    """Asphalt with a dashed centre line, paved pavements with a kerb along both walls."""
+    x, s = _lateral(), _along(n_s)
+    n = _ground_noise(rng, n_s)
+    walk = rng.uniform(2.0, 3.0)
+    dash = rng.uniform(2.0, 4.0)
+    img = _rgb((0.30, 0.30, 0.31)) * (0.8 + 0.4 * n)[..., None]
+    pave = (x < -geom.width_left + walk) | (x > geom.width_right - walk)
+    slabs = ((s % 1.0) < 0.05) | ((x % 1.0) < 0.05)
+    pav = _rgb((0.62, 0.60, 0.56)) * (0.85 + 0.3 * n)[..., None]
+    pav = np.where(slabs[..., None], pav * 0.75, pav)
+    img = np.where(pave[..., None], pav, img)
+    kerb = (np.abs(x + geom.width_left - walk) < 0.12) | (np.abs(x - geom.width_right + walk) < 0.12)
+    img = np.where(np.broadcast_to(kerb, n.shape)[..., None], _rgb((0.75, 0.75, 0.72)), img)
+    centre = (np.abs(x - (geom.width_right - geom.width_left) / 2) < 0.08) & ((s % (2 * dash)) < dash)
+    img = np.where(centre[..., None], _rgb((0.90, 0.90, 0.85)), img)
+    return _snow(rng, img, pal.snow * 0.6)
+
+
+def path_ground(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette) -> np.ndarray:
+    """A dirt or gravel path (1-1.6 m half-width, meandering) through grass and leaf litter."""
+    x = _lateral()
+    n = _ground_noise(rng, n_s, 0.4)
+    wander = (smooth_noise(rng, 1, n_s, 1, S_RES * 8) - 0.5) * 1.2
+    half = rng.uniform(1.0, 1.6)
+    dirt = _rgb((0.45, 0.36, 0.25)) * (0.75 + 0.5 * n)[..., None]
+    grass = _rgb(pal.grass) * (0.7 + 0.6 * n)[..., None]
+    edge = np.clip((np.abs(x - wander) - half) * 2.0, 0, 1)[..., None]
+    img = dirt * (1 - edge) + grass * edge
+    return _snow(rng, img, pal.snow)
+
+
+def tile_ground(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette) -> np.ndarray:
+    """Paving: square stone tiles in two tones with a decorative border pattern."""
+    x, s = _lateral(), _along(n_s)
+    n = _ground_noise(rng, n_s, 0.5)
+    tile = rng.uniform(0.8, 2.0)
+    tones = np.asarray([(0.70, 0.66, 0.60), (0.52, 0.46, 0.40), (0.78, 0.76, 0.72)], dtype=F32)
+    t1, t2 = tones[rng.permutation(3)[:2]]
+    checker = ((np.floor(s / tile) + np.floor(x / tile)) % 2).astype(bool)
+    img = np.where(checker[..., None], _rgb(t1), _rgb(t2)) * (0.85 + 0.3 * n)[..., None]
+    band = rng.uniform(3, 6)
+    ring = (np.abs(x) % band < 0.25) | (s % (band * 2) < 0.3)
+    img = np.where(ring[..., None], img * 0.6, img)
+    return _snow(rng, img, pal.snow * 0.7)
+
+
+def lake_ground(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette) -> np.ndarray:
+    """A shore path: water on the left (ice in winter), stones at the shore, the path, grass on the right."""
+    x = _lateral()
+    n = _ground_noise(rng, n_s, 0.5)
+    ripple = smooth_noise(rng, GROUND_ROWS, n_s, GROUND_RES * 0.3, S_RES * 4)
+    shore = -rng.uniform(1.8, 2.6)
+    path = _rgb((0.62, 0.58, 0.50)) * (0.8 + 0.4 * n)[..., None]
+    grass = _rgb(pal.grass) * (0.7 + 0.6 * n)[..., None]
+    img = np.where((x > 1.4)[..., None], grass, path)
+    stones = (x < shore + 0.5) & (x >= shore)
+    img = np.where(stones[..., None], _rgb((0.45, 0.44, 0.42)) * (0.6 + 0.8 * n)[..., None], img)
+    water_c = (0.78, 0.82, 0.86) if pal.snow > 0.5 else (0.16, 0.30, 0.42)
+    water = _rgb(water_c) * (0.8 + 0.4 * ripple)[..., None]
+    img = np.where((x < shore)[..., None], water, img)
+    land = (x >= shore).astype(F32)
+    return _snow(rng, img, pal.snow, land)
+
+
+def asphalt_ground(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette) -> np.ndarray:
+    """Parking asphalt with white bay lines along both sides and a painted walkway in the middle."""
+    x, s = _lateral(), _along(n_s)
+    n = _ground_noise(rng, n_s)
+    img = _rgb((0.26, 0.26, 0.27)) * (0.8 + 0.4 * n)[..., None]
+    bay = rng.uniform(2.3, 2.8)
+    bays = (((x < -geom.width_left + 5) | (x > geom.width_right - 5)) & ((s % bay) < 0.12))
+    img = np.where(bays[..., None], _rgb((0.85, 0.85, 0.82)), img)
+    walk = (np.abs(x) < 0.9) & ((s % 1.2) < 0.6)
+    img = np.where(walk[..., None], _rgb((0.75, 0.72, 0.35)), img)
+    return _snow(rng, img, pal.snow * 0.5)
+
+
+def cobble_ground(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette) -> np.ndarray:
+    """Cobblestones with a central drain gutter."""
+    x, s = _lateral(), _along(n_s)
+    n = _ground_noise(rng, n_s, 0.3)
+    c = 0.35
+    joints = ((s % c) < 0.06) | (((x + (np.floor(s / c) % 2) * c / 2) % c) < 0.06)
+    img = _rgb((0.42, 0.40, 0.38)) * (0.7 + 0.6 * n)[..., None]
+    img = np.where(joints[..., None], img * 0.55, img)
+    gutter = np.abs(x) < 0.15
+    img = np.where(np.broadcast_to(gutter, n.shape)[..., None], _rgb((0.22, 0.22, 0.22)), img)
+    return _snow(rng, img, pal.snow * 0.4)
+
+
+def arcade_ceiling(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette) -> np.ndarray:
+    """A vaulted ceiling: beams across the walkway and a row of lamps."""
+    x, s = _lateral(), _along(n_s)
+    n = _ground_noise(rng, n_s)
+    pitch = rng.uniform(3.0, 4.5)
+    img = _rgb((0.55, 0.50, 0.44)) * (0.85 + 0.3 * n)[..., None]
+    beams = (s % pitch) < 0.4
+    img = np.where(np.broadcast_to(beams, n.shape)[..., None], img * 0.5, img)
+    lamps = ((s % pitch - pitch / 2) ** 2 + x ** 2) < 0.12
+    return np.where(lamps[..., None], _rgb((1.0, 0.95, 0.8)), img)
+
+
+WallPainter = Callable[[np.random.Generator, int, Geometry, Palette], np.ndarray]
+GroundPainter = Callable[[np.random.Generator, int, Geometry, Palette], np.ndarray]
+
+
+def paint_segment(seed: int, geom: Geometry, walls: tuple[WallPainter, WallPainter], ground: GroundPainter,
+                  ceiling: GroundPainter | None, palette: Palette) -> SegmentTextures:
+    """Paint one segment's textures from its texture seed (same seed -> same layout in every season)."""
+    n_s = max(2, round(geom.length * S_RES))
+    ss = np.random.SeedSequence(int(seed))
+    r_left, r_right, r_ground, r_ceiling = (np.random.default_rng(s) for s in ss.spawn(4))
+    left = walls[0](r_left, n_s, geom, palette)
+    right = walls[1](r_right, n_s, geom, palette)
+    g = ground(r_ground, n_s, geom, palette)
+    c = ceiling(r_ceiling, n_s, geom, palette) if (ceiling is not None and geom.roof) else None
+    clip = lambda a: np.ascontiguousarray(np.clip(a, 0, 1), dtype=F32)  # noqa: E731
+    return SegmentTextures(clip(left), clip(right), clip(g), None if c is None else clip(c))
