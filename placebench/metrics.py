@@ -114,37 +114,93 @@ def _confidences(confidences: Any, n: int) -> np.ndarray:
     return c
 
 
-def _positives(positives: Sequence[Any], n: int, n_db: int | None) -> list[np.ndarray]:
+@dataclass(frozen=True)
+class _Ragged:
+    """One integer array per query, stored flat (CSR): row ``i`` is ``values[offsets[i]:offsets[i + 1]]``."""
+
+    offsets: np.ndarray
+    values: np.ndarray
+
+    @property
+    def lengths(self) -> np.ndarray:
+        return np.diff(self.offsets)
+
+    @property
+    def rows(self) -> np.ndarray:
+        """The row (query) index of every flat value."""
+        return np.repeat(np.arange(self.lengths.size, dtype=np.int64), self.lengths)
+
+    @property
+    def positions(self) -> np.ndarray:
+        """The position of every flat value inside its row (0 = first)."""
+        return np.arange(self.values.size, dtype=np.int64) - np.repeat(self.offsets[:-1], self.lengths)
+
+    def __len__(self) -> int:
+        return int(self.lengths.size)
+
+    def row(self, i: int) -> np.ndarray:
+        return self.values[self.offsets[i]:self.offsets[i + 1]]
+
+
+def _ragged(items: Sequence[Any], what: str, n_db: int | None) -> _Ragged:
+    """Validate and flatten a sequence of index arrays (``None`` = empty) into a :class:`_Ragged`."""
+    arrays = [np.asarray(() if p is None else p) for p in items]
+    for i, arr in enumerate(arrays):
+        if arr.ndim != 1:
+            if arr.ndim == 0:
+                raise MetricInputError(f"{what}[{i}] = {arr!r}; expected a sequence of integer indices")
+            raise MetricInputError(f"{what}[{i}] must be 1-D, got shape {arr.shape}")
+    lengths = np.fromiter((a.size for a in arrays), dtype=np.int64, count=len(arrays))
+    offsets = np.zeros(len(arrays) + 1, dtype=np.int64)
+    np.cumsum(lengths, out=offsets[1:])
+    nonempty = [a for a in arrays if a.size]
+    if not nonempty:
+        return _Ragged(offsets, np.zeros(0, dtype=np.int64))
+    kinds = {a.dtype.kind for a in nonempty}
+    if not kinds <= {"i", "u", "f"}:
+        i = next(i for i, a in enumerate(arrays) if a.size and a.dtype.kind not in "iuf")
+        raise MetricInputError(f"{what}[{i}] must hold integer indices, got {arrays[i][:5].tolist()!r} "
+                               f"(dtype {arrays[i].dtype})")
+    flat = np.concatenate(nonempty)
+    row_of = lambda j: int(np.searchsorted(offsets, j, side="right") - 1)  # noqa: E731
+    if flat.dtype.kind == "f":
+        bad = np.flatnonzero(~np.isfinite(flat) | (flat != np.round(flat)))
+        if bad.size:
+            raise MetricInputError(f"{what}[{row_of(bad[0])}] contains {flat[bad[0]]!r}, not an integer index")
+    flat = flat.astype(np.int64)
+    bad = np.flatnonzero((flat < 0) | ((flat >= n_db) if n_db is not None else False))
+    if bad.size:
+        rng = f"[0, {n_db})" if n_db is not None else "[0, n_db)"
+        raise MetricInputError(f"{what}[{row_of(bad[0])}] contains {int(flat[bad[0]])}, outside the database "
+                               f"index range {rng}")
+    return _Ragged(offsets, flat)
+
+
+def _positives(positives: Sequence[Any], n: int, n_db: int | None) -> _Ragged:
     if isinstance(positives, np.ndarray) and positives.ndim == 2 and positives.dtype == bool:
         raise MetricInputError("positives must be a sequence of index arrays, one per query, not a boolean matrix "
                                "(use GroundTruth.from_matrix(...).all_positives())")
     if len(positives) != n:
         raise MetricInputError(f"positives has {len(positives)} entries but there are {n} queries; "
                                "expected one (possibly empty) index array per query")
-    out = []
-    for i, p in enumerate(positives):
-        arr = _int_vector([] if p is None else p, f"positives[{i}]")
-        if arr.size:
-            lo, hi = int(arr.min()), int(arr.max())
-            if lo < 0 or (n_db is not None and hi >= n_db):
-                v = lo if lo < 0 else hi
-                rng = f"[0, {n_db})" if n_db is not None else "[0, n_db)"
-                raise MetricInputError(f"positives[{i}] contains {v}, outside the database index range {rng}")
-        out.append(arr)
-    return out
+    return _ragged(positives, "positives", n_db)
 
 
-def _rankings(rankings: Sequence[Any], n: int, n_db: int | None) -> list[np.ndarray]:
+def _rankings(rankings: Sequence[Any], n: int, n_db: int | None) -> _Ragged:
     if len(rankings) != n:
         raise MetricInputError(f"rankings has {len(rankings)} entries but positives has {n}; expected one per query")
-    out = []
-    for i, r in enumerate(rankings):
-        arr = _int_vector([] if r is None else r, f"rankings[{i}]")
-        if arr.size and (arr.min() < 0 or (n_db is not None and arr.max() >= n_db)):
-            v = int(arr.min()) if arr.min() < 0 else int(arr.max())
-            raise MetricInputError(f"rankings[{i}] contains {v}, outside the database index range")
-        out.append(arr)
-    return out
+    return _ragged(rankings, "rankings", n_db)
+
+
+def _membership(pos: _Ragged, rows: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Boolean per (row, value) pair: ``values[k]`` is among the positives of query ``rows[k]``."""
+    if values.size == 0 or pos.values.size == 0:
+        return np.zeros(values.size, dtype=bool)
+    base = int(max(pos.values.max(), values.max())) + 1  # (row, value) -> one int64 key
+    keys = np.sort(pos.rows * base + pos.values)
+    wanted = rows * base + values
+    at = np.minimum(np.searchsorted(keys, wanted), keys.size - 1)
+    return keys[at] == wanted
 
 
 def _ks(ks: Iterable[int], what: str) -> tuple[int, ...]:
@@ -154,10 +210,12 @@ def _ks(ks: Iterable[int], what: str) -> tuple[int, ...]:
     return tuple(sorted({int(k) for k in out}))
 
 
-def _correct(answers: np.ndarray, positives: list[np.ndarray]) -> np.ndarray:
+def _correct(answers: np.ndarray, positives: _Ragged) -> np.ndarray:
     """Boolean per query: answered and the answer is one of its positives."""
-    return np.fromiter(((a >= 0 and bool(np.any(p == a))) for a, p in zip(answers, positives)),
-                       dtype=bool, count=len(answers))
+    out = np.zeros(answers.size, dtype=bool)
+    idx = np.flatnonzero(answers >= 0)
+    out[idx] = _membership(positives, idx, answers[idx])
+    return out
 
 
 # --- outcomes and the single operating point ------------------------------------------------------------
@@ -174,7 +232,7 @@ def outcomes(*, answers: Any, positives: Sequence[Any], n_db: int | None = None)
     n_db = _check_n_db(n_db)
     a = _answers(answers, n_db)
     pos = _positives(positives, a.size, n_db)
-    has_pos = np.array([p.size > 0 for p in pos], dtype=bool)
+    has_pos = pos.lengths > 0
     correct = _correct(a, pos)
     answered = a >= 0
     out = np.where(answered, np.where(correct, "TP", "FP"), np.where(has_pos, "FN", "TN")).astype(object)
@@ -240,8 +298,8 @@ def _safe_div(num: np.ndarray, den: np.ndarray) -> np.ndarray:
     return np.divide(num, den, out=np.zeros_like(num), where=den > 0)
 
 
-def _curve(answers: np.ndarray, conf: np.ndarray, pos: list[np.ndarray]) -> PRCurve:
-    has_pos = np.array([p.size > 0 for p in pos], dtype=bool)
+def _curve(answers: np.ndarray, conf: np.ndarray, pos: _Ragged) -> PRCurve:
+    has_pos = pos.lengths > 0
     correct = _correct(answers, pos)
     answered = answers >= 0
     n_pos = int(has_pos.sum())
@@ -354,7 +412,7 @@ def localization_summary(*, answers: Any, confidences: Any, positives: Sequence[
     a = _answers(answers, n_db)
     conf = _confidences(confidences, a.size)
     pos = _positives(positives, a.size, n_db)
-    has_pos = np.array([p.size > 0 for p in pos], dtype=bool)
+    has_pos = pos.lengths > 0
     counts = _counts(a >= 0, _correct(a, pos), has_pos)
     tp, fp, fn = counts["tp"], counts["fp"], counts["fn"]
     n_pos = int(has_pos.sum())
@@ -392,10 +450,11 @@ def recall_at_k(*, rankings: Sequence[Any], positives: Sequence[Any], ks: Iterab
     ks = _ks(ks, "ks")
     pos = _positives(positives, len(positives), n_db)
     ranks = _rankings(rankings, len(pos), n_db)
-    n_pos = sum(p.size > 0 for p in pos)
-    # rank of the first positive per query (inf if none): hit at K iff first_hit < K
-    first = np.array([(np.flatnonzero(np.isin(r, p))[:1].tolist() or [np.inf])[0] if p.size else np.inf
-                      for r, p in zip(ranks, pos)], dtype=np.float64)
+    n_pos = int(np.sum(pos.lengths > 0))
+    # rank of the first positive per query (inf if none): a hit at K iff first < K
+    hit = _membership(pos, ranks.rows, ranks.values)
+    first = np.full(len(pos), np.inf)
+    np.minimum.at(first, ranks.rows[hit], ranks.positions[hit].astype(np.float64))
     out: dict[str, float] = {}
     for k in ks:
         hits = int(np.sum(first < k))

@@ -42,7 +42,7 @@ def draw_pr_curves(ax: Any, runs: Sequence[tuple[str, Report]], *, recall: str =
     ax.grid(True, alpha=0.3)
     ax.set_title(title)
     if runs:
-        ax.legend(loc="lower left", fontsize="small")
+        ax.legend(loc="best", fontsize="small")
 
 
 def draw_metric_bars(ax: Any, table: pd.DataFrame, metric: str) -> None:

@@ -493,6 +493,16 @@ def _default(key: str, rec: Mapping[str, Any], steps: Mapping[int, int]) -> Any:
 
 
 def _coerce(value: Any, kind: str, where: str) -> Any:
+    # fast paths for the common, already-clean types (the general path below validates everything)
+    t = type(value)
+    if kind == "int" and t is int:
+        return value
+    if kind == "float" and t is float:
+        return value
+    if kind == "list" and (t is list or t is tuple):
+        arr = np.asarray(value)
+        if arr.ndim == 1 and arr.dtype.kind in "iu":
+            return tuple(arr.tolist())
     try:
         if kind == "int":
             if isinstance(value, (bool, np.bool_)) or int(value) != value:
@@ -605,32 +615,45 @@ def _read_queries(path: Path) -> pd.DataFrame:
     missing = [c for c in COLUMNS if c not in table.columns]
     if missing:
         raise ReportError(f"{path}: column(s) {missing} missing")
-    out: dict[str, list[Any]] = {}
+    out: dict[str, Any] = {}
     for col in COLUMNS[:-1]:
         kind = RECORD_KEYS[col][1]
-        values = []
-        for row, cell in enumerate(table[col]):
+        cells = table[col].tolist()
+        try:  # fast path: the whole column at once
+            if kind == "int":
+                out[col] = np.array(cells, dtype=np.int64)
+            elif kind == "float":
+                out[col] = np.array(cells, dtype=np.float64)
+            else:
+                parsed = json.loads("[" + ",".join(cells) + "]")
+                if len(parsed) != len(cells) or not all(type(v) is list for v in parsed):
+                    raise ValueError
+                out[col] = [_coerce(v, kind, f"{path}: column {col!r}") for v in parsed]
+            continue
+        except (ValueError, TypeError, OverflowError, json.JSONDecodeError, ReportError):
+            pass
+        for row, cell in enumerate(cells):  # slow path: find and name the bad cell
             where = f"{path}: row {row + 1} column {col!r}"
-            try:
-                value = json.loads(cell) if kind in ("list", "labels") else cell
-            except json.JSONDecodeError:
-                raise ReportError(f"{where} = {cell!r}; expected a JSON array") from None
-            if kind == "float":
-                try:
-                    values.append(float(value))
-                except ValueError:
-                    raise ReportError(f"{where} = {cell!r}; expected a number") from None
-                continue
             if kind == "int":
                 try:
-                    values.append(int(value))
+                    int(cell)
                 except ValueError:
                     raise ReportError(f"{where} = {cell!r}; expected an integer") from None
                 continue
+            if kind == "float":
+                try:
+                    float(cell)
+                except ValueError:
+                    raise ReportError(f"{where} = {cell!r}; expected a number") from None
+                continue
+            try:
+                value = json.loads(cell)
+            except json.JSONDecodeError:
+                raise ReportError(f"{where} = {cell!r}; expected a JSON array") from None
             if not isinstance(value, list):
                 raise ReportError(f"{where} = {cell!r}; expected a JSON array")
-            values.append(_coerce(value, kind, where))
-        out[col] = values
+            _coerce(value, kind, where)
+        raise ReportError(f"{path}: column {col!r} cannot be read")  # pragma: no cover - defensive
     return pd.DataFrame(out)
 
 
