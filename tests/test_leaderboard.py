@@ -145,3 +145,16 @@ def test_cli_markdown_csv_and_plot(two_runs, tmp_path, capsys):
     assert (tmp_path / "lb.md").read_text().startswith("| group |")
     assert main(["leaderboard", *runs, "--metrics", "nope"]) == 2
     assert "unknown metric 'nope'" in capsys.readouterr().err
+
+
+def test_figure_with_paper_recall_and_a_metric_some_runs_lack(two_runs, tmp_path):
+    from placebench.plots import draw_pr_curves, leaderboard_figure
+
+    root, _, _ = two_runs
+    runs = LB.load_runs([root])
+    table = LB.build_table(runs, metrics=["max_f1", "scene_precision_at_1"])
+    assert table["scene_precision_at_1"].isna().all()
+    out = leaderboard_figure(runs, table, tmp_path / "paper.png", metric="scene_precision_at_1", recall="paper")
+    assert out.read_bytes()[:4] == b"\x89PNG"
+    with pytest.raises(ReportError, match="recall must be one of"):
+        draw_pr_curves(None, [], recall="vpr")

@@ -254,3 +254,21 @@ def test_core_modules_do_not_import_torch():
             "placebench.cli.leaderboard; from placebench.report import machine_info; machine_info(); "
             "assert 'torch' not in sys.modules, 'torch imported'")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_empty_report_round_trip(tmp_path):
+    rep = Report.from_records([], n_db=5)
+    assert len(rep) == 0 and rep.summary["n_queries"] == 0 and rep.summary["max_f1"] == 0.0
+    rep.save(tmp_path / "empty")
+    assert Report.load(tmp_path / "empty") == rep
+
+
+def test_scene_names_and_indices_are_matched_through_scene_classes(tmp_path):
+    recs = [_record(scenes=[1, 0], scene_labels=["tree"]), _record(query=1, scenes=[0], scene_labels=["road", "tree"]),
+            _record(query=2, scenes=[1], scene_labels=[])]
+    rep = Report.from_records(recs, n_db=10, metadata={"scene_classes": ["road", "tree"]})
+    assert rep.summary["scene_precision_at_1"] == 1.0 and rep.summary["scene_n_labelled"] == 2
+    with pytest.raises(MetricInputError, match="convert"):
+        Report.from_records(recs, n_db=10)  # without the vocabulary, indices and names cannot be compared
+    rep.save(tmp_path / "scenes")
+    assert Report.load(tmp_path / "scenes") == rep
