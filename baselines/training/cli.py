@@ -111,7 +111,11 @@ def _synthetic(args: argparse.Namespace, seeds: list[int]) -> list[Any]:
         kw["num_frames"] = args.num_frames
     if args.image_size is not None:
         kw["image_size"] = tuple(args.image_size)
-    return [synthetic(preset=args.synthetic, seed=s, **kw) for s in seeds]
+    from baselines.training.data import materialize_episode
+
+    # synthetic frames are rendered on demand; training reads each many times, so render each once
+    return [materialize_episode(synthetic(preset=args.synthetic, seed=s, **kw), progress=not args.no_progress)
+            for s in seeds]
 
 
 def place_episodes(args: argparse.Namespace, *, validation: bool = False) -> list[Any]:
@@ -389,6 +393,8 @@ def _clusters_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--niter", type=int, default=100)
     p.add_argument("--variant", choices=("eq3", "code"), default="eq3", help="alpha/bias form (ALGORITHMS 2)")
     p.add_argument("--batch-size", type=int, default=16)
+    p.add_argument("--input-size", type=int, default=224,
+                   help="with --init: the square crop the localizer feeds the network (recorded in the checkpoint)")
     p.add_argument("--out", required=True, help="output unified checkpoint")
     _add_common(p)
     p.set_defaults(func=run_clusters)

@@ -261,6 +261,31 @@ def concat_traverses(traverses: Sequence[Traverse], items: Sequence[tuple[int, i
     return Traverse(meta, name=name, image_size=None, frame_function=frame, fingerprint_source=fingerprint)
 
 
+def materialize(trav: Traverse, *, progress: bool = False) -> Traverse:
+    """The same traverse (metadata, order) with every frame decoded once into one in-memory uint8 array.
+
+    Training reads each image many times (every cache refresh, every tuple); for small generated routes
+    rendering dominates, so rendering once pays off. Costs ``N x H x W x 3`` bytes: use it for small data only.
+    """
+    from tqdm.auto import tqdm
+
+    first = np.asarray(trav[0], dtype=np.uint8)
+    frames = np.empty((len(trav), *first.shape), dtype=np.uint8)
+    frames[0] = first
+    for i in tqdm(range(1, len(trav)), desc=f"render {trav.name}", leave=False, disable=not progress):
+        frames[i] = trav[i]
+    return Traverse(trav.metadata.copy(), name=trav.name, frame_function=lambda i: frames[i],
+                    fingerprint_source=f"materialized:{trav.fingerprint()}")
+
+
+def materialize_episode(episode: EpisodeData, *, progress: bool = False) -> EpisodeData:
+    """:func:`materialize` both traverses of an episode (ground truth and everything else unchanged)."""
+    import dataclasses
+
+    return dataclasses.replace(episode, query=materialize(episode.query, progress=progress),
+                               database=materialize(episode.database, progress=progress))
+
+
 # --------------------------------------------------------------------------------------------------------
 # Place-recognition tuples
 # --------------------------------------------------------------------------------------------------------

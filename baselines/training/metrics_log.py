@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from baselines.training.state import default_mode
+
 
 def write_csv(history: Sequence[dict[str, float]], path: str | os.PathLike[str]) -> Path:
     """Write one row per epoch (columns in first-seen order) to ``path`` via a temp file + rename."""
@@ -23,6 +25,7 @@ def write_csv(history: Sequence[dict[str, float]], path: str | os.PathLike[str])
     os.close(fd)
     try:
         frame.to_csv(tmp, index=False, float_format="%.6g")
+        default_mode(tmp)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -66,6 +69,7 @@ def plot_curves(history: Sequence[dict[str, float]], path: str | os.PathLike[str
     os.close(fd)
     try:
         fig.savefig(tmp)
+        default_mode(tmp)
         os.replace(tmp, path)
     finally:
         plt.close(fig)

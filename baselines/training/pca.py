@@ -75,6 +75,8 @@ class PCAFit:
         """Write the fit as ``.npz`` atomically."""
         import tempfile
 
+        from baselines.training.state import default_mode
+
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".npz", dir=path.parent)
@@ -82,6 +84,7 @@ class PCAFit:
         try:
             np.savez(tmp, mean=self.mean, components=self.components, singular_values=self.singular_values,
                      n_samples=np.int64(self.n_samples))
+            default_mode(tmp)
             os.replace(tmp, path)
         except BaseException:
             if os.path.exists(tmp):

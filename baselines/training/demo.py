@@ -1,0 +1,236 @@
+"""The whole recipe on synthetic routes, with the figures that show it learns (``python -m baselines.training.demo``).
+
+Training routes come from some seeds, validation routes (early stopping) from others and the *test* routes,
+on which every figure is measured, from still others, so nothing is measured on what was trained on:
+
+1. scene branch on the training routes' scene labels -> top-1 on the test routes vs chance;
+2. Branch-2 <- Branch-1, NetVLAD clusters from the training databases -> test Recall@K ("cluster-initialised");
+3. triplet training (tuples from positions, 10 m / 25 m) -> test Recall@K ("triplet-trained");
+4. PCA-whitening fit -> a unified checkpoint, run unchanged by the ``unified`` localizer on the test routes
+   against the same localizer without training (``weights="random"``: random network, clusters fitted on
+   the database by the localizer itself) and, when the ImageNet weights are cached, ``weights=IMAGENET1K_V1``.
+
+Writes ``OUT/demo.json`` (all figures), the per-stage CSVs and curves, and the checkpoints.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+@dataclass
+class DemoConfig:
+    preset: str = "hard"
+    num_frames: int = 80
+    image_size: int = 64
+    train_seeds: tuple[int, ...] = (0, 1, 2)
+    val_seeds: tuple[int, ...] = (100,)
+    test_seeds: tuple[int, ...] = (200, 201)
+    init: str = "imagenet"
+    scene_epochs: int = 4
+    scene_batch: int = 32
+    scene_lr: float = 0.01
+    cluster_images: int = 200
+    cluster_per_image: int = 100
+    netvlad_epochs: int = 3
+    netvlad_lr: float = 1e-4
+    n_neg: int = 5
+    n_sample: int = 200
+    pca_dim: int = 128
+    pca_samples: int = 600
+    localizer_eval: bool = True
+    seed: int = 0
+    device: str = "auto"
+    progress: bool = True
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def _episodes(cfg: DemoConfig, seeds: tuple[int, ...]) -> list[Any]:
+    from baselines.training.data import materialize_episode
+    from placebench.datasets import synthetic
+
+    size = (cfg.image_size, cfg.image_size)
+    return [materialize_episode(synthetic(preset=cfg.preset, seed=s, num_frames=cfg.num_frames, image_size=size))
+            for s in seeds]
+
+
+def _clean(v: Any) -> Any:
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def _localizer_figures(localizer: Any, episodes: list[Any]) -> dict[str, float]:
+    from placebench.env.core import PlaceRecognitionEnv
+    from placebench.evaluation import evaluate
+
+    keys = ("precision", "recall", "recall_paper", "f1", "max_f1", "auprc", "recall_at_1_with_positive",
+            "recall_at_5_with_positive", "scene_p_at_1")
+    rows = []
+    for ep in episodes:
+        rep = evaluate(localizer, PlaceRecognitionEnv(ep), progress=False)
+        rows.append({k: float(rep.summary[k]) for k in keys if k in rep.summary})
+    return {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
+
+
+def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
+    """Run the four stages and return (and write) the figures."""
+    import torch
+
+    from baselines.training import model as m
+    from baselines.training.clusters import init_clusters
+    from baselines.training.data import TripletData, scenes_from_traverses
+    from baselines.training.loaders import plain_transform, resolve_device
+    from baselines.training.netvlad import NetVLADConfig, RetrievalData, evaluate_retrieval, train_netvlad
+    from baselines.training.pca import describe_sample, fit_pca, sample_indices
+    from baselines.training.scene import SceneConfig, chance_top1, evaluate_scene, train_scene
+    from baselines.unified import PCAWhitening
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+    device = resolve_device(cfg.device)
+    train_eps, val_eps, test_eps = (_episodes(cfg, s) for s in (cfg.train_seeds, cfg.val_seeds, cfg.test_seeds))
+    classes = tuple(train_eps[0].scene_classes)
+    figs: dict[str, Any] = {"config": {k: v for k, v in vars(cfg).items()}, "device": str(device)}
+
+    torch.manual_seed(cfg.seed)
+    net = m.build(init=cfg.init, classes=classes, pca_dim=None, input_size=cfg.image_size)
+
+    # 1. scene branch ------------------------------------------------------------------------------------
+    def scenes(eps: list[Any], single: bool) -> Any:
+        return scenes_from_traverses([t for e in eps for t in (e.database, e.query)], classes,
+                                     single_label_only=single)
+
+    s_train, s_val, s_test = scenes(train_eps, True), scenes(val_eps, False), scenes(test_eps, False)
+    ev = dict(input_size=cfg.image_size, batch_size=64, device=device)
+    scene_net = m.SceneNet(net)
+    before = evaluate_scene(scene_net.to(device), s_test, **ev)
+    if cfg.scene_epochs > 0:
+        scfg = SceneConfig(epochs=cfg.scene_epochs, batch_size=cfg.scene_batch, lr=cfg.scene_lr,
+                           input_size=cfg.image_size, seed=cfg.seed, device=str(device), progress=cfg.progress)
+        sres = train_scene(scene_net, s_train, s_val, out / "scene", scfg)
+        after = evaluate_scene(scene_net, s_test, **ev)
+        figs["scene"] = {"train_images": len(s_train), "test_images": len(s_test),
+                         "chance_top1": chance_top1(s_train, s_test), "test_before": before, "test_after": after,
+                         "history": sres.history}
+        m.sync_place_branch(net)
+
+    # 2. clusters ----------------------------------------------------------------------------------------
+    from baselines.training.data import concat_traverses
+
+    dbs = concat_traverses([e.database for e in train_eps], name="train-db")
+    cres = init_clusters(m.PlaceEncoder(net), net.netvlad, dbs, n_images=cfg.cluster_images,
+                         per_image=cfg.cluster_per_image, seed=cfg.seed, device=device, progress=cfg.progress)
+    test = RetrievalData.concat([RetrievalData.from_episode(e) for e in test_eps], name="test")
+    per_route = [RetrievalData.from_episode(e) for e in test_eps]
+    rcfg = dict(transform=plain_transform(None), batch_size=64, device=device)
+    descr = m.PlaceHead(net)
+
+    from baselines.training.netvlad import DescriptorNet
+
+    dnet = DescriptorNet(net.base, descr).to(device)
+    clustered = {"joint": evaluate_retrieval(dnet, test, **rcfg),
+                 "per_route": [evaluate_retrieval(dnet, r, **rcfg) for r in per_route]}
+    figs["clusters"] = {"alpha": cres.alpha, "features": cres.n_features, "test": clustered}
+    m.save(net.cpu(), out / "clusters.pt", meta={"stage": "clusters"})
+
+    # 3. triplet training --------------------------------------------------------------------------------
+    train = TripletData.concat([TripletData.from_episode(e) for e in train_eps], name="train")
+    val = RetrievalData.concat([RetrievalData.from_episode(e) for e in val_eps], name="val")
+    net.freeze_base()
+    ncfg = NetVLADConfig(epochs=cfg.netvlad_epochs, lr=cfg.netvlad_lr, n_neg=cfg.n_neg, n_sample=cfg.n_sample,
+                         seed=cfg.seed, device=str(device), progress=cfg.progress, cache_batch=64)
+
+    def on_best(epoch: int, row: dict[str, float]) -> None:
+        m.save(net, out / "netvlad.pt", meta={"stage": "netvlad", "epoch": epoch})
+
+    nres = train_netvlad(net.base, descr, train, val, out / "netvlad", ncfg, on_best=on_best)
+    net = m.load(out / "netvlad.pt")  # the best epoch by validation Recall@5
+    net.to(device)
+    dnet = DescriptorNet(net.base, m.PlaceHead(net)).to(device)
+    trained = {"joint": evaluate_retrieval(dnet, test, **rcfg),
+               "per_route": [evaluate_retrieval(dnet, r, **rcfg) for r in per_route]}
+    figs["netvlad"] = {"train_queries": train.n_queries, "dropped": train.dropped, "best_epoch": nres.best_epoch,
+                       "test": trained, "history": nres.history}
+
+    # 4. PCA + the unified localizer ---------------------------------------------------------------------
+    from baselines.training.loaders import load_batch
+
+    images = concat_traverses([t for e in train_eps for t in (e.database, e.query)], name="pca")
+    vec = m.NetVLADVector(net).to(device).eval()
+    tf = plain_transform(None)
+
+    @torch.no_grad()
+    def describe(idx: list[int]) -> np.ndarray:
+        return vec(load_batch(images, idx, tf).to(device)).cpu().numpy()
+
+    x = describe_sample(describe, sample_indices(len(images), cfg.pca_samples), batch_size=64, progress=False)
+    fit = fit_pca(x, cfg.pca_dim, overwrite=True)
+    final = m.with_pca_dim(net.cpu(), cfg.pca_dim)
+    final.pca = PCAWhitening.from_fit(fit)
+    ckpt = m.save(final, out / "unified.pt", meta={"stage": "pca", "demo": True})
+    figs["pca"] = {"dim": cfg.pca_dim, "samples": cfg.pca_samples}
+
+    if cfg.localizer_eval:
+        from baselines.unified.localizer import UnifiedLocalizer
+
+        common = dict(cache=False, progress=False, device=str(device), batch_size=32)
+        loc = {"trained_checkpoint": _localizer_figures(UnifiedLocalizer(ckpt, **common), test_eps),
+               "untrained_random": _localizer_figures(
+                   UnifiedLocalizer(weights="random", input_size=cfg.image_size, cluster_images=cfg.cluster_images,
+                                    seed=cfg.seed, **common), test_eps)}
+        try:
+            loc["untrained_imagenet"] = _localizer_figures(
+                UnifiedLocalizer(weights="IMAGENET1K_V1", input_size=cfg.image_size,
+                                 cluster_images=cfg.cluster_images, seed=cfg.seed, **common), test_eps)
+        except Exception as exc:  # ImageNet weights not cached here: report why
+            loc["untrained_imagenet"] = {"skipped": f"{type(exc).__name__}: {str(exc)[:200]}"}
+        figs["localizer"] = loc
+    figs["seconds"] = time.perf_counter() - t_start
+    figs = _clean(figs)
+    (out / "demo.json").write_text(json.dumps(figs, indent=1))
+    return figs
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", required=True)
+    for f, v in vars(DemoConfig()).items():
+        if f == "extra":
+            continue
+        if isinstance(v, bool):
+            p.add_argument(f"--{f.replace('_', '-')}", type=lambda s: s.lower() in ("1", "true", "yes"), default=v)
+        elif isinstance(v, tuple):
+            p.add_argument(f"--{f.replace('_', '-')}", type=lambda s: tuple(int(x) for x in s.split(",")), default=v)
+        else:
+            p.add_argument(f"--{f.replace('_', '-')}", type=type(v), default=v)
+    args = vars(p.parse_args(argv))
+    out = args.pop("out")
+    figs = run_demo(out, DemoConfig(**args))
+    summary = {k: figs[k] for k in ("clusters", "netvlad", "localizer") if k in figs}
+    for k in summary.values():
+        if isinstance(k, dict):
+            k.pop("history", None)
+    if "scene" in figs:
+        summary["scene"] = {k: figs["scene"][k] for k in ("chance_top1", "test_before", "test_after")}
+    print(json.dumps(summary, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
