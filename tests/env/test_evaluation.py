@@ -217,7 +217,6 @@ def test_localizer_sees_only_observations_never_the_env(episode):
 
 
 def test_evaluate_default_env_is_the_synthetic_route():
-    pytest.importorskip("placebench.synthetic.route", reason="the synthetic route (issue 5) is not in the tree yet")
     report = evaluate(Abstainer(), num_frames=12, image_size=(24, 32), progress=False)
     assert report.metadata["env"]["id"] == "placebench/Synthetic-v0" and len(report) > 0
 
