@@ -164,3 +164,10 @@ def test_resolve_callable_errors():
         mf.resolve_callable("placebench.no_such_module:f", what="loader")
     with pytest.raises(ManifestError, match="has no function 'nope'"):
         mf.resolve_callable("placebench.datasets.manifest:nope", what="loader")
+
+
+def test_docstring_example_manifest_parses():
+    doc = mf.__doc__
+    start = doc.index("Minimal example")
+    m = mf.parse_manifest(doc[doc.index("{", start):].strip())  # the example closes the docstring
+    assert m.name == "my_route" and m.traverse("night").file_names()[99] == "0099.png"
