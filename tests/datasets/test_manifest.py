@@ -19,7 +19,14 @@ def _builtin_dir() -> Path:
     return d
 
 
-@pytest.mark.parametrize("name", BUILTIN)
+_MANIFEST_FILES = sorted(p.stem for p in (mf.builtin_manifest_dir() or Path("/nonexistent")).glob("*.json"))
+
+
+def test_the_four_datasets_have_manifests():
+    assert set(BUILTIN) <= set(_MANIFEST_FILES)
+
+
+@pytest.mark.parametrize("name", _MANIFEST_FILES)  # every shipped manifest, the synthetic route's too
 def test_builtin_manifest_validates(name):
     path = _builtin_dir() / f"{name}.json"
     m = mf.read_manifest(path)
