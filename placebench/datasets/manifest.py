@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import numbers
 import os
 import re
 from collections.abc import Callable
@@ -53,6 +54,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from placebench.errors import ManifestError, UnknownNameError
@@ -206,8 +208,10 @@ class GeneratedRule(_Strict):
 
 GroundTruthRule = Annotated[ToleranceRule | RadiusRule | GeneratedRule, Field(discriminator="rule")]
 
-_OPTION_TYPES: dict[str, tuple[type, ...]] = {"str": (str,), "int": (int,), "float": (int, float),
-                                              "bool": (bool,)}
+#: accepted Python types per option type (numpy scalars included: numbers.Integral / numbers.Real)
+_OPTION_TYPES: dict[str, tuple[type, ...]] = {"str": (str,), "int": (numbers.Integral,), "float": (numbers.Real,),
+                                              "bool": (bool, np.bool_)}
+_CONVERT: dict[str, Callable[[Any], Any]] = {"str": str, "int": int, "float": float, "bool": bool}
 
 
 class OptionSpec(_Strict):
@@ -230,12 +234,14 @@ class OptionSpec(_Strict):
             if self.nullable:
                 return None
             raise ValueError(f"{what} must be a {self.type}, got None")
-        ok = isinstance(value, _OPTION_TYPES[self.type]) and not (self.type != "bool" and isinstance(value, bool))
+        is_bool = isinstance(value, (bool, np.bool_))
+        ok = isinstance(value, _OPTION_TYPES[self.type]) and (self.type == "bool") == is_bool
         if not ok:
             raise ValueError(f"{what} must be a {self.type}, got {type(value).__name__} {value!r}")
+        value = _CONVERT[self.type](value)
         if self.choices is not None and value not in self.choices:
             raise ValueError(f"{what} must be one of {self.choices}, got {value!r}")
-        return float(value) if self.type == "float" else value
+        return value
 
 
 class Manifest(_Strict):

@@ -164,6 +164,12 @@ def test_resolve_options_errors():
     p = mf.get_manifest("pittsburgh30k")
     assert p.resolve_options({"radius": 10})["radius"] == 10.0  # int accepted for float
     assert p.resolve_options({})["patchnetvlad_dir"] is None
+    import numpy as np
+
+    resolved = m.resolve_options({"tolerance": np.int64(3)})  # numpy scalars from configs are accepted
+    assert resolved["tolerance"] == 3 and type(resolved["tolerance"]) is int
+    with pytest.raises(DatasetOptionError, match="must be a int"):
+        m.resolve_options({"tolerance": 2.5})
 
 
 def test_resolve_callable_errors():
