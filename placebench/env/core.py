@@ -64,6 +64,16 @@ def default_episode_length(n_queries: int, protocol: str) -> int:
     return n_queries if protocol == "full" else max(1, min(50, n_queries // 4))
 
 
+def step_outcome(match: int, positives: np.ndarray) -> str:
+    """The outcome of one answer, the paper's Table 10 exactly as :func:`placebench.metrics.outcomes`
+    defines it (a test checks the two agree): ``TP`` answered a positive, ``FP`` answered anything else,
+    ``FN`` abstained (``match == -1``) although a positive exists, ``TN`` abstained with none. A scalar
+    version, because ``metrics.outcomes`` validates whole arrays and would dominate the cost of a step."""
+    if match >= 0:
+        return "TP" if positives.size and bool(np.any(positives == match)) else "FP"
+    return "FN" if positives.size else "TN"
+
+
 def _sized_view(traverse: Traverse, size: tuple[int, int], name: str) -> Traverse:
     """A shallow copy of ``traverse`` that yields frames resized to ``size`` (its metadata is copied, so
     a localizer that mutates the view cannot change the episode data)."""
@@ -225,7 +235,7 @@ class PlaceRecognitionEnv(gymnasium.Env):
         match, confidence, ranking, scenes = self.parse_action(action)
         qi = self._start + self._t
         positives = np.array(self.episode_data.ground_truth.positives(qi), dtype=np.int64)
-        outcome = str(metrics.outcomes(answers=[match], positives=[positives], n_db=self.n_db)[0])
+        outcome = step_outcome(match, positives)
         reward = 1.0 if outcome == "TP" else (-self.false_positive_penalty if outcome == "FP" else 0.0)
         labels = self._query_scenes[qi] if self._query_scenes is not None else ()
 

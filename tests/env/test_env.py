@@ -303,3 +303,17 @@ def test_gymnasium_make_works_after_import_placebench(episode):
         assert isinstance(env.unwrapped, placebench.PlaceRecognitionEnv)
     finally:
         del gymnasium.registry["placebench-test/Tiny-v0"]
+
+
+def test_step_outcome_agrees_with_metrics_outcomes():
+    from placebench import metrics
+    from placebench.env.core import step_outcome
+
+    rng = np.random.default_rng(0)
+    answers, positives = [], []
+    for _ in range(500):
+        answers.append(int(rng.integers(-1, 10)))
+        positives.append(np.unique(rng.integers(0, 10, rng.integers(0, 4))).astype(np.int64))
+    expected = metrics.outcomes(answers=answers, positives=positives, n_db=10)
+    assert [step_outcome(a, p) for a, p in zip(answers, positives)] == list(expected)
+    assert set(expected) == {"TP", "FP", "FN", "TN"}
