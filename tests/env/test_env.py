@@ -15,7 +15,8 @@ from placebench import EpisodeData, GroundTruth, make_env
 from placebench.errors import EnvConfigError, EnvStateError, InvalidActionError
 
 pytestmark = pytest.mark.filterwarnings("ignore:.*Box action space.*:UserWarning",
-                                        "ignore:.*symmetric and normalized.*:UserWarning")
+                                        "ignore:.*symmetric and normalized.*:UserWarning",
+                                        "ignore:.*Not able to test alternative render modes.*:UserWarning")
 
 
 def test_spaces_are_exactly_the_documented_ones(episode):
