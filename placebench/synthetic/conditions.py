@@ -61,11 +61,13 @@ class Lighting:
         az = np.deg2rad(sun_azimuth_deg)
         lateral = float(np.sin(az))
         cos_e, sin_e = float(np.cos(elev)), float(np.sin(elev))
-        self.left_wall = ambient + direct * F32(cos_e * max(0.0, lateral))
-        self.right_wall = ambient + direct * F32(cos_e * max(0.0, -lateral))
-        self.ground_lit = ambient + direct * F32(sin_e + 0.25)
-        self.ground_shadow = ambient
-        self.ceiling_light = _c((0.62, 0.56, 0.48)) * F32(1 - 0.3 * dusk)
+        # a fixed camera exposure: a sunlit noon ground maps to ~1 (darker at dusk, brighter never)
+        norm = F32(1.0 / 1.35)
+        self.left_wall = (ambient + direct * F32(cos_e * max(0.0, lateral))) * norm
+        self.right_wall = (ambient + direct * F32(cos_e * max(0.0, -lateral))) * norm
+        self.ground_lit = (ambient + direct * F32(sin_e + 0.25)) * norm
+        self.ground_shadow = ambient * norm
+        self.ceiling_light = _c((0.95, 0.88, 0.78)) * F32(1 - 0.3 * dusk)
         # lateral shadow length per metre of wall height (sun side only, none under cloud)
         k = (1 - cloud) * cos_e / max(sin_e, 0.05)
         self.shadow_right = F32(min(k * max(0.0, lateral), 30.0))
@@ -85,12 +87,13 @@ class Lighting:
 
     def sky(self, dx: np.ndarray, dy: np.ndarray, dz: np.ndarray) -> np.ndarray:
         """Sky colour ``[len(dy), len(dx), 3]`` for columns ``(dx, dz)`` and rows ``dy`` (clouds at infinity)."""
-        horiz = np.sqrt(dx * dx + dz * dz)
-        el = np.arctan2(np.maximum(dy, 0)[:, None], horiz[None, :])                      # [R, W]
+        inv_horiz = (1.0 / np.sqrt(dx * dx + dz * dz)).astype(F32)
+        tan_el = np.maximum(dy, 0).astype(F32)[:, None] * inv_horiz[None, :]            # [R, W]
         az = np.arctan2(dx, dz)
-        t = np.clip(el / 0.6, 0, 1).astype(F32)[..., None]
+        t = np.minimum(tan_el * F32(1 / 0.7), 1)[..., None]
         base = self.horizon * (1 - t) + self.zenith * t
-        ei = np.clip((el / (np.pi / 2) * (self.clouds.shape[0] - 1)).astype(np.int64), 0, self.clouds.shape[0] - 1)
+        n_el = self.clouds.shape[0]
+        ei = np.minimum((tan_el * F32(n_el / 2.0)).astype(np.int64), n_el - 1)
         ai = ((az + np.pi) / (2 * np.pi) * (self.clouds.shape[1] - 1)).astype(np.int64)
         cl = self.clouds[ei, ai[None, :]][..., None]
         return base * (1 - cl) + self.cloud_colour * cl
@@ -187,6 +190,36 @@ class Pedestrians:
             depth[r0:r1, c0:c1][body] = z
 
 
+_LUT_SIZE = 2048
+_LUTS: dict[float, np.ndarray] = {}
+
+
+def _gamma_lut(gamma: float) -> np.ndarray:
+    """``255 * (i / (n - 1)) ** (1 / gamma)`` for ``i`` in ``0..n-1`` (float32), cached per gamma."""
+    lut = _LUTS.get(gamma)
+    if lut is None:
+        lut = (255.0 * (np.arange(_LUT_SIZE) / (_LUT_SIZE - 1)) ** (1.0 / gamma)).astype(F32)
+        _LUTS[gamma] = lut
+    return lut
+
+
+_NOISE: dict[int, np.ndarray] = {}
+
+
+def _noise_table(n: int) -> np.ndarray:
+    """``2n`` standard-normal float32 samples from a fixed seed; a frame's noise is a random window of it.
+
+    Drawing 3 x H x W normals per frame costs more than rendering it; a window at a per-frame random
+    offset is as unpredictable for a localizer and 15x cheaper.
+    """
+    table = _NOISE.get(n)
+    if table is None:
+        table = np.random.default_rng(0x5EED).standard_normal(2 * n, dtype=F32)
+        _NOISE.clear()
+        _NOISE[n] = table
+    return table
+
+
 def finish(img: np.ndarray, rng: np.random.Generator, *, exposure: float, gamma: float,
            tint: tuple[float, float, float], blur_h: int, blur_v: int, noise_sigma: float,
            jpeg_quality: int | None) -> np.ndarray:
@@ -195,15 +228,19 @@ def finish(img: np.ndarray, rng: np.random.Generator, *, exposure: float, gamma:
     ``blur_h`` / ``blur_v`` are box-blur lengths in pixels (1 = none); ``noise_sigma`` is the Gaussian
     sensor noise in 0..255 units; ``jpeg_quality`` 1..95 re-encodes the frame (``None`` = no JPEG).
     """
-    x = np.clip(img * (F32(exposure) * np.asarray(tint, dtype=F32)), 0, 1)
-    x = np.power(x, F32(1.0 / gamma), dtype=F32) * F32(255.0)
+    gain = (F32(exposure) * np.asarray(tint, dtype=F32) * F32(_LUT_SIZE - 1)).reshape(1, 1, 3)
+    idx = np.clip(img * gain, 0, _LUT_SIZE - 1).astype(np.int32)
+    x = _gamma_lut(float(gamma))[idx]
     if blur_h > 1:
         x = uniform_filter1d(x, int(blur_h), axis=1, mode="nearest")
     if blur_v > 1:
         x = uniform_filter1d(x, int(blur_v), axis=0, mode="nearest")
     if noise_sigma > 0:
-        x = x + rng.standard_normal(x.shape, dtype=F32) * F32(noise_sigma)
-    out = np.clip(x + 0.5, 0, 255).astype(np.uint8)
+        table = _noise_table(x.size)
+        start = int(rng.integers(0, x.size))
+        x = x + table[start:start + x.size].reshape(x.shape) * F32(noise_sigma)
+    x += F32(0.5)
+    out = np.clip(x, 0, 255, out=x).astype(np.uint8)
     if jpeg_quality is not None:
         buf = io.BytesIO()
         Image.fromarray(out).save(buf, format="JPEG", quality=int(jpeg_quality))

@@ -29,10 +29,10 @@ TRAVERSE_DEFAULTS: dict[str, Any] = {
     "time_of_day": 12.0,          # hours; sun elevation and light colour follow
     "sun_azimuth_deg": 60.0,      # sun direction relative to walking direction (90 = from the right)
     "cloudiness": 0.2,            # 0 clear .. 1 overcast
-    "haze_distance": 90.0,        # metres (fog)
+    "haze_distance": 150.0,       # metres (fog)
     "season": "summer",           # one of textures.SEASONS: vegetation colour, snow
     "exposure": 1.0,              # camera gain
-    "gamma": 2.2,                 # display gamma
+    "gamma": 1.0,                 # extra display gamma (textures are already display-referred)
     "tint": (1.0, 1.0, 1.0),      # white-balance cast per channel
     "camera_height": 1.6,         # metres
     "lateral_offset": 0.0,        # metres right of the corridor centre line (clipped to the free width)
@@ -82,15 +82,15 @@ ROUTE_DEFAULTS: dict[str, Any] = {
 #: the presets: only what differs from the defaults
 PRESETS: dict[str, dict[str, Any]] = {
     "easy": {
-        "database": {"time_of_day": 11.0, "sun_azimuth_deg": 50.0},
-        "query": {"time_of_day": 13.0, "sun_azimuth_deg": 60.0, "cloudiness": 0.3, "lateral_offset": 0.2,
-                  "speed_min": 0.8, "speed_max": 1.25, "exposure": 0.95, "noise_sigma": 2.0},
+        "database": {"time_of_day": 11.5, "sun_azimuth_deg": 55.0},
+        "query": {"time_of_day": 12.5, "sun_azimuth_deg": 55.0, "lateral_offset": 0.1, "speed_min": 0.8,
+                  "speed_max": 1.25, "exposure": 0.97, "noise_sigma": 2.0},
     },
     "hard": {
         "alias_prob": 0.3, "detours": 2, "class_persistence": 0.5,
         "database": {"time_of_day": 12.5, "sun_azimuth_deg": 70.0, "season": "summer", "cloudiness": 0.1},
-        "query": {"time_of_day": 17.3, "sun_azimuth_deg": -60.0, "season": "autumn", "cloudiness": 0.5,
-                  "haze_distance": 60.0, "tint": (1.05, 0.95, 0.85), "exposure": 1.1, "lateral_offset": 0.8,
+        "query": {"time_of_day": 16.5, "sun_azimuth_deg": -60.0, "season": "autumn", "cloudiness": 0.4,
+                  "haze_distance": 110.0, "tint": (1.05, 0.97, 0.88), "exposure": 1.05, "lateral_offset": 0.8,
                   "lateral_sway": 0.15, "yaw_deg": 3.0, "yaw_jitter_deg": 2.0, "bob_deg": 0.8,
                   "speed_min": 0.5, "speed_max": 2.0, "stop_rate": 0.5, "motion_blur": 1.5, "noise_sigma": 5.0,
                   "jpeg_quality": 40, "pedestrians_per_100m": 6.0},

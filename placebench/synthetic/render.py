@@ -30,6 +30,7 @@ from placebench.synthetic.world import Corridor, World
 
 F32 = np.float32
 FAR_M = 12.0  # beyond this ray distance, texels come from the blurred mip level
+BIG = F32(1e6)  # 'no hit' ray parameter (finite, so no inf/NaN arithmetic)
 
 
 @dataclass
@@ -44,7 +45,12 @@ class Pose:
 
 
 class _Strip:
-    """Textures of a window of consecutive corridor pieces, concatenated along the route axis."""
+    """Textures of a window of consecutive corridor pieces, concatenated along the route axis.
+
+    Flat float32 texel tables, each holding the sharp level followed by the blurred (far) level:
+    ``walls`` ``[2 * WALL_ROWS * 2n, 4]`` (left walls then right walls per row), ``ground`` and ``ceiling``
+    ``[2 * GROUND_ROWS * n, 3]``; ``*_far`` is the index offset of the blurred level.
+    """
 
     def __init__(self, pieces: np.ndarray, textures: list[tx.SegmentTextures]) -> None:
         self.pieces = pieces
@@ -55,14 +61,29 @@ class _Strip:
         walls = np.concatenate([np.concatenate([t.left for t in textures], axis=1),
                                 np.concatenate([t.right for t in textures], axis=1)], axis=1)
         ground = np.concatenate([t.ground for t in textures], axis=1)
-        ceil = np.concatenate([t.ceiling if t.ceiling is not None else np.zeros_like(t.ground)
-                               for t in textures], axis=1)
-        self.walls = walls.reshape(-1, 4)
-        self.walls_far = uniform_filter1d(walls, 9, axis=1, mode="nearest").reshape(-1, 4)
-        self.ground = ground.reshape(-1, 3)
-        self.ground_far = uniform_filter1d(uniform_filter1d(ground, 13, axis=1, mode="nearest"), 3, axis=0,
-                                           mode="nearest").reshape(-1, 3)
-        self.ceiling = ceil.reshape(-1, 3)
+        far_w = np.concatenate([np.concatenate([t.left_far for t in textures], axis=1),
+                                np.concatenate([t.right_far for t in textures], axis=1)], axis=1)
+        far_g = np.concatenate([t.ground_far for t in textures], axis=1)
+        self.walls = np.concatenate([walls.reshape(-1, 4), far_w.reshape(-1, 4)])
+        self.walls_far = walls.shape[0] * walls.shape[1]
+        self.ground = np.concatenate([ground.reshape(-1, 3), far_g.reshape(-1, 3)])
+        self.ground_far = ground.shape[0] * ground.shape[1]
+        self._light_cols: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.ceiling = None
+        if any(t.ceiling is not None for t in textures):
+            self.ceiling = np.concatenate([t.ceiling if t.ceiling is not None else np.zeros_like(t.ground)
+                                           for t in textures], axis=1).reshape(-1, 3)
+
+
+    def lighting_columns(self, wl: np.ndarray, wr: np.ndarray, hh: np.ndarray, roof: np.ndarray,
+                         lt: Lighting) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per strip column: lateral shadow thresholds (right, left) and ``2 * roofed`` (cached)."""
+        if self._light_cols is None:
+            reps = self.n_s
+            thr_r = np.repeat((wr - hh * float(lt.shadow_right)).astype(F32), reps)
+            thr_l = np.repeat((-wl + hh * float(lt.shadow_left)).astype(F32), reps)
+            self._light_cols = (thr_r, thr_l, np.repeat(2 * roof.astype(np.int64), reps))
+        return self._light_cols
 
 
 class CorridorRenderer:
@@ -95,6 +116,10 @@ class CorridorRenderer:
         ids = corridor.ids
         self.p_wl, self.p_wr = seg.width_left[ids], seg.width_right[ids]
         self.p_h, self.p_roof = seg.height[ids], seg.roof[ids]
+        lt = lighting
+        # ground light by code: 0 = sun, 1 = shadow, 2/3 = under a roof
+        self._ground_light = np.stack([lt.ground_lit, lt.ground_shadow, lt.ceiling_light, lt.ceiling_light])
+        self._cols = np.arange(self.W)
 
     # --- textures ----------------------------------------------------------------------------------
     def segment_textures(self, seg_id: int) -> tx.SegmentTextures:
@@ -106,22 +131,33 @@ class CorridorRenderer:
         sc = seg.scene(seg_id)
         t = tx.paint_segment(int(seg.tex_seed[seg_id]), seg.geometry(seg_id), (sc.left, sc.right), sc.ground,
                              sc.ceiling, self.palette)
+        t.left_far = uniform_filter1d(t.left, 9, axis=1, mode="nearest")
+        t.right_far = uniform_filter1d(t.right, 9, axis=1, mode="nearest")
+        t.ground_far = uniform_filter1d(uniform_filter1d(t.ground, 13, axis=1, mode="nearest"), 3, axis=0,
+                                        mode="nearest")
         self._cache[seg_id] = t
         while len(self._cache) > self._cache_size:
             self._cache.popitem(last=False)
         return t
 
     def _strip_for(self, p0: int, p1: int) -> _Strip:
+        """A strip covering pieces ``p0..p1`` (built two pieces longer, so it serves the next frames too).
+
+        Frames never depend on how far a strip reaches: only the visible pieces ``p0..p1`` are used.
+        """
         s = self._strip
-        if s is not None and s.pieces[0] == p0 and s.pieces[-1] == p1:
+        if s is not None and s.pieces[0] <= p0 and s.pieces[-1] >= p1:
             return s
-        pieces = np.arange(p0, p1 + 1)
+        pieces = np.arange(p0, min(p1 + 2, self.corridor.ids.size - 1) + 1)
         self._strip = _Strip(pieces, [self.segment_textures(int(self.corridor.ids[p])) for p in pieces])
         return self._strip
 
     # --- rendering ---------------------------------------------------------------------------------
     def render(self, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
-        """RGB float32 ``[H, W, 3]`` in linear 0..1 (before post-processing) and ray depth ``[H, W]``."""
+        """RGB float32 ``[H, W, 3]`` in linear 0..1 (before post-processing) and ray depth ``[H, W]``.
+
+        Depth is the ray parameter ``t`` (forward distance in camera units); the sky has depth ``BIG``.
+        """
         cor, lt = self.corridor, self.lighting
         c, x0, h = float(pose.c), float(pose.x0), float(pose.h)
         cy, sy = np.cos(pose.yaw), np.sin(pose.yaw)
@@ -131,21 +167,24 @@ class CorridorRenderer:
         p0 = int(cor.piece_at(np.asarray([c]))[0])
         p1 = int(cor.piece_at(np.asarray([c + self.draw_distance]))[0])
         strip = self._strip_for(p0, p1)
-        a, b = cor.starts[p0:p1 + 1], cor.ends[p0:p1 + 1]
+        k0 = p0 - int(strip.pieces[0])
+        offset = strip.offset[k0:k0 + p1 - p0 + 1]
+        n_s = strip.n_s[k0:k0 + p1 - p0 + 1]
+        ra, rb = cor.starts[p0:p1 + 1] - c, cor.ends[p0:p1 + 1] - c      # piece bounds relative to the camera
         wl, wr = self.p_wl[p0:p1 + 1], self.p_wr[p0:p1 + 1]
         hh, roof = self.p_h[p0:p1 + 1], self.p_roof[p0:p1 + 1]
-        n_p = a.size
+        n_p = ra.size
         right = dx > 0
         adx = np.maximum(np.abs(dx), 1e-9)
 
-        # --- walls: one hit per column -----------------------------------------------------------
-        dist = np.where(right[None, :], wr[:, None] - x0, wl[:, None] + x0)            # [n_p, W]
+        # --- walls: one hit per column (float64, [n_p, W] only) -----------------------------------
+        dist = np.where(right[None, :], wr[:, None] - x0, wl[:, None] + x0)
         t_w = dist / adx[None, :]
-        cz = c + t_w * dz[None, :]
-        ok = (cz >= a[:, None]) & (cz < b[:, None]) & (dist > 0)
+        zw = t_w * dz[None, :]
+        ok = (zw >= ra[:, None]) & (zw < rb[:, None]) & (dist > 0)
         cand = [np.where(ok, t_w, np.inf)]
         if n_p > 1:                                                                  # step faces
-            zb = b[:-1] - c
+            zb = rb[:-1]
             t_b = zb[:, None] / dz[None, :]
             lat = x0 + t_b * dx[None, :]
             side = np.where(right[None, :], lat, -lat)
@@ -155,104 +194,97 @@ class CorridorRenderer:
             cand.append(np.where(face, t_b, np.inf))
         cand_t = np.concatenate(cand, axis=0)
         best = np.argmin(cand_t, axis=0)
-        t_col = cand_t[best, np.arange(self.W)]
+        t_col = cand_t[best, self._cols]
+        hit_col = np.isfinite(t_col)
         is_face = best >= n_p
         piece_col = np.where(is_face, best - n_p + 1, best)
-        s_loc = np.where(is_face, 0.0, c + t_col * dz - a[piece_col])
-        s_loc = np.where(np.isfinite(s_loc), s_loc, 0.0)
-        tcol_idx = strip.offset[piece_col] + np.clip((s_loc * tx.S_RES).astype(np.int64), 0,
-                                                      strip.n_s[piece_col] - 1)
-        tcol_idx = tcol_idx + np.where(right, strip.n, 0)
+        t_safe = np.where(hit_col, t_col, 0.0)
+        # a step face is textured by its lateral extent: metres from the narrower segment's wall outwards
+        face_u = np.abs(x0 + t_safe * dx) - np.where(right, wr[piece_col], wl[piece_col])
+        s_loc = np.where(~hit_col, 0.0, np.where(is_face, face_u, t_safe * dz - ra[piece_col]))
+        tcol_idx = offset[piece_col] + np.clip((s_loc * tx.S_RES).astype(np.int64), 0, n_s[piece_col] - 1)
+        tcol_idx += np.where(right, strip.n, 0) + np.where(t_col > FAR_M, strip.walls_far, 0)
+        t_col = np.where(hit_col, t_col, BIG).astype(F32)
+        inv_h = (1.0 / hh[piece_col]).astype(F32)
+        side_light = np.where(right[:, None], lt.right_wall[None, :], lt.left_wall[None, :]).astype(F32)
 
-        # --- per-pixel classification -----------------------------------------------------------
         img = np.empty((self.H, self.W, 3), dtype=F32)
-        depth = np.full((self.H, self.W), np.inf, dtype=F32)
+        depth = np.empty((self.H, self.W), dtype=F32)
         below = dy < 0
         r_split = int(np.argmax(below)) if below.any() else self.H  # first row below the horizon
-        # upper part: ceiling, wall, sky
+        geo = (dx.astype(F32), dz.astype(F32), x0, h, t_col, tcol_idx, inv_h, side_light, strip, offset, n_s, ra, rb,
+               wl, wr, hh, roof)
         if r_split > 0:
-            self._upper(img, depth, slice(0, r_split), dy[:r_split], dx, dz, c, x0, h, t_col, piece_col, tcol_idx,
-                        strip, a, b, hh, roof)
+            self._upper(img, depth, slice(0, r_split), dy[:r_split].astype(F32), *geo)
         if r_split < self.H:
-            self._lower(img, depth, slice(r_split, self.H), dy[r_split:], dx, dz, c, x0, h, t_col, piece_col,
-                        tcol_idx, strip, a, b, wl, wr, hh, roof)
-        # fog
-        fog = np.exp(-np.minimum(depth, 1e4) / F32(lt.fog_distance))[..., None]
-        img = img * fog + lt.fog_colour.reshape(1, 1, 3) * (1 - fog)
+            self._lower(img, depth, slice(r_split, self.H), dy[r_split:].astype(F32), *geo)
+        fog = np.exp(depth * F32(-1.0 / lt.fog_distance))[..., None]
+        img *= fog
+        img += lt.fog_colour.reshape(1, 1, 3) * (1 - fog)
         return img, depth
 
-    def _wall_pixels(self, rows_dy: np.ndarray, h: float, t_col: np.ndarray, piece_col: np.ndarray,
-                     tcol_idx: np.ndarray, strip: _Strip, hh: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Wall colour, alpha and hit mask for a block of rows."""
-        with np.errstate(invalid="ignore"):
-            y = h + t_col[None, :] * rows_dy[:, None]
-        hn = y / hh[piece_col][None, :]
-        hit = np.isfinite(t_col)[None, :] & (hn >= 0) & (hn < 1)
-        row = np.clip(np.nan_to_num(hn * tx.WALL_ROWS, nan=0.0), 0, tx.WALL_ROWS - 1).astype(np.int64)
-        flat = row * (2 * strip.n) + tcol_idx[None, :]
-        far = (t_col > FAR_M)[None, :]
-        texel = np.where(far[..., None], strip.walls_far[flat], strip.walls[flat])
-        hit &= texel[..., 3] > 0.5
-        return texel[..., :3], texel[..., 3], hit
+    @staticmethod
+    def _wall_texels(dy: np.ndarray, h: float, t_col: np.ndarray, tcol_idx: np.ndarray, inv_h: np.ndarray,
+                     strip: _Strip) -> tuple[np.ndarray, np.ndarray]:
+        """Wall texels ``[R, W, 4]`` and the solid-wall mask for a block of rows."""
+        hn = (F32(h) + t_col[None, :] * dy[:, None]) * inv_h[None, :]            # 0..1 on the wall
+        inside = (hn >= 0) & (hn < 1)
+        row = np.clip(hn * F32(tx.WALL_ROWS), 0, tx.WALL_ROWS - 1).astype(np.int64)
+        texel = strip.walls[row * (2 * strip.n) + tcol_idx[None, :]]
+        return texel, inside & (texel[..., 3] > 0.5)
 
-    def _upper(self, img, depth, rows, dy, dx, dz, c, x0, h, t_col, piece_col, tcol_idx, strip, a, b, hh, roof):
+    def _upper(self, img, depth, rows, dy, dx, dz, x0, h, t_col, tcol_idx, inv_h, side_light, strip, offset, n_s,
+               ra, rb, wl, wr, hh, roof):
         lt = self.lighting
-        colour, _, wall = self._wall_pixels(dy, h, t_col, piece_col, tcol_idx, strip, hh)
-        side_light = np.where((dx > 0)[:, None], lt.right_wall[None, :], lt.left_wall[None, :])  # [W, 3]
-        out = colour * side_light[None, :, :]
-        d = np.where(wall, t_col[None, :], np.inf)
-        # roofs of the visible roofed pieces
-        t_roof = np.full(wall.shape, np.inf)
-        roof_piece = np.zeros(wall.shape, dtype=np.int64)
-        dy_pos = np.maximum(dy, 1e-9)[:, None]
-        for j in np.flatnonzero(roof):
-            t = (hh[j] - h) / dy_pos * np.ones((1, self.W))
-            cz = c + t * dz[None, :]
-            ok = (cz >= a[j]) & (cz < b[j]) & (t < t_roof)
-            t_roof = np.where(ok, t, t_roof)
-            roof_piece = np.where(ok, j, roof_piece)
-        ceil = np.isfinite(t_roof) & (t_roof < d)
-        if ceil.any():
-            t_safe = np.where(ceil, t_roof, 0.0)
-            cz = c + t_safe * dz[None, :]
-            xc = x0 + t_safe * dx[None, :]
-            col = strip.offset[roof_piece] + np.clip(((cz - a[roof_piece]) * tx.S_RES).astype(np.int64), 0,
-                                                     strip.n_s[roof_piece] - 1)
-            row = np.clip(((xc + tx.GROUND_HALF_WIDTH) * tx.GROUND_RES).astype(np.int64), 0, tx.GROUND_ROWS - 1)
-            tex = strip.ceiling[np.where(ceil, row * strip.n + col, 0)]
-            out = np.where(ceil[..., None], tex * lt.ceiling_light, out)
-            d = np.where(ceil, t_roof, d)
-        sky = ~(wall | ceil)
-        if sky.any():
-            out = np.where(sky[..., None], lt.sky(dx, dy, dz), out)
+        texel, wall = self._wall_texels(dy, h, t_col, tcol_idx, inv_h, strip)
+        d = np.where(wall, t_col[None, :], BIG)
+        out = np.where(wall[..., None], texel[..., :3] * side_light[None], lt.sky(dx, dy, dz))
+        if roof.any() and strip.ceiling is not None:
+            t_roof = np.full(wall.shape, BIG, dtype=F32)
+            roof_piece = np.zeros(wall.shape, dtype=np.int64)
+            inv_dy = (1.0 / np.maximum(dy, F32(1e-6)))[:, None]
+            for j in np.flatnonzero(roof):
+                t = F32(hh[j] - h) * inv_dy * np.ones((1, self.W), dtype=F32)
+                z = t * dz[None, :]
+                ok = (z >= ra[j]) & (z < rb[j]) & (t < t_roof)
+                t_roof = np.where(ok, t, t_roof)
+                roof_piece = np.where(ok, j, roof_piece)
+            ceil = t_roof < d
+            if ceil.any():
+                t_safe = np.where(ceil, t_roof, 0)
+                z = t_safe * dz[None, :]
+                xc = x0 + t_safe * dx[None, :]
+                col = offset[roof_piece] + np.clip(((z - ra[roof_piece]) * tx.S_RES).astype(np.int64), 0,
+                                                   n_s[roof_piece] - 1)
+                row = np.clip(((xc + tx.GROUND_HALF_WIDTH) * tx.GROUND_RES).astype(np.int64), 0,
+                              tx.GROUND_ROWS - 1)
+                tex = strip.ceiling[row * strip.n + col]
+                out = np.where(ceil[..., None], tex * lt.ceiling_light, out)
+                d = np.where(ceil, t_roof, d)
         img[rows] = out
         depth[rows] = d
 
-    def _lower(self, img, depth, rows, dy, dx, dz, c, x0, h, t_col, piece_col, tcol_idx, strip, a, b, wl, wr, hh,
-               roof):
+    def _lower(self, img, depth, rows, dy, dx, dz, x0, h, t_col, tcol_idx, inv_h, side_light, strip, offset, n_s,
+               ra, rb, wl, wr, hh, roof):
         lt = self.lighting
-        tg = (h / -dy)[:, None] * np.ones((1, self.W))                                 # [R, W]
-        ground = tg < t_col[None, :]
-        colour, _, wall = self._wall_pixels(dy, h, t_col, piece_col, tcol_idx, strip, hh)
-        wall &= ~ground
-        ground = ~wall  # through a gap in a wall below the horizon: the ground beyond
-        side_light = np.where((dx > 0)[:, None], lt.right_wall[None, :], lt.left_wall[None, :])
-        out = colour * side_light[None, :, :]
-        cz = c + tg * dz[None, :]
-        xg = x0 + tg * dx[None, :]
-        pg = np.clip(np.searchsorted(b, cz, side="right"), 0, a.size - 1)
-        col = strip.offset[pg] + np.clip(((cz - a[pg]) * tx.S_RES).astype(np.int64), 0, strip.n_s[pg] - 1)
-        row = np.clip(((xg + tx.GROUND_HALF_WIDTH) * tx.GROUND_RES).astype(np.int64), 0, tx.GROUND_ROWS - 1)
+        tg1 = F32(h) / -dy                                                             # [R]
+        tg = tg1[:, None]
+        texel, wall = self._wall_texels(dy, h, t_col, tcol_idx, inv_h, strip)
+        wall &= tg >= t_col[None, :]
+        # segment lengths are whole texels, so the strip column follows from the forward distance alone
+        col = ((tg * dz[None, :]) - F32(ra[0])) * F32(tx.S_RES) + F32(offset[0])
+        col = np.clip(col, offset[0], offset[-1] + n_s[-1] - 1, out=col).astype(np.int64)
+        xg = F32(x0) + tg * dx[None, :]
+        row = (xg + F32(tx.GROUND_HALF_WIDTH)) * F32(tx.GROUND_RES)
+        row = np.clip(row, 0, tx.GROUND_ROWS - 1, out=row).astype(np.int64)
         flat = row * strip.n + col
-        far = tg > FAR_M
-        gtex = np.where(far[..., None], strip.ground_far[flat], strip.ground[flat])
-        # lighting: direct sun unless in a wall's shadow or under a roof
-        shadow_r = xg > (wr[pg] - hh[pg] * lt.shadow_right)
-        shadow_l = xg < (-wl[pg] + hh[pg] * lt.shadow_left)
-        lit = ~(shadow_r | shadow_l | roof[pg])
-        light = np.where(lit[..., None], lt.ground_lit, lt.ground_shadow)
-        light = np.where(roof[pg][..., None], lt.ceiling_light, light)
-        out = np.where(ground[..., None], gtex * light, out)
-        d = np.where(ground, tg, t_col[None, :])
+        flat += np.where(tg1 > FAR_M, strip.ground_far, 0)[:, None]
+        gtex = strip.ground[flat]
+        # light: 0 sun, 1 shadow of the wall on the sun's side, 2/3 under a roof
+        q = strip.pieces
+        thr_r, thr_l, roof_c = strip.lighting_columns(self.p_wl[q], self.p_wr[q], self.p_h[q], self.p_roof[q], lt)
+        code = ((xg > thr_r[col]) | (xg < thr_l[col])).astype(np.int64) + roof_c[col]
+        ground_col = gtex * self._ground_light[code]
+        out = np.where(wall[..., None], texel[..., :3] * side_light[None], ground_col)
         img[rows] = out
-        depth[rows] = d
+        depth[rows] = np.where(wall, t_col[None, :], tg)

@@ -248,3 +248,12 @@ def _ground_truth(q: TraversePlan, db: TraversePlan, p: dict[str, Any]) -> Groun
     soft = [empty if on_detour[i] else full.positives(i, soft=True) for i in range(len(q))]
     return GroundTruth(hard, len(db), soft, rule=f"radius={p['radius']:g}m, soft={p['soft_radius']:g}m, "
                                                  f"detours empty")
+
+
+def load_manifest(manifest: Any, root: Any = None, *, image_size: tuple[int, int] | None = None,
+                  preset: str = "hard", seed: int = 0, num_frames: int = 500) -> EpisodeData:
+    """The ``data_manifests/synthetic.json`` loader: ``placebench.datasets.load("synthetic", preset=...)``.
+
+    ``root`` is ignored (nothing is read from disk); ``image_size`` defaults to the preset's.
+    """
+    return synthetic(preset, seed=seed, num_frames=num_frames, image_size=image_size)

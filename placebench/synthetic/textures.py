@@ -26,7 +26,7 @@ import numpy as np
 WALL_ROWS = 96
 S_RES = 12.0
 GROUND_HALF_WIDTH = 16.0
-GROUND_RES = 4.0
+GROUND_RES = 6.0
 GROUND_ROWS = int(2 * GROUND_HALF_WIDTH * GROUND_RES)
 
 F32 = np.float32
@@ -47,7 +47,7 @@ class Palette:
 SEASONS: dict[str, Palette] = {
     "summer": Palette("summer", (0.16, 0.38, 0.12), 0.95, (0.28, 0.50, 0.16), (0.30, 0.22, 0.15), 0.0),
     "spring": Palette("spring", (0.36, 0.62, 0.22), 0.80, (0.40, 0.62, 0.24), (0.32, 0.24, 0.17), 0.0),
-    "autumn": Palette("autumn", (0.72, 0.40, 0.10), 0.75, (0.50, 0.48, 0.22), (0.28, 0.20, 0.14), 0.0),
+    "autumn": Palette("autumn", (0.62, 0.42, 0.14), 0.75, (0.50, 0.48, 0.22), (0.28, 0.20, 0.14), 0.0),
     "winter": Palette("winter", (0.42, 0.38, 0.34), 0.35, (0.86, 0.88, 0.92), (0.24, 0.20, 0.18), 0.85),
 }
 
@@ -60,6 +60,10 @@ class SegmentTextures:
     right: np.ndarray
     ground: np.ndarray
     ceiling: np.ndarray | None
+    #: box-filtered copies for distant texels (filled in by the renderer)
+    left_far: np.ndarray | None = None
+    right_far: np.ndarray | None = None
+    ground_far: np.ndarray | None = None
 
     @property
     def n_s(self) -> int:
@@ -192,41 +196,62 @@ def facade_wall(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette
 
 def tree_wall(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette, *, dense: bool = True
               ) -> np.ndarray:
-    """Woodland: trunks every 1.5-5 m, canopy with a ragged top (sky above), undergrowth when ``dense``."""
+    """Woodland: individual trees (trunk + crown of their own tone) every 1.5-5 m, sky above the ragged
+    canopy; with ``dense`` a dark understorey fills the gaps between trunks, otherwise the gaps are open.
+
+    The season sets the crown colour and how full it is (``foliage_density``): a winter crown is mostly
+    bare branches with sky between them.
+    """
     y = _wall_heights(geom)
-    xm = _along(n_s)
-    out = np.zeros((WALL_ROWS, n_s, 4), dtype=F32)
+    xm = _along(n_s)[0]
     rows_per_m = WALL_ROWS / geom.height
-    leaves = fractal_noise(rng, WALL_ROWS, n_s, rows_per_m * 1.2, S_RES * 1.2, octaves=4)
-    top = geom.height * (0.55 + 0.45 * smooth_noise(rng, 1, n_s, 1, S_RES * 4))
-    low = 1.5 + 2.5 * smooth_noise(rng, 1, n_s, 1, S_RES * 3)
-    trunk_at = np.cumsum(rng.uniform(1.5, 5.0, size=int(geom.length / 1.5) + 2))
-    trunk_w = rng.uniform(0.25, 0.6, size=trunk_at.size)
-    trunk_tone = rng.uniform(0.7, 1.2, size=trunk_at.size).astype(F32)
-    bark_noise = smooth_noise(rng, WALL_ROWS, n_s, rows_per_m * 0.5, S_RES * 0.15)
-    # canopy: vegetation colour modulated by the noise, thinned by the season's foliage density
-    shade = (0.55 + 0.8 * leaves)[..., None]
-    canopy = _rgb(pal.foliage) * shade
-    thresh = 1.0 - pal.foliage_density
-    leafy = (leaves > thresh * 0.8) & (y > low) & (y < top)
-    under = (y <= low) if dense else (y < 0.9 * low) & (leaves > 0.45)
-    bare = (y > low) & (y < top) & ~leafy
+    # --- all random draws first, in a fixed order (season-independent layout) ---
+    fine = smooth_noise(rng, WALL_ROWS, n_s, rows_per_m * 0.35, S_RES * 0.35)
+    coarse = smooth_noise(rng, WALL_ROWS, n_s, rows_per_m * 1.5, S_RES * 1.5)
+    twigs = smooth_noise(rng, WALL_ROWS, n_s, rows_per_m * 0.15, S_RES * 0.6)
+    under_n = smooth_noise(rng, WALL_ROWS, n_s, rows_per_m * 0.5, S_RES * 0.5)
+    n_trees = int(geom.length / 1.5) + 3
+    at = np.cumsum(rng.uniform(1.5, 5.0, size=n_trees)) - 1.0
+    trunk_w = rng.uniform(0.2, 0.55, size=n_trees)
+    crown_r = rng.uniform(1.2, 2.8, size=n_trees)
+    crown_top = geom.height * rng.uniform(0.6, 1.0, size=n_trees)
+    crown_low = rng.uniform(2.0, 4.0, size=n_trees)
+    tone = rng.uniform(0.75, 1.25, size=(n_trees, 3)).astype(F32)
+    hue = rng.uniform(-1, 1, size=n_trees).astype(F32)
+    bark_tone = rng.uniform(0.7, 1.3, size=n_trees).astype(F32)
+    # --- nearest tree per column ---
+    idx = np.clip(np.searchsorted(at, xm), 1, n_trees - 1)
+    left_closer = np.abs(xm - at[idx - 1]) < np.abs(xm - at[idx])
+    tree = np.where(left_closer, idx - 1, idx)
+    off = np.abs(xm - at[tree])[None, :]
+    top = crown_top[tree][None, :] * (1 - 0.25 * (off / crown_r[tree][None, :]) ** 2)
+    low = crown_low[tree][None, :]
+    in_crown = (y > low) & (y < top) & (coarse * 0.5 + fine * 0.5 > 0.25)
+    leafy = in_crown & (fine > 1.0 - pal.foliage_density)
+    branches = in_crown & ~leafy & (twigs > 0.55)
+    trunk = (off < trunk_w[tree][None, :] / 2) & (y < top * 0.85)
+    # --- colours ---
+    foliage = _rgb(pal.foliage) * tone[tree][None, :, :]
+    foliage = foliage + (hue[tree][None, :, None] * F32(0.08)) * _rgb((1.0, 0.5, -0.5))
+    shade = (0.45 + 0.55 * fine + 0.35 * (y - low) / np.maximum(top - low, 0.5))[..., None]
     img = np.zeros((WALL_ROWS, n_s, 3), dtype=F32)
-    img[leafy] = canopy[leafy]
-    img[bare] = (_rgb(pal.bark) * (0.9 + 0.5 * shade))[bare]  # bare branches against the sky-ish background
-    undergrowth = _rgb(pal.foliage) * (0.35 + 0.5 * shade) * 0.8
-    img[under] = undergrowth[under]
-    alpha = leafy | under | (bare & (leaves > 0.35))
-    # trunks
-    idx = np.searchsorted(trunk_at, xm[0])
-    idx = np.clip(idx, 0, trunk_at.size - 1)
-    dist = np.minimum(np.abs(xm[0] - trunk_at[idx]), np.abs(xm[0] - trunk_at[np.maximum(idx - 1, 0)]))
-    near = np.where(np.abs(xm[0] - trunk_at[idx]) < np.abs(xm[0] - trunk_at[np.maximum(idx - 1, 0)]),
-                    idx, np.maximum(idx - 1, 0))
-    is_trunk = (dist < trunk_w[near] / 2)[None, :] & (y < top * 0.9)
-    trunk_rgb = _rgb(pal.bark) * trunk_tone[near][None, :, None] * (0.7 + 0.6 * bark_noise)[..., None]
-    img[is_trunk] = trunk_rgb[is_trunk]
-    alpha = alpha | is_trunk
+    alpha = np.zeros((WALL_ROWS, n_s), dtype=bool)
+    if dense:
+        interior = (y < np.maximum(low + 1.0, 3.0)) | (coarse > 0.45) & (y < top)
+        img = np.where(interior[..., None], _rgb(pal.foliage) * F32(0.25) * (0.6 + 0.8 * under_n)[..., None]
+                       + F32(0.03), img)
+        alpha |= interior
+    bush = (y < 0.5 + 1.0 * under_n) & (under_n > (0.35 if dense else 0.6))
+    img = np.where(bush[..., None], _rgb(pal.foliage) * (0.4 + 0.5 * under_n)[..., None], img)
+    alpha |= bush
+    img = np.where(branches[..., None], _rgb(pal.bark) * (0.8 + 0.5 * twigs)[..., None], img)
+    img = np.where(leafy[..., None], foliage * shade, img)
+    alpha |= leafy | branches
+    bark = _rgb(pal.bark) * bark_tone[tree][None, :, None] * (0.7 + 0.6 * twigs)[..., None]
+    bark = bark * (0.75 + 0.5 * (xm[None, :] > at[tree][None, :]))[..., None]  # lit side of the trunk
+    img = np.where(trunk[..., None], bark, img)
+    alpha |= trunk
+    out = np.zeros((WALL_ROWS, n_s, 4), dtype=F32)
     out[..., :3] = img
     out[..., 3] = alpha
     return out
@@ -256,54 +281,80 @@ def hedge_wall(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette)
 
 
 def arcade_wall(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette) -> np.ndarray:
-    """Arcade: stone columns with arches, lit shop interiors between them (the roof is the ceiling map)."""
+    """Arcade: stone columns with arches; each bay a different shop (interior colour, sign, shelves, door)."""
     y = _wall_heights(geom)
-    xm = _along(n_s)
+    xm = _along(n_s)[0]
     stone = np.asarray((0.80, 0.74, 0.64), dtype=F32) * F32(rng.uniform(0.8, 1.1))
     pitch = rng.uniform(3.0, 4.5)
     col_w = rng.uniform(0.5, 0.9)
     grain = fractal_noise(rng, WALL_ROWS, n_s, WALL_ROWS / 6, S_RES * 2)
-    shops = spans(rng, n_s, pitch * S_RES, pitch * 2 * S_RES)
-    shop_rgb = np.zeros((1, n_s, 3), dtype=F32)
-    for a, b in itertools.pairwise(shops):
-        shop_rgb[0, a:b] = SIGN_COLOURS[rng.integers(len(SIGN_COLOURS))] * F32(0.35) + F32(0.25)
-    u = xm % pitch
+    n_bays = int(geom.length / pitch) + 2
+    interior = SIGN_COLOURS[rng.integers(len(SIGN_COLOURS), size=n_bays)] * rng.uniform(0.3, 0.7, size=(n_bays, 1))
+    interior = (interior + rng.uniform(0.05, 0.3, size=(n_bays, 1))).astype(F32)
+    sign = SIGN_COLOURS[rng.integers(len(SIGN_COLOURS), size=n_bays)]
+    shelf_pitch = rng.uniform(0.25, 0.8, size=n_bays)
+    door_at = rng.uniform(0.2, 0.8, size=n_bays)
+    lit = rng.uniform(0.6, 1.3, size=n_bays).astype(F32)
+    bay = np.minimum((xm / pitch).astype(np.int64), n_bays - 1)
+    u = (xm % pitch)[None, :]
     arch_c = (pitch + col_w) / 2
     arch_r = (pitch - col_w) / 2
     spring = geom.height - arch_r - 0.3
     inside_arch = (u > col_w) & ((y < spring) | ((u - arch_c) ** 2 + (y - spring) ** 2 < arch_r ** 2))
     img = np.broadcast_to(_rgb(stone), (WALL_ROWS, n_s, 3)) * (0.85 + 0.3 * grain)[..., None]
-    interior = np.broadcast_to(shop_rgb, (WALL_ROWS, n_s, 3)) * (0.7 + 0.3 * (y < 2.6))[..., None]
-    img = np.where(inside_arch[..., None], interior, img)
+    shop = np.broadcast_to(interior[bay][None, :, :] * lit[bay][None, :, None], (WALL_ROWS, n_s, 3)).copy()
+    shelves = ((y % shelf_pitch[bay][None, :]) < 0.06) & (y < 2.2)
+    shop[shelves] *= 0.45
+    frac = (u - col_w) / (pitch - col_w)
+    door = (np.abs(frac - door_at[bay][None, :]) < 0.12) & (y < 2.2)
+    shop[door] = (0.08, 0.07, 0.06)
+    sign_band = (y > 2.4) & (y < 2.9)
+    shop = np.where(sign_band[..., None], sign[bay][None, :, :], shop)
+    img = np.where(inside_arch[..., None], shop, img)
     out = np.ones((WALL_ROWS, n_s, 4), dtype=F32)
     out[..., :3] = img
     return out
 
 
 def brick_wall(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette) -> np.ndarray:
-    """Alley: tall brick walls with drainpipes, doors and painted patches."""
+    """Alley: tall walls of several buildings (brick or render, each its own colour) with irregular windows,
+    drainpipes, doors, bins and posters."""
     y = _wall_heights(geom)
     xm = _along(n_s)
-    base = np.asarray((0.55, 0.28, 0.20), dtype=F32) * F32(rng.uniform(0.75, 1.15))
-    course = 0.3
-    row = np.floor(y / course)
-    brick_len = 0.9
-    offset = (row % 2) * brick_len / 2
-    mortar = ((y % course) < 0.06) | (((xm + offset) % brick_len) < 0.07)
     tone = smooth_noise(rng, WALL_ROWS, n_s, 2.0, S_RES * 0.8)
-    img = _rgb(base) * (0.8 + 0.4 * tone)[..., None]
-    img = np.where(mortar[..., None], _rgb((0.55, 0.52, 0.48)), img)
-    pipes = np.cumsum(rng.uniform(3, 9, size=int(geom.length / 3) + 2))
-    for p in pipes[pipes < geom.length]:
-        m = np.broadcast_to(np.abs(xm - p) < 0.08, y.shape[:1] + xm.shape[1:])
-        img[m] = (0.25, 0.27, 0.28)
-    doors = np.cumsum(rng.uniform(6, 15, size=int(geom.length / 6) + 2))
-    for d in doors[doors < geom.length - 1]:
-        m = (np.abs(xm - d) < 0.5) & (y < 2.1)
-        img[m] = SIGN_COLOURS[rng.integers(len(SIGN_COLOURS))] * F32(0.5)
-    paint = fractal_noise(rng, WALL_ROWS, n_s, WALL_ROWS / 5, S_RES * 2) > 0.72
-    paint &= np.broadcast_to(y < 3.0, paint.shape)
-    img[paint] = img[paint] * 0.3 + SIGN_COLOURS[rng.integers(len(SIGN_COLOURS))] * 0.7
+    bounds = spans(rng, n_s, 4 * S_RES, 12 * S_RES)
+    img = np.zeros((WALL_ROWS, n_s, 3), dtype=F32)
+    bricks = np.asarray([(0.55, 0.28, 0.20), (0.45, 0.30, 0.25), (0.62, 0.45, 0.32), (0.70, 0.66, 0.58),
+                         (0.40, 0.40, 0.42), (0.75, 0.60, 0.45)], dtype=F32)
+    for a, b in itertools.pairwise(bounds):
+        base = bricks[rng.integers(len(bricks))] * F32(rng.uniform(0.8, 1.15))
+        brick = rng.random() < 0.6
+        pitch = rng.uniform(1.8, 3.5)
+        win_w, win_h = rng.uniform(0.6, 1.3), rng.uniform(1.0, 1.6)
+        floor_h = rng.uniform(2.8, 3.4)
+        phase = rng.uniform(0, pitch)
+        x = xm[:, a:b] - xm[0, a] + phase
+        block = np.broadcast_to(_rgb(base), (WALL_ROWS, b - a, 3)) * (0.8 + 0.4 * tone[:, a:b])[..., None]
+        if brick:
+            offset = (np.floor(y / 0.3) % 2) * 0.45
+            mortar = ((y % 0.3) < 0.05) | (((x + offset) % 0.9) < 0.06)
+            block = np.where(mortar[..., None], block * 0.8 + F32(0.08), block)
+        win = ((x % pitch) < win_w) & ((y % floor_h) > 0.9) & ((y % floor_h) < 0.9 + win_h) & (y > floor_h)
+        block = np.where(win[..., None], _rgb((0.12, 0.14, 0.17)), block)
+        img[:, a:b] = block
+    for p in np.cumsum(rng.uniform(3, 9, size=int(geom.length / 3) + 2)):
+        if p < geom.length:
+            m = np.broadcast_to(np.abs(xm - p) < 0.08, (WALL_ROWS, n_s))
+            img[m] = (0.25, 0.27, 0.28)
+    for d in np.cumsum(rng.uniform(4, 12, size=int(geom.length / 4) + 2)):
+        w, kind = rng.uniform(0.4, 0.9), rng.integers(3)
+        colour = SIGN_COLOURS[rng.integers(len(SIGN_COLOURS))] * F32(rng.uniform(0.4, 0.9))
+        if d >= geom.length - 1:
+            continue
+        top = (2.1, 1.1, 1.6)[kind]  # door, bin, poster (poster starts at 1 m)
+        bottom = 1.0 if kind == 2 else 0.0
+        m = (np.abs(xm - d) < w) & (y < top) & (y >= bottom)
+        img[m] = colour
     out = np.ones((WALL_ROWS, n_s, 4), dtype=F32)
     out[..., :3] = img
     return out
@@ -336,10 +387,12 @@ def car_wall(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette) -
 
 
 def shore_wall(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette) -> np.ndarray:
-    """The far shore of a lake: a low band of distant trees and the odd building."""
-    out = tree_wall(rng, n_s, geom, pal, dense=True)
-    hazy = out[..., :3] * 0.6 + F32(0.25)
-    out[..., :3] = hazy
+    """The far shore of a lake: stretches of trees and of waterfront buildings, a little hazy."""
+    trees = tree_wall(rng, n_s, geom, pal, dense=True)
+    houses = facade_wall(rng, n_s, geom, pal)
+    pick = smooth_noise(rng, 1, n_s, 1, S_RES * 12)[0] > 0.55
+    out = np.where(pick[None, :, None], houses, trees)
+    out[..., :3] = out[..., :3] * 0.8 + F32(0.12)
     return out
 
 
@@ -423,8 +476,8 @@ def asphalt_ground(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Pale
     bay = rng.uniform(2.3, 2.8)
     bays = (((x < -geom.width_left + 5) | (x > geom.width_right - 5)) & ((s % bay) < 0.12))
     img = np.where(bays[..., None], _rgb((0.85, 0.85, 0.82)), img)
-    walk = (np.abs(x) < 0.9) & ((s % 1.2) < 0.6)
-    img = np.where(walk[..., None], _rgb((0.75, 0.72, 0.35)), img)
+    stains = smooth_noise(rng, GROUND_ROWS, n_s, GROUND_RES * 1.5, S_RES * 1.5) > 0.75
+    img = np.where(stains[..., None], img * 0.7, img)
     return _snow(rng, img, pal.snow * 0.5)
 
 

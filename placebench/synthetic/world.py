@@ -48,7 +48,7 @@ SCENE_CLASSES: dict[str, SceneClass] = {c.name: c for c in (
                tx.tile_ground),
     SceneClass("arcade", (2.5, 3.2), (4.0, 5.0), (4.2, 4.8), tx.arcade_wall, tx.arcade_wall, tx.tile_ground,
                tx.arcade_ceiling),
-    SceneClass("lake/natural", (45.0, 70.0), (2.5, 4.0), (6.0, 9.0), tx.shore_wall, tx.tree_wall,
+    SceneClass("lake/natural", (18.0, 30.0), (2.5, 4.0), (8.0, 14.0), tx.shore_wall, tx.tree_wall,
                tx.lake_ground),
     SceneClass("parking_lot", (9.0, 13.0), (9.0, 13.0), (5.0, 8.0), tx.car_wall, tx.car_wall, tx.asphalt_ground),
     SceneClass("park", (3.0, 5.0), (3.0, 5.0), (7.0, 11.0), tx.hedge_wall, tx.hedge_wall, tx.path_ground),
