@@ -22,7 +22,9 @@ confidence its similarity ``1 / d``.
   ``weights="random"``: a seeded random initialisation, only when asked for explicitly. Neither has trained
   NetVLAD clusters, so ``build`` initialises them from the *database* images by the recipe of ALGORITHMS 2
   (local Branch-2 features at random positions of up to ``cluster_images`` images, k-means, Eq. 3 init),
-  and there is no PCA (the descriptor is the raw K*D NetVLAD vector). The fitted clusters are cached too.
+  and there is no PCA (the descriptor is the raw K*D NetVLAD vector). A random network's placeholder
+  BatchNorm statistics are first re-estimated on the same images (otherwise its activations vanish, about
+  1e-9 at the NetVLAD input, and the descriptors are numerically unstable). The fit is cached too.
   Such a network has no trained scene head, so it reports no scene guesses.
 
 Scene guesses are class names. The environment only accepts names from its own vocabulary, so by default
@@ -78,6 +80,12 @@ def preprocess(image: np.ndarray, size: int = 224) -> torch.Tensor:
     return TF.normalize(TF.to_tensor(img), IMAGENET_MEAN, IMAGENET_STD)
 
 
+def _is_fitted_key(key: str) -> bool:
+    """State entries a database fit changes: NetVLAD and BatchNorm statistics."""
+    return key.startswith("netvlad.") or key.rsplit(".", 1)[-1] in ("running_mean", "running_var",
+                                                                     "num_batches_tracked")
+
+
 def default_cache_dir() -> Path:
     """``$PLACEBENCH_CACHE/unified`` (default ``~/.cache/placebench/unified``)."""
     root = os.environ.get("PLACEBENCH_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "placebench")
@@ -117,6 +125,8 @@ class UnifiedLocalizer(Localizer):
         cluster_images, cluster_per_image, cluster_iterations, init_variant: the database cluster fit used
             when the network has no trained NetVLAD (ALGORITHMS 2: 500 images, 100 positions, 100 k-means
             iterations, ``"eq3"`` or ``"code"`` initialisation).
+        calibrate_batchnorm: re-estimate BatchNorm statistics on those database images before clustering
+            (default: only for ``weights="random"``, whose placeholder statistics make features vanish).
         device: torch device for the network.
         progress: tqdm bars during extraction.
         seed: seeds the random initialisation and the cluster sampling.
@@ -132,7 +142,8 @@ class UnifiedLocalizer(Localizer):
                  window: int = 10, mu: float = 1.2, num_scenes: int = 5, report_scenes: bool | None = None,
                  scene_vocabulary: str = "database", cache_dir: str | os.PathLike[str] | None = None,
                  cache: bool = True, cluster_images: int = 500, cluster_per_image: int = 100,
-                 cluster_iterations: int = 100, init_variant: str = "eq3", device: str = "cpu",
+                 cluster_iterations: int = 100, init_variant: str = "eq3",
+                 calibrate_batchnorm: bool | None = None, device: str = "cpu",
                  progress: bool = True, seed: int = 0) -> None:
         self._check_options(batch_size=batch_size, top_k=top_k, num_scenes=num_scenes, mu=mu,
                             scene_vocabulary=scene_vocabulary, init_variant=init_variant,
@@ -174,6 +185,8 @@ class UnifiedLocalizer(Localizer):
         self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         self.cluster_images, self.cluster_per_image = int(cluster_images), int(cluster_per_image)
         self.cluster_iterations, self.init_variant = int(cluster_iterations), init_variant
+        self.calibrate_batchnorm = (not self._trained and source == "random") if calibrate_batchnorm is None \
+            else bool(calibrate_batchnorm)
         self.progress, self.seed = bool(progress), int(seed)
         self.scene_classes: tuple[str, ...] = tuple(names) if names is not None else ()
         self._scene_mask: torch.Tensor | None = None
@@ -209,7 +222,7 @@ class UnifiedLocalizer(Localizer):
         self.cache_hits = []
         db_fp = database.fingerprint() if callable(getattr(database, "fingerprint", None)) else None
         if not self._trained:
-            self._fit_clusters(database, db_fp)
+            self._fit_on_database(database, db_fp)
         self._fingerprint = model_fingerprint(self.net)
         descriptors = self._database_descriptors(database, db_fp)
         self._index = ExactIndex(descriptors, storage="float32")
@@ -249,7 +262,8 @@ class UnifiedLocalizer(Localizer):
             "scene_vocabulary": self.scene_vocabulary, "trained_netvlad": self._trained,
             "cluster_fit": None if self._trained else {
                 "images": self.cluster_images, "per_image": self.cluster_per_image,
-                "iterations": self.cluster_iterations, "init_variant": self.init_variant, "seed": self.seed},
+                "iterations": self.cluster_iterations, "init_variant": self.init_variant, "seed": self.seed,
+                "calibrate_batchnorm": self.calibrate_batchnorm},
             "model_fingerprint": self._fingerprint, "device": str(self.device),
         }
 
@@ -297,30 +311,36 @@ class UnifiedLocalizer(Localizer):
              "database_name": getattr(database, "name", None)}, indent=1).encode())
         return load_descriptors(path, mmap=True)
 
-    def _fit_clusters(self, database: Traverse, db_fp: str | None) -> None:
-        """Initialise NetVLAD from k-means on the database's Branch-2 features (untrained networks only)."""
-        netvlad = self.net.netvlad
+    def _fit_on_database(self, database: Traverse, db_fp: str | None) -> None:
+        """Untrained networks only: BatchNorm statistics (random init) and NetVLAD clusters from the database.
+
+        A randomly initialised MobileNet has placeholder BatchNorm statistics (mean 0, variance 1) under which
+        activations shrink by orders of magnitude per block (about 1e-9 at the NetVLAD input), so its local
+        features are degenerate and numerically unstable. ``calibrate_batchnorm`` (default: on for
+        ``weights="random"``) first re-estimates every BatchNorm's running statistics on the chosen database
+        images (cumulative average over batches, as in SWA's ``update_bn``); then the cluster recipe of
+        ALGORITHMS 2 runs on the same images. Both results are cached under the untouched network's
+        fingerprint and the database fingerprint.
+        """
         base_fp = model_fingerprint(self.net)
+        rng = np.random.default_rng(self.seed)
+        n = len(database)
+        chosen = np.sort(rng.choice(n, size=min(n, self.cluster_images), replace=False)).tolist()
         path = None
         if self.cache and db_fp is not None:
             path = self._cache_path("clusters", base_fp, db_fp, self.input_size, self.cluster_images,
                                     self.cluster_per_image, self.cluster_iterations, self.init_variant,
-                                    self.seed).with_suffix(".pt")
-            if path.is_file():
-                try:
-                    state = torch.load(path, map_location="cpu", weights_only=True)
-                    netvlad.load_state_dict(state, strict=True)
-                    self.cache_hits.append("clusters")
-                    return
-                except Exception:  # damaged entry: refit
-                    pass
-        rng = np.random.default_rng(self.seed)
-        n = len(database)
-        chosen = np.sort(rng.choice(n, size=min(n, self.cluster_images), replace=False))
+                                    self.calibrate_batchnorm, self.seed).with_suffix(".pt")
+            if path.is_file() and self._load_fitted_state(path):
+                self.cache_hits.append("clusters")
+                return
+        if self.calibrate_batchnorm:
+            self._calibrate_batchnorm(database, chosen)
+        netvlad = self.net.netvlad
         gen = torch.Generator().manual_seed(self.seed)
         feats = []
         with torch.inference_mode():
-            for x in self._batches(database, chosen.tolist(), "unified: cluster features"):
+            for x in self._batches(database, chosen, "unified: cluster features"):
                 feats.append(sample_local_features(self.net.place_features(x).float().cpu(), self.cluster_per_image,
                                                    generator=gen))
         local = torch.cat(feats).numpy()
@@ -331,17 +351,60 @@ class UnifiedLocalizer(Localizer):
         centroids = kmeans_centroids(local, netvlad.num_clusters, niter=self.cluster_iterations, seed=self.seed)
         netvlad.init_from_clusters(centroids, local, variant=self.init_variant)
         if path is not None:
-            buf_dir = path.parent
-            buf_dir.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=buf_dir)
+            state = {k: v.detach().cpu() for k, v in self.net.state_dict().items() if _is_fitted_key(k)}
+            fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
             os.close(fd)
             try:
-                torch.save({k: v.detach().cpu() for k, v in netvlad.state_dict().items()}, tmp)
+                torch.save(state, tmp)
                 os.replace(tmp, path)
             except BaseException:
                 if os.path.exists(tmp):
                     os.unlink(tmp)
                 raise
+
+    def _load_fitted_state(self, path: Path) -> bool:
+        """Load a cached database fit; ``False`` (refit) when the file is damaged or does not match."""
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+            own = self.net.state_dict()
+            wanted = {k for k in own if _is_fitted_key(k)}
+            if set(state) != wanted or any(state[k].shape != own[k].shape for k in wanted):
+                return False
+            self.net.load_state_dict(state, strict=False)
+            return True
+        except Exception:  # a damaged cache entry is refitted, never trusted
+            return False
+
+    def _calibrate_batchnorm(self, database: Traverse, indices: list[int]) -> None:
+        bns = [m for m in self.net.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+        momenta = [m.momentum for m in bns]
+        for m in bns:
+            m.reset_running_stats()
+            m.momentum = None  # cumulative moving average over the calibration batches
+        # batches of one image can have 1x1 maps, where batch statistics are undefined: fold a last single
+        # image into the previous batch
+        chunks = [indices[i:i + self.batch_size] for i in range(0, len(indices), self.batch_size)]
+        if len(chunks) > 1 and len(chunks[-1]) == 1:
+            chunks[-2] = chunks[-2] + chunks.pop()
+        self.net.train()
+        try:
+            with torch.no_grad():
+                bar = tqdm(total=len(indices), desc="unified: batchnorm statistics", unit="img",
+                           disable=not self.progress, leave=False)
+                for chunk in chunks:
+                    x = torch.stack([preprocess(database[int(i)], self.input_size) for i in chunk]).to(self.device)
+                    try:
+                        self.net(x, scenes=True, whiten=False)
+                    except ValueError as exc:
+                        raise TrainingDataError(f"unified: cannot estimate BatchNorm statistics from {len(chunk)} "
+                                                f"image(s) at input_size {self.input_size}: {exc}") from exc
+                    self.extracted += len(chunk)
+                    bar.update(len(chunk))
+                bar.close()
+        finally:
+            for m, mom in zip(bns, momenta):
+                m.momentum = mom
+            self.net.eval()
 
     def _make_scene_mask(self, database: Traverse) -> torch.Tensor | None:
         if not self.report_scenes:

@@ -1,0 +1,165 @@
+"""The ``unified`` localizer: preprocessing, cached extraction, retrieval + cone matching, end to end."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from baselines.retrieval import ExactIndex
+from baselines.sequence import ConeMatcher
+from baselines.unified.checkpoint import save_checkpoint
+from baselines.unified.localizer import UnifiedLocalizer, preprocess
+from baselines.unified.net import UnifiedNet
+from placebench.errors import EnvStateError, LocalizerError
+from placebench.registry import available_localizers, create_localizer
+from placebench.traverse import Traverse
+
+SMALL = dict(weights="random", num_clusters=8, input_size=32, cluster_iterations=10, progress=False)
+
+
+def random_traverse(n: int, seed: int, source: str) -> tuple[Traverse, np.ndarray]:
+    imgs = np.random.default_rng(seed).integers(0, 256, size=(n, 24, 40, 3), dtype=np.uint8)
+    return Traverse.from_function(n, lambda i: imgs[i], fingerprint_source=source, name=source), imgs
+
+
+def test_preprocess_resize_shorter_edge_then_centre_crop() -> None:
+    img = np.zeros((40, 80, 3), dtype=np.uint8)
+    img[:, 30:50] = 255  # a white band in the middle columns survives the centre crop
+    x = preprocess(img, 20)  # resize to 20 x 40, crop the central 20 x 20 (columns 10..29)
+    assert x.shape == (3, 20, 20)
+    white = (1 - 0.485) / 0.229
+    black = (0 - 0.485) / 0.229
+    assert x[0, 10, 10].item() == pytest.approx(white, abs=1e-3)
+    assert x[0, 10, 0].item() == pytest.approx(black, abs=1e-3)
+    with pytest.raises(LocalizerError, match="uint8"):
+        preprocess(np.zeros((4, 4, 3), dtype=np.float32))
+
+
+def test_registered_as_unified() -> None:
+    assert "unified" in available_localizers()
+    loc = create_localizer("unified", **SMALL)
+    assert isinstance(loc, UnifiedLocalizer) and loc.name == "unified"
+    json.dumps(loc.config())
+
+
+def test_build_caches_descriptors_and_clusters(tmp_path: Path) -> None:
+    db, _ = random_traverse(12, 0, "db-a")
+    first = UnifiedLocalizer(cache_dir=tmp_path, **SMALL)
+    first.build(db)
+    # 12 images each for the BatchNorm statistics, the cluster fit and the descriptors
+    assert first.extracted == 36 and first.cache_hits == []
+    second = UnifiedLocalizer(cache_dir=tmp_path, **SMALL)
+    second.build(db)
+    assert second.extracted == 0 and sorted(second.cache_hits) == ["clusters", "descriptors"]
+    np.testing.assert_array_equal(np.asarray(first._index.descriptors), np.asarray(second._index.descriptors))
+    assert first.config()["model_fingerprint"] == second.config()["model_fingerprint"]
+    # another database (different fingerprint) is extracted afresh
+    other, _ = random_traverse(12, 1, "db-b")
+    second.build(other)
+    assert second.extracted == 36
+    # a damaged cache entry is recomputed, not trusted
+    for f in tmp_path.glob("descriptors-*.npy"):
+        f.write_bytes(b"garbage")
+    third = UnifiedLocalizer(cache_dir=tmp_path, **SMALL)
+    third.build(db)
+    assert third.cache_hits == ["clusters"] and third.extracted == 12
+    nocache = UnifiedLocalizer(cache=False, cache_dir=tmp_path / "unused", **SMALL)
+    nocache.build(db)
+    assert nocache.extracted == 36 and not (tmp_path / "unused").exists()
+
+
+def test_localize_is_retrieval_plus_cone_matching(tmp_path: Path) -> None:
+    db, imgs = random_traverse(15, 2, "db-c")
+    loc = UnifiedLocalizer(cache_dir=tmp_path, **SMALL)
+    loc.build(db)
+    loc.reset()
+    index = ExactIndex(np.asarray(loc._index.descriptors))
+    matcher = ConeMatcher(15)
+    queries = [imgs[i] for i in (3, 4, 5, 6)]
+    for img in queries:
+        answer = loc.localize({"image": img})
+        with torch.no_grad():
+            d = loc.net(preprocess(img, 32)[None], scenes=False).descriptor[0].numpy()
+        idx, dist = index.search(d, 5)
+        np.testing.assert_array_equal(answer.ranking, idx)
+        best, ratio = matcher.step(idx, 1.0 / np.maximum(dist, 1e-12))
+        assert answer.confidence == ratio
+        assert answer.match == (best if ratio > 1.2 else None)
+        assert answer.scenes is None  # an untrained scene head makes no scene guesses
+    single = UnifiedLocalizer(cache_dir=tmp_path, sequence=False, **SMALL)
+    single.build(db)
+    a = single.localize({"image": imgs[7]})
+    assert a.match == a.ranking[0] == 7  # a database image retrieves itself
+    assert a.confidence > 1e3  # 1 / d with d ~ 0
+
+
+def test_reset_forgets_the_sequence(tmp_path: Path) -> None:
+    db, imgs = random_traverse(10, 3, "db-d")
+    loc = UnifiedLocalizer(cache_dir=tmp_path, **SMALL)
+    loc.build(db)
+    first = [loc.localize({"image": imgs[i]}) for i in range(4)]
+    loc.reset()
+    again = [loc.localize({"image": imgs[i]}) for i in range(4)]
+    assert [(a.match, a.confidence) for a in first] == [(a.match, a.confidence) for a in again]
+
+
+def test_scene_guesses_from_a_trained_checkpoint(tmp_path: Path) -> None:
+    torch.manual_seed(0)
+    names = ("street", "park", "plaza", "bridge", "alley", "lobby", "shop")
+    net = UnifiedNet(num_clusters=4, pca_dim=None, num_classes=len(names), class_names=names, input_size=32)
+    path = save_checkpoint(net, tmp_path / "net.pt")
+    db, imgs = random_traverse(8, 4, "db-e")
+    db.metadata["scenes"] = [frozenset({"street", "park"})] * 4 + [frozenset({"plaza"})] * 4
+    loc = UnifiedLocalizer(path, cache_dir=tmp_path, progress=False, num_scenes=5)
+    assert loc.report_scenes and loc.scene_classes == names
+    loc.build(db)
+    answer = loc.localize({"image": imgs[0]})
+    assert sorted(answer.scenes) == ["park", "plaza", "street"]  # restricted to the database vocabulary
+    full = UnifiedLocalizer(path, cache_dir=tmp_path, progress=False, scene_vocabulary="model")
+    full.build(db)
+    guesses = full.localize({"image": imgs[0]}).scenes
+    with torch.no_grad():
+        logits = net.eval()(preprocess(imgs[0], 32)[None]).logits[0]
+    assert guesses == [names[i] for i in torch.topk(logits, 5).indices.tolist()]
+
+
+def test_bad_use(tmp_path: Path) -> None:
+    loc = UnifiedLocalizer(cache_dir=tmp_path, **SMALL)
+    with pytest.raises(EnvStateError, match="build"):
+        loc.localize({"image": np.zeros((8, 8, 3), np.uint8)})
+    with pytest.raises(LocalizerError, match="top_k"):
+        UnifiedLocalizer(top_k=0, **SMALL)
+    with pytest.raises(LocalizerError, match="scene_vocabulary"):
+        UnifiedLocalizer(scene_vocabulary="all", **SMALL)
+    with pytest.raises(Exception, match="n_q"):
+        UnifiedLocalizer(n_q=0, **SMALL)
+    db, _ = random_traverse(3, 5, "db-f")
+    with pytest.raises(Exception, match="local features"):
+        UnifiedLocalizer(cache_dir=tmp_path, **{**SMALL, "num_clusters": 64}).build(db)
+
+
+def test_check_localizer_on_the_synthetic_route(tmp_path: Path) -> None:
+    testing = pytest.importorskip("placebench.testing")
+    facts = testing.check_localizer(UnifiedLocalizer(cache_dir=tmp_path, **SMALL), episodes=2, max_frames=15)
+    assert facts["frames"] > 0
+
+
+def test_end_to_end_sequence_matching_helps_on_hard(tmp_path: Path) -> None:
+    """A Report comes out; cone matching's F1 >= the same descriptors' single-image F1 on the hard preset."""
+    evaluation = pytest.importorskip("placebench.evaluation")
+    kw = dict(preset="hard", seed=0, num_frames=40, image_size=(48, 64), progress=False)
+    params = {**SMALL, "num_clusters": 16, "input_size": 64}
+    seq = evaluation.evaluate(UnifiedLocalizer(cache_dir=tmp_path, **params), "placebench/Synthetic-v0", **kw)
+    single_loc = UnifiedLocalizer(cache_dir=tmp_path, sequence=False, **params)
+    single = evaluation.evaluate(single_loc, "placebench/Synthetic-v0", **kw)
+    assert single_loc.extracted == 0  # same descriptors, from the cache
+    for rep in (seq, single):
+        assert rep.localizer == "unified" and len(rep) > 0
+        assert math.isfinite(rep.summary["max_f1"])
+    assert seq.summary["max_f1"] >= single.summary["max_f1"]
+    assert seq.summary["f1"] >= single.summary["f1"]
