@@ -65,6 +65,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda, cuda:1 ...")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-progress", action="store_true", help="hide the tqdm progress bars")
+    p.add_argument("--no-plot", action="store_true", help="write the metrics CSV but not the curve PNG")
 
 
 def _add_place_data(p: argparse.ArgumentParser, *, val: bool) -> None:
@@ -233,7 +234,7 @@ def run_scene(args: argparse.Namespace) -> int:
         raise TrainingDataError(f"the network has {net.config.num_classes} unnamed classes, the data "
                                 f"{len(train.classes)}; start from --init or a checkpoint with class names")
     out = Path(args.out)
-    cfg = _config_from(SceneConfig, args, progress=not args.no_progress)
+    cfg = _config_from(SceneConfig, args, progress=not args.no_progress, plot=not args.no_plot)
     ckpt = out / "scene.pt"
 
     def on_best(epoch: int, row: dict[str, float]) -> None:
@@ -288,7 +289,7 @@ def run_netvlad(args: argparse.Namespace) -> int:
     net.freeze_base()
     out = Path(args.out)
     ckpt = out / "netvlad.pt"
-    cfg = _config_from(NetVLADConfig, args, progress=not args.no_progress,
+    cfg = _config_from(NetVLADConfig, args, progress=not args.no_progress, plot=not args.no_plot,
                        image_size=None)
     base_meta = dict(getattr(net, "checkpoint_meta", {}) or {})
 
@@ -415,7 +416,7 @@ def _netvlad_parser(sub: Any) -> argparse.ArgumentParser:
                                ("refresh-every", int, 1000), ("lr", float, 1e-4), ("momentum", float, 0.9),
                                ("weight-decay", float, 1e-3), ("step-size", int, 5), ("gamma", float, 0.5),
                                ("patience", int, 5), ("n-neg", int, 10), ("n-sample", int, 1000),
-                               ("n-candidates", int, 100)):
+                               ("n-candidates", int, 100), ("workers", int, 0)):
         r.add_argument(f"--{name}", type=typ, default=default)
     p.add_argument("--out", required=True, help="run folder (state, metrics CSV, curve, netvlad.pt)")
     p.add_argument("--no-resume", action="store_true")

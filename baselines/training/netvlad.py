@@ -48,6 +48,7 @@ class NetVLADConfig:
     epochs: int = 30
     batch_size: int = 3
     cache_batch: int = 96
+    workers: int = 0  # DataLoader workers decoding images for the cache refresh and validation
     refresh_every: int = 1000
     lr: float = 1e-4
     momentum: float = 0.9
@@ -65,6 +66,7 @@ class NetVLADConfig:
     seed: int = 0
     device: str = "auto"
     progress: bool = True
+    plot: bool = True  # redraw the curve PNG after every epoch (the CSV is always written)
 
 
 @dataclass
@@ -132,16 +134,38 @@ class DescriptorNet(nn.Module):
 
 
 def describe_images(net: nn.Module, images: Traverse, *, transform: Any, batch_size: int, device: torch.device,
-                    progress: str | None = None) -> np.ndarray:
-    """Eval-mode descriptors ``[N, D]`` float32 of every image of ``images``."""
+                    progress: str | None = None, workers: int = 0) -> np.ndarray:
+    """Eval-mode descriptors ``[N, D]`` float32 of every image of ``images`` (in order).
+
+    ``workers > 0`` decodes images in DataLoader worker processes (full-resolution Pittsburgh JPEGs: decoding,
+    not the network, bounds a GPU's cache refresh); the order and the result are the same.
+    """
+    from torch.utils.data import DataLoader
+
+    from baselines.training.loaders import ImageDataset
+
     was_training = net.training
     net.eval()
-
-    @torch.no_grad()
-    def describe(idx: list[int]) -> np.ndarray:
-        return net(load_batch(images, idx, transform).to(device)).float().cpu().numpy()
-
+    out: np.ndarray | None = None
     try:
+        if workers > 0:
+            loader = DataLoader(ImageDataset(images, transform), batch_size=batch_size, shuffle=False,
+                                num_workers=workers)
+            start = 0
+            with torch.no_grad():
+                for x, _ in loader:
+                    block = net(x.to(device)).float().cpu().numpy()
+                    if out is None:
+                        out = np.empty((len(images), block.shape[1]), dtype=np.float32)
+                    out[start:start + len(block)] = block
+                    start += len(block)
+            assert out is not None
+            return out
+
+        @torch.no_grad()
+        def describe(idx: list[int]) -> np.ndarray:
+            return net(load_batch(images, idx, transform).to(device)).float().cpu().numpy()
+
         return compute_descriptors(describe, images, len(images), batch_size=batch_size, progress=progress)
     finally:
         net.train(was_training)
@@ -160,9 +184,12 @@ def retrieval_recall(db: np.ndarray, q: np.ndarray, positives: Sequence[np.ndarr
 
 
 def evaluate_retrieval(net: nn.Module, data: RetrievalData, *, transform: Any, batch_size: int,
-                       device: torch.device, ks: Sequence[int] = (1, 5, 10)) -> dict[str, float]:
-    db = describe_images(net, data.database, transform=transform, batch_size=batch_size, device=device)
-    q = describe_images(net, data.queries, transform=transform, batch_size=batch_size, device=device)
+                       device: torch.device, ks: Sequence[int] = (1, 5, 10), workers: int = 0) -> dict[str, float]:
+    """Recall@K of ``net``'s descriptors on ``data`` (exact L2 search)."""
+    db = describe_images(net, data.database, transform=transform, batch_size=batch_size, device=device,
+                         workers=workers)
+    q = describe_images(net, data.queries, transform=transform, batch_size=batch_size, device=device,
+                        workers=workers)
     return retrieval_recall(db, q, data.positives, ks)
 
 
@@ -209,7 +236,8 @@ def train_netvlad(frozen: nn.Module, trained: nn.Module, train: TripletData, val
         result.best, result.best_epoch = saved["extra"]["best"], saved["extra"]["best_epoch"]
         since_best = saved["extra"]["since_best"]
         result.stopped_early = since_best > config.patience
-    ev = dict(transform=transform, batch_size=config.cache_batch, device=device, ks=config.ks)
+    ev = dict(transform=transform, batch_size=config.cache_batch, device=device, ks=config.ks,
+              workers=config.workers)
 
     def record(epoch: int, row: dict[str, Any]) -> None:
         nonlocal since_best
@@ -225,8 +253,9 @@ def train_netvlad(frozen: nn.Module, trained: nn.Module, train: TripletData, val
                       extra={"best": result.best, "best_epoch": result.best_epoch, "since_best": since_best,
                              "negative_cache": st.to_tensor_list(miner.negative_cache)})
         write_csv(result.history, out / "netvlad_metrics.csv")
-        plot_curves(result.history, out / "netvlad_curve.png", title="description branch (triplet loss)",
-                    left=["train_loss"], right=[f"recall_at_{k}" for k in config.ks])
+        if config.plot:
+            plot_curves(result.history, out / "netvlad_curve.png", title="description branch (triplet loss)",
+                        left=["train_loss"], right=[f"recall_at_{k}" for k in config.ks])
 
     if not result.history:
         t0 = time.perf_counter()
@@ -248,9 +277,9 @@ def train_netvlad(frozen: nn.Module, trained: nn.Module, train: TripletData, val
         for c0 in range(0, nq, config.refresh_every):
             chunk = order[c0:c0 + config.refresh_every]
             db_desc = describe_images(net, train.database, transform=transform, batch_size=config.cache_batch,
-                                      device=device)
+                                      device=device, workers=config.workers)
             q_desc = describe_images(net, train.queries, transform=transform, batch_size=config.cache_batch,
-                                     device=device)
+                                     device=device, workers=config.workers)
             net.train()
             for b0 in range(0, len(chunk), config.batch_size):
                 qs = chunk[b0:b0 + config.batch_size]

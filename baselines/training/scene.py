@@ -46,6 +46,7 @@ class SceneConfig:
     seed: int = 0
     device: str = "auto"
     progress: bool = True
+    plot: bool = True  # redraw the curve PNG after every epoch (the CSV is always written)
 
 
 @dataclass
@@ -155,8 +156,9 @@ def train_scene(net: nn.Module, train: SceneData, val: SceneData, out_dir: str |
                       rng=rng, history=result.history, config=cfg,
                       extra={"best_top1": result.best_top1, "best_epoch": result.best_epoch})
         write_csv(result.history, out / "scene_metrics.csv")
-        plot_curves(result.history, out / "scene_curve.png", title="scene branch",
-                    left=["train_loss", "val_loss"], right=["train_top1", "val_top1", "val_top5"])
+        if config.plot:
+            plot_curves(result.history, out / "scene_curve.png", title="scene branch",
+                        left=["train_loss", "val_loss"], right=["train_top1", "val_top1", "val_top5"])
         done_here += 1
         if stop_after is not None and done_here >= stop_after:
             break

@@ -42,7 +42,7 @@ def _netvlad_run(tmp, stop_after=None):
                                        negative_radius=10)
     val = RetrievalData.from_positions(_route(9, 2, "vq", 1.0), _route(9, 2, "vdb"), radius=10)
     cfg = NetVLADConfig(epochs=3, refresh_every=5, n_sample=20, n_candidates=10, n_neg=2, cache_batch=8,
-                        lr=0.05, seed=7, device="cpu", progress=False, patience=10)
+                        lr=0.05, seed=7, device="cpu", progress=False, patience=10, plot=False)
     res = train_netvlad(frozen, trained, train, val, tmp, cfg, stop_after=stop_after)
     return trained, res
 
@@ -58,7 +58,19 @@ def test_netvlad_resume_equals_uninterrupted(tmp_path):
         assert torch.equal(a, b), k
     assert [r["train_loss"] for r in res.history[1:]] == [r["train_loss"] for r in res_full.history[1:]]
     assert (tmp_path / "b" / "netvlad_metrics.csv").read_text().count("\n") == 5
-    assert (tmp_path / "b" / "netvlad_curve.png").stat().st_size > 0
+
+
+def test_metrics_csv_and_curve(tmp_path):
+    import pandas as pd
+
+    from baselines.training.metrics_log import plot_curves, write_csv
+
+    hist = [{"epoch": 0, "train_loss": float("nan"), "recall_at_1": 0.2},
+            {"epoch": 1, "train_loss": 0.3, "recall_at_1": 0.4}]
+    frame = pd.read_csv(write_csv(hist, tmp_path / "m.csv"))
+    assert frame["recall_at_1"].tolist() == [0.2, 0.4] and frame["train_loss"].isna().tolist() == [True, False]
+    png = plot_curves(hist, tmp_path / "c.png", title="t", left=["train_loss"], right=["recall_at_1"])
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def _scene_data(seed, n=24):
@@ -79,7 +91,7 @@ def _scene_run(tmp, stop_after=None, lr=0.05):
     net = nn.Sequential(nn.Conv2d(3, 4, 3, stride=2), nn.BatchNorm2d(4), nn.ReLU(), nn.AdaptiveAvgPool2d(1),
                         nn.Flatten(), nn.Dropout(0.2), nn.Linear(4, 3))
     cfg = SceneConfig(epochs=3, batch_size=8, lr=lr, input_size=16, seed=3, device="cpu", progress=False,
-                      step_size=2)
+                      step_size=2, plot=False)
     res = train_scene(net, _scene_data(0), _scene_data(1), tmp, cfg, stop_after=stop_after)
     return net, res
 
@@ -99,3 +111,17 @@ def test_resume_refuses_changed_settings(tmp_path):
     _scene_run(tmp_path, stop_after=1)
     with pytest.raises(CheckpointError, match="settings changed"):
         _scene_run(tmp_path, lr=0.1)
+
+
+def test_describe_images_with_workers_matches_in_process():
+    from baselines.training.loaders import plain_transform
+    from baselines.training.netvlad import DescriptorNet, describe_images
+
+    frozen, trained = _nets()
+    net = DescriptorNet(frozen, trained)
+    images = _route(7, 3, "w")
+    kw = dict(transform=plain_transform(None), batch_size=3, device=torch.device("cpu"))
+    a = describe_images(net, images, **kw)
+    b = describe_images(net, images, workers=1, **kw)
+    assert a.shape == (7, 32)
+    np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
