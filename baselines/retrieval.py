@@ -44,6 +44,7 @@ __all__ = [
     "STORAGES",
     "ApproximateIndex",
     "ExactIndex",
+    "build_threads",
     "faiss_threads",
     "load_descriptors",
     "save_descriptors",
@@ -68,6 +69,15 @@ def _gamma(n: int, u: float) -> float:
     if nu >= 0.5:
         return float("inf")
     return nu / (1.0 - nu)
+
+
+def build_threads() -> int:
+    """OpenMP threads for faiss training and adding: 1 on machines with at most 2 cores (measured here: PQ
+    training took 208 s with 2 threads on a shared, oversubscribed 2-core machine, 12 s with 1, because
+    OpenMP threads spin at barriers), otherwise faiss's default."""
+    import faiss
+
+    return 1 if (os.cpu_count() or 1) <= 2 else faiss.omp_get_max_threads()
 
 
 @contextlib.contextmanager
@@ -134,16 +144,17 @@ class ExactIndex:
             caller must not modify it while the index is in use.
         storage: ``"float32"``: exact search (below). Otherwise a compressed first pass keeps the
             ``candidates`` best rows, which are then re-ranked exactly (float64 distances from
-            ``descriptors``): ``"float16"``/``"int8"`` (faiss scalar quantizers), ``"binary"`` (sign bits of
-            the mean-centred descriptor, Hamming scan with faiss ``IndexBinaryFlat``), ``"pq"`` (faiss
-            product quantizer, ``pq_m`` sub-vectors of 8 bits), ``"prefix"`` (float32 BLAS scan of the first
-            ``prefix_dim`` coordinates: effective for PCA-whitened descriptors, whose leading coordinates
-            carry the most variance). A compressed pass can miss a true neighbour; with ``candidates >= n``
-            every row is re-ranked and the answer is exact.
+            ``descriptors``): ``"float16"``/``"int8"`` (faiss scalar quantizers), ``"binary"`` (sign bits
+            of the mean-centred descriptor, Hamming scan with faiss ``IndexBinaryFlat``), ``"pq"`` (faiss
+            fast-scan product quantizer ``PQ{pq_m}x4fs``: ``pq_m`` sub-vectors of 4 bits, SIMD scan),
+            ``"prefix"`` (float32 BLAS scan of the first ``prefix_dim`` coordinates: effective for
+            PCA-whitened descriptors, whose leading coordinates carry the most variance). A compressed
+            pass can miss a true neighbour; with ``candidates >= n`` every row is re-ranked and the answer
+            is exact.
         candidates: number of first-pass candidates re-ranked exactly (ignored for ``float32``; at least k).
         chunk_rows: force chunked search with this many rows per chunk (default: only for non-float32 or
             non-contiguous arrays, about 2^24 elements per chunk).
-        pq_m: number of PQ sub-vectors (must divide dim; default: the largest divisor of dim <= dim / 16).
+        pq_m: number of PQ sub-vectors (must divide dim; default: the largest divisor of dim <= dim / 4).
         prefix_dim: leading coordinates scanned by ``"prefix"`` (default: dim / 8, at least 1).
         seed: seed of the quantizer training samples.
 
@@ -238,7 +249,9 @@ class ExactIndex:
                     else:
                         row = cands[r]
                         cand = np.unique(row[row >= 0])
-                    indices[i], distances[i] = self._rerank(q2[i], cand, kk)
+                        if len(cand) < kk:  # the first pass returned fewer rows than asked: search everything
+                            cand = np.arange(self.n)
+                    indices[i], distances[i] = self._rerank_candidates(q2[i], q32[r], cand, kk)
         if single:
             return indices[0], distances[0]
         return indices, distances
@@ -298,23 +311,41 @@ class ExactIndex:
         return np.flatnonzero(approx <= kth + 2.0 * self._tau(q))
 
     def _rerank(self, q: np.ndarray, cand: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """Exact float64 distances of the (sorted, unique) candidate rows; the k best by (distance, index).
-
-        The distance is ``sqrt(((d - q) ** 2).sum())`` evaluated in float64 (numpy's pairwise sum)."""
+        """Exact float64 distances of the (sorted, unique) candidate rows; the k best by (distance, index)."""
         if len(cand) <= self._chunk_rows:
-            diff = np.asarray(self._db[cand], dtype=np.float64)
-            diff -= q
-            diff *= diff
-            sq = diff.sum(axis=1)
+            sq = _exact_sq(self._db[cand], q)
         else:
             sq = np.empty(len(cand), dtype=np.float64)
             for start in range(0, len(cand), self._chunk_rows):
-                diff = np.asarray(self._db[cand[start : start + self._chunk_rows]], dtype=np.float64)
-                diff -= q
-                diff *= diff
-                sq[start : start + self._chunk_rows] = diff.sum(axis=1)
+                sq[start : start + self._chunk_rows] = _exact_sq(self._db[cand[start : start + self._chunk_rows]], q)
         order = np.lexsort((cand, sq))[:k]
         return cand[order], np.sqrt(sq[order])
+
+    def _rerank_candidates(
+        self, q: np.ndarray, q32: np.ndarray, cand: np.ndarray, k: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Exact top k among many first-pass candidates: gather them once as float32, one BLAS pass
+        (``a_i`` as in the exact search), keep those within the exactness bound, then float64 on those."""
+        if len(cand) <= 2 * k or len(cand) > self._chunk_rows:
+            return self._rerank(q, cand, k)
+        rows = np.asarray(self._db[cand], dtype=np.float32)
+        approx = rows @ q32
+        approx *= -2.0
+        approx += self._sqnorms32[cand]
+        kth = float(np.partition(approx, k - 1)[k - 1])
+        keep = np.flatnonzero(approx <= kth + 2.0 * self._tau(q))
+        sub = cand[keep]
+        sq = _exact_sq(rows[keep], q)
+        order = np.lexsort((sub, sq))[:k]
+        return sub[order], np.sqrt(sq[order])
+
+
+def _exact_sq(rows: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """``((d - q) ** 2).sum(axis=1)`` in float64 (numpy's pairwise sum): the reference squared distance."""
+    diff = np.array(rows, dtype=np.float64)
+    diff -= q
+    diff *= diff
+    return diff.sum(axis=1)
 
 
 # ---------------------------------------------------------------------- compressed first passes
@@ -349,9 +380,10 @@ def _scalar_pass(qtype_name: str):
         import faiss
 
         sq = faiss.IndexScalarQuantizer(index.dim, getattr(faiss.ScalarQuantizer, qtype_name), faiss.METRIC_L2)
-        sq.train(_training_sample(index))
-        for _, _, rows in index._row_blocks():
-            sq.add(rows)
+        with faiss_threads(build_threads()):
+            sq.train(_training_sample(index))
+            for _, _, rows in index._row_blocks():
+                sq.add(rows)
         return _FaissPass(sq)
 
     return build
@@ -370,25 +402,27 @@ def _binary_pass(index: ExactIndex, **_: object) -> _FaissPass:
     def encode(x: np.ndarray) -> np.ndarray:
         return np.packbits(x > mean, axis=1)
 
-    for _, _, rows in index._row_blocks():
-        binary.add(encode(rows))
+    with faiss_threads(build_threads()):
+        for _, _, rows in index._row_blocks():
+            binary.add(encode(rows))
     return _FaissPass(binary, encode)
 
 
 def _pq_pass(index: ExactIndex, *, pq_m: int | None = None, **_: object) -> _FaissPass:
+    """faiss fast-scan product quantizer ``PQ{m}x4fs``: m sub-vectors of 4 bits, SIMD lookup-table scan."""
     import faiss
 
     dim = index.dim
     if pq_m is None:
-        pq_m = max(m for m in range(1, max(1, dim // 16) + 1) if dim % m == 0)
-    if dim % int(pq_m) != 0:
+        pq_m = max(m for m in range(1, max(1, dim // 4) + 1) if dim % m == 0)
+    if int(pq_m) < 1 or dim % int(pq_m) != 0:
         raise RetrievalInputError(f"pq_m={pq_m} must divide the descriptor dimension {dim}")
-    nbits = 8 if index.n >= 256 else max(1, int(np.log2(index.n)))
-    pq = faiss.IndexPQ(dim, int(pq_m), nbits)
+    pq = faiss.IndexPQFastScan(dim, int(pq_m), 4, faiss.METRIC_L2)
     pq.pq.cp.min_points_per_centroid = 1  # small databases: train anyway, without faiss's stderr warning
-    pq.train(_training_sample(index))
-    for _, _, rows in index._row_blocks():
-        pq.add(rows)
+    with faiss_threads(build_threads()):
+        pq.train(_training_sample(index, 5_000))
+        for _, _, rows in index._row_blocks():
+            pq.add(rows)
     return _FaissPass(pq)
 
 
@@ -455,10 +489,11 @@ class ApproximateIndex:
         self._seed = int(seed)
         self.descriptors = db
         sample = _training_sample(self)  # type: ignore[arg-type]
-        if not self.index.is_trained:
-            self.index.train(sample)
-        for start, stop in _row_chunks(self.n, self.dim):
-            self.index.add(np.asarray(db[start:stop], dtype=np.float32))
+        with faiss_threads(build_threads()):
+            if not self.index.is_trained:
+                self.index.train(sample)
+            for start, stop in _row_chunks(self.n, self.dim):
+                self.index.add(np.asarray(db[start:stop], dtype=np.float32))
         ivf = faiss.try_extract_index_ivf(self.index) if "IVF" in factory else None
         if ivf is not None and nprobe is not None:
             ivf.nprobe = int(nprobe)

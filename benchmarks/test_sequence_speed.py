@@ -1,0 +1,32 @@
+"""Sequence matcher step (issue 6's incremental ConeMatcher): goal >= 10,000 steps/s at 10,000 database
+images, K = 5 retrieved per frame, n_q = 10 (the paper: 40 frames/s)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+sequence = pytest.importorskip("baselines.sequence")
+
+
+@pytest.mark.parametrize("n_db", [1_000, 10_000])
+def test_cone_matcher_step(benchmark, rows, n_db: int) -> None:
+    n = rows(n_db)
+    rng = np.random.default_rng(0)
+    steps = 256
+    # top-K hits of a forward walk: the true place plus random distractors, similarities 1/d-like
+    true = np.minimum(np.arange(steps) * n // steps, n - 1)
+    hits = np.column_stack([true, rng.integers(0, n, size=(steps, 4))])
+    sims = np.sort(rng.uniform(0.5, 2.0, size=(steps, 5)), axis=1)[:, ::-1].copy()
+    matcher = sequence.ConeMatcher(n, n_q=10)
+    for i in range(10):  # fill the window first: the steady state is what an online localizer sees
+        matcher.step(hits[i], sims[i])
+    state = {"i": 10}
+
+    def step():
+        i = state["i"] % steps
+        state["i"] += 1
+        return matcher.step(hits[i], sims[i])
+
+    benchmark.group = "sequence matcher step, K=5, n_q=10"
+    benchmark(step)
