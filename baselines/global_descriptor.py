@@ -50,7 +50,7 @@ def to_network_input(images: Sequence[np.ndarray], *, resize: int | None = 224, 
         arr = np.asarray(img)
         if arr.ndim != 3 or arr.shape[2] != 3:
             raise InvalidActionError(f"expected an RGB frame of shape H x W x 3, got {arr.shape}")
-        t = torch.from_numpy(np.ascontiguousarray(arr, dtype=np.uint8)).permute(2, 0, 1).float().div_(255.0)
+        t = torch.from_numpy(np.array(arr, dtype=np.uint8, copy=True)).permute(2, 0, 1).float().div_(255.0)
         if resize is not None:
             t = tvf.resize(t, [int(resize)], interpolation=tvf.InterpolationMode.BILINEAR, antialias=True)
         if crop is not None:
