@@ -193,6 +193,7 @@ class UnifiedLocalizer(Localizer):
         self._index: ExactIndex | None = None
         self._matcher: ConeMatcher | None = None
         self._fingerprint: str | None = None
+        self._fp_memo: tuple[object, str] | None = None
         self.extracted = 0  # images run through the network by the last build()
         self.cache_hits: list[str] = []  # what the last build() took from the cache
 
@@ -223,7 +224,7 @@ class UnifiedLocalizer(Localizer):
         db_fp = database.fingerprint() if callable(getattr(database, "fingerprint", None)) else None
         if not self._trained:
             self._fit_on_database(database, db_fp)
-        self._fingerprint = model_fingerprint(self.net)
+        self._fingerprint = self._model_fingerprint()
         descriptors = self._database_descriptors(database, db_fp)
         self._index = ExactIndex(descriptors, storage="float32")
         self._matcher = ConeMatcher(n, **self.matcher_params)
@@ -268,6 +269,16 @@ class UnifiedLocalizer(Localizer):
         }
 
     # --- internals ----------------------------------------------------------------------------------
+    def _model_fingerprint(self) -> str:
+        """:func:`model_fingerprint`, memoised on every tensor's storage and in-place version counter
+        (hashing a 2560 x 20480 PCA costs ~0.7 s; an optimizer step or ``load_state_dict`` bumps versions)."""
+        key = (repr(self.net.config), tuple((k, v.data_ptr(), v._version) for k, v in self.net.state_dict().items()))
+        if self._fp_memo is not None and self._fp_memo[0] == key:
+            return self._fp_memo[1]
+        fp = model_fingerprint(self.net)
+        self._fp_memo = (key, fp)
+        return fp
+
     def _batches(self, database: Traverse, indices: Sequence[int], desc: str) -> Iterator[torch.Tensor]:
         bar = tqdm(total=len(indices), desc=desc, unit="img", disable=not self.progress, leave=False)
         try:
@@ -322,7 +333,7 @@ class UnifiedLocalizer(Localizer):
         ALGORITHMS 2 runs on the same images. Both results are cached under the untouched network's
         fingerprint and the database fingerprint.
         """
-        base_fp = model_fingerprint(self.net)
+        base_fp = self._model_fingerprint()
         rng = np.random.default_rng(self.seed)
         n = len(database)
         chosen = np.sort(rng.choice(n, size=min(n, self.cluster_images), replace=False)).tolist()

@@ -163,3 +163,18 @@ def test_end_to_end_sequence_matching_helps_on_hard(tmp_path: Path) -> None:
         assert math.isfinite(rep.summary["max_f1"])
     assert seq.summary["max_f1"] >= single.summary["max_f1"]
     assert seq.summary["f1"] >= single.summary["f1"]
+
+
+def test_changed_weights_invalidate_the_cache(tmp_path: Path) -> None:
+    torch.manual_seed(0)
+    net = UnifiedNet(num_clusters=4, pca_dim=None, input_size=32).eval()
+    db, _ = random_traverse(6, 6, "db-g")
+    loc = UnifiedLocalizer(net=net, cache_dir=tmp_path, progress=False)
+    loc.build(db)
+    assert loc.extracted == 6
+    loc.build(db)
+    assert loc.extracted == 0
+    with torch.no_grad():
+        net.netvlad.conv.bias[0] += 0.5  # an in-place update (as an optimizer step makes)
+    loc.build(db)
+    assert loc.extracted == 6
