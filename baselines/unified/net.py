@@ -153,10 +153,10 @@ class UnifiedNet(nn.Module):
         pca_dim: PCA-whitening output size (2560), or ``None`` for the raw K*D NetVLAD vector. The layer
             starts unfitted (see :class:`PCAWhitening`).
         num_classes, class_names: the scene vocabulary (365 Places classes by default; names optional).
-        weights: ``None`` = random initialisation (torchvision's convention), or a torchvision weight name
-            such as ``"IMAGENET1K_V1"`` read from the local torch hub cache (never downloaded); both branches
-            start from the same backbone weights, the scene classifier is re-initialised when the class
-            count differs from ImageNet's 1000.
+        weights: ``None`` or ``"random"`` = random initialisation (torchvision's convention), or a torchvision
+            weight name such as ``"IMAGENET1K_V1"`` read from the local torch hub cache (never downloaded);
+            both branches start from the same backbone weights, the scene classifier is re-initialised when
+            the class count differs from ImageNet's 1000.
         whitening: ``"code"`` or ``"standard"`` (ALGORITHMS 4), the variant a PCA fit is turned into.
         input_size: the square crop preprocessing produces (recorded for the localizer).
     """
@@ -170,6 +170,8 @@ class UnifiedNet(nn.Module):
                                     None if class_names is None else tuple(class_names), input_size, whitening,
                                     dict(extra or {}))
         spec = BACKBONES[backbone]
+        if weights == "random":
+            weights = None
         if weights is None:
             model = spec.builder(weights=None, num_classes=num_classes)
         else:
