@@ -62,6 +62,8 @@ def route_descriptors(
     signal). Queries sit at random positions along the same route (between frames), with one shared
     condition shift and fresh noise. PCA is fitted on the database (covariance eigendecomposition).
     """
+    if n <= dim:
+        raise ValueError(f"route_descriptors: PCA to {dim} dimensions needs more than {dim} database rows, got {n}")
     rng = np.random.default_rng(seed)
     latent = _smooth_walk(rng, n, rank, smooth=max(2, n // 500))
     scales = (np.arange(1, rank + 1, dtype=np.float64)) ** -0.5

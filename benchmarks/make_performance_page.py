@@ -105,7 +105,8 @@ def sequence_rate(n_db: int = 10_000, steps: int = 3000) -> dict | None:
         return None
     rng = np.random.default_rng(0)
     true = np.minimum(np.arange(steps) * n_db // steps, n_db - 1)
-    hits = np.column_stack([true, rng.integers(0, n_db, size=(steps, 4))])
+    offsets = np.array([rng.choice(np.arange(1, n_db), size=4, replace=False) for _ in range(steps)])
+    hits = np.column_stack([true, (true[:, None] + offsets) % n_db])  # distinct per row
     sims = np.sort(rng.uniform(0.5, 2.0, size=(steps, 5)), axis=1)[:, ::-1].copy()
     matcher = ConeMatcher(n_db, n_q=10)
     for i in range(10):
@@ -136,6 +137,9 @@ def _plot_sizes(rows: list[dict], n_dims: int, out: Path) -> str:
                 ax.plot(*zip(*pts), marker="o", label=m)
         ax.set_xscale("log")
         ax.set_yscale("log")
+        ticks = sorted({r[key] for r in rows if keep(r)})
+        ax.set_xticks(ticks, [f"{t:,}" for t in ticks], rotation=30)
+        ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
         ax.set_xlabel(xlabel)
         ax.set_ylabel("ms per single query (median)")
         ax.set_title(title)
@@ -164,10 +168,13 @@ def _plot_compressed(rows: list[dict], out: Path, kind: str, budget_ms: float) -
     axes[1].axhline(budget_ms, color="k", ls="--", lw=0.8)
     axes[1].set_ylabel("ms per single query (median)")
     axes[1].set_yscale("log")
+    ticks = sorted({r["candidates"] for r in rows})
     for ax in axes:
         ax.set_xscale("log")
+        ax.set_xticks(ticks, [str(t) for t in ticks])
+        ax.minorticks_off()
         ax.set_xlabel("re-ranked candidates")
-        ax.grid(True, which="both", alpha=0.3)
+        ax.grid(True, which="major", alpha=0.3)
     axes[0].legend(fontsize=8)
     fig.suptitle(f"compressed first pass + exact re-rank, 10,000 x 2560 ({kind} descriptors)")
     fig.tight_layout()
@@ -321,7 +328,7 @@ def write_page(results: dict, out: Path) -> Path:
 def run(out: Path, *, quick: bool, descriptors_dir: Path | None, large_sizes: bool) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     results: dict = {"machine": machine_info(), "quick": quick}
-    n_main, n_queries = (2_000, 20) if quick else (10_000, 60)
+    n_main, n_queries = (3_000, 20) if quick else (10_000, 60)
     print("single query, 10k x 2560", flush=True)
     ds = random_descriptors(n_main, max(n_queries, 200), 2560, seed=7)
     results["single"] = single_query_table(ds.database, ds.queries[:n_queries], repeat=2 if quick else 4)

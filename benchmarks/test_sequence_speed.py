@@ -16,7 +16,8 @@ def test_cone_matcher_step(benchmark, rows, n_db: int) -> None:
     steps = 256
     # top-K hits of a forward walk: the true place plus random distractors, similarities 1/d-like
     true = np.minimum(np.arange(steps) * n // steps, n - 1)
-    hits = np.column_stack([true, rng.integers(0, n, size=(steps, 4))])
+    offsets = np.array([rng.choice(np.arange(1, n), size=4, replace=False) for _ in range(steps)])
+    hits = np.column_stack([true, (true[:, None] + offsets) % n])  # distinct per row
     sims = np.sort(rng.uniform(0.5, 2.0, size=(steps, 5)), axis=1)[:, ::-1].copy()
     matcher = sequence.ConeMatcher(n, n_q=10)
     for i in range(10):  # fill the window first: the steady state is what an online localizer sees
