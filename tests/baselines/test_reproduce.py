@@ -1,0 +1,108 @@
+"""``placebench reproduce``: fails fast on missing inputs; runs Table 11 on a generated Gardens-Point-like tree."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from baselines.reproduce import (
+    PAPER_TABLE6,
+    PAPER_TABLE7,
+    TARGETS,
+    ReproduceInputError,
+    paper_pittsburgh_row,
+)
+from placebench.cli.main import build_parser, main
+
+
+def _gardens_point(root: Path, n: int = 200) -> Path:
+    """day_left/ and day_right/ with Image000.jpg ... Image199.jpg: frame i shows place i in both."""
+    rng = np.random.default_rng(0)
+    strip = rng.integers(0, 256, size=(24, 32 + 2 * n, 3)).astype(np.float64)
+    for name, gain in (("day_left", 1.0), ("day_right", 0.85)):
+        (root / name).mkdir(parents=True)
+        for i in range(n):
+            frame = np.clip(gain * strip[:, 2 * i:2 * i + 32] + rng.normal(0, 6, (24, 32, 3)), 0, 255)
+            Image.fromarray(frame.astype(np.uint8)).save(root / name / f"Image{i:03d}.jpg", quality=95)
+    return root
+
+
+def _checkpoint(path: Path) -> Path:
+    from baselines.unified import UnifiedNet, save_checkpoint
+
+    torch.manual_seed(0)
+    net = UnifiedNet("mobilenet_v2", volume=11, num_clusters=4, pca_dim=None, num_classes=3,
+                     class_names=("a", "b", "c"), weights=None, input_size=32)
+    return save_checkpoint(net, path, meta={"init": "random"})
+
+
+def test_reproduce_is_a_registered_command() -> None:
+    args = build_parser().parse_args(["reproduce", "gardens-point", "--root", "x", "--checkpoint", "c.pt"])
+    assert args.target == "gardens-point" and args.checkpoint == ["c.pt"]
+    assert set(TARGETS) == {"gardens-point", "pittsburgh30k", "west-lake"}
+
+
+def test_missing_data_and_checkpoint_fail_fast_with_one_message(tmp_path, capsys, monkeypatch) -> None:
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch"))
+    rc = main(["reproduce", "gardens-point", "--root", str(tmp_path / "nowhere"), "--checkpoint",
+               str(tmp_path / "missing.pt"), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "nowhere" in err and "missing.pt" in err and "alexnet-owt-7be5be79.pth" in err
+    assert not (tmp_path / "out").exists()  # nothing ran
+    rc = main(["reproduce", "west-lake", "--root", str(tmp_path)])
+    assert rc == 2 and "--checkpoint" in capsys.readouterr().err
+
+
+def test_a_foreign_checkpoint_is_rejected_before_running(tmp_path, monkeypatch) -> None:
+    from baselines.reproduce import run_target
+
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch"))
+    root = _gardens_point(tmp_path / "gp", n=200)
+    bad = tmp_path / "bad.pt"
+    torch.save({"hello": 1}, bad)
+    args = build_parser().parse_args(["reproduce", "gardens-point", "--root", str(root), "--checkpoint", str(bad),
+                                      "--skip-missing"])
+    with pytest.raises(ReproduceInputError, match=r"not a placebench\.unified checkpoint"):
+        run_target(args)
+
+
+def test_gardens_point_table11_runs_and_prints_paper_beside_ours(tmp_path, capsys, monkeypatch) -> None:
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch"))  # no AlexNet weights: that row is skipped
+    monkeypatch.setenv("PLACEBENCH_CACHE", str(tmp_path / "cache"))
+    root = _gardens_point(tmp_path / "gp")
+    ckpt = _checkpoint(tmp_path / "unified.pt")
+    out = tmp_path / "out"
+    rc = main(["reproduce", "gardens-point", "--root", str(root), "--checkpoint", str(ckpt), "--out", str(out),
+               "--skip-missing", "--no-progress"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    lines = [line for line in text.splitlines() if line.startswith("| Table 11")]
+    ours = [line for line in lines if "| Ours |" in line]
+    assert len(ours) == 8  # P, R, F1, max F1 at tol 3 and 5
+    assert any("| tol=3 | Ours | F1 | 0.870 |" in line for line in ours)
+    assert any("| tol=5 | Ours | P | 0.935 |" in line for line in ours)
+    assert any("Sünderhauf (fc6) | max F1 | 0.960 | — | skipped: no AlexNet weights" in line for line in lines)
+    assert any("Multi-level | F1 | 0.940 | — | paper only" in line for line in lines)
+    from placebench.report import Report
+
+    report = Report.load(out / "gardens-point" / "Ours")
+    assert len(report) == 200 and report.tolerance == 5
+    f1 = report.metrics(tolerance=3)["f1_paper"]
+    assert f"| tol=3 | Ours | F1 | 0.870 | {f1:.3f} |" in text  # the printed number is the report's
+    assert (out / "gardens-point" / "comparison.csv").read_text().count("\n") == len(lines) + 1
+
+
+def test_paper_rows_are_chosen_from_the_checkpoint_config() -> None:
+    mbv2 = {"backbone": "mobilenet_v2", "volume": 11, "num_clusters": 64, "pca_dim": None}
+    assert paper_pittsburgh_row(mbv2, {}, imagenet=False) == ("MbV2 n=11 dim=20480", PAPER_TABLE6[("MbV2", 11)])
+    assert paper_pittsburgh_row({**mbv2, "pca_dim": 2560}, {}, imagenet=False)[1] == PAPER_TABLE7[2560]
+    assert paper_pittsburgh_row(mbv2, {"init": "imagenet"}, imagenet=False)[1] == PAPER_TABLE6[("MbV2*", 11)]
+    assert paper_pittsburgh_row({**mbv2, "volume": 7}, {}, imagenet=True)[1] == PAPER_TABLE6[("MbV2*", 7)]
+    shuffle = {"backbone": "shufflenet_v2_x1_0", "volume": 5, "num_clusters": 64, "pca_dim": None}
+    assert paper_pittsburgh_row(shuffle, {}, imagenet=False) == ("ShV2 n=5 dim=29696", PAPER_TABLE6[("ShV2", 5)])
+    assert paper_pittsburgh_row({**mbv2, "volume": 3}, {}, imagenet=False)[1] == ()
