@@ -38,7 +38,8 @@ TRAVERSE_DEFAULTS: dict[str, Any] = {
     "lateral_offset": 0.0,        # metres right of the corridor centre line (clipped to the free width)
     "lateral_sway": 0.05,         # metres, std of the slow side-to-side drift
     "yaw_deg": 0.0,               # constant heading bias (viewpoint change)
-    "yaw_jitter_deg": 0.5,        # std of the slow head/body yaw drift
+    "yaw_jitter_deg": 0.5,        # std of the head/body yaw drift
+    "jitter_frames": 6,           # frames over which the yaw drift is smoothed (1 = independent per frame)
     "pitch_deg": 0.0,             # constant camera tilt
     "bob_deg": 0.3,               # gait bobbing amplitude (pitch)
     "speed_min": 1.0,             # speed ratio range relative to the database spacing
@@ -82,18 +83,21 @@ ROUTE_DEFAULTS: dict[str, Any] = {
 #: the presets: only what differs from the defaults
 PRESETS: dict[str, dict[str, Any]] = {
     "easy": {
+        # colonnades alias even under identical conditions (periodic columns): left out of the easy route
+        "scene_classes": ("forest_path", "street", "plaza", "lake/natural", "parking_lot", "park", "alley"),
+        "radius": 4.5, "soft_radius": 9.0,
         "database": {"time_of_day": 11.5, "sun_azimuth_deg": 55.0},
         "query": {"time_of_day": 12.5, "sun_azimuth_deg": 55.0, "lateral_offset": 0.1, "speed_min": 0.8,
                   "speed_max": 1.25, "exposure": 0.97, "noise_sigma": 2.0},
     },
     "hard": {
-        "alias_prob": 0.3, "detours": 2, "class_persistence": 0.5,
+        "alias_prob": 0.15, "detours": 2, "class_persistence": 0.0,
         "database": {"time_of_day": 12.5, "sun_azimuth_deg": 70.0, "season": "summer", "cloudiness": 0.1},
-        "query": {"time_of_day": 16.5, "sun_azimuth_deg": -60.0, "season": "autumn", "cloudiness": 0.4,
-                  "haze_distance": 110.0, "tint": (1.05, 0.97, 0.88), "exposure": 1.05, "lateral_offset": 0.8,
-                  "lateral_sway": 0.15, "yaw_deg": 3.0, "yaw_jitter_deg": 2.0, "bob_deg": 0.8,
-                  "speed_min": 0.5, "speed_max": 2.0, "stop_rate": 0.5, "motion_blur": 1.5, "noise_sigma": 5.0,
-                  "jpeg_quality": 40, "pedestrians_per_100m": 6.0},
+        "query": {"time_of_day": 14.0, "sun_azimuth_deg": 60.0, "season": "summer", "cloudiness": 0.35,
+                  "haze_distance": 130.0, "tint": (1.03, 1.0, 0.95), "exposure": 0.95, "lateral_offset": 0.3,
+                  "lateral_sway": 0.15, "yaw_jitter_deg": 4.0, "jitter_frames": 1, "bob_deg": 1.5,
+                  "speed_min": 0.5, "speed_max": 2.0, "stop_rate": 0.3, "motion_blur": 1.5, "noise_sigma": 5.0,
+                  "jpeg_quality": 40, "pedestrians_per_100m": 12.0},
     },
     "assistive": {
         "spacing": 3.6, "radius": 5.0, "soft_radius": 10.0, "walk_speed": 1.2, "alias_prob": 0.25, "detours": 2,
@@ -147,6 +151,7 @@ def _check_traverse(which: str, p: dict[str, Any]) -> None:
     p["lateral_sway"] = n("lateral_sway", lo=0.0, hi=1.0)
     p["yaw_deg"] = n("yaw_deg", lo=-20.0, hi=20.0)
     p["yaw_jitter_deg"] = n("yaw_jitter_deg", lo=0.0, hi=10.0)
+    p["jitter_frames"] = n("jitter_frames", lo=1, hi=1000, integer=True)
     p["pitch_deg"] = n("pitch_deg", lo=-20.0, hi=20.0)
     p["bob_deg"] = n("bob_deg", lo=0.0, hi=5.0)
     p["speed_min"] = n("speed_min", lo=RATIO_LIMITS[0], hi=RATIO_LIMITS[1])

@@ -31,6 +31,7 @@ from placebench.synthetic.world import Corridor, World
 F32 = np.float32
 FAR_M = 12.0  # beyond this ray distance, texels come from the blurred mip level
 BIG = F32(1e6)  # 'no hit' ray parameter (finite, so no inf/NaN arithmetic)
+SHADOW_HEIGHT = 0.6  # fraction of a wall's height that casts shadow (crowns and roofs are ragged)
 
 
 @dataclass
@@ -80,8 +81,8 @@ class _Strip:
         """Per strip column: lateral shadow thresholds (right, left) and ``2 * roofed`` (cached)."""
         if self._light_cols is None:
             reps = self.n_s
-            thr_r = np.repeat((wr - hh * float(lt.shadow_right)).astype(F32), reps)
-            thr_l = np.repeat((-wl + hh * float(lt.shadow_left)).astype(F32), reps)
+            thr_r = np.repeat((wr - SHADOW_HEIGHT * hh * float(lt.shadow_right)).astype(F32), reps)
+            thr_l = np.repeat((-wl + SHADOW_HEIGHT * hh * float(lt.shadow_left)).astype(F32), reps)
             self._light_cols = (thr_r, thr_l, np.repeat(2 * roof.astype(np.int64), reps))
         return self._light_cols
 

@@ -96,7 +96,7 @@ def plan_traverse(world: World, corridor: Corridor, p: dict[str, Any], cond: dic
     wl, wr = seg.width_left[corridor.ids[pieces]], seg.width_right[corridor.ids[pieces]]
     x0 = cond["lateral_offset"] + cond["lateral_sway"] * _smooth(rng, n, 25)
     x0 = np.clip(x0, -(wl - 0.6), wr - 0.6)
-    yaw_deg = cond["yaw_deg"] + cond["yaw_jitter_deg"] * _smooth(rng, n, 6)
+    yaw_deg = cond["yaw_deg"] + cond["yaw_jitter_deg"] * _smooth(rng, n, cond["jitter_frames"])
     gait = np.sin(2 * np.pi * (c - c_start) / STRIDE_M + rng.uniform(0, 2 * np.pi))
     pitch_deg = cond["pitch_deg"] + cond["bob_deg"] * gait * np.minimum(r / max(r.mean(), 1e-6), 1.0)
     h = cond["camera_height"] + 0.03 * gait

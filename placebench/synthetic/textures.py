@@ -258,25 +258,52 @@ def tree_wall(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette, 
 
 
 def hedge_wall(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette) -> np.ndarray:
-    """Park edge: a trimmed hedge, lamp posts every 10-16 m and clumps of trees behind."""
+    """Park edge: hedges of varying height with gaps, flower beds, benches, statues on plinths, lamp posts
+    at irregular spacing and clumps of trees behind."""
     trees = tree_wall(rng, n_s, geom, pal, dense=False)
     y = _wall_heights(geom)
     xm = _along(n_s)
-    hedge_h = rng.uniform(0.9, 1.4)
     leaves = fractal_noise(rng, WALL_ROWS, n_s, WALL_ROWS / geom.height * 0.4, S_RES * 0.4)
-    lamp_pitch = rng.uniform(10, 16)
-    lamp_off = rng.uniform(0, lamp_pitch)
-    clumps = smooth_noise(rng, 1, n_s, 1, S_RES * 6) > 0.5
+    clumps = smooth_noise(rng, 1, n_s, 1, S_RES * 5) > 0.4
+    bounds = spans(rng, n_s, 3 * S_RES, 9 * S_RES)
     out = trees.copy()
     out[..., 3] *= np.broadcast_to(clumps, (WALL_ROWS, n_s))
-    hedge = np.broadcast_to(y < hedge_h, (WALL_ROWS, n_s))
     green = _rgb(pal.foliage) * (0.6 + 0.6 * leaves)[..., None] * 0.9
-    out[..., :3][hedge] = green[hedge]
-    out[..., 3][hedge] = 1
-    lamp = (np.abs(((xm + lamp_off) % lamp_pitch) - lamp_pitch / 2) < 0.08) & (y < 4.0)
-    lamp = lamp | ((np.abs(((xm + lamp_off) % lamp_pitch) - lamp_pitch / 2) < 0.35) & (y > 3.7) & (y < 4.0))
-    out[..., :3][lamp] = (0.12, 0.12, 0.13)
-    out[..., 3][lamp] = 1
+    flowers = np.asarray([(0.85, 0.15, 0.20), (0.95, 0.80, 0.15), (0.75, 0.35, 0.75), (0.95, 0.95, 0.95)],
+                         dtype=F32)
+    for a, b in itertools.pairwise(bounds):
+        kind = rng.integers(4)                       # 0/1 hedge, 2 flower bed, 3 gap with bench or statue
+        h = rng.uniform(0.6, 1.6)
+        bloom = flowers[rng.integers(len(flowers))] * F32(1.0 - pal.snow)
+        feature = rng.uniform(0.3, 0.7)
+        seg_y = y
+        if kind in (0, 1):
+            m = np.broadcast_to(seg_y < h, (WALL_ROWS, b - a))
+            out[:, a:b, :3][m] = green[:, a:b][m]
+            out[:, a:b, 3][m] = 1
+        elif kind == 2:
+            m = np.broadcast_to(seg_y < 0.5, (WALL_ROWS, b - a))
+            petals = leaves[:, a:b] > 0.55
+            colour = np.where(petals[..., None], bloom + green[:, a:b] * 0.3 * F32(pal.snow), green[:, a:b])
+            out[:, a:b, :3][m] = colour[m]
+            out[:, a:b, 3][m] = 1
+        else:
+            u = xm[:, a:b] - xm[0, a]
+            mid = (b - a) / S_RES * feature
+            if rng.random() < 0.5:   # a bench
+                m = (np.abs(u - mid) < 0.9) & (((seg_y > 0.4) & (seg_y < 0.5)) | ((seg_y > 0.6) & (seg_y < 0.9)))
+                m |= (np.abs(np.abs(u - mid) - 0.8) < 0.06) & (seg_y < 0.5)
+                colour = np.asarray((0.42, 0.28, 0.16), dtype=F32)
+            else:                    # a statue on a plinth
+                m = ((np.abs(u - mid) < 0.5) & (seg_y < 1.0)) | ((np.abs(u - mid) < 0.22) & (seg_y < 2.4))
+                m |= ((u - mid) ** 2 + (seg_y - 2.6) ** 2) < 0.05
+                colour = np.asarray((0.62, 0.62, 0.60), dtype=F32)
+            out[:, a:b, :3][m] = colour
+            out[:, a:b, 3][m] = 1
+    for p in np.cumsum(rng.uniform(7, 18, size=int(geom.length / 7) + 2)):
+        lamp = (np.abs(xm - p) < 0.08) & (y < 4.0) | (np.abs(xm - p) < 0.35) & (y > 3.7) & (y < 4.0)
+        out[..., :3][lamp] = (0.12, 0.12, 0.13)
+        out[..., 3][lamp] = 1
     return out
 
 
@@ -285,27 +312,28 @@ def arcade_wall(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette
     y = _wall_heights(geom)
     xm = _along(n_s)[0]
     stone = np.asarray((0.80, 0.74, 0.64), dtype=F32) * F32(rng.uniform(0.8, 1.1))
-    pitch = rng.uniform(3.0, 4.5)
     col_w = rng.uniform(0.5, 0.9)
     grain = fractal_noise(rng, WALL_ROWS, n_s, WALL_ROWS / 6, S_RES * 2)
-    n_bays = int(geom.length / pitch) + 2
+    n_bays = int(geom.length / 2.6) + 2
+    edges = np.concatenate([[0.0], np.cumsum(rng.uniform(2.6, 5.0, size=n_bays))])
     interior = SIGN_COLOURS[rng.integers(len(SIGN_COLOURS), size=n_bays)] * rng.uniform(0.3, 0.7, size=(n_bays, 1))
     interior = (interior + rng.uniform(0.05, 0.3, size=(n_bays, 1))).astype(F32)
     sign = SIGN_COLOURS[rng.integers(len(SIGN_COLOURS), size=n_bays)]
     shelf_pitch = rng.uniform(0.25, 0.8, size=n_bays)
     door_at = rng.uniform(0.2, 0.8, size=n_bays)
     lit = rng.uniform(0.6, 1.3, size=n_bays).astype(F32)
-    bay = np.minimum((xm / pitch).astype(np.int64), n_bays - 1)
-    u = (xm % pitch)[None, :]
-    arch_c = (pitch + col_w) / 2
-    arch_r = (pitch - col_w) / 2
-    spring = geom.height - arch_r - 0.3
+    bay = np.clip(np.searchsorted(edges, xm, side="right") - 1, 0, n_bays - 1)
+    width = (edges[bay + 1] - edges[bay])[None, :]
+    u = (xm - edges[bay])[None, :]
+    arch_c = (width + col_w) / 2
+    arch_r = (width - col_w) / 2
+    spring = np.maximum(geom.height - arch_r - 0.3, 1.8)
     inside_arch = (u > col_w) & ((y < spring) | ((u - arch_c) ** 2 + (y - spring) ** 2 < arch_r ** 2))
     img = np.broadcast_to(_rgb(stone), (WALL_ROWS, n_s, 3)) * (0.85 + 0.3 * grain)[..., None]
     shop = np.broadcast_to(interior[bay][None, :, :] * lit[bay][None, :, None], (WALL_ROWS, n_s, 3)).copy()
     shelves = ((y % shelf_pitch[bay][None, :]) < 0.06) & (y < 2.2)
     shop[shelves] *= 0.45
-    frac = (u - col_w) / (pitch - col_w)
+    frac = (u - col_w) / (width - col_w)
     door = (np.abs(frac - door_at[bay][None, :]) < 0.12) & (y < 2.2)
     shop[door] = (0.08, 0.07, 0.06)
     sign_band = (y > 2.4) & (y < 2.9)
@@ -473,8 +501,10 @@ def asphalt_ground(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Pale
     x, s = _lateral(), _along(n_s)
     n = _ground_noise(rng, n_s)
     img = _rgb((0.26, 0.26, 0.27)) * (0.8 + 0.4 * n)[..., None]
-    bay = rng.uniform(2.3, 2.8)
-    bays = (((x < -geom.width_left + 5) | (x > geom.width_right - 5)) & ((s % bay) < 0.12))
+    lines = np.cumsum(rng.uniform(2.3, 3.2, size=int(geom.length / 2.3) + 2))
+    k = np.clip(np.searchsorted(lines, s[0]), 0, lines.size - 1)
+    near_line = (np.abs(s[0] - lines[k]) < 0.07)[None, :]
+    bays = ((x < -geom.width_left + 5) | (x > geom.width_right - 5)) & near_line
     img = np.where(bays[..., None], _rgb((0.85, 0.85, 0.82)), img)
     stains = smooth_noise(rng, GROUND_ROWS, n_s, GROUND_RES * 1.5, S_RES * 1.5) > 0.75
     img = np.where(stains[..., None], img * 0.7, img)
@@ -498,11 +528,15 @@ def arcade_ceiling(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Pale
     """A vaulted ceiling: beams across the walkway and a row of lamps."""
     x, s = _lateral(), _along(n_s)
     n = _ground_noise(rng, n_s)
-    pitch = rng.uniform(3.0, 4.5)
+    beams_at = np.cumsum(rng.uniform(2.6, 5.0, size=int(geom.length / 2.6) + 2))
+    lamps_at = np.cumsum(rng.uniform(3.0, 8.0, size=int(geom.length / 3.0) + 2))
+    lamps_x = rng.uniform(-1.0, 1.0, size=lamps_at.size)
     img = _rgb((0.55, 0.50, 0.44)) * (0.85 + 0.3 * n)[..., None]
-    beams = (s % pitch) < 0.4
+    k = np.clip(np.searchsorted(beams_at, s[0]), 0, beams_at.size - 1)
+    beams = (np.abs(s[0] - beams_at[k]) < 0.2)[None, :]
     img = np.where(np.broadcast_to(beams, n.shape)[..., None], img * 0.5, img)
-    lamps = ((s % pitch - pitch / 2) ** 2 + x ** 2) < 0.12
+    j = np.clip(np.searchsorted(lamps_at, s[0]), 0, lamps_at.size - 1)
+    lamps = ((s - lamps_at[j][None, :]) ** 2 + (x - lamps_x[j][None, :]) ** 2) < 0.12
     return np.where(lamps[..., None], _rgb((1.0, 0.95, 0.8)), img)
 
 
