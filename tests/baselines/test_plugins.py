@@ -2,14 +2,13 @@
 
 The test writes a tiny installed package into ``tmp_path`` (the module plus a ``*.dist-info`` with
 ``entry_points.txt``, exactly what ``pip install`` leaves behind), puts it on ``sys.path``, and shows the
-localizer in ``placebench localizers list`` and running with ``placebench run``. The plugin's code is the
-README's example.
+localizer in ``placebench localizers list`` and running with ``placebench run``. The plugin's code is read
+from the README, so the README's example is what is tested.
 """
 
 from __future__ import annotations
 
 import json
-import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -21,31 +20,20 @@ from placebench.registry import available_localizers, create_localizer
 from placebench.report import Report
 from placebench.testing import check_localizer
 
-PLUGIN_MODULE = textwrap.dedent('''
-    import numpy as np
-    from placebench import Answer, Localizer
+README = Path(__file__).resolve().parents[2] / "README.md"
 
-    class TinyThumbs(Localizer):
-        """Nearest neighbour on 8x-subsampled raw pixels (a README example)."""
-        name = "tiny-thumbs"
 
-        def build(self, database):
-            self.db = np.stack([self.thumb(image) for image in database])
-
-        def localize(self, observation):
-            dist = np.linalg.norm(self.db - self.thumb(observation["image"]), axis=1)
-            return Answer(int(dist.argmin()), confidence=-float(dist.min()))
-
-        @staticmethod
-        def thumb(image):
-            return image[::8, ::8].astype(np.float32).ravel()
-''')
+def _readme_plugin() -> str:
+    """The plugin module exactly as the README shows it (the python block starting ``# my_plugin/__init__.py``)."""
+    text = README.read_text(encoding="utf-8")
+    start = text.index("```python\n# my_plugin/__init__.py\n") + len("```python\n")
+    return text[start:text.index("```", start)]
 
 
 def _install_plugin(site: Path) -> None:
     """What ``pip install`` of a package declaring the entry point leaves in site-packages."""
     (site / "tiny_thumbs_plugin").mkdir(parents=True)
-    (site / "tiny_thumbs_plugin" / "__init__.py").write_text(PLUGIN_MODULE)
+    (site / "tiny_thumbs_plugin" / "__init__.py").write_text(_readme_plugin())
     info = site / "tiny_thumbs_plugin-0.1.dist-info"
     info.mkdir()
     (info / "METADATA").write_text("Metadata-Version: 2.1\nName: tiny-thumbs-plugin\nVersion: 0.1\n")
@@ -84,7 +72,7 @@ def test_plugin_is_listed_with_its_distribution(plugin_site, capsys) -> None:
     out = capsys.readouterr().out
     row = next(line for line in out.splitlines() if line.startswith("tiny-thumbs"))
     assert "tiny_thumbs_plugin:TinyThumbs" in row and "tiny-thumbs-plugin" in row
-    assert "Nearest neighbour on 8x-subsampled raw pixels" in row
+    assert len(_readme_plugin().strip().splitlines()) <= 12  # "the ten lines it takes" (+ a path comment)
 
 
 def test_plugin_runs_with_placebench_run_and_writes_a_report(plugin_site, tmp_path, capsys) -> None:
