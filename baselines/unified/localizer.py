@@ -194,6 +194,9 @@ class UnifiedLocalizer(Localizer):
         self._matcher: ConeMatcher | None = None
         self._fingerprint: str | None = None
         self._fp_memo: tuple[object, str] | None = None
+        # what a database fit overwrites, as constructed: every build() fits from the same starting point
+        self._pristine = None if self._trained else {
+            k: v.detach().clone() for k, v in self.net.state_dict().items() if _is_fitted_key(k)}
         self.extracted = 0  # images run through the network by the last build()
         self.cache_hits: list[str] = []  # what the last build() took from the cache
 
@@ -333,6 +336,8 @@ class UnifiedLocalizer(Localizer):
         ALGORITHMS 2 runs on the same images. Both results are cached under the untouched network's
         fingerprint and the database fingerprint.
         """
+        if self._pristine is not None:
+            self.net.load_state_dict(self._pristine, strict=False)
         base_fp = self._model_fingerprint()
         rng = np.random.default_rng(self.seed)
         n = len(database)

@@ -62,6 +62,8 @@ def test_build_caches_descriptors_and_clusters(tmp_path: Path) -> None:
     other, _ = random_traverse(12, 1, "db-b")
     second.build(other)
     assert second.extracted == 36
+    second.build(db)  # back to the first database: its fit and descriptors come from the cache again
+    assert second.extracted == 0 and sorted(second.cache_hits) == ["clusters", "descriptors"]
     # a damaged cache entry is recomputed, not trusted
     for f in tmp_path.glob("descriptors-*.npy"):
         f.write_bytes(b"garbage")
