@@ -50,6 +50,9 @@ def plot_curves(history: Sequence[dict[str, float]], path: str | os.PathLike[str
     for col in left:
         if col in frame:
             ax.plot(x, frame[col], marker="o", label=col)
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("epoch")
     ax.set_ylabel(", ".join(c for c in left if c in frame))
     ax.grid(alpha=0.3)

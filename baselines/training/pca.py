@@ -51,24 +51,18 @@ class PCAFit:
         """Sample-covariance eigenvalues ``s^2 / (n - 1)``."""
         return self.singular_values.astype(np.float64) ** 2 / max(1, self.n_samples - 1)
 
-    def scales(self, whitening: str = "code", eps: float = 1e-9) -> np.ndarray:
-        """The per-component factor applied after projecting on ``components``."""
-        if whitening == "code":
-            return 1.0 / np.sqrt(self.singular_values.astype(np.float64) + eps)
-        if whitening == "standard":
-            return 1.0 / np.sqrt(self.eigenvalues() + eps)
-        raise ValueError(f"whitening must be one of {WHITENINGS}, got {whitening!r}")
-
     def whitening_matrix(self, whitening: str = "code", eps: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
-        """``(W [d, D], bias [d])`` with ``y = W x + bias = W (x - mean)`` (the 1x1 conv of ALGORITHMS 4.7)."""
-        w = (self.components.astype(np.float64) * self.scales(whitening, eps)[:, None]).astype(np.float32)
-        bias = -(w.astype(np.float64) @ self.mean.astype(np.float64)).astype(np.float32)
-        return w, bias
+        """``(W [d, D], bias [d])`` with ``y = W x + bias = W (x - mean)`` (the 1x1 conv of ALGORITHMS 4.7);
+        the formulas are :func:`baselines.unified.pca.whitening_matrix`'s, the layer's own."""
+        from baselines.unified.pca import whitening_matrix
+
+        return whitening_matrix(self.mean, self.components, self.singular_values, variant=whitening,
+                                n_samples=self.n_samples, eps=eps)
 
     def transform(self, x: np.ndarray, whitening: str = "code", eps: float = 1e-9) -> np.ndarray:
         """Project, whiten and L2-normalise rows of ``x`` (reference implementation in numpy)."""
         w, b = self.whitening_matrix(whitening, eps)
-        y = np.asarray(x, dtype=np.float64) @ w.T.astype(np.float64) + b
+        y = np.asarray(x, dtype=np.float64) @ w.T + b
         return (y / np.maximum(np.linalg.norm(y, axis=1, keepdims=True), 1e-12)).astype(np.float32)
 
     def save(self, path: str | os.PathLike[str]) -> Path:

@@ -12,6 +12,7 @@ from baselines.training.data import TripletData
 from baselines.training.mining import MARGIN, HardNegativeMiner, sample_complement
 from baselines.training.pca import PCAFit, fit_pca, sample_indices
 from baselines.training.triplets import triplet_loss
+from baselines.unified.pca import PCAWhitening
 from placebench import Traverse
 from placebench.errors import TrainingDataError
 
@@ -90,8 +91,12 @@ def test_pca_matches_svd_and_whitening_formulas(n, d):
     np.testing.assert_allclose(fit.singular_values, s[:8], rtol=1e-4)
     np.testing.assert_allclose(np.abs((fit.components * vt[:8]).sum(1)), 1.0, atol=1e-4)
     w, b = fit.whitening_matrix("code")
-    np.testing.assert_allclose(w, (fit.components / np.sqrt(fit.singular_values + 1e-9)[:, None]), rtol=1e-5)
+    np.testing.assert_allclose(w, (fit.components / np.sqrt(fit.singular_values.astype(np.float64) + 1e-9)[:, None]),
+                               rtol=1e-5)
     np.testing.assert_allclose(b, -(w @ fit.mean), rtol=1e-4, atol=1e-5)
+    layer = PCAWhitening.from_fit(fit)  # the unified network's layer takes the fit unchanged
+    got = layer(torch.from_numpy(x[:5])).detach().numpy()
+    np.testing.assert_allclose(got, fit.transform(x[:5]), rtol=1e-4, atol=1e-5)
     ws, _ = fit.whitening_matrix("standard")
     y = (xc @ ws.T.astype(np.float64))
     np.testing.assert_allclose(y.var(axis=0, ddof=1), 1.0, rtol=1e-3)  # standard whitening: unit variance

@@ -125,3 +125,18 @@ def test_describe_images_with_workers_matches_in_process():
     b = describe_images(net, images, workers=1, **kw)
     assert a.shape == (7, 32)
     np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+
+
+def test_early_stopping_after_patience_epochs_without_improvement(tmp_path):
+    torch.manual_seed(0)
+    frozen = nn.Sequential(nn.Conv2d(3, 6, 3, stride=2, padding=1), nn.ReLU())
+    trained = nn.Sequential(nn.Conv2d(6, 8, 3, padding=1), nn.ReLU(), NetVLAD(4, 8))  # no BN: lr 0 = frozen
+    train = TripletData.from_positions(_route(12, 1, "q", 1.0), _route(12, 1, "db"), positive_radius=5,
+                                       negative_radius=10)
+    val = RetrievalData.from_positions(_route(9, 2, "vq", 1.0), _route(9, 2, "vdb"), radius=10)
+    cfg = NetVLADConfig(epochs=10, patience=1, lr=0.0, momentum=0.0, weight_decay=0.0, n_sample=10,
+                        n_candidates=5, n_neg=1, seed=0, device="cpu", progress=False, plot=False)
+    res = train_netvlad(frozen, trained, train, val, tmp_path, cfg)
+    assert [r["epoch"] for r in res.history] == [0, 1, 2] and res.stopped_early and res.best_epoch == 0
+    again = train_netvlad(frozen, trained, train, val, tmp_path, cfg)  # resuming a stopped run adds nothing
+    assert len(again.history) == 3 and again.stopped_early

@@ -1,0 +1,43 @@
+"""The learning effect on held-out synthetic routes (slow: ~15 CPU-minutes; run with ``-m slow``).
+
+Runs :func:`baselines.training.demo.run_demo` (the four stages on training seeds 0,1; validation seed 100;
+figures on test seeds 200,201) and checks what each stage must gain. The figures of the run recorded in
+notes/issue-7.md come from the same configuration (``python -m baselines.training.demo``).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+pytestmark = [pytest.mark.slow, pytest.mark.weights]
+
+
+@pytest.fixture(scope="module")
+def figures(tmp_path_factory):
+    from baselines.training.demo import DemoConfig, run_demo
+    from baselines.unified.weights import cached_weights_path
+
+    if not cached_weights_path("mobilenet_v2").is_file():
+        pytest.skip("torchvision MobileNetV2 ImageNet weights are not in the local torch hub cache (see README)")
+    cfg = DemoConfig(num_frames=70, image_size=96, train_seeds=(0, 1), scene_epochs=2, netvlad_epochs=3,
+                     netvlad_lr=1e-3, cluster_images=140, progress=False, device="cpu")
+    return run_demo(tmp_path_factory.mktemp("demo"), cfg)
+
+
+def test_scene_branch_well_above_chance_on_held_out_routes(figures):
+    s = figures["scene"]
+    chance = max(s["chance_top1"].values())
+    assert s["test_after"]["val_top1"] >= chance + 0.2
+    assert s["test_after"]["val_top1"] >= s["test_before"]["val_top1"] + 0.2
+
+
+def test_triplet_training_raises_recall_at_1_over_cluster_init(figures):
+    before = figures["clusters"]["test"]["joint"]["recall_at_1"]
+    after = figures["netvlad"]["test"]["joint"]["recall_at_1"]
+    assert after >= before + 0.05
+
+
+def test_trained_checkpoint_beats_untrained_unified_localizer(figures):
+    loc = figures["localizer"]
+    assert loc["trained_checkpoint"]["max_f1"] > loc["untrained_random"]["max_f1"]
+    assert loc["trained_checkpoint"]["recall_at_1_with_positive"] > loc["untrained_random"]["recall_at_1_with_positive"]
