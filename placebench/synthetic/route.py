@@ -257,3 +257,10 @@ def load_manifest(manifest: Any, root: Any = None, *, image_size: tuple[int, int
     ``root`` is ignored (nothing is read from disk); ``image_size`` defaults to the preset's.
     """
     return synthetic(preset, seed=seed, num_frames=num_frames, image_size=image_size)
+
+
+def layout(manifest: Any, root: Any) -> Any:
+    """The manifest's ``layout``: a generated dataset has no files, so a copy holds no file groups."""
+    from placebench.datasets.layout import Layout
+
+    return Layout()
