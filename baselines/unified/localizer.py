@@ -41,6 +41,7 @@ import math
 import os
 import tempfile
 from collections.abc import Iterator, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -283,15 +284,26 @@ class UnifiedLocalizer(Localizer):
         return fp
 
     def _batches(self, database: Traverse, indices: Sequence[int], desc: str) -> Iterator[torch.Tensor]:
+        """Preprocessed batches of ``database[indices]``; the next batch is decoded and preprocessed in a
+        background thread while the caller runs the network on the current one (PIL releases the GIL).
+        Only that one thread reads the database, so frame sources need not be thread-safe."""
+        chunks = [list(indices[s:s + self.batch_size]) for s in range(0, len(indices), self.batch_size)]
+
+        def load(chunk: list[int]) -> torch.Tensor:
+            return torch.stack([preprocess(database[int(i)], self.input_size) for i in chunk])
+
         bar = tqdm(total=len(indices), desc=desc, unit="img", disable=not self.progress, leave=False)
+        pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="unified-prefetch")
         try:
-            for start in range(0, len(indices), self.batch_size):
-                chunk = indices[start:start + self.batch_size]
-                batch = torch.stack([preprocess(database[int(i)], self.input_size) for i in chunk])
+            pending = pool.submit(load, chunks[0]) if chunks else None
+            for k, chunk in enumerate(chunks):
+                batch = pending.result()
+                pending = pool.submit(load, chunks[k + 1]) if k + 1 < len(chunks) else None
                 yield batch.to(self.device)
                 self.extracted += len(chunk)
                 bar.update(len(chunk))
         finally:
+            pool.shutdown(wait=True, cancel_futures=True)
             bar.close()
 
     def _cache_path(self, kind: str, *parts: object) -> Path:
