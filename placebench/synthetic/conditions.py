@@ -140,7 +140,7 @@ class Pedestrians:
 
     def draw(self, img: np.ndarray, depth: np.ndarray, *, t: float, c: float, x0: float, h: float, yaw: float,
              pitch: float, f: float, light: np.ndarray, fog_colour: np.ndarray, fog_distance: float,
-             max_distance: float = 45.0) -> None:
+             max_distance: float = 35.0) -> None:
         """Draw the people visible at time ``t`` from the pose into ``img`` (in place), with a depth test."""
         if not len(self):
             return
@@ -164,7 +164,7 @@ class Pedestrians:
             foot_row = (H - 1) / 2 - f * ((0.0 - h) / z - tp)
             c0, c1 = int(max(0, np.floor(px - half))), int(min(W, np.ceil(px + half) + 1))
             r0, r1 = int(max(0, np.floor(top_row))), int(min(H, np.ceil(foot_row) + 1))
-            if c0 >= c1 or r0 >= r1:
+            if c0 >= c1 or r1 - r0 < 3:  # off screen, or too far to be more than a speck
                 continue
             rows = np.arange(r0, r1)
             cols = np.arange(c0, c1)
@@ -195,28 +195,32 @@ _LUTS: dict[float, np.ndarray] = {}
 
 
 def _gamma_lut(gamma: float) -> np.ndarray:
-    """``255 * (i / (n - 1)) ** (1 / gamma)`` for ``i`` in ``0..n-1`` (float32), cached per gamma."""
+    """``round(255 * (i / (n - 1)) ** (1 / gamma))`` for ``i`` in ``0..n-1`` (uint8), cached per gamma."""
     lut = _LUTS.get(gamma)
     if lut is None:
-        lut = (255.0 * (np.arange(_LUT_SIZE) / (_LUT_SIZE - 1)) ** (1.0 / gamma)).astype(F32)
+        lut = np.round(255.0 * (np.arange(_LUT_SIZE) / (_LUT_SIZE - 1)) ** (1.0 / gamma)).astype(np.uint8)
         _LUTS[gamma] = lut
     return lut
 
 
-_NOISE: dict[int, np.ndarray] = {}
+_NOISE: dict[tuple[int, float], np.ndarray] = {}
 
 
-def _noise_table(n: int) -> np.ndarray:
-    """``2n`` standard-normal float32 samples from a fixed seed; a frame's noise is a random window of it.
+def _noise_table(n: int, sigma: float) -> np.ndarray:
+    """``2n`` Gaussian samples (std ``sigma``, rounded to int16) from a fixed seed; a frame's noise is a
+    window of it at a random offset.
 
-    Drawing 3 x H x W normals per frame costs more than rendering it; a window at a per-frame random
-    offset is as unpredictable for a localizer and 15x cheaper.
+    Drawing 3 x H x W normals per frame costs more than rendering the frame; a window at a per-frame
+    random offset is as unpredictable for a localizer and far cheaper.
     """
-    table = _NOISE.get(n)
+    key = (n, sigma)
+    table = _NOISE.get(key)
     if table is None:
-        table = np.random.default_rng(0x5EED).standard_normal(2 * n, dtype=F32)
-        _NOISE.clear()
-        _NOISE[n] = table
+        z = np.random.default_rng(0x5EED).standard_normal(2 * n, dtype=F32) * F32(sigma)
+        table = np.clip(np.round(z), -255, 255).astype(np.int16)
+        if len(_NOISE) > 4:
+            _NOISE.clear()
+        _NOISE[key] = table
     return table
 
 
@@ -229,18 +233,19 @@ def finish(img: np.ndarray, rng: np.random.Generator, *, exposure: float, gamma:
     sensor noise in 0..255 units; ``jpeg_quality`` 1..95 re-encodes the frame (``None`` = no JPEG).
     """
     gain = (F32(exposure) * np.asarray(tint, dtype=F32) * F32(_LUT_SIZE - 1)).reshape(1, 1, 3)
-    idx = np.clip(img * gain, 0, _LUT_SIZE - 1).astype(np.int32)
-    x = _gamma_lut(float(gamma))[idx]
+    x = np.multiply(img, gain, out=img)
+    np.clip(x, 0, _LUT_SIZE - 1, out=x)
+    out = _gamma_lut(float(gamma))[x.astype(np.int32)]
     if blur_h > 1:
-        x = uniform_filter1d(x, int(blur_h), axis=1, mode="nearest")
+        out = uniform_filter1d(out, int(blur_h), axis=1, mode="nearest")
     if blur_v > 1:
-        x = uniform_filter1d(x, int(blur_v), axis=0, mode="nearest")
+        out = uniform_filter1d(out, int(blur_v), axis=0, mode="nearest")
     if noise_sigma > 0:
-        table = _noise_table(x.size)
-        start = int(rng.integers(0, x.size))
-        x = x + table[start:start + x.size].reshape(x.shape) * F32(noise_sigma)
-    x += F32(0.5)
-    out = np.clip(x, 0, 255, out=x).astype(np.uint8)
+        table = _noise_table(out.size, float(noise_sigma))
+        start = int(rng.integers(0, out.size))
+        noisy = out.astype(np.int16)
+        noisy += table[start:start + out.size].reshape(out.shape)
+        out = np.clip(noisy, 0, 255, out=noisy).astype(np.uint8)
     if jpeg_quality is not None:
         buf = io.BytesIO()
         Image.fromarray(out).save(buf, format="JPEG", quality=int(jpeg_quality))

@@ -70,6 +70,7 @@ class _Strip:
         self.ground = np.concatenate([ground.reshape(-1, 3), far_g.reshape(-1, 3)])
         self.ground_far = ground.shape[0] * ground.shape[1]
         self._light_cols: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.has_roof = any(t.ceiling is not None for t in textures)
         self.ceiling = None
         if any(t.ceiling is not None for t in textures):
             self.ceiling = np.concatenate([t.ceiling if t.ceiling is not None else np.zeros_like(t.ground)
@@ -121,6 +122,13 @@ class CorridorRenderer:
         # ground light by code: 0 = sun, 1 = shadow, 2/3 = under a roof
         self._ground_light = np.stack([lt.ground_lit, lt.ground_shadow, lt.ceiling_light, lt.ceiling_light])
         self._cols = np.arange(self.W)
+        # the sky is at infinity: render it once on a canvas with margins, then slice it per frame by the
+        # frame's yaw and pitch (a yaw of psi shifts it by f * tan(psi) columns, a pitch by f * tan(pitch) rows)
+        self._sky_mw = int(np.ceil(self.f * np.tan(np.deg2rad(30.0))))
+        self._sky_mh = int(np.ceil(self.f * np.tan(np.deg2rad(15.0))))
+        cu = (np.arange(self.W + 2 * self._sky_mw) - (self.W - 1) / 2 - self._sky_mw) / self.f
+        cv = ((self.H - 1) / 2 + self._sky_mh - np.arange(self.H + 2 * self._sky_mh)) / self.f
+        self._sky = np.ascontiguousarray(lighting.sky(cu, cv, np.ones_like(cu)), dtype=F32)
 
     # --- textures ----------------------------------------------------------------------------------
     def segment_textures(self, seg_id: int) -> tx.SegmentTextures:
@@ -234,12 +242,23 @@ class CorridorRenderer:
         texel = strip.walls[row * (2 * strip.n) + tcol_idx[None, :]]
         return texel, inside & (texel[..., 3] > 0.5)
 
+    def _sky_block(self, dy: np.ndarray, dx: np.ndarray, dz: np.ndarray) -> np.ndarray:
+        """Sky colours for the top ``len(dy)`` rows, sliced from the canvas (exact formula past its margins)."""
+        yaw = float(np.arctan2(dx[self.W // 2], dz[self.W // 2])) if self.W % 2 else \
+            float(np.arctan2((dx[self.W // 2 - 1] + dx[self.W // 2]) / 2, (dz[self.W // 2 - 1] + dz[self.W // 2]) / 2))
+        tan_p = float(dy[0] - self.v[0])
+        c0 = self._sky_mw + round(self.f * np.tan(yaw))
+        r0 = self._sky_mh - round(self.f * tan_p)
+        if 0 <= c0 <= 2 * self._sky_mw and 0 <= r0 <= 2 * self._sky_mh:
+            return self._sky[r0:r0 + dy.size, c0:c0 + self.W]
+        return self.lighting.sky(dx, dy, dz)
+
     def _upper(self, img, depth, rows, dy, dx, dz, x0, h, t_col, tcol_idx, inv_h, side_light, strip, offset, n_s,
                ra, rb, wl, wr, hh, roof):
         lt = self.lighting
         texel, wall = self._wall_texels(dy, h, t_col, tcol_idx, inv_h, strip)
         d = np.where(wall, t_col[None, :], BIG)
-        out = np.where(wall[..., None], texel[..., :3] * side_light[None], lt.sky(dx, dy, dz))
+        out = np.where(wall[..., None], texel[..., :3] * side_light[None], self._sky_block(dy, dx, dz))
         if roof.any() and strip.ceiling is not None:
             t_roof = np.full(wall.shape, BIG, dtype=F32)
             roof_piece = np.zeros(wall.shape, dtype=np.int64)
@@ -284,8 +303,19 @@ class CorridorRenderer:
         # light: 0 sun, 1 shadow of the wall on the sun's side, 2/3 under a roof
         q = strip.pieces
         thr_r, thr_l, roof_c = strip.lighting_columns(self.p_wl[q], self.p_wr[q], self.p_h[q], self.p_roof[q], lt)
-        code = ((xg > thr_r[col]) | (xg < thr_l[col])).astype(np.int64) + roof_c[col]
-        ground_col = gtex * self._ground_light[code]
+        # only the walls on the sun's side cast shadows, and only strips with a roof need the roof test
+        shade = None
+        if lt.shadow_right > 0:
+            shade = xg > thr_r[col]
+        if lt.shadow_left > 0:
+            shade = (xg < thr_l[col]) if shade is None else (shade | (xg < thr_l[col]))
+        if shade is None and not strip.has_roof:
+            ground_col = gtex * self._ground_light[0]
+        else:
+            code = np.zeros(col.shape, dtype=np.int64) if shade is None else shade.astype(np.int64)
+            if strip.has_roof:
+                code += roof_c[col]
+            ground_col = gtex * self._ground_light[code]
         out = np.where(wall[..., None], texel[..., :3] * side_light[None], ground_col)
         img[rows] = out
         depth[rows] = np.where(wall, t_col[None, :], tg)
