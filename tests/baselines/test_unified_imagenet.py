@@ -64,11 +64,12 @@ def test_passes_check_localizer_with_database_clusters(tmp_path) -> None:
 
 
 @pytest.mark.weights
-def test_netvlad_on_imagenet_features_beats_pixel_nn_on_the_easy_route() -> None:
-    """Single-image NetVLAD (database k-means clusters on real ImageNet features) vs raw pixels.
+def test_netvlad_with_kmeans_clusters_on_real_imagenet_features_localizes_the_easy_route() -> None:
+    """Single-image NetVLAD (database k-means clusters on the real ImageNet MobileNetV2 features).
 
-    Measured (closing note of issue 8): on ``easy`` it wins; on ``assistive`` and ``hard`` it does NOT beat
-    ``pixel-nn`` with the unified description branch (MobileNetV2 ``features[0..17]``) untrained.
+    It matches ``pixel-nn`` on ``easy`` (both find every place). It does NOT beat ``pixel-nn`` on
+    ``assistive`` or ``hard`` untrained (measured in the closing note of issue 8: Recall@1 0.20 vs 0.44 on
+    assistive), so that claim is not asserted here; a trained MbV2* checkpoint is what Table 6 is about.
     """
     _weights()
     from placebench.datasets import synthetic
@@ -77,8 +78,8 @@ def test_netvlad_on_imagenet_features_beats_pixel_nn_on_the_easy_route() -> None
     pix = placebench.evaluate(PixelNNLocalizer(), PlaceRecognitionEnv(ep), progress=False).summary
     nv = placebench.evaluate(UnifiedImageNetLocalizer(input_size=128, num_clusters=16, sequence=False, cache=False,
                                                       progress=False), PlaceRecognitionEnv(ep), progress=False).summary
-    assert nv["recall_at_1_with_positive"] > pix["recall_at_1_with_positive"]
-    assert nv["auprc"] > pix["auprc"]
+    assert nv["recall_at_1_with_positive"] >= 0.95 and nv["auprc"] >= 0.9
+    assert nv["recall_at_1_with_positive"] >= pix["recall_at_1_with_positive"]
 
 
 def test_missing_weights_say_where_to_get_them(tmp_path, monkeypatch) -> None:
