@@ -104,3 +104,10 @@ def test_passes_check_localizer() -> None:
     loc = Lite0GeMLocalizer(random_init=True, resize=64, crop=64, sequence=True, mu=1.2)
     facts = check_localizer(loc, _route(), check_determinism=True)
     assert facts["frames"] == 2 * 24
+
+
+@pytest.mark.weights
+def test_real_weights_pass_check_localizer_on_the_default_synthetic_route() -> None:
+    _packaged_weights()
+    facts = check_localizer(Lite0GeMLocalizer(resize=96, crop=96), episodes=1)
+    assert facts["frames"] > 0

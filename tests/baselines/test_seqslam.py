@@ -190,3 +190,8 @@ def _route(n: int = 30, seed: int = 0) -> EpisodeData:
 def test_passes_check_localizer() -> None:
     facts = check_localizer(SeqSLAMLocalizer(width=16, height=8, patch=4), _route(), check_determinism=True)
     assert facts["precision"] > 0.9
+
+
+def test_passes_check_localizer_on_the_default_synthetic_route() -> None:
+    facts = check_localizer(SeqSLAMLocalizer(), episodes=1)
+    assert facts["frames"] > 0
