@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 from collections.abc import Sequence
 from importlib.metadata import entry_points
 
@@ -45,9 +46,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"placebench {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for mod in _command_modules().values():
+    for name, mod in _command_modules().items():
         if hasattr(mod, "load"):  # an entry point: load it only now
-            mod = mod.load()
+            try:
+                mod = mod.load()
+            except Exception as exc:  # a broken plugin must not take the whole command line down
+                warnings.warn(f"placebench: command {name!r} from entry point {mod.value!r} failed to load "
+                              f"({type(exc).__name__}: {exc}); it is left out", RuntimeWarning, stacklevel=2)
+                continue
         mod.add_parser(sub)  # type: ignore[attr-defined]
     return parser
 
