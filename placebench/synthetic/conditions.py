@@ -74,8 +74,8 @@ class Lighting:
         self.shadow_left = F32(min(k * max(0.0, -lateral), 30.0))
         self.fog_colour = _mix(self.horizon, ambient, 0.3)
         self.fog_distance = F32(max(float(haze_distance), 1.0))
-        n_el, n_az = 24, 192
-        g = rng.random((n_el // 4 + 2, n_az // 8 + 2), dtype=F32)
+        n_el, n_az = 128, 1024
+        g = rng.random((8, 26), dtype=F32)  # cloud lattice: ~12 degrees of elevation, ~14 of azimuth
         yy = np.linspace(0, g.shape[0] - 1.001, n_el)
         xx = np.linspace(0, g.shape[1] - 1.001, n_az)
         y0, x0 = yy.astype(int), xx.astype(int)

@@ -128,7 +128,10 @@ class CorridorRenderer:
         self._sky_mh = int(np.ceil(self.f * np.tan(np.deg2rad(15.0))))
         cu = (np.arange(self.W + 2 * self._sky_mw) - (self.W - 1) / 2 - self._sky_mw) / self.f
         cv = ((self.H - 1) / 2 + self._sky_mh - np.arange(self.H + 2 * self._sky_mh)) / self.f
-        self._sky = np.ascontiguousarray(lighting.sky(cu, cv, np.ones_like(cu)), dtype=F32)
+        sky = lighting.sky(cu, cv, np.ones_like(cu))
+        tan_el = np.maximum(cv, 0)[:, None] / np.sqrt(cu * cu + 1)[None, :]
+        haze = np.exp(-tan_el / 0.12).astype(F32)[..., None]          # hazy at the horizon, clear above
+        self._sky = np.ascontiguousarray(sky * (1 - haze) + lighting.fog_colour * haze, dtype=F32)
 
     # --- textures ----------------------------------------------------------------------------------
     def segment_textures(self, seg_id: int) -> tx.SegmentTextures:
@@ -216,20 +219,21 @@ class CorridorRenderer:
         t_col = np.where(hit_col, t_col, BIG).astype(F32)
         inv_h = (1.0 / hh[piece_col]).astype(F32)
         side_light = np.where(right[:, None], lt.right_wall[None, :], lt.left_wall[None, :]).astype(F32)
+        # fog is exp(-t / haze): per column on walls (one hit per column), per row on the ground
+        fog_col = np.exp(t_col * F32(-1.0 / lt.fog_distance))[:, None]
+        wall_gain = side_light * fog_col                                  # [W, 3]: colour = texel * gain + add
+        wall_add = lt.fog_colour[None, :] * (1 - fog_col)
 
         img = np.empty((self.H, self.W, 3), dtype=F32)
         depth = np.empty((self.H, self.W), dtype=F32)
         below = dy < 0
         r_split = int(np.argmax(below)) if below.any() else self.H  # first row below the horizon
-        geo = (dx.astype(F32), dz.astype(F32), x0, h, t_col, tcol_idx, inv_h, side_light, strip, offset, n_s, ra, rb,
-               wl, wr, hh, roof)
+        geo = (dx.astype(F32), dz.astype(F32), x0, h, t_col, tcol_idx, inv_h, (wall_gain, wall_add), strip, offset,
+               n_s, ra, rb, wl, wr, hh, roof)
         if r_split > 0:
             self._upper(img, depth, slice(0, r_split), dy[:r_split].astype(F32), *geo)
         if r_split < self.H:
             self._lower(img, depth, slice(r_split, self.H), dy[r_split:].astype(F32), *geo)
-        fog = np.exp(depth * F32(-1.0 / lt.fog_distance))[..., None]
-        img *= fog
-        img += lt.fog_colour.reshape(1, 1, 3) * (1 - fog)
         return img, depth
 
     @staticmethod
@@ -258,7 +262,8 @@ class CorridorRenderer:
         lt = self.lighting
         texel, wall = self._wall_texels(dy, h, t_col, tcol_idx, inv_h, strip)
         d = np.where(wall, t_col[None, :], BIG)
-        out = np.where(wall[..., None], texel[..., :3] * side_light[None], self._sky_block(dy, dx, dz))
+        gain, add = side_light
+        out = np.where(wall[..., None], texel[..., :3] * gain[None] + add[None], self._sky_block(dy, dx, dz))
         if roof.any() and strip.ceiling is not None:
             t_roof = np.full(wall.shape, BIG, dtype=F32)
             roof_piece = np.zeros(wall.shape, dtype=np.int64)
@@ -279,7 +284,8 @@ class CorridorRenderer:
                 row = np.clip(((xc + tx.GROUND_HALF_WIDTH) * tx.GROUND_RES).astype(np.int64), 0,
                               tx.GROUND_ROWS - 1)
                 tex = strip.ceiling[row * strip.n + col]
-                out = np.where(ceil[..., None], tex * lt.ceiling_light, out)
+                fog = np.exp(t_safe * F32(-1.0 / lt.fog_distance))[..., None]
+                out = np.where(ceil[..., None], tex * lt.ceiling_light * fog + lt.fog_colour * (1 - fog), out)
                 d = np.where(ceil, t_roof, d)
         img[rows] = out
         depth[rows] = d
@@ -309,13 +315,17 @@ class CorridorRenderer:
             shade = xg > thr_r[col]
         if lt.shadow_left > 0:
             shade = (xg < thr_l[col]) if shade is None else (shade | (xg < thr_l[col]))
+        fog_row = np.exp(tg1 * F32(-1.0 / lt.fog_distance))
+        add_row = (lt.fog_colour[None, :] * (1 - fog_row)[:, None])[:, None, :]        # [R, 1, 3]
         if shade is None and not strip.has_roof:
-            ground_col = gtex * self._ground_light[0]
+            ground_col = gtex * (self._ground_light[0][None, :] * fog_row[:, None])[:, None, :] + add_row
         else:
             code = np.zeros(col.shape, dtype=np.int64) if shade is None else shade.astype(np.int64)
             if strip.has_roof:
                 code += roof_c[col]
-            ground_col = gtex * self._ground_light[code]
-        out = np.where(wall[..., None], texel[..., :3] * side_light[None], ground_col)
+            table = self._ground_light[None, :, :] * fog_row[:, None, None]           # [R, 4, 3]
+            ground_col = table[np.arange(tg1.size)[:, None], code] * gtex + add_row
+        gain, add = side_light
+        out = np.where(wall[..., None], texel[..., :3] * gain[None] + add[None], ground_col)
         img[rows] = out
         depth[rows] = np.where(wall, t_col[None, :], tg)
