@@ -106,3 +106,43 @@ def test_paper_rows_are_chosen_from_the_checkpoint_config() -> None:
     shuffle = {"backbone": "shufflenet_v2_x1_0", "volume": 5, "num_clusters": 64, "pca_dim": None}
     assert paper_pittsburgh_row(shuffle, {}, imagenet=False) == ("ShV2 n=5 dim=29696", PAPER_TABLE6[("ShV2", 5)])
     assert paper_pittsburgh_row({**mbv2, "volume": 3}, {}, imagenet=False)[1] == ()
+
+
+def _west_lake(root: Path) -> Path:
+    """Three routes with the manifest's counts; every 4th query has no labelled match."""
+    rng = np.random.default_rng(1)
+    counts = {"red": (44, 44), "yellow": (58, 50), "blue": (54, 85)}
+    classes = ("a", "b", "c")
+    for route, (n_db, n_q) in counts.items():
+        lines = ["traverse,file,match,scenes"]
+        strip = rng.integers(0, 256, size=(24, 32 + 2 * n_db, 3)).astype(np.float64)
+        for kind, n in (("database", n_db), ("query", n_q)):
+            (root / route / kind).mkdir(parents=True)
+            for i in range(n):
+                m = min(n_db - 1, i * n_db // n)
+                frame = np.clip(strip[:, 2 * m:2 * m + 32] + rng.normal(0, 6, (24, 32, 3)), 0, 255)
+                Image.fromarray(frame.astype(np.uint8)).save(root / route / kind / f"{i:04d}.jpg", quality=95)
+                match = "" if kind == "database" or i % 4 == 3 else f"{m:04d}.jpg"
+                lines.append(f"{kind},{i:04d}.jpg,{match},{classes[m % 3]}")
+        (root / route / "labels.csv").write_text("\n".join(lines) + "\n")
+    return root
+
+
+@pytest.mark.slow  # 335 images through the unified network twice (~10 s of CPU)
+def test_west_lake_table9_and_fig9_run_on_a_generated_tree(tmp_path, capsys, monkeypatch) -> None:
+    monkeypatch.setenv("PLACEBENCH_CACHE", str(tmp_path / "cache"))
+    (tmp_path / "cache" / "unified").mkdir(parents=True)
+    root = _west_lake(tmp_path / "wl")
+    ckpt = _checkpoint(tmp_path / "unified.pt")
+    out = tmp_path / "out"
+    assert main(["reproduce", "west-lake", "--root", str(root), "--checkpoint", str(ckpt), "--out", str(out),
+                 "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "| Table 9 | red | Ours | scene P@1 | 0.705 |" in text  # 31/44
+    assert "| Table 9 | blue | Ours | scene P@3 |" in text and "paper 42/54 database images" in text
+    assert "| Fig. 9 | yellow tol=5 | Ours | min P over curve | 1.000 |" in text
+    assert "| Fig. 9 | blue tol=3 | Ours | F1 |" in text
+    # 3 classes ranked over the model's 3 classes: every database image is a hit at P@3
+    assert "| Table 9 | yellow | Ours | scene P@3 | 0.828 | 1.000 |" in text
+    assert (out / "west-lake" / "fig9_pr_curves.png").stat().st_size > 0
+    assert {p.name for p in (out / "west-lake").iterdir()} >= {"Ours__red", "Ours__yellow", "Ours__blue"}
