@@ -375,7 +375,7 @@ def run(out: Path, *, quick: bool, descriptors_dir: Path | None, large_sizes: bo
         (("pq 64x4fs", "pq", {"pq_m": 64}), ("prefix 320 float32", "prefix", {"prefix_dim": 320})) if quick else None
     )
     kwargs = {"configs": configs} if configs else {}
-    cands = (25, 100, 400) if quick else (25, 50, 100, 200, 400, 800)
+    cands = (25, 100, 400) if quick else (25, 50, 100, 150, 200, 400, 800)
     results["compressed"] = compressed_sweep(
         real, candidates=cands, timed_queries=20 if quick else 60, repeat=2, **kwargs
     )

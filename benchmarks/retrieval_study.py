@@ -103,7 +103,7 @@ COMPRESSED_CONFIGS: tuple[tuple[str, str, dict], ...] = (
 
 def compressed_sweep(
     ds: DescriptorSet,
-    candidates: tuple[int, ...] = (25, 50, 100, 200, 400, 800),
+    candidates: tuple[int, ...] = (25, 50, 100, 150, 200, 400, 800),
     configs: tuple[tuple[str, str, dict], ...] = COMPRESSED_CONFIGS,
     k: int = 5,
     timed_queries: int = 40,
