@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from pathlib import Path
 
@@ -74,10 +75,17 @@ def netvlad_route_descriptors(
         if json.loads(meta_path.read_text()).get("config") == config:
             return DescriptorSet(np.load(db_path), np.load(q_path), "netvlad-route")
 
+    import torch
+
     from baselines.retrieval import save_descriptors
     from baselines.unified.localizer import UnifiedLocalizer
     from placebench.datasets import synthetic
 
+    if (os.cpu_count() or 1) <= 2:
+        # measured on the shared 2-core machine: a 64-image forward took 0.38 s CPU with one torch thread and
+        # 2.6 s with two (threads spinning at barriers under contention); frames are rendered meanwhile by the
+        # localizer's prefetch thread
+        torch.set_num_threads(1)
     t0 = time.perf_counter()
     episode = synthetic(preset="hard", seed=seed, num_frames=frames, image_size=image_size)
     localizer = UnifiedLocalizer(

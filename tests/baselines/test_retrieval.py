@@ -245,3 +245,25 @@ def test_top_k_agreement() -> None:
     assert top_k_agreement(np.array([[1, 2], [3, 4]]), np.array([[2, 1], [3, 5]])) == 0.5
     with pytest.raises(RetrievalInputError, match="shape"):
         top_k_agreement(np.array([[1, 2]]), np.array([[1, 2, 3]]))
+
+
+@pytest.mark.parametrize("storage", STORAGES)
+def test_batch_rows_equal_single_queries(monkeypatch, rng: np.random.Generator, storage: str) -> None:
+    """A batch (split into several query blocks, as large batches are) answers each row exactly as the same
+    query searched alone; with every row re-ranked it is the brute-force answer, ties included."""
+    import baselines.retrieval as retrieval
+
+    db = rng.standard_normal((240, 32)).astype(np.float32)
+    db[[5, 77, 201]] = db[120]  # ties
+    queries = np.vstack([rng.standard_normal((9, 32)), db[[120]] + 1e-3, db[[120]]])
+    monkeypatch.setattr(retrieval, "_BLOCK_ELEMENTS", 240 * 4)  # 4 queries per block: 3 blocks
+    for candidates in (30, 240):
+        index = ExactIndex(db, storage, candidates=candidates, pq_m=8, prefix_dim=8)
+        idx, dist = index.search(queries, 6)
+        for r, q in enumerate(queries):
+            single = index.search(q, 6)
+            np.testing.assert_array_equal(single[0], idx[r])
+            np.testing.assert_array_equal(single[1], dist[r])
+        if storage == "float32" or candidates >= len(db):
+            assert_same((idx, dist), db, queries, 6)
+            assert idx[-1][:4].tolist() == [5, 77, 120, 201]
