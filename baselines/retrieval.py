@@ -61,6 +61,13 @@ _U32 = float(np.finfo(np.float32).eps) / 2  # unit roundoff of float32
 _U64 = float(np.finfo(np.float64).eps) / 2
 #: Elements per block of float64 work (about 128 MB): bounds the temporary memory of chunked passes.
 _BLOCK_ELEMENTS = 1 << 24
+#: Largest matrix (elements) of one single-threaded BLAS mat-vec for the *small* products of a single query
+#: (first-pass prefix scan, candidate re-rank). OpenBLAS 0.3.31 runs an sgemv on one thread below about 400k
+#: elements and threaded above; on a shared, oversubscribed machine a threaded sgemv waits for a descheduled
+#: worker thread (measured: 30-45 ms instead of 0.05 ms for 200 x 2560 at load 17 on 2 cores), so these products
+#: are split into row blocks below the threshold. The full-database exact pass stays one threaded sgemv: it is
+#: memory-bandwidth bound and about 2x faster with both cores on an idle machine.
+_SINGLE_THREAD_ELEMENTS = 1 << 18
 
 
 def _gamma(n: int, u: float) -> float:
@@ -329,7 +336,7 @@ class ExactIndex:
         if len(cand) <= 2 * k or len(cand) > self._chunk_rows:
             return self._rerank(q, cand, k)
         rows = np.asarray(self._db[cand], dtype=np.float32)
-        approx = rows @ q32
+        approx = _blocked_matvec(rows, q32)
         approx *= -2.0
         approx += self._sqnorms32[cand]
         kth = float(np.partition(approx, k - 1)[k - 1])
@@ -338,6 +345,17 @@ class ExactIndex:
         sq = _exact_sq(rows[keep], q)
         order = np.lexsort((sub, sq))[:k]
         return sub[order], np.sqrt(sq[order])
+
+
+def _blocked_matvec(rows: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """``rows @ q`` as single-threaded BLAS calls on row blocks (see ``_SINGLE_THREAD_ELEMENTS``)."""
+    step = max(1, _SINGLE_THREAD_ELEMENTS // max(rows.shape[1], 1))
+    if rows.shape[0] <= step:
+        return rows @ q
+    out = np.empty(rows.shape[0], dtype=np.result_type(rows, q))
+    for start in range(0, rows.shape[0], step):
+        out[start : start + step] = rows[start : start + step] @ q
+    return out
 
 
 def _exact_sq(rows: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -441,7 +459,7 @@ class _PrefixPass:
 
     def search(self, q32: np.ndarray, ncand: int) -> np.ndarray:
         qp = np.ascontiguousarray(q32[:, : self.p])
-        dots = (self.codes @ qp[0])[None, :] if qp.shape[0] == 1 else qp @ self.codes.T
+        dots = _blocked_matvec(self.codes, qp[0])[None, :] if qp.shape[0] == 1 else qp @ self.codes.T
         approx = self.sqnorms - 2.0 * dots
         return np.argpartition(approx, ncand - 1, axis=1)[:, :ncand]
 

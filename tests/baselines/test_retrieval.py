@@ -257,6 +257,7 @@ def test_batch_rows_equal_single_queries(monkeypatch, rng: np.random.Generator, 
     db[[5, 77, 201]] = db[120]  # ties
     queries = np.vstack([rng.standard_normal((9, 32)), db[[120]] + 1e-3, db[[120]]])
     monkeypatch.setattr(retrieval, "_BLOCK_ELEMENTS", 240 * 4)  # 4 queries per block: 3 blocks
+    monkeypatch.setattr(retrieval, "_SINGLE_THREAD_ELEMENTS", 32 * 7)  # re-rank/prefix products in 7-row blocks
     for candidates in (30, 240):
         index = ExactIndex(db, storage, candidates=candidates, pq_m=8, prefix_dim=8)
         idx, dist = index.search(queries, 6)
