@@ -5,7 +5,8 @@ on which every figure is measured, from still others, so nothing is measured on 
 
 1. scene branch on the training routes' scene labels -> top-1 on the test routes vs chance;
 2. Branch-2 <- Branch-1, NetVLAD clusters from the training databases -> test Recall@K ("cluster-initialised");
-3. triplet training (tuples from positions, 10 m / 25 m) -> test Recall@K ("triplet-trained");
+3. triplet training (tuples from the routes' own ground truth by default, ``--tuples positions`` for the
+   10 m / 25 m radii) -> test Recall@K ("triplet-trained");
 4. PCA-whitening fit -> a unified checkpoint, run unchanged by the ``unified`` localizer on the test routes
    against the same localizer without training (``weights="random"``: random network, clusters fitted on
    the database by the localizer itself) and, when the ImageNet weights are cached, ``weights=IMAGENET1K_V1``.
@@ -28,21 +29,25 @@ import numpy as np
 
 @dataclass
 class DemoConfig:
+    # the defaults are the configuration of tests/baselines/training/test_learning_slow.py and notes/issue-7.md
     preset: str = "hard"
-    num_frames: int = 80
-    image_size: int = 64
-    train_seeds: tuple[int, ...] = (0, 1, 2)
+    num_frames: int = 70
+    image_size: int = 96
+    train_seeds: tuple[int, ...] = (0, 1)
     val_seeds: tuple[int, ...] = (100,)
     test_seeds: tuple[int, ...] = (200, 201)
     init: str = "imagenet"
-    scene_epochs: int = 4
+    scene_epochs: int = 2
     scene_batch: int = 32
     scene_lr: float = 0.01
-    cluster_images: int = 200
+    cluster_images: int = 140
     cluster_per_image: int = 100
     netvlad_epochs: int = 3
-    netvlad_lr: float = 1e-4
+    netvlad_lr: float = 1e-3
     n_neg: int = 5
+    # tuples from the route's own ground truth (the preset's radius / soft_radius: 3 m / 6 m on "hard"), which
+    # Recall@K is scored against; "positions" uses the Pittsburgh radii (10 m / 25 m), loose on a 1.5 m route
+    tuples: str = "ground_truth"
     n_sample: int = 200
     pca_dim: int = 128
     pca_samples: int = 600
@@ -99,7 +104,10 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
     from baselines.training.pca import describe_sample, fit_pca, sample_indices
     from baselines.training.scene import SceneConfig, chance_top1, evaluate_scene, train_scene
     from baselines.unified import PCAWhitening
+    from placebench.errors import TrainingDataError
 
+    if cfg.tuples not in ("auto", "positions", "ground_truth"):  # checked before anything is trained
+        raise TrainingDataError(f"tuples must be 'auto', 'positions' or 'ground_truth', got {cfg.tuples!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
@@ -150,7 +158,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
     m.save(net.cpu(), out / "clusters.pt", meta={"stage": "clusters"})
 
     # 3. triplet training --------------------------------------------------------------------------------
-    train = TripletData.concat([TripletData.from_episode(e) for e in train_eps], name="train")
+    train = TripletData.concat([TripletData.from_episode(e, use=cfg.tuples) for e in train_eps], name="train")
     val = RetrievalData.concat([RetrievalData.from_episode(e) for e in val_eps], name="val")
     net.freeze_base()
     ncfg = NetVLADConfig(epochs=cfg.netvlad_epochs, lr=cfg.netvlad_lr, n_neg=cfg.n_neg, n_sample=cfg.n_sample,

@@ -19,8 +19,7 @@ def figures(tmp_path_factory):
 
     if not cached_weights_path("mobilenet_v2").is_file():
         pytest.skip("torchvision MobileNetV2 ImageNet weights are not in the local torch hub cache (see README)")
-    cfg = DemoConfig(num_frames=70, image_size=96, train_seeds=(0, 1), scene_epochs=2, netvlad_epochs=3,
-                     netvlad_lr=1e-3, cluster_images=140, progress=False, device="cpu")
+    cfg = DemoConfig(progress=False, device="cpu")  # the demo's defaults: the configuration of the note
     return run_demo(tmp_path_factory.mktemp("demo"), cfg)
 
 
