@@ -23,7 +23,9 @@ loop on one core while the other core idles: about 8-9 ms at 10,000 x 2560, vers
 OpenBLAS ``sgemv`` (two threads, memory-bandwidth bound). :class:`ExactIndex` therefore computes
 ``||d||^2 - 2 q.d`` with one BLAS mat-vec over the (contiguous, float32) database with ``||d||^2``
 precomputed, selects candidates with ``argpartition``-style selection, and re-ranks the few candidates
-exactly. See docs/performance.md for the measurements.
+exactly. On an oversubscribed machine (load average >= cores) a threaded sgemv waits for a descheduled
+OpenBLAS worker, so the single-query scan then runs single-threaded (``blas_threads="auto"``). See
+docs/performance.md for the measurements.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ import contextlib
 import numbers
 import os
 import tempfile
+import time
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Literal
@@ -164,6 +167,13 @@ class ExactIndex:
         pq_m: number of PQ sub-vectors (must divide dim; default: the largest divisor of dim <= dim / 4).
         prefix_dim: leading coordinates scanned by ``"prefix"`` (default: dim / 8, at least 1).
         seed: seed of the quantizer training samples.
+        blas_threads: the single-query mat-vec of the exact float32 pass: ``"all"`` (one OpenBLAS sgemv,
+            threaded: fastest on an idle machine, the scan is memory-bandwidth bound), ``"one"`` (row blocks
+            small enough for OpenBLAS to run each on one thread: never waits for another core) or ``"auto"``
+            (default: ``"one"`` while the 1-minute load average is at least the number of cores, checked at most
+            once a second, else ``"all"``). Measured on the shared 2-core machine at load 17: one threaded
+            sgemv over 3,000 x 2560 took 52 ms (its worker thread waits for a core), one thread 2.1 ms. The
+            answer is the same either way (the exactness bound holds for any summation order).
 
     Exactness of ``"float32"``: the first pass computes ``a_i = ||d_i||^2 - 2 fl32(q . d_i)`` (BLAS, float32
     accumulation, norms in float64). Any summation order of an n-term float32 dot product errs by at most
@@ -184,8 +194,13 @@ class ExactIndex:
         pq_m: int | None = None,
         prefix_dim: int | None = None,
         seed: int = 0,
+        blas_threads: Literal["auto", "all", "one"] | str = "auto",
     ) -> None:
         db = _check_descriptors(descriptors)
+        if blas_threads not in ("auto", "all", "one"):
+            raise RetrievalInputError(f"blas_threads must be 'auto', 'all' or 'one', got {blas_threads!r}")
+        self.blas_threads: str = blas_threads
+        self._load_checked = (-1.0, False)  # (monotonic time, oversubscribed) of the last load-average check
         if storage not in STORAGES:
             raise RetrievalInputError(f"unknown storage {storage!r}; expected one of {', '.join(STORAGES)}")
         if chunk_rows is not None and (isinstance(chunk_rows, bool) or int(chunk_rows) < 1):
@@ -291,7 +306,12 @@ class ExactIndex:
         """a[r, i] = fl32(||d_i||^2 - 2 q_r . d_i), shape (m, n), float32 (one BLAS scan, then in place)."""
         m = q32.shape[0]
         if self._direct:
-            dots = (self._db @ q32[0])[None, :] if m == 1 else q32 @ self._db.T
+            if m > 1:
+                dots = q32 @ self._db.T
+            elif self._one_blas_thread():
+                dots = _blocked_matvec(self._db, q32[0])[None, :]
+            else:
+                dots = (self._db @ q32[0])[None, :]
         else:
             dots = np.empty((m, self.n), dtype=np.float32)
             for start, stop, rows in self._row_blocks():
@@ -299,6 +319,20 @@ class ExactIndex:
         dots *= -2.0
         dots += self._sqnorms32
         return dots
+
+    def _one_blas_thread(self) -> bool:
+        """Whether the single-query mat-vec runs as single-threaded blocks (see ``blas_threads``)."""
+        if self.blas_threads != "auto":
+            return self.blas_threads == "one"
+        now = time.monotonic()
+        checked, busy = self._load_checked
+        if now - checked >= 1.0:
+            try:
+                busy = os.getloadavg()[0] >= (os.cpu_count() or 1)
+            except OSError:  # no load average on this platform
+                busy = False
+            self._load_checked = (now, busy)
+        return busy
 
     def _tau(self, q: np.ndarray) -> float:
         """Bound on |a_i - (e_i - ||q||^2)| for every row i (see the class docstring)."""

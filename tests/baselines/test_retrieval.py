@@ -236,6 +236,29 @@ def test_bad_queries_and_parameters(tied_db: np.ndarray) -> None:
     assert issubclass(RetrievalInputError, PlacebenchError) and issubclass(RetrievalInputError, ValueError)
 
 
+def test_blas_threads_choices_give_the_same_exact_answer(
+    monkeypatch, tied_db: np.ndarray, rng: np.random.Generator
+) -> None:
+    import baselines.retrieval as retrieval
+
+    monkeypatch.setattr(retrieval, "_SINGLE_THREAD_ELEMENTS", 48 * 9)  # the one-thread scan in 9-row blocks
+    queries = np.vstack([rng.standard_normal((4, 48)), tied_db[[90]]])
+    results = []
+    for blas_threads in ("auto", "all", "one"):
+        index = ExactIndex(tied_db, blas_threads=blas_threads)
+        for q in queries:
+            results.append(index.search(q, 5))
+            assert_same(results[-1], tied_db, q, 5)
+    assert ExactIndex(tied_db, blas_threads="one")._one_blas_thread()
+    assert not ExactIndex(tied_db, blas_threads="all")._one_blas_thread()
+    monkeypatch.setattr(retrieval.os, "getloadavg", lambda: (1e6, 0.0, 0.0))
+    assert ExactIndex(tied_db)._one_blas_thread()  # auto: an oversubscribed machine
+    monkeypatch.setattr(retrieval.os, "getloadavg", lambda: (0.0, 0.0, 0.0))
+    assert not ExactIndex(tied_db)._one_blas_thread()
+    with pytest.raises(RetrievalInputError, match="blas_threads"):
+        ExactIndex(tied_db, blas_threads="two")
+
+
 def test_empty_batch(tied_db: np.ndarray) -> None:
     idx, dist = ExactIndex(tied_db).search(np.zeros((0, 48), np.float32), 3)
     assert idx.shape == dist.shape == (0, 3)
@@ -258,8 +281,8 @@ def test_batch_rows_equal_single_queries(monkeypatch, rng: np.random.Generator, 
     queries = np.vstack([rng.standard_normal((9, 32)), db[[120]] + 1e-3, db[[120]]])
     monkeypatch.setattr(retrieval, "_BLOCK_ELEMENTS", 240 * 4)  # 4 queries per block: 3 blocks
     monkeypatch.setattr(retrieval, "_SINGLE_THREAD_ELEMENTS", 32 * 7)  # re-rank/prefix products in 7-row blocks
-    for candidates in (30, 240):
-        index = ExactIndex(db, storage, candidates=candidates, pq_m=8, prefix_dim=8)
+    for candidates, blas_threads in ((30, "one"), (240, "all"), (240, "one")):
+        index = ExactIndex(db, storage, candidates=candidates, pq_m=8, prefix_dim=8, blas_threads=blas_threads)
         idx, dist = index.search(queries, 6)
         for r, q in enumerate(queries):
             single = index.search(q, 6)
