@@ -1,19 +1,26 @@
 """Regenerate docs/performance.md and its plots: ``python -m benchmarks.make_performance_page``.
 
-Measures, in one process and one run (so the ratios compare like with like on a shared machine):
+Measures, in one process and one run (so the ratios compare like with like on a shared machine), with wall
+*and* CPU time (``time.process_time``, all threads of the process) per call:
 
-1. single-query exact search at 10,000 x 2560: faiss ``IndexFlatL2`` (default and one thread), numpy mat-vec,
-   numpy mat-vec + argpartition, ``ExactIndex``; and faiss's per-query time in a batch of queries;
+1. single-query exact search at 10,000 x 2560: faiss ``IndexFlatL2`` (default, one OpenMP thread, BLAS
+   forced), torch ``mv``, numpy mat-vec (+ argpartition), ``ExactIndex``; faiss's per-query time in a batch;
+   faiss's default in child processes with ``OMP_WAIT_POLICY`` unset and ``PASSIVE``;
 2. single-query latency against database size (1k, 10k, 100k) and dimension (320 to 20480, Table 7's grid);
 3. compressed first passes + exact re-rank: top-5 agreement with exact search and latency against the number
    of re-ranked candidates, on real-shaped descriptors (``benchmarks.real_descriptors`` when its cache exists,
    otherwise route-shaped synthetic vectors; the page says which);
 4. approximate faiss indexes (IVF-Flat, IVF-PQ, HNSW): recall against exact search and latency;
 5. the sequence matcher's steps per second at 10,000 database images (K = 5, n_q = 10);
-6. the 1,000,000 x 2560 float16 memory-mapped search, if ``benchmarks.large_database`` has written its result.
+6. the 1,000,000 x 2560 float16 memory-mapped search: *not re-run* (it writes a 4.8 GiB file, minutes);
+   ``python -m benchmarks.large_database`` writes ``docs/performance_large.json``, which the page shows with its
+   own date;
+7. the pytest-benchmark suite's results, if ``--pytest-json FILE`` (default ``docs/benchmarks.json``) exists.
 
-Options: ``--quick`` (small sizes, for checking the script), ``--descriptors DIR`` (where
-``benchmarks.real_descriptors`` cached its vectors), ``--out docs``.
+Options: ``--quick`` (small sizes, for checking the script; writes to /tmp/placebench-performance-quick unless
+``--out`` is given, and the page says QUICK), ``--replot`` (redraw the plots and the page from
+``<out>/performance.json`` without measuring), ``--descriptors DIR`` (where ``benchmarks.real_descriptors``
+cached its vectors), ``--no-large`` (skip 100k rows and 10240/20480 dimensions), ``--out docs``.
 """
 
 from __future__ import annotations
@@ -22,6 +29,7 @@ import argparse
 import json
 import os
 import platform
+import subprocess
 import time
 from pathlib import Path
 
@@ -32,7 +40,8 @@ from .retrieval_study import (
     approximate_sweep,
     compressed_sweep,
     faiss_batch_ms,
-    interleaved_median,
+    faiss_wait_policy,
+    interleaved_times,
     single_query_methods,
     single_query_table,
 )
@@ -62,10 +71,31 @@ def machine_info() -> dict:
         pass
     blas = "unknown"
     try:
-        cfg = np.show_config(mode="dicts")
-        blas = f"{cfg['Build Dependencies']['blas']['name']} {cfg['Build Dependencies']['blas'].get('version', '')}"
+        cfg = np.show_config(mode="dicts")["Build Dependencies"]["blas"]
+        blas = f"{cfg['name']} {cfg.get('version', '')}".strip()
+        arch = [w for w in str(cfg.get("openblas configuration", "")).split() if w.isalpha() and w != "OpenBLAS"]
+        if arch:
+            blas += f" ({', '.join(arch)})"
     except Exception:  # older numpy: no dict mode
         pass
+    try:
+        uptime = subprocess.run(["uptime"], capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        uptime = ""
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--", "baselines/retrieval.py", "benchmarks"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+        commit += " (benchmarks or retrieval modified)" if dirty else ""
+    except (OSError, subprocess.CalledProcessError):
+        commit = "unknown"
     return {
         "cpu": cpu,
         "cores": os.cpu_count(),
@@ -73,10 +103,17 @@ def machine_info() -> dict:
         "python": platform.python_version(),
         "numpy": np.__version__,
         "blas": blas,
+        "openblas_threads": os.environ.get("OPENBLAS_NUM_THREADS", "default"),
         "faiss": faiss.__version__,
+        "faiss_blas_threshold": int(faiss.cvar.distance_compute_blas_threshold),
         "torch": torch.__version__,
+        "torch_threads": torch.get_num_threads(),
+        "torch_mkl": bool(torch.backends.mkl.is_available()),
         "faiss_omp_threads": faiss.omp_get_max_threads(),
+        "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "unset"),
         "load_start": os.getloadavg(),
+        "uptime_start": uptime,
+        "commit": commit,
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
     }
 
@@ -88,17 +125,29 @@ def sweep_sizes(sizes: list[int], dims: list[int], n_for_dims: int, queries: int
     grid = [(n, 2560) for n in sizes] + [(n_for_dims, d) for d in dims if d != 2560]
     for n, dim in grid:
         ds = random_descriptors(n, queries, dim, seed=n + dim)
-        methods = {k: v for k, v in single_query_methods(ds.database).items() if k in keep}
-        med = interleaved_median(methods, ds.queries, repeat)
-        for method, t in med.items():
-            rows.append({"n": n, "dim": dim, "method": method, "ms": t * 1e3, "vs_numpy": t / med["numpy mat-vec"]})
-        print(f"  n={n} dim={dim}: " + ", ".join(f"{m} {t * 1e3:.3f} ms" for m, t in med.items()), flush=True)
+        methods = single_query_methods(ds.database, diagnostics=False)
+        med = interleaved_times({k: methods[k] for k in keep}, ds.queries, repeat)
+        wall0, cpu0 = med["numpy mat-vec"]
+        for method, (w, c) in med.items():
+            rows.append(
+                {
+                    "n": n,
+                    "dim": dim,
+                    "method": method,
+                    "ms": w * 1e3,
+                    "cpu_ms": c * 1e3,
+                    "vs_numpy": w / wall0,
+                    "cpu_vs_numpy": c / max(cpu0, 1e-9),
+                }
+            )
+        print(f"  n={n} dim={dim}: " + ", ".join(f"{m} {t[0] * 1e3:.3f} ms" for m, t in med.items()), flush=True)
         del ds, methods
     return rows
 
 
 def sequence_rate(n_db: int = 10_000, steps: int = 3000) -> dict | None:
-    """Steps per second of issue 6's incremental ConeMatcher with K = 5 hits per frame and n_q = 10."""
+    """Steps per second of issue 6's incremental ConeMatcher with K = 5 hits per frame and n_q = 10
+    (the same inputs as benchmarks/test_sequence_speed.py: the true place plus 4 distinct distractors)."""
     try:
         from baselines.sequence import ConeMatcher
     except ImportError:
@@ -111,11 +160,20 @@ def sequence_rate(n_db: int = 10_000, steps: int = 3000) -> dict | None:
     matcher = ConeMatcher(n_db, n_q=10)
     for i in range(10):
         matcher.step(hits[i], sims[i])
+    c0 = time.process_time()
     t0 = time.perf_counter()
     for i in range(10, steps):
         matcher.step(hits[i], sims[i])
     dt = time.perf_counter() - t0
-    return {"n_db": n_db, "K": 5, "n_q": 10, "steps": steps - 10, "steps_per_s": (steps - 10) / dt}
+    dc = time.process_time() - c0
+    return {
+        "n_db": n_db,
+        "K": 5,
+        "n_q": 10,
+        "steps": steps - 10,
+        "steps_per_s": (steps - 10) / dt,
+        "cpu_steps_per_s": (steps - 10) / max(dc, 1e-9),
+    }
 
 
 def _plot_sizes(rows: list[dict], n_dims: int, out: Path) -> str:
@@ -152,7 +210,39 @@ def _plot_sizes(rows: list[dict], n_dims: int, out: Path) -> str:
     return path.name
 
 
-def _plot_compressed(rows: list[dict], out: Path, kind: str, budget_ms: float) -> str:
+def _plot_approximate(rows: list[dict], single: list[dict], out: Path, kind: str, n: int) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4.8))
+    markers = dict(zip(dict.fromkeys(r["factory"] for r in rows), "osD^v<>"))
+    for factory, marker in markers.items():
+        pts = [r for r in rows if r["factory"] == factory]
+        ax.plot([r["ms"] for r in pts], [100 * r["recall_at_k"] for r in pts], marker=marker, ls="-", label=factory)
+        for r in pts:
+            ax.annotate(
+                r["params"], (r["ms"], 100 * r["recall_at_k"]), textcoords="offset points", xytext=(5, -11), fontsize=7
+            )
+    by = {r["method"]: r for r in single}
+    for method, style in (("ExactIndex float32", "k--"), ("faiss IndexFlatL2 (default)", "r:")):
+        if method in by:
+            ax.axvline(by[method]["ms"], color=style[0], ls=style[1:], lw=1, label=f"{method} (exact)")
+    ax.set_xscale("log")
+    ax.set_xlabel("ms per single query (median, log scale)")
+    ax.set_ylabel("recall@5 vs exact search (%)")
+    ax.set_title(f"approximate faiss indexes, {n:,} x 2560 ({kind} descriptors), wall time")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    path = out / "perf_approximate.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path.name
+
+
+def _plot_compressed(rows: list[dict], out: Path, kind: str, budget_ms: float, n: int) -> str:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -163,9 +253,13 @@ def _plot_compressed(rows: list[dict], out: Path, kind: str, budget_ms: float) -
         pts = [r for r in rows if r["config"] == cfg]
         axes[0].plot([r["candidates"] for r in pts], [100 * r["agreement"] for r in pts], marker="o", label=cfg)
         axes[1].plot([r["candidates"] for r in pts], [r["ms"] for r in pts], marker="o", label=cfg)
-    axes[0].axhline(99, color="k", ls="--", lw=0.8)
+    axes[0].axhline(99, color="k", ls="--", lw=0.8, label="goal: 99%")
     axes[0].set_ylabel("queries with the exact top-5 (%)")
-    axes[1].axhline(budget_ms, color="k", ls="--", lw=0.8)
+    axes[1].axhline(budget_ms, color="k", ls="--", lw=0.8, label=f"goal: {budget_ms} ms")
+    numpy_ms = [r["numpy_ms"] for r in rows if "numpy_ms" in r]
+    if numpy_ms:
+        axes[1].axhline(float(np.median(numpy_ms)), color="gray", ls=":", lw=1, label="numpy mat-vec (exact bound)")
+    axes[1].legend(fontsize=8)
     axes[1].set_ylabel("ms per single query (median)")
     axes[1].set_yscale("log")
     ticks = sorted({r["candidates"] for r in rows})
@@ -176,7 +270,7 @@ def _plot_compressed(rows: list[dict], out: Path, kind: str, budget_ms: float) -
         ax.set_xlabel("re-ranked candidates")
         ax.grid(True, which="major", alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.suptitle(f"compressed first pass + exact re-rank, 10,000 x 2560 ({kind} descriptors)")
+    fig.suptitle(f"compressed first pass + exact re-rank, {n:,} x 2560 ({kind} descriptors), wall time")
     fig.tight_layout()
     path = out / "perf_compressed.png"
     fig.savefig(path, dpi=110)
@@ -192,64 +286,299 @@ def _table(rows: list[dict], cols: list[tuple[str, str, str]]) -> str:
     return head + body
 
 
-def write_page(results: dict, out: Path) -> Path:
+def _pytest_benchmark_section(path: Path) -> list[str]:
+    """A table of a pytest-benchmark JSON (``--benchmark-json``): median and mean per benchmark, by group."""
+    data = json.loads(path.read_text())
+    info = data.get("machine_info", {})
+    rows = []
+    for b in data.get("benchmarks", []):
+        st = b["stats"]
+        rows.append(
+            {
+                "group": b.get("group") or "",
+                "name": b["name"],
+                "median": st["median"] * 1e3,
+                "mean": st["mean"] * 1e3,
+                "rounds": st["rounds"],
+            }
+        )
+    rows.sort(key=lambda r: (r["group"], r["median"]))
+    return [
+        "## The pytest-benchmark suite",
+        "",
+        f"`{path.name}`, written by the suite ({data.get('datetime', '?')[:16]} UTC, "
+        f"{info.get('cpu', {}).get('brand_raw', info.get('processor', '?'))}); times in ms; compare within a group.",
+        "",
+        _table(
+            rows,
+            [
+                ("group", "group", ""),
+                ("name", "benchmark", ""),
+                ("median", "median ms", ".3f"),
+                ("mean", "mean ms", ".3f"),
+                ("rounds", "rounds", "d"),
+            ],
+        ),
+    ]
+
+
+def _large_code_status(date: str) -> str:
+    """Whether the code the 1M measurement ran has been committed to since (the JSON records its date)."""
+    files = ["baselines/retrieval.py", "benchmarks/large_database.py"]
+    try:
+        last = subprocess.run(
+            ["git", "log", "-1", "--format=%cd", "--date=format-local:%Y-%m-%d %H:%M UTC", "--", *files],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            check=True,
+            env={**os.environ, "TZ": "UTC"},
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--", *files], cwd=ROOT, capture_output=True, text=True, check=True
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "could not check whether its code changed since"
+    if dirty or last > date:
+        since = subprocess.run(
+            ["git", "log", "--format=%h %s", f"--since={date.replace(' UTC', '')} +0000", "--", *files],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            check=False,
+        ).stdout.strip()
+        commits = (
+            "; ".join("`{}` {}".format(*line.split(" ", 1)) for line in since.splitlines() if " " in line)
+            or f"last commit {last}"
+        )
+        return f"NOTE: {' / '.join(files)} changed since: {commits}{'; uncommitted edits' if dirty else ''}"
+    return f"{' and '.join(f'`{f}`' for f in files)} unchanged since (last commit {last})"
+
+
+def _holds(ok: bool) -> str:
+    return "**yes**" if ok else "**no**"
+
+
+def write_page(results: dict, out: Path, pytest_json: Path | None = None) -> Path:
     m = results["machine"]
     single = results["single"]
     by = {r["method"]: r for r in single}
-    faiss_ratio = by["faiss IndexFlatL2 (default)"]["ms"] / by["ExactIndex float32"]["ms"]
+    ex, fd = by["ExactIndex float32"], by["faiss IndexFlatL2 (default)"]
+    f1, fb = by.get("faiss IndexFlatL2 (1 thread)"), by.get("faiss IndexFlatL2 (BLAS forced)")
+    faiss_ratio = fd["ms"] / ex["ms"]
+    faiss_cpu_ratio = fd["cpu_ms"] / ex["cpu_ms"]
     comp = results["compressed"]
-    best = [r for r in comp if r["agreement"] >= 0.99]
-    best_row = min(best, key=lambda r: r["ms"]) if best else None
-    lines = [
-        "# Performance",
+    ok99 = [r for r in comp if r["agreement"] >= 0.99]
+    best = min(ok99, key=lambda r: r["ms"]) if ok99 else None
+    seq = results.get("sequence")
+    large = results.get("large")
+    quick = results.get("quick")
+
+    goals = [
+        {
+            "goal": f"(a) single exact query, {results.get('single_rows', 10_000):,} x 2560: ExactIndex / numpy",
+            "target": "<= 1.1",
+            "wall": f"{ex['vs_numpy']:.2f}",
+            "cpu": f"{ex['cpu_vs_numpy']:.2f}",
+            "holds": f"wall {_holds(ex['vs_numpy'] <= 1.1)}, CPU {_holds(ex['cpu_vs_numpy'] <= 1.1)}",
+        },
+        {
+            "goal": "(a) faiss IndexFlatL2 single-query default / ExactIndex",
+            "target": ">= 3",
+            "wall": f"{faiss_ratio:.1f}",
+            "cpu": f"{faiss_cpu_ratio:.1f}",
+            "holds": f"wall {_holds(faiss_ratio >= 3)}, CPU {_holds(faiss_cpu_ratio >= 3)}",
+        },
+    ]
+    if best is not None:
+        goals.append(
+            {
+                "goal": f"(b) compressed + re-rank ({best['config']}, {best['candidates']} candidates): ms per "
+                f"query at >= 99% exact top-5 ({100 * best['agreement']:.1f}%)",
+                "target": "<= 0.6 ms",
+                "wall": f"{best['ms']:.3f} ms ({best['vs_numpy']:.2f}x numpy)",
+                "cpu": f"{best['cpu_ms']:.3f} ms",
+                "holds": f"wall {_holds(best['ms'] <= 0.6)}, CPU {_holds(best['cpu_ms'] <= 0.6)}",
+            }
+        )
+    else:
+        goals.append(
+            {
+                "goal": "(b) compressed + re-rank at >= 99% exact top-5",
+                "target": "<= 0.6 ms",
+                "wall": "no setting reached 99%",
+                "cpu": "",
+                "holds": _holds(False),
+            }
+        )
+    if seq:
+        goals.append(
+            {
+                "goal": f"(c) sequence matcher steps/s at {seq['n_db']:,} db, K = 5, n_q = 10",
+                "target": ">= 10,000",
+                "wall": f"{seq['steps_per_s']:,.0f} ({seq['steps_per_s'] / 1e4:.1f}x the goal)",
+                "cpu": f"{seq['cpu_steps_per_s']:,.0f}",
+                "holds": f"wall {_holds(seq['steps_per_s'] >= 1e4)}, CPU {_holds(seq['cpu_steps_per_s'] >= 1e4)}",
+            }
+        )
+    if large:
+        goals.append(
+            {
+                "goal": f"(d) {large['rows']:,} x {large['dim']} {large['dtype']} memory-mapped, exact search "
+                f"(measured {large['date']})",
+                "target": f"within {large['limit_gib']:.0f} GiB",
+                "wall": f"peak RSS {large['peak_rss_gib']:.2f} GiB under RLIMIT_AS {large['limit_gib']:.0f} GiB",
+                "cpu": "",
+                "holds": _holds(large["peak_rss_gib"] <= large["limit_gib"] and large["exact_equal"]),
+            }
+        )
+
+    lines = ["# Performance", ""]
+    if quick:
+        lines += ["**QUICK MODE (`--quick`): small sizes, a check of the script, not the numbers of the goals.**", ""]
+    lines += [
+        "Regenerate this page (tables, plots, numbers) with one command from the repository root:",
         "",
-        "Regenerate this page (tables, plots, numbers) with `python -m benchmarks.make_performance_page`",
-        "(about 10-20 minutes on 2 cores); the pytest-benchmark suite is `python -m pytest benchmarks/",
-        "--benchmark-only` (add `--bench-large` for 100k rows and 10240/20480 dimensions).",
+        "```",
+        "nice -n 5 python -m benchmarks.make_performance_page          # about 15-25 minutes on 2 cores",
+        "python -m benchmarks.make_performance_page --quick            # a few minutes: checks the script",
+        "python -m benchmarks.make_performance_page --replot           # redraw from docs/performance.json",
+        "```",
         "",
-        f"**Machine:** {m['cpu']}, {m['cores']} cores, {m['memory']} RAM; Python {m['python']}, numpy "
-        f"{m['numpy']} ({m['blas']}), faiss-cpu {m['faiss']} ({m['faiss_omp_threads']} OpenMP threads), torch "
-        f"{m['torch']}. Run {m['date']}; load average at start {m['load_start'][0]:.1f}, at end "
-        f"{m['load_end'][0]:.1f} (the machine is shared: absolute times are noisy, so every goal is stated as "
-        "a ratio measured in the same interleaved loop: each query is answered by every method in turn and the "
-        "median per method is reported).",
+        "Its inputs: `python -m benchmarks.real_descriptors` (the NetVLAD descriptors of section 3, cached in",
+        "/tmp/placebench-bench; about 10 minutes) and `python -m benchmarks.large_database` (section 6; writes",
+        "and deletes a 4.8 GiB file, about 10 minutes). The pytest-benchmark suite is separate:",
+        "`python -m pytest benchmarks --benchmark-only -p no:cacheprovider` (add `--bench-large` for 100k",
+        "rows and 10240/20480 dimensions); `python -m pytest benchmarks --benchmark-disable -q` runs every",
+        "benchmark once on small inputs (a smoke test).",
         "",
-        "## Single exact query, 10,000 x 2560 float32",
+        f"**Machine:** {m['cpu']}, {m['cores']} cores, {m['memory']} RAM; Python {m['python']}; numpy {m['numpy']}"
+        f" with {m['blas']} (threads: {m['openblas_threads']}); faiss-cpu {m['faiss']} ({m['faiss_omp_threads']}"
+        f" OpenMP threads, `OMP_WAIT_POLICY` {m['omp_wait_policy']}, `distance_compute_blas_threshold` "
+        f"{m['faiss_blas_threshold']:,}); torch {m['torch']} ({m['torch_threads']} threads, MKL "
+        f"{'yes' if m['torch_mkl'] else 'no'}). Code at commit {m['commit']}.",
         "",
-        _table(single, [("method", "method", ""), ("ms", "ms / query", ".3f"), ("vs_numpy", "x numpy mat-vec", ".2f")]),
+        f"**Run:** {m['date']}. Load: `{m.get('uptime_start', '')}` at the start; load average "
+        f"{m['load_end'][0]:.1f} / {m['load_end'][1]:.1f} / {m['load_end'][2]:.1f} at the end. The machine is "
+        "shared (other jobs ran meanwhile; a load above the core count means every timing includes waiting for "
+        "a core), so every goal is a **ratio measured in the same interleaved loop**: each query is answered by "
+        "every method in turn, repeated, and the median per method is reported. Wall time is what a user waits; "
+        "CPU time (`time.process_time`, all threads of the process) is less sensitive to the load and shows "
+        "threads that spin.",
+        "",
+        "## Goals",
+        "",
+        _table(
+            goals,
+            [
+                ("goal", "goal", ""),
+                ("target", "target", ""),
+                ("wall", "measured (wall)", ""),
+                ("cpu", "CPU time", ""),
+                ("holds", "holds", ""),
+            ],
+        ),
+        f"## 1. Single exact query, {results.get('single_rows', 10_000):,} x 2560 float32 (random unit vectors)",
+        "",
+        _table(
+            single,
+            [
+                ("method", "method", ""),
+                ("ms", "wall ms / query", ".3f"),
+                ("vs_numpy", "x numpy (wall)", ".2f"),
+                ("cpu_ms", "CPU ms / query", ".3f"),
+                ("cpu_vs_numpy", "x numpy (CPU)", ".2f"),
+            ],
+        ),
         f"faiss `IndexFlatL2` on a batch of {results['batch_queries']} queries: "
-        f"{results['faiss_batch_ms']:.3f} ms per query (a batch average, the regime of the paper's 0.62 ms).",
+        f"{results['faiss_batch_ms']:.3f} ms per query (a batch average: the regime of the paper's 0.62 ms; "
+        "one query cannot be answered faster than one read of the 102 MB database, which is the mat-vec).",
         "",
-        f"**Goal: within 1.1x of one numpy mat-vec, at least 3x faster than faiss's single-query default.** "
-        f"ExactIndex: {by['ExactIndex float32']['vs_numpy']:.2f}x the mat-vec, {faiss_ratio:.1f}x faster than "
-        "faiss's default.",
+        "**Why single faiss queries are slow here.** faiss parallelises exhaustive search over *queries*: one",
+        "query runs a sequential SIMD distance loop over the 10,000 rows on one core, without BLAS",
+        "(`exhaustive_L2sqr_seq`, below `distance_compute_blas_threshold`), while OpenBLAS's `sgemv` (numpy's",
+        "mat-vec, `ExactIndex`) streams the database on every core.",
+    ]
+    if f1 and fb:
+        lines += [
+            f"Measured in the same loop: faiss with one OpenMP thread takes {f1['ms'] / fd['ms']:.2f}x the wall time",
+            f"and {f1['cpu_ms'] / fd['cpu_ms']:.2f}x the CPU time of its default ({m['faiss_omp_threads']} threads):"
+            f" the default burns {fd['cpu_ms'] / fd['ms']:.2f} CPU-seconds per wall-second against",
+            f"{f1['cpu_ms'] / max(f1['ms'], 1e-9):.2f} with one thread: the second OpenMP thread does no useful work"
+            " on a single query"
+            + (
+                " and spins (CPU time above wall time), taking a core from everything else."
+                if fd["cpu_ms"] / fd["ms"] > 1.2 * f1["cpu_ms"] / max(f1["ms"], 1e-9)
+                else " (no spinning visible in this run's CPU times)."
+            ),
+            f"Forcing the BLAS path (`distance_compute_blas_threshold = 1`: a one-row sgemm) gives "
+            f"{fb['ms'] / fd['ms']:.2f}x the default's wall time.",
+        ]
+    wp = results.get("wait_policy")
+    if wp:
+        lines += [
+            "",
+            "faiss's default single query in separate processes (the wait policy must be set before the OpenMP",
+            "runtime loads), each with its own numpy mat-vec as the yardstick:",
+            "",
+            _table(
+                wp,
+                [
+                    ("policy", "OMP_WAIT_POLICY", ""),
+                    ("faiss_ms", "faiss wall ms", ".2f"),
+                    ("faiss_cpu_ms", "faiss CPU ms", ".2f"),
+                    ("numpy_ms", "numpy wall ms", ".2f"),
+                    ("numpy_cpu_ms", "numpy CPU ms", ".2f"),
+                    ("faiss_vs_numpy", "faiss / numpy (wall)", ".2f"),
+                ],
+            ),
+        ]
+    lines += [
         "",
-        "Why faiss is slow for one query here: `IndexFlatL2.search` with one query does not call BLAS (its BLAS",
-        "path is for many queries; forcing it with `faiss.cvar.distance_compute_blas_threshold = 1` runs a",
-        "1-row sgemm that is no faster) and it parallelises over *queries*, so a single query runs a",
-        "one-core distance loop (the 1-thread row shows the same time: OpenMP is not the cause, the missing",
-        "mat-vec and the second core are). `ExactIndex` runs one OpenBLAS `sgemv` over the contiguous",
-        "float32 database (both cores, memory-bandwidth bound) for `||d||^2 - 2 q.d` with `||d||^2`",
-        "precomputed, selects with `np.partition`, and re-ranks in float64 only the rows within a proven",
-        "rounding-error bound of the k-th (typically k rows), so its answer equals brute force exactly.",
+        "`ExactIndex` therefore computes `||d||^2 - 2 q.d` with one OpenBLAS `sgemv` over the contiguous float32",
+        "database (`||d||^2` precomputed in float64), selects with `np.partition`, and re-ranks in float64 only the",
+        "rows within a proven float32 rounding-error bound of the k-th (typically k rows), so its answer is the",
+        "brute-force answer exactly, ties broken by the lowest index (tests/baselines/test_retrieval.py checks",
+        "this for every path). faiss is still used where it is good: batches, compressed scans, IVF/HNSW.",
+        "On an oversubscribed machine a threaded OpenBLAS sgemv waits for a worker thread that has no core (see",
+        "the `numpy mat-vec (1 OpenBLAS thread)` row), so `ExactIndex`'s default `blas_threads='auto'` runs the",
+        "single-query scan as single-threaded BLAS row blocks while the 1-minute load average is at least the",
+        "number of cores; the `blas_threads=all` / `one` rows force either way."
+        + (
+            f" In this run the load average was {results['single_load'][0]:.1f} on {m['cores']} cores when this"
+            f" section started, so `auto` ran "
+            + ("single-threaded." if results["single_load"][0] >= (m["cores"] or 1) else "threaded.")
+            if "single_load" in results
+            else ""
+        ),
+        "",
+        "## 2. Single-query latency against database size and dimension",
+        "",
+        f"Random unit vectors; left: dim 2560; right: n = {results['n_for_dims']:,} (the dimensions of Table 7).",
         "",
         "![single query latency](perf_single_query.png)",
         "",
         _table(
             results["sizes"],
             [
-                ("n", "n", "d"),
+                ("n", "n", ","),
                 ("dim", "dim", "d"),
                 ("method", "method", ""),
-                ("ms", "ms / query", ".3f"),
-                ("vs_numpy", "x numpy", ".2f"),
+                ("ms", "wall ms / query", ".3f"),
+                ("vs_numpy", "x numpy (wall)", ".2f"),
+                ("cpu_ms", "CPU ms", ".3f"),
             ],
         ),
-        "## Compressed first pass + exact re-rank (beating the paper online)",
+        "## 3. Compressed first pass + exact re-rank (beating the paper online)",
         "",
-        f"Descriptors: **{results['compressed_kind']}** ({results['compressed_note']}). 10,000 x 2560 database,"
-        f" {results['compressed_queries']} queries; agreement = fraction of queries whose top-5 *set* equals exact"
-        " search's; the re-ranked distances are exact float64 distances.",
+        f"Descriptors: **{results['compressed_kind']}** ({results['compressed_note']}). "
+        f"{results.get('compressed_rows', 10_000):,} x 2560 database,"
+        f" {results['compressed_queries']} queries for the agreement, {results.get('compressed_timed', 60)} of them"
+        " timed; agreement = fraction of queries whose top-5 *set* equals exact search's; the re-ranked"
+        " distances are exact float64 distances. `pq MxYfs`: faiss fast-scan product quantizer, M sub-vectors"
+        " of 4 bits (SIMD look-up-table scan); `prefix P float32`: BLAS scan of the first P PCA coordinates"
+        " (the leading, highest-variance ones); `binary`: sign bits of the mean-centred vector, Hamming scan;"
+        " `int8`/`float16`: faiss scalar quantizers.",
         "",
         "![compressed first pass](perf_compressed.png)",
         "",
@@ -259,26 +588,36 @@ def write_page(results: dict, out: Path) -> Path:
                 ("config", "first pass", ""),
                 ("candidates", "candidates", "d"),
                 ("agreement", "top-5 agreement", ".3f"),
-                ("ms", "ms / query", ".3f"),
-                ("vs_numpy", "x numpy mat-vec", ".2f"),
+                ("ms", "wall ms / query", ".3f"),
+                ("vs_numpy", "x numpy (wall)", ".2f"),
+                ("cpu_ms", "CPU ms", ".3f"),
                 ("build_s", "build s", ".1f"),
             ],
         ),
     ]
-    if best_row is not None:
+    if best is not None:
         lines += [
             f"**Goal: <= 0.6 ms per single query with the exact top-5 on >= 99% of queries.** Fastest setting "
-            f"reaching 99%: `{best_row['config']}` with {best_row['candidates']} candidates, "
-            f"{100 * best_row['agreement']:.1f}% agreement at {best_row['ms']:.3f} ms "
-            f"({best_row['vs_numpy']:.2f}x the numpy mat-vec measured in the same loop, i.e. "
-            f"{1 / best_row['vs_numpy']:.1f}x faster than the exact bandwidth bound).",
+            f"reaching 99%: `{best['config']}` with {best['candidates']} candidates, "
+            f"{100 * best['agreement']:.1f}% agreement at {best['ms']:.3f} ms wall ({best['cpu_ms']:.3f} ms CPU), "
+            f"{best['vs_numpy']:.2f}x the numpy mat-vec measured in the same loop, i.e. "
+            f"{1 / best['vs_numpy']:.1f}x faster than the exact bandwidth bound"
+            + (
+                " (the 0.6 ms target holds)."
+                if best["ms"] <= 0.6
+                else " (the 0.6 ms target does NOT hold in this run)."
+            )
+            + " Use it as `ExactIndex(db, storage=..., candidates=...)`.",
             "",
         ]
     lines += [
-        "## Approximate faiss indexes (large databases)",
+        "## 4. Approximate faiss indexes (large databases)",
         "",
-        "Same descriptors. `recall@1`: the approximate top-1 is the exact top-1; `recall@5`: mean overlap of",
-        "the top-5 sets; `top-5 agreement`: identical sets.",
+        "Same descriptors, `baselines.retrieval.ApproximateIndex(db, factory, nprobe=..., ef_search=...)`."
+        " `recall@1`: the approximate top-1 is the exact top-1; `recall@5`: mean overlap of the top-5 sets;"
+        " `top-5 agreement`: identical sets. Build time includes training (one thread on <= 2 cores).",
+        "",
+        "![approximate indexes](perf_approximate.png)",
         "",
         _table(
             results["approximate"],
@@ -288,35 +627,48 @@ def write_page(results: dict, out: Path) -> Path:
                 ("recall_at_1", "recall@1", ".3f"),
                 ("recall_at_k", "recall@5", ".3f"),
                 ("agreement", "top-5 agreement", ".3f"),
-                ("ms", "ms / query", ".3f"),
+                ("ms", "wall ms / query", ".3f"),
                 ("vs_numpy", "x numpy", ".2f"),
                 ("build_s", "build s", ".1f"),
             ],
         ),
     ]
-    seq = results.get("sequence")
     if seq:
         lines += [
-            "## Sequence matcher",
+            "## 5. Sequence matcher",
             "",
-            f"`baselines.sequence.ConeMatcher.step` at {seq['n_db']:,} database images, K = {seq['K']}, "
-            f"n_q = {seq['n_q']}: **{seq['steps_per_s']:,.0f} steps/s** (goal 10,000; the paper: 40 frames/s).",
+            f"`baselines.sequence.ConeMatcher.step` (issue 6) at {seq['n_db']:,} database images, K = {seq['K']} "
+            f"hits per frame (the true place + 4 distinct distractors), n_q = {seq['n_q']}, {seq['steps']:,} "
+            f"steps: **{seq['steps_per_s']:,.0f} steps/s** wall ({seq['cpu_steps_per_s']:,.0f} per CPU-second);"
+            f" goal 10,000 ({seq['steps_per_s'] / 1e4:.1f}x); the paper: 40 frames/s.",
             "",
         ]
-    large = results.get("large")
     if large:
         lines += [
-            "## 1,000,000 x 2560 float16 database, memory-mapped",
+            "## 6. 1,000,000 x 2560 float16 database, memory-mapped",
             "",
-            f"`python -m benchmarks.large_database` (run {large['date']}): a {large['file_gib']:.2f} GiB .npy of "
-            f"float16 descriptors opened with `mmap_mode='r'`, searched with `ExactIndex` in chunks of "
-            f"{large['chunk_rows']:,} rows: {large['single_query_s']:.2f} s per single exact query "
-            f"({large['gb_per_s']:.2f} GB/s of file scanned), batch of {large['batch']} queries "
-            f"{large['batch_s']:.1f} s; index build (norms) {large['build_s']:.1f} s; **peak RSS "
-            f"{large['peak_rss_gib']:.2f} GiB** (limit 8 GiB); results equal to an independent chunked brute "
-            f"force on {large['checked']} queries: {large['exact_equal']}. The file was deleted afterwards.",
+            f"**Measured {large['date']}, not re-run by this command** ({_large_code_status(large['date'])}; rerun"
+            " with `nice -n 5 python -m benchmarks.large_database`, which overwrites docs/performance_large.json). "
+            f"A {large['file_gib']:.2f} GiB .npy of float16 unit vectors, written in batches by "
+            f"`write_descriptors` ({large['write_s']:.0f} s), opened with `load_descriptors` (`mmap_mode='r'`) in "
+            f"a child process whose address space is capped at {large['limit_gib']:.0f} GiB ({large['limit']}: "
+            "mapping, libraries and buffers included, harder than an RSS limit), and searched with `ExactIndex` "
+            f"in chunks of {large['chunk_rows']:,} rows: norms pass {large['build_s']:.0f} s, "
+            f"{large['single_query_s']:.1f} s per single exact query ({large['gb_per_s']:.2f} GB/s of file: "
+            "disk- and load-bound), batch of "
+            f"{large['batch']} queries {large['batch_s']:.0f} s; **peak RSS {large['peak_rss_gib']:.2f} GiB** "
+            f"(VmHWM, counting the mapped file pages); answers equal to an independent chunked float64 brute force "
+            f"on {large['checked']} queries: {large['exact_equal']}. Load average at the end "
+            f"{large['load_end'][0]:.1f} on {large['cores']} cores.",
+            "",
+            "Cached descriptors are memory-mapped, not loaded whole: the unified localizer writes its database",
+            "descriptors with `write_descriptors` (streamed per extraction batch) and reopens them with",
+            "`load_descriptors(path, mmap=True)`; `ExactIndex` searches a float32 memmap in place (no copy) and",
+            "any other dtype in row chunks.",
             "",
         ]
+    if pytest_json is not None and pytest_json.is_file():
+        lines += _pytest_benchmark_section(pytest_json)
     lines += ["Raw numbers: [performance.json](performance.json).", ""]
     path = out / "performance.md"
     tmp = path.with_suffix(".md.tmp")
@@ -325,16 +677,27 @@ def write_page(results: dict, out: Path) -> Path:
     return path
 
 
-def run(out: Path, *, quick: bool, descriptors_dir: Path | None, large_sizes: bool) -> dict:
+def _plots(results: dict, out: Path) -> None:
+    _plot_sizes(results["sizes"], results["n_for_dims"], out)
+    n = results.get("compressed_rows", 10_000)
+    _plot_compressed(results["compressed"], out, results["compressed_kind"], 0.6, n)
+    _plot_approximate(results["approximate"], results["single"], out, results["compressed_kind"], n)
+
+
+def run(out: Path, *, quick: bool, descriptors_dir: Path | None, large_sizes: bool, pytest_json: Path | None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     results: dict = {"machine": machine_info(), "quick": quick}
     n_main, n_queries = (3_000, 20) if quick else (10_000, 60)
     print("single query, 10k x 2560", flush=True)
     ds = random_descriptors(n_main, max(n_queries, 200), 2560, seed=7)
+    results["single_rows"] = n_main
+    results["single_load"] = os.getloadavg()
     results["single"] = single_query_table(ds.database, ds.queries[:n_queries], repeat=2 if quick else 4)
     results["batch_queries"] = 200
     results["faiss_batch_ms"] = faiss_batch_ms(ds.database, ds.queries[:200])
     del ds
+    print("faiss wait policy (child processes)", flush=True)
+    results["wait_policy"] = faiss_wait_policy(n_main, 2560, 10 if quick else 30)
     print("sizes and dimensions", flush=True)
     if quick:
         sizes, dims, n_dims = [500, 2000], [320, 1280], 1000
@@ -353,54 +716,60 @@ def run(out: Path, *, quick: bool, descriptors_dir: Path | None, large_sizes: bo
             "netvlad-route",
         )
         meta = json.loads((descriptors_dir / "netvlad_route.json").read_text())
+        cfg = meta["config"]
         results["compressed_note"] = (
-            f"PCA-whitened NetVLAD vectors of {meta['config']['frames']:,} synthetic-route database frames and "
-            f"{meta['config']['queries']} query frames (preset hard), random-initialised unified network "
-            f"(MobileNetV2, BatchNorm and NetVLAD clusters fitted on the database) at {meta['config']['input_size']}"
-            f" px input, PCA fitted on {meta['config']['fit_rows']} database descriptors; no trained model exists"
-            " here: `python -m benchmarks.real_descriptors`"
+            f"PCA-whitened NetVLAD vectors of {cfg['frames']:,} synthetic-route database frames and "
+            f"{cfg['queries']} query frames (preset hard, {cfg['image_size'][0]}x{cfg['image_size'][1]} px), "
+            "random-initialised unified network (MobileNetV2; BatchNorm statistics and the 64 NetVLAD clusters "
+            f"fitted on the database by the localizer's own recipe) at {cfg['input_size']} px input, "
+            f"{meta['raw_dim']:,}-d NetVLAD -> {meta['pca_dim']:,}-d PCA with the paper's sigma^-1/2 whitening "
+            f"fitted on {cfg['fit_rows']:,} database descriptors, L2-normalised; no trained model exists here: "
+            "`python -m benchmarks.real_descriptors`"
         )
     if real is None or quick:
         real = route_descriptors(n_main, 100 if quick else 300, 2560, seed=0)
         results["compressed_note"] = (
             "route-shaped synthetic vectors (`benchmarks.descriptors.route_descriptors`:"
-            " smooth low-rank trajectory + noise, sigma^-1/2 PCA-whitened); the"
-            " NetVLAD cache was not found"
+            " smooth low-rank trajectory + noise, sigma^-1/2 PCA-whitened)"
+            + ("; quick mode" if quick else "; the NetVLAD cache was not found")
         )
-    if quick:
-        real = DescriptorSet(real.database[:n_main], real.queries[:100], real.kind)
     results["compressed_kind"] = real.kind
+    results["compressed_rows"] = len(real.database)
     results["compressed_queries"] = len(real.queries)
     configs = (
         (("pq 64x4fs", "pq", {"pq_m": 64}), ("prefix 320 float32", "prefix", {"prefix_dim": 320})) if quick else None
     )
     kwargs = {"configs": configs} if configs else {}
     cands = (25, 100, 400) if quick else (25, 50, 100, 150, 200, 400, 800)
+    results["compressed_timed"] = 20 if quick else 60
     results["compressed"] = compressed_sweep(
-        real, candidates=cands, timed_queries=20 if quick else 60, repeat=2, **kwargs
+        real, candidates=cands, timed_queries=results["compressed_timed"], repeat=2, **kwargs
     )
     print("approximate indexes", flush=True)
     approx_cfg = (("IVF16,Flat", {"nprobe": 4}), ("HNSW16,Flat", {"ef_search": 32})) if quick else None
     results["approximate"] = approximate_sweep(
         real, **({"configs": approx_cfg} if approx_cfg else {}), timed_queries=20 if quick else 60
     )
+    del real
     print("sequence matcher", flush=True)
     results["sequence"] = sequence_rate(2_000 if quick else 10_000, 500 if quick else 5000)
-    large_path = out / "performance_large.json"
+    large_path = ROOT / "docs" / "performance_large.json"
     if large_path.is_file():
         results["large"] = json.loads(large_path.read_text())
     results["machine"]["load_end"] = os.getloadavg()
     (out / "performance.json").write_text(json.dumps(results, indent=1, default=float))
-    _plot_sizes(results["sizes"], results["n_for_dims"], out)
-    _plot_compressed(results["compressed"], out, results["compressed_kind"], 0.6)
-    write_page(results, out)
+    _plots(results, out)
+    write_page(results, out, pytest_json)
     return results
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="Regenerate docs/performance.md and its plots.")
-    parser.add_argument("--out", type=Path, default=ROOT / "docs")
+    parser.add_argument(
+        "--out", type=Path, default=None, help="default: docs/ (quick: /tmp/placebench-performance-quick)"
+    )
     parser.add_argument("--quick", action="store_true", help="small sizes: check the script, not the numbers")
+    parser.add_argument("--replot", action="store_true", help="redraw plots and page from <out>/performance.json")
     parser.add_argument(
         "--descriptors",
         type=Path,
@@ -408,9 +777,27 @@ def main(argv: list[str] | None = None) -> int:
         help="folder of benchmarks.real_descriptors' cache (NetVLAD route descriptors)",
     )
     parser.add_argument("--no-large", action="store_true", help="skip the 100k-row and 10240/20480-d sizes")
+    parser.add_argument(
+        "--pytest-json",
+        type=Path,
+        default=ROOT / "docs" / "benchmarks.json",
+        help="pytest-benchmark JSON (--benchmark-json) to tabulate on the page, if it exists",
+    )
     args = parser.parse_args(argv)
-    run(args.out, quick=args.quick, descriptors_dir=args.descriptors, large_sizes=not args.no_large)
-    print(f"wrote {args.out / 'performance.md'}")
+    out = args.out or (Path("/tmp/placebench-performance-quick") if args.quick else ROOT / "docs")
+    if args.replot:
+        results = json.loads((out / "performance.json").read_text())
+        _plots(results, out)
+        write_page(results, out, args.pytest_json)
+    else:
+        run(
+            out,
+            quick=args.quick,
+            descriptors_dir=args.descriptors,
+            large_sizes=not args.no_large,
+            pytest_json=args.pytest_json,
+        )
+    print(f"wrote {out / 'performance.md'}")
     return 0
 
 
