@@ -298,8 +298,10 @@ class CorridorRenderer:
         texel, wall = self._wall_texels(dy, h, t_col, tcol_idx, inv_h, strip)
         wall &= tg >= t_col[None, :]
         # segment lengths are whole texels, so the strip column follows from the forward distance alone
-        col = ((tg * dz[None, :]) - F32(ra[0])) * F32(tx.S_RES) + F32(offset[0])
-        col = np.clip(col, offset[0], offset[-1] + n_s[-1] - 1, out=col).astype(np.int64)
+        # in texels from the first visible piece, offset added as an integer: a float32 sum with the strip
+        # offset would round differently for strips that start earlier (frames would depend on render order)
+        col = ((tg * dz[None, :]) - F32(ra[0])) * F32(tx.S_RES)
+        col = np.clip(col, 0, offset[-1] + n_s[-1] - 1 - offset[0], out=col).astype(np.int64) + int(offset[0])
         xg = F32(x0) + tg * dx[None, :]
         row = (xg + F32(tx.GROUND_HALF_WIDTH)) * F32(tx.GROUND_RES)
         row = np.clip(row, 0, tx.GROUND_ROWS - 1, out=row).astype(np.int64)
