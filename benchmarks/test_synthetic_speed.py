@@ -1,50 +1,96 @@
-"""Speed and memory of the synthetic route (issue 5): a 500-frame database plus a 500-frame query traverse
-at 224 x 224, generated from scratch (world, plans, every frame rendered), must take <= 10 s and peak at
-<= 1 GiB. Run: ``python -m pytest benchmarks/test_synthetic_speed.py -p no:cacheprovider -o addopts=''``.
+"""Speed and memory of the synthetic route (issue 5).
+
+Targets: a 500-frame database plus a 500-frame query traverse at 224 x 224, generated from scratch (world,
+plans, every frame rendered), takes <= 10 s on the 2-core reference machine and peaks at <= 1 GiB; frames
+are rendered lazily, so a 100,000-frame route needs a few hundred MB, not the 15 GB its pixels would take.
+
+Every measurement runs in a *fresh* Python process (``sys.executable``): peak memory is that process's
+``ru_maxrss`` (numpy buffers included, which ``tracemalloc`` does not see reliably), and timings exclude
+imports. The renderer is single-threaded, so CPU time is the machine-independent part of the 10 s target;
+wall time and the 1-minute load average are recorded beside it (``--benchmark-json`` -> ``extra_info``).
+
+Run::
+
+    python -m pytest benchmarks/test_synthetic_speed.py --benchmark-only -p no:cacheprovider -s
+
+With ``--benchmark-disable`` (the CI smoke run) the same bodies run on 40 frames at 32 x 32 and assert
+nothing about time.
 """
 
 from __future__ import annotations
 
-import resource
-import time
-import tracemalloc
+import json
+import os
+import subprocess
+import sys
 
 import pytest
 
-from placebench.datasets import synthetic
-
 N_FRAMES = 500
 SIZE = (224, 224)
+GIB = 1024 ** 3
+
+_CHILD = r"""
+import json, resource, sys, time
+import numpy as np
+from placebench.datasets import synthetic
+
+preset, n, h, w, mode = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), sys.argv[5]
+rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+cpu0, wall0 = time.process_time(), time.perf_counter()
+ep = synthetic(preset, seed=0, num_frames=n, image_size=(h, w))
+build_cpu = time.process_time() - cpu0
+if mode == "all":        # render the whole database and the first n query frames
+    idx_db, idx_q = range(n), range(min(n, len(ep.query)))
+else:                    # lazy: a handful of frames spread along a huge route
+    idx_db = [0, n // 2, n - 1]
+    idx_q = [0, len(ep.query) // 2, len(ep.query) - 1]
+checksum = 0
+for i in idx_db:
+    checksum += int(ep.database[i][0, 0, 0])
+for i in idx_q:
+    checksum += int(ep.query[i][0, 0, 0])
+out = {"cpu_s": time.process_time() - cpu0, "wall_s": time.perf_counter() - wall0, "build_cpu_s": build_cpu,
+       "frames": len(idx_db) + len(idx_q), "n_db": len(ep.database), "n_query": len(ep.query),
+       "rss_after_import_bytes": rss0,
+       "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+       "pixels_if_materialised_bytes": (len(ep.database) + len(ep.query)) * h * w * 3}
+print("RESULT " + json.dumps(out))
+"""
 
 
-def _generate(preset: str) -> int:
-    ep = synthetic(preset, seed=0, num_frames=N_FRAMES, image_size=SIZE)
-    n_q = min(N_FRAMES, len(ep.query))
-    checksum = 0
-    for i in range(N_FRAMES):
-        checksum += int(ep.database[i][0, 0, 0])
-    for i in range(n_q):
-        checksum += int(ep.query[i][0, 0, 0])
-    return checksum
+def _child(preset: str, n: int, size: tuple[int, int], mode: str) -> dict:
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    proc = subprocess.run([sys.executable, "-c", _CHILD, preset, str(n), str(size[0]), str(size[1]), mode],
+                          capture_output=True, text=True, env=env, timeout=900, check=False)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")][-1]
+    return json.loads(line[len("RESULT "):])
 
 
-@pytest.mark.parametrize("preset", ["hard"])
-def test_synthetic_generation_speed(benchmark, preset: str) -> None:
-    cpu0 = time.process_time()
-    benchmark.pedantic(_generate, args=(preset,), rounds=1, iterations=1)
-    cpu = time.process_time() - cpu0
-    wall = benchmark.stats.stats.max
-    benchmark.extra_info.update({"cpu_s": round(cpu, 2), "wall_s": round(wall, 2),
-                                 "load_avg_1min": round(__import__("os").getloadavg()[0], 2)})
-    # wall time depends on how busy the machine is; CPU time is the machine-independent part of the target
-    assert cpu <= 10.0, f"{N_FRAMES}+{N_FRAMES} frames at {SIZE} took {cpu:.1f} s of CPU (target <= 10 s)"
+def _record(benchmark, result: dict) -> None:
+    benchmark.extra_info.update({k: round(v, 3) if isinstance(v, float) else v for k, v in result.items()})
+    benchmark.extra_info["load_avg_1min"] = round(os.getloadavg()[0], 2)
+    print(f"\n{json.dumps(benchmark.extra_info)}")
 
 
-def test_synthetic_peak_memory() -> None:
-    tracemalloc.start()
-    _generate("hard")
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
-    rss_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    assert peak <= 1024 ** 3, f"peak traced allocation {peak / 2**20:.0f} MiB (target <= 1024 MiB)"
-    assert rss_mib <= 1024, f"peak RSS {rss_mib:.0f} MiB (target <= 1024 MiB)"
+@pytest.mark.parametrize("preset", ["easy", "hard", "assistive"])
+def test_synthetic_generation_speed_and_memory(benchmark, smoke: bool, preset: str) -> None:
+    """500 database + 500 query frames at 224 x 224 in a fresh process: <= 10 s CPU, peak RSS <= 1 GiB."""
+    n, size = (40, (32, 32)) if smoke else (N_FRAMES, SIZE)
+    result = benchmark.pedantic(_child, args=(preset, n, size, "all"), rounds=1, iterations=1)
+    _record(benchmark, result)
+    assert result["frames"] == n + min(n, result["n_query"])
+    assert result["peak_rss_bytes"] <= GIB, f"peak RSS {result['peak_rss_bytes'] / 2**20:.0f} MiB (target 1024)"
+    if not smoke:
+        assert result["cpu_s"] <= 10.0, f"{n}+{n} frames at {size}: {result['cpu_s']:.1f} s CPU (target <= 10 s)"
+
+
+def test_synthetic_huge_route_is_lazy(benchmark, smoke: bool) -> None:
+    """A 100,000-frame route at 224 x 224 (about 30 GB of pixels for both traverses) stays far below 1 GiB."""
+    n, size = (2_000, (32, 32)) if smoke else (100_000, SIZE)
+    result = benchmark.pedantic(_child, args=("hard", n, size, "lazy"), rounds=1, iterations=1)
+    _record(benchmark, result)
+    assert result["n_db"] == n
+    assert result["peak_rss_bytes"] <= GIB, f"peak RSS {result['peak_rss_bytes'] / 2**20:.0f} MiB (target 1024)"
+    assert result["peak_rss_bytes"] < result["pixels_if_materialised_bytes"] / 10 or smoke

@@ -40,6 +40,7 @@ __all__ = ["GENERATOR_VERSION", "TraversePlan", "synthetic", "synthetic_world"]
 GENERATOR_VERSION = "placebench.synthetic/1"
 TRAVERSE_IDS = {"database": 1, "query": 2}
 STRIDE_M = 1.4  # metres per gait cycle (bobbing)
+BLUR_REFERENCE_WIDTH = 224  # motion_blur is given in pixels of a frame this wide
 
 
 @dataclass
@@ -102,8 +103,10 @@ def plan_traverse(world: World, corridor: Corridor, p: dict[str, Any], cond: dic
     h = cond["camera_height"] + 0.03 * gait
     d_yaw = np.abs(np.diff(yaw_deg, prepend=yaw_deg[0]))
     d_pitch = np.abs(np.diff(pitch_deg, prepend=pitch_deg[0]))
-    blur_h = 1 + np.round(cond["motion_blur"] * (r + d_yaw)).astype(np.int64)
-    blur_v = 1 + np.round(cond["motion_blur"] * d_pitch).astype(np.int64)
+    # motion_blur is in pixels of a 224-pixel-wide frame: the same scene blurs alike at every image size
+    px = cond["motion_blur"] * p["image_size"][1] / BLUR_REFERENCE_WIDTH
+    blur_h = 1 + np.round(px * (r + d_yaw)).astype(np.int64)
+    blur_v = 1 + np.round(px * d_pitch).astype(np.int64)
     dt = step / p["walk_speed"]
     timestamp = np.arange(n) * dt
     pos, route_s, det = world.corridor_position(corridor, c)

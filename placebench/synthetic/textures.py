@@ -141,10 +141,15 @@ def _lateral() -> np.ndarray:
 
 def _snow(rng: np.random.Generator, img: np.ndarray, amount: float, coverage: np.ndarray | float = 1.0
           ) -> np.ndarray:
-    """Cover ``img`` with patchy snow (``amount`` 0..1); ``coverage`` scales it per texel (0 = none)."""
-    patches = smooth_noise(rng, img.shape[0], img.shape[1], 3.0, 20.0)
+    """Cover ``img`` with patchy snow (``amount`` 0..1); ``coverage`` scales it per texel (0 = none).
+
+    Only ground maps are snowed on (rows = lateral at ``GROUND_RES``, columns = along at ``S_RES``); the
+    patches are isotropic in metres (about 1.5 m, with finer octaves), so they do not stretch into streaks
+    along the walking direction. Called last by every ground painter, on the ground's own stream.
+    """
     if amount <= 0:
         return img
+    patches = fractal_noise(rng, img.shape[0], img.shape[1], GROUND_RES * 1.5, S_RES * 1.5, octaves=3)
     m = np.clip((patches - (1 - amount)) * 4 + amount, 0, 1) * coverage
     return img * (1 - m[..., None]) + _rgb((0.90, 0.92, 0.96)) * m[..., None]
 

@@ -115,3 +115,65 @@ def test_overrides_reach_the_parameters() -> None:
     p = resolve("hard", query={"season": "winter"}, database__noise_sigma=0.0, alias_prob=0.5)
     assert p["query"]["season"] == "winter" and p["database"]["noise_sigma"] == 0.0 and p["alias_prob"] == 0.5
     assert p["query"]["jpeg_quality"] == PRESETS["hard"]["query"]["jpeg_quality"]
+
+
+# the Places365 category names the route uses, spelled as in categories_places365.txt (without "/x/")
+PLACES365_NAMES = {"alley", "arcade", "forest_path", "lake/natural", "park", "parking_lot", "plaza", "street"}
+
+
+def test_another_seed_is_another_route() -> None:
+    a = synthetic("hard", seed=5, **SMALL)
+    c = synthetic("hard", seed=6, **SMALL)
+    assert a.info["segments"] != c.info["segments"]
+    assert a.ground_truth != c.ground_truth
+    assert not np.allclose(a.database.positions, c.database.positions)
+
+
+def test_speed_profile_has_ratios_stops_and_accelerations() -> None:
+    from placebench.synthetic.speed import RATIO_LIMITS, speed_ratios
+
+    rng = np.random.default_rng(0)
+    r = speed_ratios(rng, 3000.0, 1.5, speed_min=0.4, speed_max=2.5, hold_frames=(15, 40), ramp_frames=(3, 10),
+                     stop_rate=1.0, stop_frames=(3, 8))
+    assert r[0] == 0 and np.cumsum(r)[-1] * 1.5 >= 3000.0 > np.cumsum(r)[-2] * 1.5
+    moving = r[1:][r[1:] > 0]
+    assert RATIO_LIMITS[0] - 1e-9 <= moving.min() and moving.max() <= RATIO_LIMITS[1] + 1e-9
+    assert moving.max() / moving.min() > 3  # the range is used, not a constant speed
+    stops = np.flatnonzero(np.diff((r[1:] == 0).astype(int)) == 1)
+    assert stops.size >= 3  # the walker stops now and then
+    steps = np.abs(np.diff(moving))
+    assert np.sum((steps > 1e-6) & (steps < 0.2)) >= 10  # gradual accelerations (ramps), not only jumps
+    # the hard preset's query: every moving frame within the preset's range, some stops
+    ep = synthetic("hard", seed=2, num_frames=1000, image_size=(8, 8))  # frames are not rendered here
+    q = ep.query.metadata["speed_ratio"].to_numpy()[1:]
+    lo, hi = ep.info["params"]["query"]["speed_min"], ep.info["params"]["query"]["speed_max"]
+    assert np.all((q == 0) | ((q >= lo - 1e-9) & (q <= hi + 1e-9)))
+    assert np.any(q == 0)
+    assert np.all(ep.database.metadata["speed_ratio"].to_numpy()[1:] == 1.0)  # constant-speed database
+
+
+def test_detours_have_empty_ground_truth_and_leave_the_route() -> None:
+    ep = synthetic("hard", seed=0, num_frames=150, image_size=(16, 16), detours=2, detour_min_gap=20.0)
+    detour = ep.query.metadata["detour"].to_numpy()
+    assert set(np.unique(detour[detour >= 0]).tolist()) == {0, 1}
+    has = ep.ground_truth.has_positive()
+    assert not has[detour >= 0].any() and has[detour < 0].mean() > 0.95
+    assert ep.info["detour_frames"] == int(np.sum(detour >= 0))
+    # the far end of a detour is far from every database frame (a place the database never saw)
+    d = np.linalg.norm(ep.query.positions[detour >= 0][:, None] - ep.database.positions[None], axis=2).min(axis=1)
+    assert d.max() > 10.0
+    assert np.isnan(ep.query.metadata["route_s"].to_numpy()[detour >= 0]).all()
+
+
+def test_scene_labels_blend_at_segment_boundaries_in_places365_vocabulary() -> None:
+    ep = synthetic("hard", seed=1, num_frames=150, image_size=(16, 16))
+    assert set(ep.scene_classes) <= PLACES365_NAMES
+    for trav in (ep.database, ep.query):
+        labels = trav.scene_labels
+        assert all(lab and lab <= set(ep.scene_classes) for lab in labels)
+        multi = [i for i, lab in enumerate(labels) if len(lab) > 1]
+        assert multi, "frames near a segment boundary carry both classes"
+    # blending comes from the classes within blend_distance ahead: none ahead, one label per frame
+    sharp = synthetic("hard", seed=1, num_frames=150, image_size=(16, 16), blend_distance=0.0)
+    assert all(len(lab) == 1 for lab in sharp.database.scene_labels)
+    assert all(a <= b for a, b in zip(sharp.database.scene_labels, ep.database.scene_labels))
