@@ -232,3 +232,21 @@ def test_bad_inputs() -> None:
     with pytest.raises(MatcherInputError, match="integers"):
         m.step(np.array([1.5]), [1.0])
     assert m.steps == 0  # rejected rows are not recorded
+
+
+@pytest.mark.parametrize(("spread", "lead"), [(0, 0), (1, 1), (2, 1)])
+def test_cone_vertex_leads_a_walk_whose_retrieval_returns_neighbours(spread: int, lead: int) -> None:
+    # A property of Eq. 5, not of this implementation: a walk at 1 database frame per query frame whose rows
+    # hit the true frame t and its neighbours t +- spread. The cone at delta spans [j - 2.5 delta, j - 0.4 delta]
+    # (1.5 delta behind the speed-1 line, 0.6 delta ahead of it), so a vertex one frame ahead of t still holds
+    # the earlier rows' hits and gains the neighbours ahead: the best match leads the truth by one frame once
+    # the retrieval is diffuse. (On the synthetic hard route, with ImageNet features, the median lead is 1-2.)
+    n, N, start = 40, 60, 5
+    S = np.zeros((n, N))
+    for i in range(n):
+        S[i, start + i - spread:start + i + spread + 1] = 1.0
+    best, ratio = cone_match(S)
+    steady = slice(12, n - 12)  # a full window, away from the sequence start and the border
+    assert (best[steady] - (start + np.arange(n))[steady] == lead).all()
+    assert (ratio[steady] > 1.2).all()
+    np.testing.assert_array_equal(best, brute_force(S)[1])

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from baselines.retrieval import ExactIndex
-from baselines.sequence import ConeMatcher
+from baselines.sequence import ConeMatcher, cone_match, decide
 from baselines.unified.checkpoint import save_checkpoint
 from baselines.unified.localizer import UnifiedLocalizer, preprocess
 from baselines.unified.net import UnifiedNet
@@ -20,6 +20,16 @@ from placebench.registry import available_localizers, create_localizer
 from placebench.traverse import Traverse
 
 SMALL = dict(weights="random", num_clusters=8, input_size=32, cluster_iterations=10, progress=False)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_torch_thread():
+    """Tiny CPU forwards run on one intra-op thread: under ``pytest -n 2`` on two cores, torch's default
+    threads per worker oversubscribe the CPU and a 64 px forward takes ~10x longer."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
 
 
 def random_traverse(n: int, seed: int, source: str) -> tuple[Traverse, np.ndarray]:
@@ -151,20 +161,53 @@ def test_check_localizer_on_the_synthetic_route(tmp_path: Path) -> None:
     assert facts["frames"] > 0
 
 
-def test_end_to_end_sequence_matching_helps_on_hard(tmp_path: Path) -> None:
-    """A Report comes out; cone matching's F1 >= the same descriptors' single-image F1 on the hard preset."""
+@pytest.fixture(scope="module")
+def hard_route():
+    """The synthetic ``hard`` route, short and small (40 database frames at 48 x 64)."""
+    route = pytest.importorskip("placebench.synthetic.route")
+    return route.synthetic("hard", seed=0, num_frames=40, image_size=(48, 64))
+
+
+def _offline_answers(loc: UnifiedLocalizer, episode, mu: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Retrieval + cone matching recomputed outside the localizer from its cached database descriptors:
+    (sequence answers, their ratios, single-image top-1)."""
+    index = ExactIndex(np.asarray(loc._index.descriptors))
+    rows = []
+    for i in range(len(episode.query)):
+        with torch.inference_mode():
+            d = loc.net(preprocess(episode.query[i], loc.input_size)[None], scenes=False).descriptor[0].numpy()
+        rows.append(index.search(d, 5))
+    dense = np.zeros((len(rows), len(episode.database)))
+    for i, (idx, dist) in enumerate(rows):
+        dense[i, idx] = 1.0 / np.maximum(dist, 1e-12)
+    best, ratio = cone_match(dense)
+    return decide(best, ratio, mu), ratio, np.array([idx[0] for idx, _ in rows])
+
+
+def test_end_to_end_report_is_cone_matching_of_the_same_descriptors(tmp_path: Path, hard_route) -> None:
+    """End to end on the hard route (random init, 64 px): a Report comes out for the sequence and the
+    single-image form, from one extraction, and its answers are exactly retrieval + cone matching of those
+    descriptors (a random network's descriptors are at chance level on this route, so its F1s are not
+    compared here: see test_sequence_matching_on_hard_with_imagenet_features)."""
     evaluation = pytest.importorskip("placebench.evaluation")
-    kw = dict(preset="hard", seed=0, num_frames=40, image_size=(48, 64), progress=False)
+    from placebench.env.core import PlaceRecognitionEnv
+
     params = {**SMALL, "num_clusters": 16, "input_size": 64}
-    seq = evaluation.evaluate(UnifiedLocalizer(cache_dir=tmp_path, **params), "placebench/Synthetic-v0", **kw)
+    seq_loc = UnifiedLocalizer(cache_dir=tmp_path, **params)
+    seq = evaluation.evaluate(seq_loc, PlaceRecognitionEnv(hard_route), progress=False)
     single_loc = UnifiedLocalizer(cache_dir=tmp_path, sequence=False, **params)
-    single = evaluation.evaluate(single_loc, "placebench/Synthetic-v0", **kw)
+    single = evaluation.evaluate(single_loc, PlaceRecognitionEnv(hard_route), progress=False)
     assert single_loc.extracted == 0  # same descriptors, from the cache
+    n = len(hard_route.query)
     for rep in (seq, single):
-        assert rep.localizer == "unified" and len(rep) > 0
-        assert math.isfinite(rep.summary["max_f1"])
-    assert seq.summary["max_f1"] >= single.summary["max_f1"]
-    assert seq.summary["f1"] >= single.summary["f1"]
+        assert rep.localizer == "unified" and len(rep) == n
+        assert rep.queries["query"].tolist() == list(range(n))
+        assert all(math.isfinite(rep.summary[k]) for k in ("f1", "max_f1", "precision", "recall"))
+    answers, ratio, top1 = _offline_answers(seq_loc, hard_route, mu=1.2)
+    np.testing.assert_array_equal(seq.queries["answer"].to_numpy(), answers)
+    np.testing.assert_array_equal(seq.queries["confidence"].to_numpy(), ratio)
+    np.testing.assert_array_equal(single.queries["answer"].to_numpy(), top1)
+    assert (seq.queries["answer"] == -1).any() and (seq.queries["answer"] >= 0).any()  # mu = 1.2 decides
 
 
 def test_changed_weights_invalidate_the_cache(tmp_path: Path) -> None:
