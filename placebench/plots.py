@@ -8,13 +8,13 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
+from placebench.atomic import atomic_path
 from placebench.errors import ReportError
 from placebench.metrics import get_metric
 from placebench.report import Report
@@ -70,16 +70,9 @@ def draw_metric_bars(ax: Any, table: pd.DataFrame, metric: str) -> None:
 
 
 def _save(fig: Any, path: str | os.PathLike[str]) -> Path:
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".png", dir=target.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=".png") as tmp:
         fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
-        os.replace(tmp, target)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
-    return target
+    return Path(path)
 
 
 def leaderboard_figure(runs: Sequence[tuple[Path, Report]], table: pd.DataFrame, path: str | os.PathLike[str], *,

@@ -45,6 +45,7 @@ import numpy as np
 import pandas as pd
 
 from placebench import metrics as M
+from placebench.atomic import atomic_write
 from placebench.errors import MetricInputError, ReportError
 
 FORMAT = "placebench-report"
@@ -554,22 +555,6 @@ def _same_number(a: Any, b: Any) -> bool:
     if isinstance(a, bool) or not isinstance(a, (int, float)):
         return False
     return a == b or math.isclose(float(a), float(b), rel_tol=1e-12, abs_tol=1e-15)
-
-
-def atomic_write(path: str | os.PathLike[str], data: bytes | str) -> Path:
-    """Write ``data`` to ``path`` via a temporary file in the same folder and ``os.replace``."""
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data.encode("utf-8") if isinstance(data, str) else data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
-    return target
 
 
 def _fsync_dir(path: Path) -> None:

@@ -44,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     table = build_table(runs, metrics=metrics, sort=args.sort)
     text = to_markdown(table) if args.format == "markdown" else table.to_csv(index=False, lineterminator="\n")
     if args.output:
-        from placebench.report import atomic_write
+        from placebench.atomic import atomic_write
 
         atomic_write(args.output, text)
     else:
