@@ -48,7 +48,7 @@ TRAVERSE_DEFAULTS: dict[str, Any] = {
     "ramp_frames": (3, 10),       # frames an acceleration lasts
     "stop_rate": 0.0,             # stops per 100 frames
     "stop_frames": (3, 8),        # frames a stop lasts
-    "motion_blur": 0.0,           # horizontal blur pixels per (speed ratio + yaw rate in deg/frame)
+    "motion_blur": 0.0,           # blur px (of a 224-px-wide frame, scaled) per (speed ratio + yaw deg/frame)
     "noise_sigma": 1.0,           # Gaussian sensor noise, 0..255 units
     "jpeg_quality": None,         # 1..95, or None for no JPEG
     "pedestrians_per_100m": 0.0,  # moving occluders
@@ -85,7 +85,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "easy": {
         # colonnades alias even under identical conditions (periodic columns): left out of the easy route
         "scene_classes": ("forest_path", "street", "plaza", "lake/natural", "parking_lot", "park", "alley"),
-        "radius": 4.5, "soft_radius": 9.0,
+        "radius": 6.0, "soft_radius": 12.0,
         "database": {"time_of_day": 11.5, "sun_azimuth_deg": 55.0},
         "query": {"time_of_day": 12.5, "sun_azimuth_deg": 55.0, "lateral_offset": 0.1, "speed_min": 0.8,
                   "speed_max": 1.25, "exposure": 0.97, "noise_sigma": 2.0},
@@ -95,9 +95,9 @@ PRESETS: dict[str, dict[str, Any]] = {
         "database": {"time_of_day": 12.5, "sun_azimuth_deg": 70.0, "season": "summer", "cloudiness": 0.1},
         "query": {"time_of_day": 14.0, "sun_azimuth_deg": 60.0, "season": "summer", "cloudiness": 0.35,
                   "haze_distance": 130.0, "tint": (1.03, 1.0, 0.95), "exposure": 0.95, "lateral_offset": 0.3,
-                  "lateral_sway": 0.15, "yaw_jitter_deg": 4.0, "jitter_frames": 1, "bob_deg": 1.5,
+                  "lateral_sway": 0.15, "yaw_jitter_deg": 5.5, "jitter_frames": 1, "bob_deg": 1.5,
                   "speed_min": 0.5, "speed_max": 2.0, "stop_rate": 0.3, "motion_blur": 1.5, "noise_sigma": 5.0,
-                  "jpeg_quality": 40, "pedestrians_per_100m": 12.0},
+                  "jpeg_quality": 40, "pedestrians_per_100m": 6.0},
     },
     "assistive": {
         "spacing": 3.6, "radius": 5.0, "soft_radius": 10.0, "walk_speed": 1.2, "alias_prob": 0.25, "detours": 2,
