@@ -13,6 +13,17 @@ from placebench.ground_truth import GroundTruth
 from placebench.testing import check_localizer
 from placebench.traverse import Traverse
 
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_torch_thread():
+    """Tiny CPU forwards run on one intra-op thread: under ``pytest -n 2`` on two cores torch's default
+    threads per worker oversubscribe the CPU (measured on the loaded 2-core machine: a 32 px MobileNetV2
+    forward took 755 ms of CPU with 2 threads, 10 ms with 1)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
 IMAGENET_CATS = range(281, 286)  # tabby, tiger cat, Persian, Siamese, Egyptian cat
 
 
@@ -35,11 +46,17 @@ def test_packaged_weights_cover_every_timm_tensor_exactly() -> None:
     assert sum(STAGE_DEPTHS) == 16
 
 
-@pytest.mark.weights
-def test_strict_load_and_a_real_cat_is_an_imagenet_cat() -> None:
+@pytest.fixture(scope="module")
+def real_lite0() -> Lite0GeMLocalizer:
+    """The packaged ImageNet weights, loaded once for the module (skips without the wheel)."""
     _packaged_weights()
+    return Lite0GeMLocalizer(resize=64, crop=64)
+
+
+@pytest.mark.weights
+def test_strict_load_and_a_real_cat_is_an_imagenet_cat(real_lite0: Lite0GeMLocalizer) -> None:
     data = pytest.importorskip("skimage.data", reason="scikit-image not installed")
-    loc = Lite0GeMLocalizer()
+    loc = real_lite0
     state = loc.net.state_dict()
     ref = torch.load(_packaged_weights(), map_location="cpu", weights_only=True)
     torch.testing.assert_close(state["blocks.5.3.conv_pwl.weight"], ref["_blocks.14._project_conv.weight"])
@@ -101,13 +118,15 @@ def _route(n: int = 24, seed: int = 0) -> EpisodeData:
 
 
 def test_passes_check_localizer() -> None:
-    loc = Lite0GeMLocalizer(random_init=True, resize=64, crop=64, sequence=True, mu=1.2)
-    facts = check_localizer(loc, _route(), check_determinism=True)
-    assert facts["frames"] == 2 * 24
+    loc = Lite0GeMLocalizer(random_init=True, resize=32, crop=32, sequence=True, mu=1.2)
+    facts = check_localizer(loc, _route(n=12), check_determinism=True)
+    assert facts["frames"] == 2 * 12
 
 
 @pytest.mark.weights
-def test_real_weights_pass_check_localizer_on_the_default_synthetic_route() -> None:
-    _packaged_weights()
-    facts = check_localizer(Lite0GeMLocalizer(resize=96, crop=96), episodes=1)
-    assert facts["frames"] > 0
+def test_real_weights_pass_check_localizer_on_the_synthetic_route(real_lite0: Lite0GeMLocalizer) -> None:
+    from placebench.datasets import synthetic
+
+    route = synthetic(preset="hard", seed=0, num_frames=12, image_size=(48, 64))
+    facts = check_localizer(real_lite0, route, episodes=1)
+    assert facts["frames"] == len(route.query)

@@ -192,6 +192,9 @@ def test_passes_check_localizer() -> None:
     assert facts["precision"] > 0.9
 
 
-def test_passes_check_localizer_on_the_default_synthetic_route() -> None:
-    facts = check_localizer(SeqSLAMLocalizer(), episodes=1)
-    assert facts["frames"] > 0
+def test_passes_check_localizer_on_the_synthetic_route() -> None:
+    from placebench.datasets import synthetic
+
+    route = synthetic(preset="hard", seed=0, num_frames=16, image_size=(32, 64))
+    facts = check_localizer(SeqSLAMLocalizer(), route, episodes=1)
+    assert facts["frames"] == len(route.query)

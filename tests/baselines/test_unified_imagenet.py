@@ -19,6 +19,17 @@ from placebench.testing import check_localizer
 from placebench.traverse import Traverse
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _one_torch_thread():
+    """Tiny CPU forwards run on one intra-op thread: under ``pytest -n 2`` on two cores torch's default
+    threads per worker oversubscribe the CPU (measured on the loaded 2-core machine: a 32 px MobileNetV2
+    forward took 755 ms of CPU with 2 threads, 10 ms with 1)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 def _weights() -> None:
     try:
         imagenet_mobilenet_v2_path()
@@ -57,7 +68,8 @@ def test_passes_check_localizer_with_database_clusters(tmp_path) -> None:
     _weights()
     loc = UnifiedImageNetLocalizer(input_size=64, num_clusters=8, cluster_per_image=4, cache_dir=tmp_path,
                                    progress=False)
-    check_localizer(loc, _route(), check_determinism=True)
+    facts = check_localizer(loc, _route(n=12), check_determinism=True)
+    assert facts["frames"] == 2 * 12
     cfg = loc.config()
     assert cfg["init"] == "imagenet" and cfg["trained_netvlad"] is False and cfg["cluster_fit"]["images"] == 500
     assert cfg["source"] == "imagenet:mobilenet_v2-b0353104.pth"
@@ -74,9 +86,9 @@ def test_netvlad_with_kmeans_clusters_on_real_imagenet_features_localizes_the_ea
     _weights()
     from placebench.datasets import synthetic
 
-    ep = synthetic(preset="easy", seed=0, num_frames=40, image_size=(96, 128))
+    ep = synthetic(preset="easy", seed=0, num_frames=24, image_size=(72, 96))
     pix = placebench.evaluate(PixelNNLocalizer(), PlaceRecognitionEnv(ep), progress=False).summary
-    nv = placebench.evaluate(UnifiedImageNetLocalizer(input_size=128, num_clusters=16, sequence=False, cache=False,
+    nv = placebench.evaluate(UnifiedImageNetLocalizer(input_size=96, num_clusters=16, sequence=False, cache=False,
                                                       progress=False), PlaceRecognitionEnv(ep), progress=False).summary
     assert nv["recall_at_1_with_positive"] >= 0.95 and nv["auprc"] >= 0.9
     assert nv["recall_at_1_with_positive"] >= pix["recall_at_1_with_positive"]
