@@ -93,6 +93,19 @@ def default_cache_dir() -> Path:
     return Path(root) / "unified"
 
 
+def _sample_digest(database: Traverse, sample: int = 3) -> str:
+    """SHA-256 of a few of the database's images (first, middle, last): part of the cache key, so a cache entry
+    is not reused when the frames behind an unchanged ``Traverse.fingerprint()`` changed (e.g. a renderer
+    change that did not bump its generator version). Costs decoding ``sample`` images."""
+    n = len(database)
+    h = hashlib.sha256()
+    for i in sorted({0, n // 2, n - 1})[:sample]:
+        img = np.ascontiguousarray(database[i])
+        h.update(f"{i}:{img.shape}:{img.dtype}|".encode())
+        h.update(img.tobytes())
+    return h.hexdigest()[:16]
+
+
 def _atomic_write_bytes(path: Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
@@ -226,6 +239,8 @@ class UnifiedLocalizer(Localizer):
         self.extracted = 0
         self.cache_hits = []
         db_fp = database.fingerprint() if callable(getattr(database, "fingerprint", None)) else None
+        if db_fp is not None:
+            db_fp = f"{db_fp}|{_sample_digest(database)}"
         if not self._trained:
             self._fit_on_database(database, db_fp)
         self._fingerprint = self._model_fingerprint()

@@ -85,6 +85,18 @@ def test_build_caches_descriptors_and_clusters(tmp_path: Path) -> None:
     assert nocache.extracted == 36 and not (tmp_path / "unused").exists()
 
 
+def test_changed_frames_behind_an_unchanged_fingerprint_are_extracted_again(tmp_path: Path) -> None:
+    db, _ = random_traverse(12, 7, "db-h")
+    loc = UnifiedLocalizer(cache_dir=tmp_path, **SMALL)
+    loc.build(db)
+    other, _ = random_traverse(12, 8, "db-h")  # other images, same fingerprint (a stale generator version)
+    assert other.fingerprint() == db.fingerprint()
+    loc.build(other)
+    assert loc.extracted == 36 and loc.cache_hits == []
+    loc.build(db)
+    assert loc.extracted == 0 and sorted(loc.cache_hits) == ["clusters", "descriptors"]
+
+
 def test_localize_is_retrieval_plus_cone_matching(tmp_path: Path) -> None:
     db, imgs = random_traverse(15, 2, "db-c")
     loc = UnifiedLocalizer(cache_dir=tmp_path, **SMALL)
@@ -223,3 +235,26 @@ def test_changed_weights_invalidate_the_cache(tmp_path: Path) -> None:
         net.netvlad.conv.bias[0] += 0.5  # an in-place update (as an optimizer step makes)
     loc.build(db)
     assert loc.extracted == 6
+
+
+@pytest.mark.slow
+@pytest.mark.weights
+def test_sequence_matching_on_hard_with_imagenet_features(tmp_path: Path) -> None:
+    """With informative descriptors (ImageNet MobileNetV2 + database k-means NetVLAD, 160 px), cone matching at
+    mu = 1.2 beats the same descriptors' single-image top-1 in F1 on the hard route, under its hard (3 m) and
+    soft (6 m) ground truth, averaged over three route seeds (about 45 s; `python -m
+    baselines.unified.sequence_study` prints the per-seed table of the note)."""
+    study = pytest.importorskip("baselines.unified.sequence_study")
+    from baselines.unified_imagenet import imagenet_mobilenet_v2_path
+    from placebench.errors import WeightsNotFoundError
+
+    try:
+        imagenet_mobilenet_v2_path()
+    except WeightsNotFoundError as exc:
+        pytest.skip(f"no ImageNet MobileNetV2 weights here: {exc}")
+    rows = [study.study(preset="hard", seed=seed, num_frames=100, image_size=(120, 160), weights="imagenet",
+                        input_size=160, clusters=32, cache_dir=str(tmp_path)) for seed in (0, 1, 2)]
+    mean = {k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k.endswith("_f1")}
+    assert all(r["hard_recall1"] > 2 * r["hard_chance"] for r in rows)  # the descriptors carry signal
+    assert mean["hard_seq_f1"] >= mean["hard_single_f1"], rows
+    assert mean["soft_seq_f1"] >= mean["soft_single_f1"], rows
