@@ -80,8 +80,13 @@ def test_netvlad_with_kmeans_clusters_on_real_imagenet_features_localizes_the_ea
     """Single-image NetVLAD (database k-means clusters on the real ImageNet MobileNetV2 features).
 
     It matches ``pixel-nn`` on ``easy`` (both find every place). It does NOT beat ``pixel-nn`` on
-    ``assistive`` or ``hard`` untrained (measured in the closing note of issue 8: Recall@1 0.20 vs 0.44 on
-    assistive), so that claim is not asserted here; a trained MbV2* checkpoint is what Table 6 is about.
+    ``assistive`` in any faithful configuration measured (/work/notes/issue-8.md, "NetVLAD vs pixel-nn"):
+    input 224 or 320, K = 8/16/64, with or without PCA-whitening, single-frame or cone sequence matching,
+    Recall@1 0.06-0.23 against pixel-nn's 0.40-0.46 (80 database frames, seed 0). The cause is the preset's
+    winter-database/summer-query change (colours and snow only, the geometry is the same), which
+    patch-normalised grey pixels barely notice and ImageNet features do: with the query's season and light
+    set to the database's, NetVLAD K=64 ties pixel-nn (0.505 vs 0.505). So that claim is not asserted here;
+    a trained MbV2* checkpoint is what Table 6 is about.
     """
     _weights()
     from placebench.datasets import synthetic
