@@ -24,7 +24,8 @@ OpenBLAS ``sgemv`` (two threads, memory-bandwidth bound). :class:`ExactIndex` th
 ``||d||^2 - 2 q.d`` with one BLAS mat-vec over the (contiguous, float32) database with ``||d||^2``
 precomputed, selects candidates with ``argpartition``-style selection, and re-ranks the few candidates
 exactly. On an oversubscribed machine (load average >= cores) a threaded sgemv waits for a descheduled
-OpenBLAS worker, so the single-query scan then runs single-threaded (``blas_threads="auto"``). See
+OpenBLAS worker, so the single-query scan of a small (<= 32 MiB) database then runs single-threaded
+(``blas_threads="auto"``). See
 docs/performance.md for the measurements.
 """
 
@@ -71,6 +72,8 @@ _BLOCK_ELEMENTS = 1 << 24
 #: are split into row blocks below the threshold. The full-database exact pass stays one threaded sgemv: it is
 #: memory-bandwidth bound and about 2x faster with both cores on an idle machine.
 _SINGLE_THREAD_ELEMENTS = 1 << 18
+#: ``blas_threads="auto"`` scans single-threaded on an oversubscribed machine only up to this database size.
+_ONE_THREAD_MAX_BYTES = 1 << 25
 
 
 def _gamma(n: int, u: float) -> float:
@@ -170,10 +173,13 @@ class ExactIndex:
         blas_threads: the single-query mat-vec of the exact float32 pass: ``"all"`` (one OpenBLAS sgemv,
             threaded: fastest on an idle machine, the scan is memory-bandwidth bound), ``"one"`` (row blocks
             small enough for OpenBLAS to run each on one thread: never waits for another core) or ``"auto"``
-            (default: ``"one"`` while the 1-minute load average is at least the number of cores, checked at most
-            once a second, else ``"all"``). Measured on the shared 2-core machine at load 17: one threaded
-            sgemv over 3,000 x 2560 took 52 ms (its worker thread waits for a core), one thread 2.1 ms. The
-            answer is the same either way (the exactness bound holds for any summation order).
+            (default: ``"one"`` for a database of at most 32 MiB while the 1-minute load average is at least
+            the number of cores, checked at most once a second, else ``"all"``). Measured on the shared 2-core
+            machine at load 13-17: a threaded sgemv over 1,000-3,000 x 2560 (10-31 MB) took 20-52 ms (its
+            worker thread waits for a core), single-threaded 1.2-2.1 ms; from about 50 MB on (10,000 x 1280
+            and larger) the threaded scan was as fast or faster even under that load (the wait is a fixed cost,
+            the scan time grows with the database). The answer is the same either way (the exactness bound
+            holds for any summation order).
 
     Exactness of ``"float32"``: the first pass computes ``a_i = ||d_i||^2 - 2 fl32(q . d_i)`` (BLAS, float32
     accumulation, norms in float64). Any summation order of an n-term float32 dot product errs by at most
@@ -324,6 +330,8 @@ class ExactIndex:
         """Whether the single-query mat-vec runs as single-threaded blocks (see ``blas_threads``)."""
         if self.blas_threads != "auto":
             return self.blas_threads == "one"
+        if self._db.nbytes > _ONE_THREAD_MAX_BYTES:
+            return False
         now = time.monotonic()
         checked, busy = self._load_checked
         if now - checked >= 1.0:

@@ -222,8 +222,14 @@ def _plot_approximate(rows: list[dict], single: list[dict], out: Path, kind: str
         pts = [r for r in rows if r["factory"] == factory]
         ax.plot([r["ms"] for r in pts], [100 * r["recall_at_k"] for r in pts], marker=marker, ls="-", label=factory)
         for r in pts:
+            up = marker in "D^<"  # alternate label sides between index families, so nearby labels do not overlap
             ax.annotate(
-                r["params"], (r["ms"], 100 * r["recall_at_k"]), textcoords="offset points", xytext=(5, -11), fontsize=7
+                r["params"],
+                (r["ms"], 100 * r["recall_at_k"]),
+                textcoords="offset points",
+                xytext=(-5, 7) if up else (5, -11),
+                ha="right" if up else "left",
+                fontsize=7,
             )
     by = {r["method"]: r for r in single}
     for method, style in (("ExactIndex float32", "k--"), ("faiss IndexFlatL2 (default)", "r:")):
@@ -248,19 +254,30 @@ def _plot_compressed(rows: list[dict], out: Path, kind: str, budget_ms: float, n
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.8))
+    handles = []
     for cfg in dict.fromkeys(r["config"] for r in rows):
         pts = [r for r in rows if r["config"] == cfg]
-        axes[0].plot([r["candidates"] for r in pts], [100 * r["agreement"] for r in pts], marker="o", label=cfg)
-        axes[1].plot([r["candidates"] for r in pts], [r["ms"] for r in pts], marker="o", label=cfg)
-    axes[0].axhline(99, color="k", ls="--", lw=0.8, label="goal: 99%")
+        axes[0].plot([r["candidates"] for r in pts], [100 * r["agreement"] for r in pts], marker="o")
+        handles += axes[1].plot([r["candidates"] for r in pts], [r["ms"] for r in pts], marker="o", label=cfg)
+    axes[0].axhline(99, color="k", ls="--", lw=0.8)
+    axes[0].annotate(
+        "goal: 99%",
+        (0.01, 99),
+        xycoords=("axes fraction", "data"),
+        xytext=(0, -12),
+        textcoords="offset points",
+        fontsize=8,
+    )
     axes[0].set_ylabel("queries with the exact top-5 (%)")
-    axes[1].axhline(budget_ms, color="k", ls="--", lw=0.8, label=f"goal: {budget_ms} ms")
+    refs = [axes[1].axhline(budget_ms, color="k", ls="--", lw=0.8, label=f"goal: {budget_ms} ms")]
     numpy_ms = [r["numpy_ms"] for r in rows if "numpy_ms" in r]
     if numpy_ms:
-        axes[1].axhline(float(np.median(numpy_ms)), color="gray", ls=":", lw=1, label="numpy mat-vec (exact bound)")
-    axes[1].legend(fontsize=8)
-    axes[1].set_ylabel("ms per single query (median)")
+        refs.append(
+            axes[1].axhline(float(np.median(numpy_ms)), color="gray", ls=":", lw=1, label="numpy mat-vec (exact bound)")
+        )
+    axes[1].legend(handles=refs, fontsize=8, loc="upper left")
+    axes[1].set_ylabel("ms per single query (median wall time)")
     axes[1].set_yscale("log")
     ticks = sorted({r["candidates"] for r in rows})
     for ax in axes:
@@ -269,9 +286,9 @@ def _plot_compressed(rows: list[dict], out: Path, kind: str, budget_ms: float, n
         ax.minorticks_off()
         ax.set_xlabel("re-ranked candidates")
         ax.grid(True, which="major", alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.suptitle(f"compressed first pass + exact re-rank, {n:,} x 2560 ({kind} descriptors), wall time")
-    fig.tight_layout()
+    fig.legend(handles=handles, loc="lower center", ncol=min(4, len(handles)), fontsize=9, frameon=False)
+    fig.suptitle(f"compressed first pass + exact re-rank, {n:,} x 2560 ({kind} descriptors)")
+    fig.tight_layout(rect=(0, 0.1 if len(handles) > 4 else 0.06, 1, 1))
     path = out / "perf_compressed.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -253,6 +253,9 @@ def test_blas_threads_choices_give_the_same_exact_answer(
     assert not ExactIndex(tied_db, blas_threads="all")._one_blas_thread()
     monkeypatch.setattr(retrieval.os, "getloadavg", lambda: (1e6, 0.0, 0.0))
     assert ExactIndex(tied_db)._one_blas_thread()  # auto: an oversubscribed machine
+    monkeypatch.setattr(retrieval, "_ONE_THREAD_MAX_BYTES", tied_db.nbytes - 1)
+    assert not ExactIndex(tied_db)._one_blas_thread()  # ... but a database too large to gain from one thread
+    monkeypatch.setattr(retrieval, "_ONE_THREAD_MAX_BYTES", tied_db.nbytes)
     monkeypatch.setattr(retrieval.os, "getloadavg", lambda: (0.0, 0.0, 0.0))
     assert not ExactIndex(tied_db)._one_blas_thread()
     with pytest.raises(RetrievalInputError, match="blas_threads"):
