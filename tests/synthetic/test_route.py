@@ -49,11 +49,14 @@ def test_same_seed_is_byte_identical_other_seed_differs() -> None:
     a = synthetic("hard", seed=5, **SMALL)
     b = synthetic("hard", seed=5, **SMALL)
     c = synthetic("hard", seed=6, **SMALL)
-    for i in (0, 17, 39):
-        assert a.database[i].tobytes() == b.database[i].tobytes()
-    for i in (0, len(a.query) // 2, len(a.query) - 1):
-        assert a.query[i].tobytes() == b.query[i].tobytes()
+    assert len(a.query) == len(b.query)
+    for ta, tb in ((a.database, b.database), (a.query, b.query)):
+        assert all(ta[i].tobytes() == tb[i].tobytes() for i in range(len(ta)))  # every frame, byte for byte
+        assert ta.metadata.equals(tb.metadata)
     assert a.ground_truth == b.ground_truth
+    assert a.ground_truth.n_queries == b.ground_truth.n_queries  # (GroundTruth == zips the query lists)
+    pa, pb = a.ground_truth.all_positives(), b.ground_truth.all_positives()
+    assert all(np.array_equal(x, y) for x, y in zip(pa, pb, strict=True))
     assert a.fingerprint() == b.fingerprint()
     assert a.fingerprint() != c.fingerprint()
     assert not np.array_equal(a.database[10], c.database[10])
