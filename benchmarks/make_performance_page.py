@@ -518,16 +518,21 @@ def write_page(results: dict, out: Path, pytest_json: Path | None = None) -> Pat
     ]
     if f1 and fb:
         lines += [
-            f"Measured in the same loop: faiss with one OpenMP thread takes {f1['ms'] / fd['ms']:.2f}x the wall time",
-            f"and {f1['cpu_ms'] / fd['cpu_ms']:.2f}x the CPU time of its default ({m['faiss_omp_threads']} threads):"
-            f" the default burns {fd['cpu_ms'] / fd['ms']:.2f} CPU-seconds per wall-second against",
-            f"{f1['cpu_ms'] / max(f1['ms'], 1e-9):.2f} with one thread: the second OpenMP thread does no useful work"
-            " on a single query"
+            f"Measured in the same loop: faiss's default ({m['faiss_omp_threads']} OpenMP threads) takes "
+            f"{fd['ms'] / f1['ms']:.2f}x the wall time and {fd['cpu_ms'] / f1['cpu_ms']:.2f}x the CPU time of the"
+            " same search with `faiss.omp_set_num_threads(1)`: "
             + (
-                " and spins (CPU time above wall time), taking a core from everything else."
-                if fd["cpu_ms"] / fd["ms"] > 1.2 * f1["cpu_ms"] / max(f1["ms"], 1e-9)
-                else " (no spinning visible in this run's CPU times)."
-            ),
+                "the OpenMP threading of a single query adds CPU work (idle threads spinning, synchronisation) "
+                "instead of speed, and on a loaded machine that extra work also waits for cores."
+                if fd["cpu_ms"] > 1.3 * f1["cpu_ms"]
+                else (
+                    "the second thread speeds it up."
+                    if fd["ms"] < 0.8 * f1["ms"]
+                    else "threading makes little difference in this run."
+                )
+            )
+            + f" Even single-threaded, faiss takes {f1['ms'] / by['numpy mat-vec']['ms']:.2f}x the mat-vec's wall"
+            " time: its per-row distance loop is slower than OpenBLAS's sgemv kernel.",
             f"Forcing the BLAS path (`distance_compute_blas_threshold = 1`: a one-row sgemm) gives "
             f"{fb['ms'] / fd['ms']:.2f}x the default's wall time.",
         ]
@@ -559,12 +564,19 @@ def write_page(results: dict, out: Path, pytest_json: Path | None = None) -> Pat
         "this for every path). faiss is still used where it is good: batches, compressed scans, IVF/HNSW.",
         "On an oversubscribed machine a threaded OpenBLAS sgemv waits for a worker thread that has no core (see",
         "the `numpy mat-vec (1 OpenBLAS thread)` row), so `ExactIndex`'s default `blas_threads='auto'` runs the",
-        "single-query scan as single-threaded BLAS row blocks while the 1-minute load average is at least the",
-        "number of cores; the `blas_threads=all` / `one` rows force either way."
+        "single-query scan of a database of at most 32 MiB as single-threaded BLAS row blocks while the",
+        "1-minute load average is at least the number of cores (larger scans are bandwidth-bound and gain more",
+        "from the second core than they lose waiting); the `blas_threads=all` / `one` rows force either way."
         + (
             f" In this run the load average was {results['single_load'][0]:.1f} on {m['cores']} cores when this"
-            f" section started, so `auto` ran "
-            + ("single-threaded." if results["single_load"][0] >= (m["cores"] or 1) else "threaded.")
+            f" section started; the {results.get('single_rows', 10_000):,} x 2560 database "
+            f"({results.get('single_rows', 10_000) * 2560 * 4 / 1e6:.0f} MB) is "
+            + (
+                "above the 32 MiB limit of the single-threaded mode, so `auto` ran the threaded scan here (the"
+                " small sizes of section 2 ran single-threaded whenever the load was at least the core count)."
+                if results.get("single_rows", 10_000) * 2560 * 4 > 1 << 25
+                else "within the 32 MiB limit, so `auto` followed the load average."
+            )
             if "single_load" in results
             else ""
         ),
@@ -622,7 +634,11 @@ def write_page(results: dict, out: Path, pytest_json: Path | None = None) -> Pat
             + (
                 " (the 0.6 ms target holds)."
                 if best["ms"] <= 0.6
-                else " (the 0.6 ms target does NOT hold in this run)."
+                else " (the 0.6 ms target does NOT hold in this run; the numpy mat-vec took "
+                f"{best['numpy_ms']:.1f} ms in the same loop, against about 2.2 ms measured on this machine when"
+                " the issue was filed, so 0.6 ms is about 0.27x the mat-vec there; at that speed this setting's"
+                f" {best['vs_numpy']:.2f}x would be about {best['vs_numpy'] * 2.2:.2f} ms: an extrapolation from"
+                " the ratio, not a measurement)."
             )
             + " Use it as `ExactIndex(db, storage=..., candidates=...)`.",
             "",
