@@ -303,6 +303,26 @@ def _table(rows: list[dict], cols: list[tuple[str, str, str]]) -> str:
     return head + body
 
 
+def trim_pytest_json(src: Path, dest: Path) -> Path:
+    """Copy of a pytest-benchmark JSON with only what the page shows (the raw one holds every timing)."""
+    data = json.loads(src.read_text())
+    keep = ("median", "mean", "min", "max", "stddev", "rounds")
+    slim = {
+        "datetime": data.get("datetime"),
+        "machine_info": {
+            "cpu": {"brand_raw": data.get("machine_info", {}).get("cpu", {}).get("brand_raw")},
+            "processor": data.get("machine_info", {}).get("processor"),
+        },
+        "commit_info": {k: data.get("commit_info", {}).get(k) for k in ("id", "dirty")},
+        "benchmarks": [
+            {"group": b.get("group"), "name": b["name"], "stats": {k: b["stats"][k] for k in keep}}
+            for b in data.get("benchmarks", [])
+        ],
+    }
+    dest.write_text(json.dumps(slim, indent=1))
+    return dest
+
+
 def _pytest_benchmark_section(path: Path) -> list[str]:
     """A table of a pytest-benchmark JSON (``--benchmark-json``): median and mean per benchmark, by group."""
     data = json.loads(path.read_text())
@@ -466,7 +486,8 @@ def write_page(results: dict, out: Path, pytest_json: Path | None = None) -> Pat
         "/tmp/placebench-bench; about 10 minutes) and `python -m benchmarks.large_database` (section 6; writes",
         "and deletes a 4.8 GiB file, about 10 minutes). The pytest-benchmark suite is separate:",
         "`python -m pytest benchmarks --benchmark-only -p no:cacheprovider` (add `--bench-large` for 100k",
-        "rows and 10240/20480 dimensions); `python -m pytest benchmarks --benchmark-disable -q` runs every",
+        "rows and 10240/20480 dimensions; `--benchmark-json=FILE` and then `--pytest-json FILE` here put its",
+        "results in the last section); `python -m pytest benchmarks --benchmark-disable -q` runs every",
         "benchmark once on small inputs (a smoke test).",
         "",
         f"**Machine:** {m['cpu']}, {m['cores']} cores, {m['memory']} RAM; Python {m['python']}; numpy {m['numpy']}"
@@ -583,7 +604,10 @@ def write_page(results: dict, out: Path, pytest_json: Path | None = None) -> Pat
         "",
         "## 2. Single-query latency against database size and dimension",
         "",
-        f"Random unit vectors; left: dim 2560; right: n = {results['n_for_dims']:,} (the dimensions of Table 7).",
+        f"Random unit vectors; left: dim 2560; right: n = {results['n_for_dims']:,} (the dimensions of Table 7)."
+        " Median wall time. Where numpy's line is flat for small databases while faiss's and ExactIndex's fall,"
+        " that is the threaded OpenBLAS sgemv waiting for a worker thread on the loaded machine (section 1);"
+        " ExactIndex's `blas_threads='auto'` scans databases up to 32 MiB single-threaded under such load.",
         "",
         "![single query latency](perf_single_query.png)",
         "",
@@ -701,6 +725,9 @@ def write_page(results: dict, out: Path, pytest_json: Path | None = None) -> Pat
             "",
         ]
     if pytest_json is not None and pytest_json.is_file():
+        slim = out / "benchmarks.json"
+        if pytest_json.resolve() != slim.resolve() or pytest_json.stat().st_size > 200_000:
+            pytest_json = trim_pytest_json(pytest_json, slim)
         lines += _pytest_benchmark_section(pytest_json)
     lines += ["Raw numbers: [performance.json](performance.json).", ""]
     path = out / "performance.md"
