@@ -239,7 +239,8 @@ class GroundTruth:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, GroundTruth):
             return NotImplemented
-        same = self.n_db == other.n_db and all(np.array_equal(a, b) for a, b in zip(self._hard, other._hard))
+        same = (self.n_db == other.n_db and self.n_queries == other.n_queries
+                and all(np.array_equal(a, b) for a, b in zip(self._hard, other._hard)))
         if self.has_soft != other.has_soft:
             return False
         if self.has_soft:

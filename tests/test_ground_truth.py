@@ -147,3 +147,11 @@ def test_large_ground_truth_is_cheap():
     assert gt.positives(125_000, soft=True).size == 21
     offsets, indices = gt._hard
     assert offsets.shape == (250_001,) and indices.dtype == np.int64
+
+
+def test_equality_needs_the_same_number_of_queries():
+    full = GroundTruth.from_lists([[0], [1], []], n_db=5)
+    assert full == GroundTruth.from_lists([[0], [1], []], n_db=5)
+    assert full != GroundTruth.from_lists([[0], [1]], n_db=5)
+    assert GroundTruth.from_lists([[], []], n_db=5) != GroundTruth.from_lists([[]], n_db=5)
+    assert full != GroundTruth.from_lists([[0], [1], []], n_db=6)
