@@ -10,15 +10,16 @@ hold, so that the answer is a table rather than one number::
 
 Both methods see the same frames. ``pixel-nn`` is :class:`baselines.sanity.PixelNNLocalizer`'s descriptor;
 NetVLAD is the unified network's description branch with the ImageNet weights
-(:func:`baselines.unified_imagenet.imagenet_unified_net`), preprocessed as ALGORITHMS 1.3 (smaller-edge
-resize, centre crop, ImageNet mean/std) and its clusters fitted by ALGORITHMS 2 on the database (k-means
-on channel-normalised local features, Eq. 3 initialisation), exactly as ``unified-imagenet`` does at
-``build``. Also reported: mean-pooled normalised local features (no clusters), optional PCA-whitening
-fitted on the database descriptors, and each descriptor through the shared online cone sequence matcher
-(top-5, similarity 1/d, as ``unified``). Metrics: Recall@1 over queries with a positive, and ``max_f1``
-of the single-frame answers (confidence = cosine similarity) or of the sequence answers (confidence =
-uniqueness ratio). ``--query-like-database season`` (or ``appearance``: season, time of day, sun and
-clouds) gives the query traverse the database's conditions, to find which change decides the result.
+(:func:`baselines.unified_imagenet.imagenet_unified_net`; ``--layer`` taps an earlier MobileNetV2 block
+instead), preprocessed as ALGORITHMS 1.3 (smaller-edge resize, centre crop, ImageNet mean/std) and its
+clusters fitted by ALGORITHMS 2 on the database (k-means on channel-normalised local features, Eq. 3
+initialisation), exactly as ``unified-imagenet`` does at ``build``. Also reported: mean-pooled normalised
+local features (no clusters), the flattened map (spatial layout kept), optional PCA-whitening fitted on the
+database descriptors, and each descriptor through the shared online cone sequence matcher (top-5, similarity
+1/d, as ``unified``). Metrics: Recall@1 over queries with a positive, and ``max_f1`` of the single-frame
+answers (confidence = cosine similarity) or of the sequence answers (confidence = uniqueness ratio).
+``--query-like-database season`` (or ``appearance``: season, time of day, sun and clouds) gives the query
+traverse the database's conditions, to find which change decides the result.
 """
 
 from __future__ import annotations
@@ -102,16 +103,25 @@ def run(args: argparse.Namespace) -> list[dict[str, Any]]:
     positives = [ep.ground_truth.positives(i) for i in range(len(q))]
     head = {"preset": args.preset, "seed": args.seed, "n_db": len(db), "n_q": len(q),
             "q_with_positive": sum(len(p) > 0 for p in positives), "query_like_database": args.query_like_database,
-            "grey": args.grey}
+            "grey": args.grey, "layer": args.layer}
     print(json.dumps(head), flush=True)
     rows = [{"method": "pixel-nn (32x64 patch-normalised grey)", **score(pixel_descriptors(db), pixel_descriptors(q),
                                                                           positives)}]
     print(json.dumps(rows[-1]), flush=True)
-    net = imagenet_unified_net(volume=11, num_clusters=8)
+    if args.layer == 18:
+        trunk = imagenet_unified_net(volume=11, num_clusters=8).place_features  # BaseNet + Branch-2
+    else:
+        from torchvision.models import mobilenet_v2
+
+        from baselines.unified_imagenet import imagenet_mobilenet_v2_path
+
+        model = mobilenet_v2(weights=None)
+        model.load_state_dict(torch.load(imagenet_mobilenet_v2_path(), map_location="cpu", weights_only=True))
+        trunk = model.features[:args.layer].eval()
     for size in args.sizes:
         t0 = time.perf_counter()
         with torch.inference_mode():
-            maps = [torch.cat([net.place_features(torch.stack([preprocess(x, size) for x in xs[i:i + 16]]))
+            maps = [torch.cat([trunk(torch.stack([preprocess(x, size) for x in xs[i:i + 16]]))
                                for i in range(0, len(xs), 16)]) for xs in (db, q)]
         fd, fq = maps
         print(f"input {size}: Branch-2 map {tuple(fd.shape[1:])}, extracted in {time.perf_counter() - t0:.1f} s",
@@ -122,6 +132,13 @@ def run(args: argparse.Namespace) -> list[dict[str, Any]]:
 
         rows.append({"method": f"mean-pooled local features, input {size}", **score(mean_pool(fd), mean_pool(fq),
                                                                                      positives)})
+        print(json.dumps(rows[-1]), flush=True)
+
+        def flatten(f: torch.Tensor) -> np.ndarray:  # spatially ordered, like Suenderhauf's flattened conv3
+            return torch.nn.functional.normalize(f, dim=1).flatten(1).numpy()
+
+        rows.append({"method": f"flattened normalised map (spatial layout kept), input {size}",
+                     **score(flatten(fd), flatten(fq), positives)})
         print(json.dumps(rows[-1]), flush=True)
         local = sample_local_features(fd, 100, generator=torch.Generator().manual_seed(0)).numpy()
         for k in args.clusters:
@@ -156,6 +173,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sizes", type=_ints, default=[224], help="network input sizes (ALGORITHMS 1.3)")
     parser.add_argument("--clusters", type=_ints, default=[8, 16, 64], help="NetVLAD K values")
     parser.add_argument("--pca", type=_ints, default=[], help="PCA-whitening dimensions (fitted on the database)")
+    parser.add_argument("--layer", type=int, default=18,
+                        help="MobileNetV2 features[:LAYER] (18: the unified Branch-2 output; 14: 96-d mid level)")
     parser.add_argument("--grey", action="store_true", help="feed the network grey frames (colour ablation)")
     parser.add_argument("--query-like-database", choices=sorted(LIKE_DATABASE), default="none")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
