@@ -71,10 +71,10 @@ def score(db: np.ndarray, q: np.ndarray, positives: list[np.ndarray], *, sequenc
 
 
 def pca_whiten(db: np.ndarray, q: np.ndarray, dim: int) -> tuple[np.ndarray, np.ndarray]:
-    """PCA-whitening fitted on ``db`` (centre, top ``dim`` <= n-1 components, divide by their std)."""
+    """PCA-whitening fitted on ``db`` (centre, top ``dim`` <= min(n - 1, D) components, divide by their std)."""
     mean = db.mean(axis=0)
     _, s, vt = np.linalg.svd(db - mean, full_matrices=False)
-    dim = min(int(dim), len(s) - 1)
+    dim = min(int(dim), len(db) - 1, db.shape[1])
     proj = vt[:dim] / (s[:dim, None] / np.sqrt(len(db) - 1) + 1e-9)
     return (db - mean) @ proj.T, (q - mean) @ proj.T
 
