@@ -45,47 +45,142 @@ class Pose:
     pitch: float
 
 
-class _Strip:
-    """Textures of a window of consecutive corridor pieces, concatenated along the route axis.
+C128 = np.complex128  # a 16-byte item: one RGBA float32 texel, so texel gathers are 1-D ``np.take`` calls
 
-    Flat float32 texel tables, each holding the sharp level followed by the blurred (far) level:
-    ``walls`` ``[2 * WALL_ROWS * 2n, 4]`` (left walls then right walls per row), ``ground`` and ``ceiling``
-    ``[2 * GROUND_ROWS * n, 3]``; ``*_far`` is the index offset of the blurred level.
+
+def _rgba(a: np.ndarray) -> np.ndarray:
+    """``[..., 3]`` float32 -> ``[..., 4]`` with a zero fourth channel (padding; never displayed)."""
+    out = np.zeros((*a.shape[:-1], 4), dtype=F32)
+    out[..., :3] = a
+    return out
+
+
+V12 = np.dtype((np.void, 12))  # an RGB float32 pixel as one item: copying RGBA -> RGB is a 1-item-per-pixel loop
+
+
+def _store_rgb(img: np.ndarray, rows: slice, rgba: np.ndarray) -> None:
+    """``img[rows] = rgba[..., :3]`` (``img`` ``[H, W, 3]`` and ``rgba`` ``[R, W, 4]`` float32), copied per pixel."""
+    img.view(V12)[rows, :, 0] = rgba[..., :3].view(V12)[..., 0]
+
+
+def _texels(table: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Gather RGBA texels ``table[idx]`` (table: 1-D complex128 view of RGBA float32) -> ``[*idx.shape, 4]``."""
+    return np.take(table, idx).view(F32).reshape(*idx.shape, 4)
+
+
+@dataclass
+class _Segment:
+    """A segment's texels as the strip stores them: RGBA float32, sharp and blurred (far) levels."""
+
+    n_s: int
+    walls: np.ndarray             # [2 level, WALL_ROWS, 2 side (left, right), n_s, 4]
+    ground: np.ndarray            # [2 level, GROUND_ROWS, n_s, 4]
+    ceiling: np.ndarray | None    # [GROUND_ROWS, n_s, 4]
+
+
+class _Strip:
+    """Texels of a run of consecutive corridor pieces, laid side by side along the route axis.
+
+    Buffers with room for ``cap`` texel columns, of which pieces ``first..last`` occupy columns
+    ``start[0] ..``; as the camera walks on, pieces behind it are dropped and pieces ahead appended
+    (each piece is copied in once, not once per strip), and the buffer is compacted only when full.
+    Flat texel indices (complex128 views, one RGBA float32 texel per item):
+    ``walls``: ``((level * WALL_ROWS + row) * 2 + side) * cap + col``; ``ground``:
+    ``(level * GROUND_ROWS + row) * cap + col``; ``ceiling``: ``row * cap + col``. ``walls_far`` and
+    ``ground_far`` are the offsets of the blurred level. Frames depend only on the texels of the visible
+    pieces, never on where in the buffer they sit (all index arithmetic is integer).
     """
 
-    def __init__(self, pieces: np.ndarray, textures: list[tx.SegmentTextures]) -> None:
-        self.pieces = pieces
-        self.n_s = np.asarray([t.n_s for t in textures], dtype=np.int64)
-        self.offset = np.concatenate([[0], np.cumsum(self.n_s)[:-1]]).astype(np.int64)
-        n = int(self.n_s.sum())
-        self.n = n
-        walls = np.concatenate([np.concatenate([t.left for t in textures], axis=1),
-                                np.concatenate([t.right for t in textures], axis=1)], axis=1)
-        ground = np.concatenate([t.ground for t in textures], axis=1)
-        far_w = np.concatenate([np.concatenate([t.left_far for t in textures], axis=1),
-                                np.concatenate([t.right_far for t in textures], axis=1)], axis=1)
-        far_g = np.concatenate([t.ground_far for t in textures], axis=1)
-        self.walls = np.concatenate([walls.reshape(-1, 4), far_w.reshape(-1, 4)])
-        self.walls_far = walls.shape[0] * walls.shape[1]
-        self.ground = np.concatenate([ground.reshape(-1, 3), far_g.reshape(-1, 3)])
-        self.ground_far = ground.shape[0] * ground.shape[1]
-        self._light_cols: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-        self.has_roof = any(t.ceiling is not None for t in textures)
-        self.ceiling = None
-        if any(t.ceiling is not None for t in textures):
-            self.ceiling = np.concatenate([t.ceiling if t.ceiling is not None else np.zeros_like(t.ground)
-                                           for t in textures], axis=1).reshape(-1, 3)
+    def __init__(self, cap: int) -> None:
+        self.reset()
+        self._alloc(max(int(cap), 1))
 
+    def _alloc(self, cap: int) -> None:
+        self.cap = cap
+        self._walls = np.zeros((2, tx.WALL_ROWS, 2, cap, 4), dtype=F32)
+        self._ground = np.zeros((2, tx.GROUND_ROWS, cap, 4), dtype=F32)
+        self._ceiling: np.ndarray | None = None
+        self.thr_r = np.zeros(cap, dtype=F32)
+        self.thr_l = np.zeros(cap, dtype=F32)
+        self.roof_c = np.zeros(cap, dtype=np.int64)
+        self.walls_far = tx.WALL_ROWS * 2 * cap
+        self.ground_far = tx.GROUND_ROWS * cap
+        self.walls = self._walls.reshape(-1, 4).view(C128).reshape(-1)
+        self.ground = self._ground.reshape(-1, 4).view(C128).reshape(-1)
+        self.ceiling: np.ndarray | None = None
 
-    def lighting_columns(self, wl: np.ndarray, wr: np.ndarray, hh: np.ndarray, roof: np.ndarray,
-                         lt: Lighting) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per strip column: lateral shadow thresholds (right, left) and ``2 * roofed`` (cached)."""
-        if self._light_cols is None:
-            reps = self.n_s
-            thr_r = np.repeat((wr - SHADOW_HEIGHT * hh * float(lt.shadow_right)).astype(F32), reps)
-            thr_l = np.repeat((-wl + SHADOW_HEIGHT * hh * float(lt.shadow_left)).astype(F32), reps)
-            self._light_cols = (thr_r, thr_l, np.repeat(2 * roof.astype(np.int64), reps))
-        return self._light_cols
+    def _ensure_ceiling(self) -> None:
+        if self._ceiling is None:
+            self._ceiling = np.zeros((tx.GROUND_ROWS, self.cap, 4), dtype=F32)
+            self.ceiling = self._ceiling.reshape(-1, 4).view(C128).reshape(-1)
+
+    def has(self, p0: int, p1: int) -> bool:
+        return self.first <= p0 and p1 <= self.last
+
+    def columns(self, p0: int, p1: int) -> tuple[np.ndarray, np.ndarray]:
+        """Buffer column of the first texel column, and the texel columns, of pieces ``p0..p1``."""
+        k0, k1 = p0 - self.first, p1 - self.first + 1
+        return (np.asarray(self.start[k0:k1], dtype=np.int64), np.asarray(self.sizes[k0:k1], dtype=np.int64))
+
+    def reset(self) -> None:
+        """Hold no pieces (corridor pieces ``first..last``; each one's buffer column and texel columns)."""
+        self.first, self.last = -1, -2
+        self.start: list[int] = []
+        self.sizes: list[int] = []
+        self.end = 0                         # first free buffer column
+
+    def drop_before(self, p0: int) -> None:
+        """Forget the pieces before ``p0`` (their columns are reused when the buffer is compacted)."""
+        k = min(max(p0 - self.first, 0), len(self.start))
+        if k:
+            self.start, self.sizes = self.start[k:], self.sizes[k:]
+            self.first += k
+        if not self.start:
+            self.reset()
+
+    def _compact(self, need: int) -> None:
+        """Move the held pieces to column 0 (or into a larger buffer) so that ``need`` more columns fit."""
+        base = self.start[0] if self.start else self.end
+        used = self.end - base
+        old = (self._walls, self._ground, self._ceiling, self.thr_r, self.thr_l, self.roof_c)
+        if used + need > self.cap:
+            had_ceiling = self._ceiling is not None
+            self._alloc(max(2 * self.cap, used + need))
+            if had_ceiling:
+                self._ensure_ceiling()
+        new = (self._walls, self._ground, self._ceiling, self.thr_r, self.thr_l, self.roof_c)
+        if used and (base or new[0] is not old[0]):
+            for src, dst in zip(old, new):
+                if src is None or dst is None:
+                    continue
+                if src.ndim == 1:
+                    dst[:used] = src[base:base + used].copy()
+                else:                                   # the column axis is the one before the channels
+                    dst[..., :used, :] = src[..., base:base + used, :].copy()
+        self.start = [s - base for s in self.start]
+        self.end = used
+
+    def append(self, piece: int, seg: _Segment, thr_r: float, thr_l: float, roof_c: int) -> None:
+        """Append corridor piece ``piece`` (must be ``last + 1``, or the first piece of an empty strip)."""
+        if self.start and piece != self.last + 1:
+            raise ValueError(f"strip holds pieces {self.first}..{self.last}, cannot append {piece}")
+        n = seg.n_s
+        if self.end + n > self.cap:
+            self._compact(n)
+        a, b = self.end, self.end + n
+        self._walls[:, :, :, a:b] = seg.walls
+        self._ground[:, :, a:b] = seg.ground
+        if seg.ceiling is not None:
+            self._ensure_ceiling()
+        if self._ceiling is not None:
+            self._ceiling[:, a:b] = 0 if seg.ceiling is None else seg.ceiling
+        self.thr_r[a:b], self.thr_l[a:b], self.roof_c[a:b] = thr_r, thr_l, roof_c
+        if not self.start:
+            self.first = piece
+        self.last = piece
+        self.start.append(a)
+        self.sizes.append(n)
+        self.end = b
 
 
 class CorridorRenderer:
@@ -111,7 +206,7 @@ class CorridorRenderer:
         self.v = ((self.H - 1) / 2 - np.arange(self.H)) / self.f
         self.palette, self.lighting = palette, lighting
         self.draw_distance = float(draw_distance)
-        self._cache: OrderedDict[int, tx.SegmentTextures] = OrderedDict()
+        self._cache: OrderedDict[int, _Segment] = OrderedDict()
         self._cache_size = max(4, int(cache_segments))
         self._strip: _Strip | None = None
         seg = world.segments
@@ -121,6 +216,10 @@ class CorridorRenderer:
         lt = lighting
         # ground light by code: 0 = sun, 1 = shadow, 2/3 = under a roof
         self._ground_light = np.stack([lt.ground_lit, lt.ground_shadow, lt.ceiling_light, lt.ceiling_light])
+        # per corridor piece: the lateral shadow thresholds (right, left) and 2 * roofed (ground light code)
+        self._thr_r = (self.p_wr - SHADOW_HEIGHT * self.p_h * float(lt.shadow_right)).astype(F32)
+        self._thr_l = (-self.p_wl + SHADOW_HEIGHT * self.p_h * float(lt.shadow_left)).astype(F32)
+        self._roof_c = 2 * self.p_roof.astype(np.int64)
         self._cols = np.arange(self.W)
         # the sky is at infinity: render it once on a canvas with margins, then slice it per frame by the
         # frame's yaw and pitch (a yaw of psi shifts it by f * tan(psi) columns, a pitch by f * tan(pitch) rows)
@@ -131,11 +230,12 @@ class CorridorRenderer:
         sky = lighting.sky(cu, cv, np.ones_like(cu))
         tan_el = np.maximum(cv, 0)[:, None] / np.sqrt(cu * cu + 1)[None, :]
         haze = np.exp(-tan_el / 0.12).astype(F32)[..., None]          # hazy at the horizon, clear above
-        self._sky = np.ascontiguousarray(sky * (1 - haze) + lighting.fog_colour * haze, dtype=F32)
+        self._sky = _rgba(np.ascontiguousarray(sky * (1 - haze) + lighting.fog_colour * haze, dtype=F32)
+                          ).view(C128)[..., 0]                                      # RGBA texels [rows, cols]
 
     # --- textures ----------------------------------------------------------------------------------
-    def segment_textures(self, seg_id: int) -> tx.SegmentTextures:
-        """The (cached) textures of segment ``seg_id`` under this renderer's season."""
+    def segment_textures(self, seg_id: int) -> _Segment:
+        """The (cached) texels of segment ``seg_id`` under this renderer's season."""
         if seg_id in self._cache:
             self._cache.move_to_end(seg_id)
             return self._cache[seg_id]
@@ -143,26 +243,42 @@ class CorridorRenderer:
         sc = seg.scene(seg_id)
         t = tx.paint_segment(int(seg.tex_seed[seg_id]), seg.geometry(seg_id), (sc.left, sc.right), sc.ground,
                              sc.ceiling, self.palette)
-        t.left_far = uniform_filter1d(t.left, 9, axis=1, mode="nearest")
-        t.right_far = uniform_filter1d(t.right, 9, axis=1, mode="nearest")
-        t.ground_far = uniform_filter1d(uniform_filter1d(t.ground, 13, axis=1, mode="nearest"), 3, axis=0,
-                                        mode="nearest")
-        self._cache[seg_id] = t
+        left_far = uniform_filter1d(t.left, 9, axis=1, mode="nearest")
+        right_far = uniform_filter1d(t.right, 9, axis=1, mode="nearest")
+        ground_far = uniform_filter1d(uniform_filter1d(t.ground, 13, axis=1, mode="nearest"), 3, axis=0,
+                                      mode="nearest")
+        n_s = t.n_s
+        walls = np.empty((2, tx.WALL_ROWS, 2, n_s, 4), dtype=F32)
+        walls[0, :, 0], walls[0, :, 1], walls[1, :, 0], walls[1, :, 1] = t.left, t.right, left_far, right_far
+        ground = np.zeros((2, tx.GROUND_ROWS, n_s, 4), dtype=F32)
+        ground[0, ..., :3], ground[1, ..., :3] = t.ground, ground_far
+        out = _Segment(n_s, walls, ground, None if t.ceiling is None else _rgba(t.ceiling))
+        self._cache[seg_id] = out
         while len(self._cache) > self._cache_size:
             self._cache.popitem(last=False)
-        return t
+        return out
 
     def _strip_for(self, p0: int, p1: int) -> _Strip:
-        """A strip covering pieces ``p0..p1`` (built two pieces longer, so it serves the next frames too).
+        """The strip, holding at least pieces ``p0..p1``: pieces behind ``p0`` are dropped, pieces up to two
+        beyond ``p1`` appended (so it serves the next frames too); a jump elsewhere starts it afresh.
 
-        Frames never depend on how far a strip reaches: only the visible pieces ``p0..p1`` are used.
+        Frames never depend on what else the strip holds: only the visible pieces ``p0..p1`` are used.
         """
         s = self._strip
-        if s is not None and s.pieces[0] <= p0 and s.pieces[-1] >= p1:
+        if s is None:
+            reach = self.draw_distance + 3 * float(self.world.segments.length.max(initial=1.0))
+            s = self._strip = _Strip(int(np.ceil(2 * reach * tx.S_RES)))
+        if s.has(p0, p1):
             return s
-        pieces = np.arange(p0, min(p1 + 2, self.corridor.ids.size - 1) + 1)
-        self._strip = _Strip(pieces, [self.segment_textures(int(self.corridor.ids[p])) for p in pieces])
-        return self._strip
+        if s.first <= p0 <= s.last + 1:
+            s.drop_before(p0)
+        else:
+            s.reset()
+        nxt = s.last + 1 if s.start else p0
+        for p in range(nxt, min(p1 + 2, self.corridor.ids.size - 1) + 1):
+            s.append(p, self.segment_textures(int(self.corridor.ids[p])), self._thr_r[p], self._thr_l[p],
+                     int(self._roof_c[p]))
+        return s
 
     # --- rendering ---------------------------------------------------------------------------------
     def render(self, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
@@ -179,9 +295,7 @@ class CorridorRenderer:
         p0 = int(cor.piece_at(np.asarray([c]))[0])
         p1 = int(cor.piece_at(np.asarray([c + self.draw_distance]))[0])
         strip = self._strip_for(p0, p1)
-        k0 = p0 - int(strip.pieces[0])
-        offset = strip.offset[k0:k0 + p1 - p0 + 1]
-        n_s = strip.n_s[k0:k0 + p1 - p0 + 1]
+        offset, n_s = strip.columns(p0, p1)                               # buffer columns of the pieces
         ra, rb = cor.starts[p0:p1 + 1] - c, cor.ends[p0:p1 + 1] - c      # piece bounds relative to the camera
         wl, wr = self.p_wl[p0:p1 + 1], self.p_wr[p0:p1 + 1]
         hh, roof = self.p_h[p0:p1 + 1], self.p_roof[p0:p1 + 1]
@@ -215,14 +329,15 @@ class CorridorRenderer:
         face_u = np.abs(x0 + t_safe * dx) - np.where(right, wr[piece_col], wl[piece_col])
         s_loc = np.where(~hit_col, 0.0, np.where(is_face, face_u, t_safe * dz - ra[piece_col]))
         tcol_idx = offset[piece_col] + np.clip((s_loc * tx.S_RES).astype(np.int64), 0, n_s[piece_col] - 1)
-        tcol_idx += np.where(right, strip.n, 0) + np.where(t_col > FAR_M, strip.walls_far, 0)
+        tcol_idx += np.where(right, strip.cap, 0) + np.where(t_col > FAR_M, strip.walls_far, 0)
         t_col = np.where(hit_col, t_col, BIG).astype(F32)
         inv_h = (1.0 / hh[piece_col]).astype(F32)
         side_light = np.where(right[:, None], lt.right_wall[None, :], lt.left_wall[None, :]).astype(F32)
         # fog is exp(-t / haze): per column on walls (one hit per column), per row on the ground
         fog_col = np.exp(t_col * F32(-1.0 / lt.fog_distance))[:, None]
-        wall_gain = side_light * fog_col                                  # [W, 3]: colour = texel * gain + add
-        wall_add = lt.fog_colour[None, :] * (1 - fog_col)
+        # [W, 4] (RGBA, the fourth channel is padding): colour = texel * gain + add
+        wall_gain = _rgba(side_light * fog_col)
+        wall_add = _rgba(lt.fog_colour[None, :] * (1 - fog_col))
 
         img = np.empty((self.H, self.W, 3), dtype=F32)
         depth = np.empty((self.H, self.W), dtype=F32)
@@ -242,12 +357,17 @@ class CorridorRenderer:
         """Wall texels ``[R, W, 4]`` and the solid-wall mask for a block of rows."""
         hn = (F32(h) + t_col[None, :] * dy[:, None]) * inv_h[None, :]            # 0..1 on the wall
         inside = (hn >= 0) & (hn < 1)
-        row = np.clip(hn * F32(tx.WALL_ROWS), 0, tx.WALL_ROWS - 1).astype(np.int64)
-        texel = strip.walls[row * (2 * strip.n) + tcol_idx[None, :]]
-        return texel, inside & (texel[..., 3] > 0.5)
+        hn *= F32(tx.WALL_ROWS)
+        row = np.clip(hn, 0, tx.WALL_ROWS - 1, out=hn).astype(np.int64)
+        row *= 2 * strip.cap
+        row += tcol_idx[None, :]
+        texel = _texels(strip.walls, row)
+        inside &= texel[..., 3] > 0.5
+        return texel, inside
 
     def _sky_block(self, dy: np.ndarray, dx: np.ndarray, dz: np.ndarray) -> np.ndarray:
-        """Sky colours for the top ``len(dy)`` rows, sliced from the canvas (exact formula past its margins)."""
+        """Sky colours (RGBA texels ``[R, W]``, complex128) for the top ``len(dy)`` rows, sliced from the
+        canvas (exact formula past its margins)."""
         yaw = float(np.arctan2(dx[self.W // 2], dz[self.W // 2])) if self.W % 2 else \
             float(np.arctan2((dx[self.W // 2 - 1] + dx[self.W // 2]) / 2, (dz[self.W // 2 - 1] + dz[self.W // 2]) / 2))
         tan_p = float(dy[0] - self.v[0])
@@ -255,7 +375,7 @@ class CorridorRenderer:
         r0 = self._sky_mh - round(self.f * tan_p)
         if 0 <= c0 <= 2 * self._sky_mw and 0 <= r0 <= 2 * self._sky_mh:
             return self._sky[r0:r0 + dy.size, c0:c0 + self.W]
-        return self.lighting.sky(dx, dy, dz)
+        return _rgba(self.lighting.sky(dx, dy, dz)).view(C128)[..., 0]
 
     def _upper(self, img, depth, rows, dy, dx, dz, x0, h, t_col, tcol_idx, inv_h, side_light, strip, offset, n_s,
                ra, rb, wl, wr, hh, roof):
@@ -263,7 +383,11 @@ class CorridorRenderer:
         texel, wall = self._wall_texels(dy, h, t_col, tcol_idx, inv_h, strip)
         d = np.where(wall, t_col[None, :], BIG)
         gain, add = side_light
-        out = np.where(wall[..., None], texel[..., :3] * gain[None] + add[None], self._sky_block(dy, dx, dz))
+        texel *= gain[None]
+        texel += add[None]
+        # RGBA texels as one 16-byte item each: a per-pixel choice is a 2-D np.where, not a 3-D one
+        out = np.where(wall, texel.view(C128)[..., 0], self._sky_block(dy, dx, dz))
+        out4 = out.view(F32).reshape(*out.shape, 4)
         if roof.any() and strip.ceiling is not None:
             t_roof = np.full(wall.shape, BIG, dtype=F32)
             roof_piece = np.zeros(wall.shape, dtype=np.int64)
@@ -283,11 +407,12 @@ class CorridorRenderer:
                                                    n_s[roof_piece] - 1)
                 row = np.clip(((xc + tx.GROUND_HALF_WIDTH) * tx.GROUND_RES).astype(np.int64), 0,
                               tx.GROUND_ROWS - 1)
-                tex = strip.ceiling[row * strip.n + col]
+                tex = _texels(strip.ceiling, row * strip.cap + col)[..., :3]
                 fog = np.exp(t_safe * F32(-1.0 / lt.fog_distance))[..., None]
-                out = np.where(ceil[..., None], tex * lt.ceiling_light * fog + lt.fog_colour * (1 - fog), out)
+                np.copyto(out4[..., :3], tex * lt.ceiling_light * fog + lt.fog_colour * (1 - fog),
+                          where=ceil[..., None])
                 d = np.where(ceil, t_roof, d)
-        img[rows] = out
+        _store_rgb(img, rows, out4)
         depth[rows] = d
 
     def _lower(self, img, depth, rows, dy, dx, dz, x0, h, t_col, tcol_idx, inv_h, side_light, strip, offset, n_s,
@@ -301,33 +426,35 @@ class CorridorRenderer:
         # in texels from the first visible piece, offset added as an integer: a float32 sum with the strip
         # offset would round differently for strips that start earlier (frames would depend on render order)
         col = ((tg * dz[None, :]) - F32(ra[0])) * F32(tx.S_RES)
-        col = np.clip(col, 0, offset[-1] + n_s[-1] - 1 - offset[0], out=col).astype(np.int64) + int(offset[0])
+        col = np.clip(col, 0, offset[-1] + n_s[-1] - 1 - offset[0], out=col).astype(np.int64)
+        col += int(offset[0])
         xg = F32(x0) + tg * dx[None, :]
         row = (xg + F32(tx.GROUND_HALF_WIDTH)) * F32(tx.GROUND_RES)
-        row = np.clip(row, 0, tx.GROUND_ROWS - 1, out=row).astype(np.int64)
-        flat = row * strip.n + col
+        flat = np.clip(row, 0, tx.GROUND_ROWS - 1, out=row).astype(np.int64)
+        flat *= strip.cap
+        flat += col
         flat += np.where(tg1 > FAR_M, strip.ground_far, 0)[:, None]
-        gtex = strip.ground[flat]
-        # light: 0 sun, 1 shadow of the wall on the sun's side, 2/3 under a roof
-        q = strip.pieces
-        thr_r, thr_l, roof_c = strip.lighting_columns(self.p_wl[q], self.p_wr[q], self.p_h[q], self.p_roof[q], lt)
-        # only the walls on the sun's side cast shadows, and only strips with a roof need the roof test
+        gtex = _texels(strip.ground, flat)
+        # light: 0 sun, 1 shadow of the wall on the sun's side, 2/3 under a roof; per row, the four lights
+        # times the fog (RGBA texels [R * 4]), gathered by 4 * row + code
         shade = None
         if lt.shadow_right > 0:
-            shade = xg > thr_r[col]
+            shade = xg > strip.thr_r[col]
         if lt.shadow_left > 0:
-            shade = (xg < thr_l[col]) if shade is None else (shade | (xg < thr_l[col]))
+            shade = (xg < strip.thr_l[col]) if shade is None else (shade | (xg < strip.thr_l[col]))
+        code = np.arange(0, 4 * tg1.size, 4, dtype=np.int64)[:, None] + (
+            np.zeros(col.shape, dtype=np.int64) if shade is None else shade)
+        if roof.any():
+            code += strip.roof_c[col]
         fog_row = np.exp(tg1 * F32(-1.0 / lt.fog_distance))
-        add_row = (lt.fog_colour[None, :] * (1 - fog_row)[:, None])[:, None, :]        # [R, 1, 3]
-        if shade is None and not strip.has_roof:
-            ground_col = gtex * (self._ground_light[0][None, :] * fog_row[:, None])[:, None, :] + add_row
-        else:
-            code = np.zeros(col.shape, dtype=np.int64) if shade is None else shade.astype(np.int64)
-            if strip.has_roof:
-                code += roof_c[col]
-            table = self._ground_light[None, :, :] * fog_row[:, None, None]           # [R, 4, 3]
-            ground_col = table[np.arange(tg1.size)[:, None], code] * gtex + add_row
+        table = _rgba(self._ground_light[None, :, :] * fog_row[:, None, None]).view(C128).reshape(-1)
+        ground_col = _texels(table, code)
+        ground_col *= gtex
+        add_row = _rgba(lt.fog_colour[None, :] * (1 - fog_row)[:, None]).view(C128).reshape(-1)   # [R]
+        ground_col += np.repeat(add_row, self.W).view(F32).reshape(ground_col.shape)
         gain, add = side_light
-        out = np.where(wall[..., None], texel[..., :3] * gain[None] + add[None], ground_col)
-        img[rows] = out
+        texel *= gain[None]
+        texel += add[None]
+        out = np.where(wall, texel.view(C128)[..., 0], ground_col.view(C128)[..., 0])
+        _store_rgb(img, rows, out.view(F32).reshape(*out.shape, 4))
         depth[rows] = np.where(wall, t_col[None, :], tg)

@@ -94,9 +94,10 @@ def smooth_noise(rng: np.random.Generator, rows: int, cols: int, cell_r: float, 
     y0, x0 = y.astype(np.int64), x.astype(np.int64)
     fy, fx = y - y0, x - x0
     fy, fx = (fy * fy * (3 - 2 * fy))[:, None], (fx * fx * (3 - 2 * fx))[None, :]
-    a, b = g[y0][:, x0], g[y0][:, x0 + 1]
-    c, d = g[y0 + 1][:, x0], g[y0 + 1][:, x0 + 1]
-    return (a * (1 - fx) + b * fx) * (1 - fy) + (c * (1 - fx) + d * fx) * fy
+    # separable: blend along the columns on the (few) lattice rows first, then between lattice rows. The
+    # same float32 operations per texel as blending the four corners directly, so the same bits
+    along = g[:, x0] * (1 - fx) + g[:, x0 + 1] * fx                                  # [gr, cols]
+    return along[y0] * (1 - fy) + along[y0 + 1] * fy
 
 
 def fractal_noise(rng: np.random.Generator, rows: int, cols: int, cell_r: float, cell_c: float,

@@ -21,3 +21,19 @@ def test_frames_do_not_depend_on_render_order(preset):
     # the case that was found: frame 36, then frame 66 (a renderer strip that starts earlier)
     jumping.query[36]
     assert np.array_equal(jumping.query[66], ahead[66])
+
+
+def test_strip_buffer_growth_and_compaction_do_not_change_frames():
+    """The renderer keeps the visible segments' texels in a buffer that pieces are appended to and dropped
+    from as the camera walks; starting it at one column forces it to grow and to compact repeatedly, and
+    the frames must stay byte-identical (all texel indices are integers relative to the buffer)."""
+    from placebench.synthetic.render import _Strip
+
+    kw = dict(preset="assistive", seed=1, num_frames=80, image_size=(32, 48))
+    ref, tiny = synthetic(**kw), synthetic(**kw)
+    for name in ("database", "query"):
+        renderer = getattr(tiny, name).frame_source.renderer
+        renderer._strip = _Strip(1)
+        for i in range(len(getattr(ref, name))):
+            assert np.array_equal(getattr(tiny, name)[i], getattr(ref, name)[i]), (name, i)
+        assert renderer._strip.cap > 1
