@@ -236,29 +236,36 @@ def tree_wall(rng: np.random.Generator, n_s: int, geom: Geometry, pal: Palette, 
     leafy = in_crown & (fine > 1.0 - pal.foliage_density)
     branches = in_crown & ~leafy & (twigs > 0.55)
     trunk = (off < trunk_w[tree][None, :] / 2) & (y < top * 0.85)
-    # --- colours ---
-    foliage = _rgb(pal.foliage) * tone[tree][None, :, :]
-    foliage = foliage + (hue[tree][None, :, None] * F32(0.08)) * _rgb((1.0, 0.5, -0.5))
-    shade = (0.45 + 0.55 * fine + 0.35 * (y - low) / np.maximum(top - low, 0.5))[..., None]
-    img = np.zeros((WALL_ROWS, n_s, 3), dtype=F32)
+    # --- colours, one channel at a time (2-D arrays: far cheaper than [rows, n_s, 1] x [3] broadcasts;
+    # the same operations, in the same dtypes, per texel as painting all three channels at once) ---
+    fol, brk = np.asarray(pal.foliage, dtype=F32), np.asarray(pal.bark, dtype=F32)
+    hue_w = np.asarray((1.0, 0.5, -0.5), dtype=F32)
+    tone_t, hue_t, bark_t = tone[tree], hue[tree] * F32(0.08), bark_tone[tree]
+    shade = 0.45 + 0.55 * fine + 0.35 * (y - low) / np.maximum(top - low, 0.5)
     alpha = np.zeros((WALL_ROWS, n_s), dtype=bool)
     if dense:
         interior = (y < np.maximum(low + 1.0, 3.0)) | (coarse > 0.45) & (y < top)
-        img = np.where(interior[..., None], _rgb(pal.foliage) * F32(0.25) * (0.6 + 0.8 * under_n)[..., None]
-                       + F32(0.03), img)
+        under_dark = 0.6 + 0.8 * under_n
         alpha |= interior
     bush = (y < 0.5 + 1.0 * under_n) & (under_n > (0.35 if dense else 0.6))
-    img = np.where(bush[..., None], _rgb(pal.foliage) * (0.4 + 0.5 * under_n)[..., None], img)
+    under_lit = 0.4 + 0.5 * under_n
     alpha |= bush
-    img = np.where(branches[..., None], _rgb(pal.bark) * (0.8 + 0.5 * twigs)[..., None], img)
-    img = np.where(leafy[..., None], foliage * shade, img)
+    twig_tone, bark_grain = 0.8 + 0.5 * twigs, 0.7 + 0.6 * twigs
     alpha |= leafy | branches
-    bark = _rgb(pal.bark) * bark_tone[tree][None, :, None] * (0.7 + 0.6 * twigs)[..., None]
-    bark = bark * (0.75 + 0.5 * (xm[None, :] > at[tree][None, :]))[..., None]  # lit side of the trunk
-    img = np.where(trunk[..., None], bark, img)
+    lit_side = 0.75 + 0.5 * (xm[None, :] > at[tree][None, :])                       # lit side of the trunk
     alpha |= trunk
     out = np.zeros((WALL_ROWS, n_s, 4), dtype=F32)
-    out[..., :3] = img
+    for k in range(3):
+        ch = np.zeros((WALL_ROWS, n_s), dtype=F32)
+        if dense:
+            ch = np.where(interior, fol[k] * F32(0.25) * under_dark + F32(0.03), ch)
+        ch = np.where(bush, fol[k] * under_lit, ch)
+        ch = np.where(branches, brk[k] * twig_tone, ch)
+        foliage = fol[k] * tone_t[:, k] + hue_t * hue_w[k]
+        ch = np.where(leafy, foliage[None, :] * shade, ch)
+        bark = (brk[k] * bark_t)[None, :] * bark_grain
+        ch = np.where(trunk, bark * lit_side, ch)
+        out[..., k] = ch
     out[..., 3] = alpha
     return out
 
