@@ -158,3 +158,13 @@ def test_figure_with_paper_recall_and_a_metric_some_runs_lack(two_runs, tmp_path
     assert out.read_bytes()[:4] == b"\x89PNG"
     with pytest.raises(ReportError, match="recall must be one of"):
         draw_pr_curves(None, [], recall="vpr")
+
+
+def test_run_labels_tell_repeated_localizers_apart_within_a_group():
+    import pandas as pd
+
+    from placebench.plots import run_labels
+
+    table = pd.DataFrame({"group": ["a", "a", "a", "b"], "localizer": ["unified", "unified", "pixel-nn", "unified"],
+                          "run": ["runs/u1", "runs/u2", "runs/px", "other/u"]})
+    assert run_labels(table) == ["unified (u1)", "unified (u2)", "pixel-nn", "unified"]
