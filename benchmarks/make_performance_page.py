@@ -500,7 +500,9 @@ def write_page(results: dict, out: Path, pytest_json: Path | None = None) -> Pat
         f"{m['load_end'][0]:.1f} / {m['load_end'][1]:.1f} / {m['load_end'][2]:.1f} at the end. The machine is "
         "shared (other jobs ran meanwhile; a load above the core count means every timing includes waiting for "
         "a core), so every goal is a **ratio measured in the same interleaved loop**: each query is answered by "
-        "every method in turn, repeated, and the median per method is reported. Wall time is what a user waits; "
+        "every method in turn, repeated, and the median per method is reported (an untimed 3 ms pause after "
+        "every call keeps one method's spinning OpenMP threads, faiss's or torch's, from slowing the next). "
+        "Wall time is what a user waits; "
         "CPU time (`time.process_time`, all threads of the process) is less sensitive to the load and shows "
         "threads that spin.",
         "",

@@ -19,14 +19,20 @@ from baselines.retrieval import ApproximateIndex, ExactIndex, faiss_threads, top
 
 from .descriptors import DescriptorSet
 
+#: Untimed pause after every timed call (seconds): OpenMP runtimes (faiss, torch) keep their idle threads
+#: spinning for a while after a parallel region, which takes the cores from the *next* method's OpenBLAS
+#: worker threads (measured: numpy's mat-vec right after torch's ``mv`` took twice as long as ExactIndex's
+#: own mat-vec a few calls later). Pausing after every call starts each method from a quiet machine state.
+SETTLE_S = 0.003
+
 
 def interleaved_times(
     funcs: Mapping[str, Callable[[np.ndarray], object]], queries: np.ndarray, repeat: int = 3
 ) -> dict[str, tuple[float, float]]:
     """(median wall seconds, median CPU seconds of this process) per call of each function, calls interleaved
-    query by query (one warm-up round). CPU time counts every thread of the process, so a method whose
-    threads spin (OpenMP) shows CPU time above its wall time; on a loaded machine wall time includes waiting
-    for a core and CPU time does not."""
+    query by query (one warm-up round), with an untimed ``SETTLE_S`` pause after each call. CPU time counts
+    every thread of the process, so a method whose threads spin (OpenMP) shows CPU time above its wall time;
+    on a loaded machine wall time includes waiting for a core and CPU time does not."""
     for f in funcs.values():
         f(queries[0])
     wall: dict[str, list[float]] = {name: [] for name in funcs}
@@ -39,6 +45,7 @@ def interleaved_times(
                 f(q)
                 wall[name].append(time.perf_counter() - t0)
                 cpu[name].append(time.process_time() - c0)
+                time.sleep(SETTLE_S)
     return {name: (float(np.median(wall[name])), float(np.median(cpu[name]))) for name in funcs}
 
 
