@@ -45,6 +45,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from placebench.atomic import atomic_path
 from placebench.errors import PlacebenchError, WeightsNotFoundError
 
 #: Table 11 of the paper (Gardens Point day_left vs day_right): method -> tolerance -> metric -> value.
@@ -341,11 +342,11 @@ def draw_fig9(results: list[tuple[dict[str, Any], Any]], path: Path) -> Path:
     draw_pr_curves(ax, [(job["route"], rep) for job, rep in results], recall="paper",
                    title="West Lake, unified + cone matching (tol = 5)")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=120, format="png")
+    finally:
+        plt.close(fig)
     return path
 
 

@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import hashlib
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from baselines.unified.net import UnifiedConfig, UnifiedNet
+from placebench.atomic import atomic_path
 from placebench.errors import CheckpointError, WeightsNotFoundError
 
 __all__ = ["CHECKPOINT_FORMAT", "load_checkpoint", "model_fingerprint", "read_checkpoint", "save_checkpoint"]
@@ -44,15 +44,8 @@ def save_checkpoint(net: UnifiedNet, path: str | os.PathLike[str], *, meta: dict
         "state_dict": {k: v.detach().cpu() for k, v in net.state_dict().items()},
         "meta": dict(meta or {}),
     }
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         torch.save(payload, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return path
 
 

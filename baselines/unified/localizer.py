@@ -39,7 +39,6 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 from collections.abc import Iterator, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -57,6 +56,7 @@ from baselines.sequence import ConeMatcher
 from baselines.unified.checkpoint import load_checkpoint, model_fingerprint
 from baselines.unified.net import UnifiedNet
 from baselines.unified.netvlad import INIT_VARIANTS, kmeans_centroids, sample_local_features
+from placebench.atomic import atomic_path, atomic_write
 from placebench.errors import EnvStateError, LocalizerError, TrainingDataError
 from placebench.localizer import Answer, Localizer
 from placebench.traverse import Traverse
@@ -104,19 +104,6 @@ def _sample_digest(database: Traverse, sample: int = 3) -> str:
         h.update(f"{i}:{img.shape}:{img.dtype}|".encode())
         h.update(img.tobytes())
     return h.hexdigest()[:16]
-
-
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 class UnifiedLocalizer(Localizer):
@@ -347,7 +334,7 @@ class UnifiedLocalizer(Localizer):
         if path is None:
             return np.ascontiguousarray(np.concatenate(list(batches()), axis=0), dtype=np.float32)
         write_descriptors(path, n, dim, batches(), dtype="float32")
-        _atomic_write_bytes(path.with_suffix(".json"), json.dumps(
+        atomic_write(path.with_suffix(".json"), json.dumps(
             {"database": db_fp, "model": self._fingerprint, "input_size": self.input_size, "n": n, "dim": dim,
              "database_name": getattr(database, "name", None)}, indent=1).encode())
         return load_descriptors(path, mmap=True)
@@ -396,15 +383,8 @@ class UnifiedLocalizer(Localizer):
         if path is not None:
             state = {k: v.detach().cpu() for k, v in self.net.state_dict().items() if _is_fitted_key(k)}
             path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-            os.close(fd)
-            try:
+            with atomic_path(path) as tmp:
                 torch.save(state, tmp)
-                os.replace(tmp, path)
-            except BaseException:
-                if os.path.exists(tmp):
-                    os.unlink(tmp)
-                raise
 
     def _load_fitted_state(self, path: Path) -> bool:
         """Load a cached database fit; ``False`` (refit) when the file is damaged or does not match."""

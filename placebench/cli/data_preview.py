@@ -11,13 +11,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from placebench.atomic import atomic_path
 from placebench.episode_data import EpisodeData
 from placebench.errors import SyntheticConfigError
 
@@ -119,16 +119,11 @@ def contact_sheet(ep: EpisodeData, out: str | os.PathLike[str], *, pairs: int = 
     fig.suptitle(title or f"{ep.name}: query (left) vs ground-truth database frame (right)", fontsize=10)
     fig.tight_layout()
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".png", dir=out.parent)
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, out)
+        with atomic_path(out, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return out
 
 
