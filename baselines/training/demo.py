@@ -3,7 +3,9 @@
 Training routes come from some seeds, validation routes (early stopping) from others and the *test* routes,
 on which every figure is measured, from still others, so nothing is measured on what was trained on:
 
-1. scene branch on the training routes' scene labels -> top-1 on the test routes vs chance;
+1. scene branch on the scene-training routes' labels (``scene_seeds``: the training routes and two more, since
+   two 70-frame routes show only a few of the eight classes) -> top-1 on the test routes vs chance, from the
+   epoch with the best validation top-1 (the recipe's rule);
 2. Branch-2 <- Branch-1, NetVLAD clusters from the training databases -> test Recall@K ("cluster-initialised");
 3. triplet training (tuples from the routes' own ground truth by default, ``--tuples positions`` for the
    10 m / 25 m radii) -> test Recall@K ("triplet-trained");
@@ -29,11 +31,12 @@ import numpy as np
 
 @dataclass
 class DemoConfig:
-    # the defaults are the configuration of tests/baselines/training/test_learning_slow.py and notes/issue-7.md
+    # the defaults are the configuration tests/baselines/training/test_learning_slow.py runs
     preset: str = "hard"
     num_frames: int = 70
     image_size: int = 96
     train_seeds: tuple[int, ...] = (0, 1)
+    scene_seeds: tuple[int, ...] = (0, 1, 2, 3)  # the scene stage's training routes
     val_seeds: tuple[int, ...] = (100,)
     test_seeds: tuple[int, ...] = (200, 201)
     init: str = "imagenet"
@@ -108,13 +111,25 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
 
     if cfg.tuples not in ("auto", "positions", "ground_truth"):  # checked before anything is trained
         raise TrainingDataError(f"tuples must be 'auto', 'positions' or 'ground_truth', got {cfg.tuples!r}")
+    held_out = set(cfg.val_seeds) | set(cfg.test_seeds)
+    if held_out & (set(cfg.train_seeds) | set(cfg.scene_seeds)) or set(cfg.val_seeds) & set(cfg.test_seeds):
+        raise TrainingDataError(f"seeds overlap: training {cfg.train_seeds} / scene {cfg.scene_seeds}, validation "
+                                f"{cfg.val_seeds}, test {cfg.test_seeds} must be disjoint")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     device = resolve_device(cfg.device)
     train_eps, val_eps, test_eps = (_episodes(cfg, s) for s in (cfg.train_seeds, cfg.val_seeds, cfg.test_seeds))
+    by_seed = dict(zip(cfg.train_seeds, train_eps))
+    extra = tuple(sd for sd in cfg.scene_seeds if sd not in by_seed)
+    by_seed.update(zip(extra, _episodes(cfg, extra)))
+    scene_eps = [by_seed[sd] for sd in cfg.scene_seeds]
     classes = tuple(train_eps[0].scene_classes)
     figs: dict[str, Any] = {"config": {k: v for k, v in vars(cfg).items()}, "device": str(device)}
+
+    def dump() -> None:  # after every stage, so an interrupted demo keeps the figures so far
+        figs["seconds"] = time.perf_counter() - t_start
+        (out / "demo.json").write_text(json.dumps(_clean(figs), indent=1))
 
     torch.manual_seed(cfg.seed)
     net = m.build(init=cfg.init, classes=classes, pca_dim=None, input_size=cfg.image_size)
@@ -124,19 +139,27 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
         return scenes_from_traverses([t for e in eps for t in (e.database, e.query)], classes,
                                      single_label_only=single)
 
-    s_train, s_val, s_test = scenes(train_eps, True), scenes(val_eps, False), scenes(test_eps, False)
+    s_train, s_val, s_test = scenes(scene_eps, True), scenes(val_eps, False), scenes(test_eps, False)
     ev = dict(input_size=cfg.image_size, batch_size=64, device=device)
     scene_net = m.SceneNet(net)
     before = evaluate_scene(scene_net.to(device), s_test, **ev)
     if cfg.scene_epochs > 0:
         scfg = SceneConfig(epochs=cfg.scene_epochs, batch_size=cfg.scene_batch, lr=cfg.scene_lr,
                            input_size=cfg.image_size, seed=cfg.seed, device=str(device), progress=cfg.progress)
-        sres = train_scene(scene_net, s_train, s_val, out / "scene", scfg)
+        best: dict[str, Any] = {}
+
+        def keep_best(epoch: int, row: dict[str, float]) -> None:  # the recipe keeps the best val top-1
+            best["state"] = {k: v.detach().clone() for k, v in scene_net.state_dict().items()}
+
+        sres = train_scene(scene_net, s_train, s_val, out / "scene", scfg, on_best=keep_best)
+        if "state" in best:
+            scene_net.load_state_dict(best["state"])
         after = evaluate_scene(scene_net, s_test, **ev)
-        figs["scene"] = {"train_images": len(s_train), "test_images": len(s_test),
+        figs["scene"] = {"train_images": len(s_train), "test_images": len(s_test), "best_epoch": sres.best_epoch,
                          "chance_top1": chance_top1(s_train, s_test), "test_before": before, "test_after": after,
                          "history": sres.history}
         m.sync_place_branch(net)
+        dump()
 
     # 2. clusters ----------------------------------------------------------------------------------------
     from baselines.training.data import concat_traverses
@@ -155,6 +178,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
     clustered = {"joint": evaluate_retrieval(dnet, test, **rcfg),
                  "per_route": [evaluate_retrieval(dnet, r, **rcfg) for r in per_route]}
     figs["clusters"] = {"alpha": cres.alpha, "features": cres.n_features, "test": clustered}
+    dump()
     m.save(net.cpu(), out / "clusters.pt", meta={"stage": "clusters"})
 
     # 3. triplet training --------------------------------------------------------------------------------
@@ -175,6 +199,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
                "per_route": [evaluate_retrieval(dnet, r, **rcfg) for r in per_route]}
     figs["netvlad"] = {"train_queries": train.n_queries, "dropped": train.dropped, "best_epoch": nres.best_epoch,
                        "test": trained, "history": nres.history}
+    dump()
 
     # 4. PCA + the unified localizer ---------------------------------------------------------------------
     from baselines.training.loaders import load_batch
@@ -193,6 +218,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
     final.pca = PCAWhitening.from_fit(fit)
     ckpt = m.save(final, out / "unified.pt", meta={"stage": "pca", "demo": True})
     figs["pca"] = {"dim": cfg.pca_dim, "samples": cfg.pca_samples}
+    dump()
 
     if cfg.localizer_eval:
         from baselines.unified.localizer import UnifiedLocalizer
@@ -209,10 +235,8 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
         except Exception as exc:  # ImageNet weights not cached here: report why
             loc["untrained_imagenet"] = {"skipped": f"{type(exc).__name__}: {str(exc)[:200]}"}
         figs["localizer"] = loc
-    figs["seconds"] = time.perf_counter() - t_start
-    figs = _clean(figs)
-    (out / "demo.json").write_text(json.dumps(figs, indent=1))
-    return figs
+    dump()
+    return _clean(figs)
 
 
 def main(argv: list[str] | None = None) -> int:
