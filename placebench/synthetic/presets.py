@@ -100,15 +100,20 @@ PRESETS: dict[str, dict[str, Any]] = {
                   "jpeg_quality": 40, "pedestrians_per_100m": 6.0},
     },
     "assistive": {
+        # West Lake: a winter database (bare trees, dormant grass, overcast, no lying snow as in Hangzhou; the
+        # snowy "winter" palette is an override away) vs a sunny summer query, frames 3 s apart, and a wearable
+        # camera worn differently on the two walks: 2 m apart across the path, 18 deg of heading, 30 cm of
+        # height and 8 deg of pitch between them
         "spacing": 3.6, "radius": 5.0, "soft_radius": 10.0, "walk_speed": 1.2, "alias_prob": 0.25, "detours": 2,
         "fov_deg": 90.0, "class_persistence": 0.5,
-        "database": {"time_of_day": 14.0, "season": "winter", "cloudiness": 0.6, "sun_azimuth_deg": -40.0,
-                     "camera_height": 1.45, "yaw_jitter_deg": 2.0, "bob_deg": 1.0, "pedestrians_per_100m": 4.0,
-                     "noise_sigma": 3.0, "jpeg_quality": 60},
+        "database": {"time_of_day": 14.0, "season": "mild_winter", "cloudiness": 0.6, "sun_azimuth_deg": -40.0,
+                     "camera_height": 1.55, "lateral_offset": -0.5, "yaw_deg": 6.0, "pitch_deg": -3.0,
+                     "yaw_jitter_deg": 2.0, "bob_deg": 1.0, "pedestrians_per_100m": 4.0, "noise_sigma": 3.0,
+                     "jpeg_quality": 60},
         "query": {"time_of_day": 10.0, "season": "summer", "cloudiness": 0.1, "sun_azimuth_deg": 70.0,
-                  "camera_height": 1.35, "lateral_offset": 1.0, "yaw_deg": -5.0, "yaw_jitter_deg": 3.0,
-                  "bob_deg": 1.5, "speed_min": 0.5, "speed_max": 2.0, "stop_rate": 0.3, "motion_blur": 2.0,
-                  "noise_sigma": 5.0, "jpeg_quality": 50, "pedestrians_per_100m": 12.0},
+                  "camera_height": 1.25, "lateral_offset": 1.5, "yaw_deg": -12.0, "pitch_deg": 5.0,
+                  "yaw_jitter_deg": 3.0, "bob_deg": 1.5, "speed_min": 0.5, "speed_max": 2.0, "stop_rate": 0.3,
+                  "motion_blur": 2.0, "noise_sigma": 5.0, "jpeg_quality": 50, "pedestrians_per_100m": 12.0},
     },
 }
 

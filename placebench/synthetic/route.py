@@ -37,7 +37,7 @@ from placebench.traverse import Traverse
 __all__ = ["GENERATOR_VERSION", "TraversePlan", "synthetic", "synthetic_world"]
 
 #: bump when the same (parameters, seed) would render different frames
-GENERATOR_VERSION = "placebench.synthetic/2"  # bump whenever the rendered pixels or the ground truth change
+GENERATOR_VERSION = "placebench.synthetic/3"  # bump whenever the rendered pixels or the ground truth change
 TRAVERSE_IDS = {"database": 1, "query": 2}
 STRIDE_M = 1.4  # metres per gait cycle (bobbing)
 BLUR_REFERENCE_WIDTH = 224  # motion_blur is given in pixels of a frame this wide

@@ -11,7 +11,7 @@ metre:
 
 Determinism: a painter draws *all* its random numbers from the generator it is given, in an order that
 does not depend on the season, so the same texture seed gives the same layout (buildings, trees, windows)
-in every season; only colours change (vegetation, snow). Two segments with the same seed look alike
+in every season; only colours, crown fullness and snow change. Two segments with the same seed look alike
 (perceptual aliasing).
 """
 
@@ -49,6 +49,8 @@ SEASONS: dict[str, Palette] = {
     "spring": Palette("spring", (0.36, 0.62, 0.22), 0.80, (0.40, 0.62, 0.24), (0.32, 0.24, 0.17), 0.0),
     "autumn": Palette("autumn", (0.62, 0.42, 0.14), 0.75, (0.50, 0.48, 0.22), (0.28, 0.20, 0.14), 0.0),
     "winter": Palette("winter", (0.42, 0.38, 0.34), 0.35, (0.86, 0.88, 0.92), (0.24, 0.20, 0.18), 0.85),
+    # a snowless winter (Hangzhou's West Lake: lying snow is rare): winter's bare crowns, dormant straw grass
+    "mild_winter": Palette("mild_winter", (0.42, 0.38, 0.34), 0.35, (0.55, 0.50, 0.34), (0.24, 0.20, 0.18), 0.0),
 }
 
 

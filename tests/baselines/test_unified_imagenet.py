@@ -77,17 +77,8 @@ def test_passes_check_localizer_with_database_clusters(tmp_path) -> None:
 
 @pytest.mark.weights
 def test_netvlad_with_kmeans_clusters_on_real_imagenet_features_localizes_the_easy_route() -> None:
-    """Single-image NetVLAD (database k-means clusters on the real ImageNet MobileNetV2 features).
-
-    It matches ``pixel-nn`` on ``easy`` (both find every place). It does NOT beat ``pixel-nn`` on
-    ``assistive`` in any faithful configuration measured (/work/notes/issue-8.md, "NetVLAD vs pixel-nn"):
-    input 224 or 320, K = 8/16/64, with or without PCA-whitening, single-frame or cone sequence matching,
-    Recall@1 0.06-0.23 against pixel-nn's 0.40-0.46 (80 database frames, seed 0). The cause is the preset's
-    winter-database/summer-query change (colours and snow only, the geometry is the same), which
-    patch-normalised grey pixels barely notice and ImageNet features do: with the query's season and light
-    set to the database's, NetVLAD K=64 ties pixel-nn (0.505 vs 0.505). So that claim is not asserted here;
-    a trained MbV2* checkpoint is what Table 6 is about.
-    """
+    """Single-image NetVLAD (database k-means clusters on the real ImageNet MobileNetV2 features) matches
+    ``pixel-nn`` on ``easy``: both find every place."""
     _weights()
     from placebench.datasets import synthetic
 
@@ -97,6 +88,45 @@ def test_netvlad_with_kmeans_clusters_on_real_imagenet_features_localizes_the_ea
                                                       progress=False), PlaceRecognitionEnv(ep), progress=False).summary
     assert nv["recall_at_1_with_positive"] >= 0.95 and nv["auprc"] >= 0.9
     assert nv["recall_at_1_with_positive"] >= pix["recall_at_1_with_positive"]
+
+
+def _assistive_pixel_nn_and_netvlad(seed: int) -> tuple[dict, dict]:
+    """pixel-nn and ``unified-imagenet``'s NetVLAD (K = 64 database k-means clusters on the real ImageNet
+    MobileNetV2 Branch-2 map, input 224, single image) on one ``assistive`` route of 80 database frames."""
+    from placebench.datasets import synthetic
+
+    ep = synthetic(preset="assistive", seed=seed, num_frames=80, image_size=(224, 224))
+    pix = placebench.evaluate(PixelNNLocalizer(), PlaceRecognitionEnv(ep), progress=False).summary
+    nv = placebench.evaluate(UnifiedImageNetLocalizer(input_size=224, num_clusters=64, sequence=False, cache=False,
+                                                      progress=False), PlaceRecognitionEnv(ep), progress=False).summary
+    return pix, nv
+
+
+@pytest.mark.weights
+def test_netvlad_with_kmeans_clusters_on_real_imagenet_features_beats_pixel_nn_on_assistive() -> None:
+    """The issue's claim, on one route (seed 0; the three-seed mean is the ``slow`` sibling below).
+
+    ``assistive`` is West Lake's change: a bare-tree, snowless winter database against a sunny summer query
+    and a wearable camera worn differently on the two walks (2 m across the path, 18 deg of heading, 30 cm
+    of height, 8 deg of pitch). Patch-normalised pixels need the same view; orderless NetVLAD pooling of
+    ImageNet features tolerates it. Measured (/work/notes/issue-8.md, "Assistive preset and NetVLAD vs
+    pixel-nn"): Recall@1 0.305 vs 0.152 on seed 0. It does not hold under the snowy ``winter`` palette
+    (snow covering the ground: both near chance) nor with the old preset's 1 m / 5 deg viewpoint change.
+    """
+    _weights()
+    pix, nv = _assistive_pixel_nn_and_netvlad(0)
+    assert nv["recall_at_1_with_positive"] > pix["recall_at_1_with_positive"]
+    assert nv["max_f1"] > pix["max_f1"]
+
+
+@pytest.mark.slow
+@pytest.mark.weights
+def test_netvlad_beats_pixel_nn_on_assistive_over_three_seeds() -> None:
+    _weights()
+    runs = [_assistive_pixel_nn_and_netvlad(seed) for seed in (0, 1, 2)]
+    for key in ("recall_at_1_with_positive", "max_f1"):
+        pix, nv = (np.mean([r[i][key] for r in runs]) for i in (0, 1))
+        assert nv > pix, (key, pix, nv)
 
 
 def test_missing_weights_say_where_to_get_them(tmp_path, monkeypatch) -> None:
