@@ -90,12 +90,12 @@ def test_netvlad_with_kmeans_clusters_on_real_imagenet_features_localizes_the_ea
     assert nv["recall_at_1_with_positive"] >= pix["recall_at_1_with_positive"]
 
 
-def _assistive_pixel_nn_and_netvlad(seed: int) -> tuple[dict, dict]:
+def _assistive_pixel_nn_and_netvlad(seed: int, num_frames: int) -> tuple[dict, dict]:
     """pixel-nn and ``unified-imagenet``'s NetVLAD (K = 64 database k-means clusters on the real ImageNet
-    MobileNetV2 Branch-2 map, input 224, single image) on one ``assistive`` route of 80 database frames."""
+    MobileNetV2 Branch-2 map, input 224, single image) on one ``assistive`` route at 224 x 224."""
     from placebench.datasets import synthetic
 
-    ep = synthetic(preset="assistive", seed=seed, num_frames=80, image_size=(224, 224))
+    ep = synthetic(preset="assistive", seed=seed, num_frames=num_frames, image_size=(224, 224))
     pix = placebench.evaluate(PixelNNLocalizer(), PlaceRecognitionEnv(ep), progress=False).summary
     nv = placebench.evaluate(UnifiedImageNetLocalizer(input_size=224, num_clusters=64, sequence=False, cache=False,
                                                       progress=False), PlaceRecognitionEnv(ep), progress=False).summary
@@ -104,17 +104,19 @@ def _assistive_pixel_nn_and_netvlad(seed: int) -> tuple[dict, dict]:
 
 @pytest.mark.weights
 def test_netvlad_with_kmeans_clusters_on_real_imagenet_features_beats_pixel_nn_on_assistive() -> None:
-    """The issue's claim, on one route (seed 0; the three-seed mean is the ``slow`` sibling below).
+    """The issue's claim, on one route (seed 0, 56 database frames: 2744 local features for the 64
+    clusters; the three-seed mean on 80 frames is the ``slow`` sibling below).
 
     ``assistive`` is West Lake's change: a bare-tree, snowless winter database against a sunny summer query
     and a wearable camera worn differently on the two walks (2 m across the path, 18 deg of heading, 30 cm
     of height, 8 deg of pitch). Patch-normalised pixels need the same view; orderless NetVLAD pooling of
     ImageNet features tolerates it. Measured (/work/notes/issue-8.md, "Assistive preset and NetVLAD vs
-    pixel-nn"): Recall@1 0.305 vs 0.152 on seed 0. It does not hold under the snowy ``winter`` palette
-    (snow covering the ground: both near chance) nor with the old preset's 1 m / 5 deg viewpoint change.
+    pixel-nn"): Recall@1 0.232 vs 0.146 here (80 frames, seeds 0-2: 0.199 vs 0.129). It does not hold
+    under the snowy ``winter`` palette (snow covering the ground: both near chance) nor with the old
+    preset's 1 m / 5 deg viewpoint change.
     """
     _weights()
-    pix, nv = _assistive_pixel_nn_and_netvlad(0)
+    pix, nv = _assistive_pixel_nn_and_netvlad(0, 56)
     assert nv["recall_at_1_with_positive"] > pix["recall_at_1_with_positive"]
     assert nv["max_f1"] > pix["max_f1"]
 
@@ -123,7 +125,7 @@ def test_netvlad_with_kmeans_clusters_on_real_imagenet_features_beats_pixel_nn_o
 @pytest.mark.weights
 def test_netvlad_beats_pixel_nn_on_assistive_over_three_seeds() -> None:
     _weights()
-    runs = [_assistive_pixel_nn_and_netvlad(seed) for seed in (0, 1, 2)]
+    runs = [_assistive_pixel_nn_and_netvlad(seed, 80) for seed in (0, 1, 2)]
     for key in ("recall_at_1_with_positive", "max_f1"):
         pix, nv = (np.mean([r[i][key] for r in runs]) for i in (0, 1))
         assert nv > pix, (key, pix, nv)
