@@ -179,7 +179,8 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
                  "per_route": [evaluate_retrieval(dnet, r, **rcfg) for r in per_route]}
     figs["clusters"] = {"alpha": cres.alpha, "features": cres.n_features, "test": clustered}
     dump()
-    m.save(net.cpu(), out / "clusters.pt", meta={"stage": "clusters"})
+    m.save(net.cpu(), out / "clusters.pt", meta={"stage": "clusters", "clusters": {"alpha": cres.alpha,
+                                                                              "features": cres.n_features}})
 
     # 3. triplet training --------------------------------------------------------------------------------
     train = TripletData.concat([TripletData.from_episode(e, use=cfg.tuples) for e in train_eps], name="train")
