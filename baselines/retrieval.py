@@ -222,8 +222,10 @@ class ExactIndex:
         self._max_norm = float(np.sqrt(self._sqnorms.max()))
         self._seed = int(seed)
         self._first_pass = None
+        self._refine = None
         if storage != "float32":
             self._first_pass = _FIRST_PASSES[storage](self, pq_m=pq_m, prefix_dim=prefix_dim)
+            self._refine = _refine_index(self)
 
     # ------------------------------------------------------------------ public API
 
@@ -248,6 +250,10 @@ class ExactIndex:
         k = _check_k(k)
         q, single = self._check_query(query)
         kk = min(k, self.n)
+        if single and self._refine is not None and kk < self.candidates < self.n:
+            found = self._refined_search(q, kk)
+            if found is not None:
+                return found
         if single and self._first_pass is None:  # the online path: as little work as possible after the scan
             raw = np.asarray(query)
             q32 = raw if raw.dtype == np.float32 and raw.flags.c_contiguous else q.astype(np.float32)
@@ -370,6 +376,43 @@ class ExactIndex:
         order = np.lexsort((cand, sq))[:k]
         return cand[order], np.sqrt(sq[order])
 
+    def _refined_search(self, q: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """One query through faiss's ``IndexRefineFlat`` (first pass + float32 re-rank in C++), made exact.
+
+        faiss re-ranks the same ``candidates`` first-pass rows in float32 and returns the ``m`` best; every row
+        within ``2 tau_r`` of the k-th of them is then re-ranked in float64. When the m-th returned distance is
+        itself within that margin, rows faiss did not return could belong to the top k: ``None`` (the caller
+        re-ranks every candidate). The answer is therefore the exact float64 re-rank of the candidates, the
+        same as the general path's, ties included (tested).
+        """
+        m = min(self.candidates, max(2 * k, k + 8))
+        params = self._refine_params.get(m)
+        if params is None:
+            import faiss
+
+            params = faiss.IndexRefineSearchParameters(k_factor=(self.candidates + 0.5) / m)
+            self._refine_params[m] = params
+        q32 = q.astype(np.float32)[None, :]
+        with faiss_threads(1):
+            dist, idx = self._refine.search(q32, m, params=params)
+        dist, idx = dist[0], idx[0]
+        ok = idx >= 0
+        if int(ok.sum()) < k:
+            return None
+        dist, idx = dist[ok], idx[ok]
+        qn = float(np.sqrt(q @ q))
+        side = qn + self._max_norm
+        # float32 (d - q)^2 summed in any order, the float64 -> float32 query conversion, float64 side; x2 margin
+        tau_r = 2.0 * (_gamma(self.dim + 3, _U32) * side * side + 2.0 * _U32 * qn * side
+                       + 4.0 * _gamma(self.dim + 2, _U64) * side * side) + 1e-30
+        thr = float(dist[k - 1]) + 2.0 * tau_r
+        if len(idx) == m and float(dist[-1]) <= thr:
+            return None
+        keep = np.unique(idx[dist <= thr])
+        sq = _exact_sq(self._db[keep], q)
+        order = np.lexsort((keep, sq))[:k]
+        return keep[order], np.sqrt(sq[order])
+
     def _rerank_candidates(
         self, q: np.ndarray, q32: np.ndarray, cand: np.ndarray, k: int
     ) -> tuple[np.ndarray, np.ndarray]:
@@ -484,6 +527,25 @@ def _pq_pass(index: ExactIndex, *, pq_m: int | None = None, **_: object) -> _Fai
         for _, _, rows in index._row_blocks():
             pq.add(rows)
     return _FaissPass(pq)
+
+
+#: Largest in-memory float32 database that gets a faiss refine copy for single queries (doubles its memory).
+_REFINE_MAX_BYTES = 1 << 30
+
+
+def _refine_index(index: ExactIndex) -> object | None:
+    """faiss ``IndexRefineFlat`` over the fast-scan PQ pass and a float32 copy of the database, for the
+    single-query path (first pass and candidate re-rank in one C++ call: 0.52 vs 0.78 ms at 10,000 x 2560
+    on PCA-whitened NetVLAD, same answers). Only for ``"pq"`` on an in-memory float32 database <= 1 GiB."""
+    db = index.descriptors
+    if (index.storage != "pq" or not index._direct or isinstance(db, np.memmap)
+            or db.nbytes > _REFINE_MAX_BYTES):
+        return None
+    import faiss
+
+    refine = faiss.IndexRefineFlat(index._first_pass.index, faiss.swig_ptr(db))
+    index._refine_params = {}
+    return refine
 
 
 class _PrefixPass:

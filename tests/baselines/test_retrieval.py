@@ -294,3 +294,51 @@ def test_batch_rows_equal_single_queries(monkeypatch, rng: np.random.Generator, 
         if storage == "float32" or candidates >= len(db):
             assert_same((idx, dist), db, queries, 6)
             assert idx[-1][:4].tolist() == [5, 77, 120, 201]
+
+
+def _reference_pq_answer(index: ExactIndex, q: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The general path's answer: the exact float64 re-rank of the first pass's ``candidates`` rows."""
+    cand = index._first_pass.search(np.asarray(q, np.float32)[None, :], index.candidates)[0]
+    cand = np.unique(cand[cand >= 0])
+    return index._rerank(np.asarray(q, np.float64), cand, k)
+
+
+def test_pq_single_query_refine_path_equals_the_exact_rerank_of_the_candidates(tied_db, rng) -> None:
+    """Single PQ queries go through faiss's IndexRefineFlat (float32 re-rank in C++) and are then made exact:
+    the answer must be the float64 re-rank of the same candidates, ties (lowest index first) included."""
+    index = ExactIndex(tied_db, "pq", candidates=60, pq_m=8)
+    assert index._refine is not None
+    queries = [tied_db[90], tied_db[61], tied_db[90] + 1e-4, *rng.standard_normal((20, 48))]
+    used = 0
+    for q in queries:
+        for k in (1, 4, 5):
+            got = index.search(q, k)
+            ref = _reference_pq_answer(index, q, k)
+            np.testing.assert_array_equal(got[0], ref[0])
+            np.testing.assert_allclose(got[1], ref[1], rtol=0, atol=0)
+            used += index._refined_search(np.asarray(q, np.float64), k) is not None
+    assert used > 0  # the refine path answered (not only the fallback)
+    idx, _ = index.search(tied_db[90], 4)
+    assert idx.tolist() == [3, 17, 90, 150]
+
+
+def test_pq_refine_path_falls_back_when_faiss_returned_too_few_rows(rng) -> None:
+    """Many rows at the same distance: the m rows faiss returns cannot exclude the others, so the general
+    re-rank answers (same result as the reference)."""
+    db = np.repeat(rng.standard_normal((1, 16)).astype(np.float32), 80, axis=0)
+    db[::7] += 0.5
+    index = ExactIndex(db, "pq", candidates=50, pq_m=4)
+    q = db[1].astype(np.float64)
+    assert index._refined_search(q, 3) is None
+    got, ref = index.search(q, 3), _reference_pq_answer(index, q, 3)
+    np.testing.assert_array_equal(got[0], ref[0])
+    assert got[0].tolist() == [1, 2, 3]
+
+
+def test_pq_refine_copy_is_skipped_for_memmaps(tmp_path, rng) -> None:
+    db = rng.standard_normal((120, 16)).astype(np.float32)
+    mm = load_descriptors(save_descriptors(tmp_path / "d.npy", db))
+    index = ExactIndex(mm, "pq", candidates=40, pq_m=4)
+    assert index._refine is None
+    q = rng.standard_normal(16)
+    np.testing.assert_array_equal(index.search(q, 5)[0], _reference_pq_answer(index, q, 5)[0])
