@@ -16,17 +16,6 @@ from placebench.testing import check_localizer
 from placebench.traverse import Traverse
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """Tiny CPU forwards run on one intra-op thread: under ``pytest -n 2`` on two cores torch's default
-    threads per worker oversubscribe the CPU (measured on the loaded 2-core machine: a 32 px MobileNetV2
-    forward took 755 ms of CPU with 2 threads, 10 ms with 1)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 def _frames(n: int, seed: int = 0, size: tuple[int, int] = (72, 96)) -> np.ndarray:
     return np.random.default_rng(seed).integers(0, 256, size=(n, *size, 3), dtype=np.uint8)
 

@@ -19,17 +19,6 @@ from baselines.reproduce import (
 from placebench.cli.main import build_parser, main
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """Tiny CPU forwards run on one intra-op thread: under ``pytest -n 2`` on two cores torch's default
-    threads per worker oversubscribe the CPU (measured on the loaded 2-core machine: a 32 px MobileNetV2
-    forward took 755 ms of CPU with 2 threads, 10 ms with 1)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 def _gardens_point(root: Path, n: int = 200) -> Path:
     """day_left/ and day_right/ with Image000.jpg ... Image199.jpg: frame i shows place i in both."""
     rng = np.random.default_rng(0)

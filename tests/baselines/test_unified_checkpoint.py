@@ -15,16 +15,6 @@ from baselines.unified.weights import cached_weights_path, load_cached_state_dic
 from placebench.errors import CheckpointError, UnknownNameError, WeightsNotFoundError
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """Tiny CPU forwards run on one intra-op thread: under ``pytest -n 2`` on two cores, torch's default
-    threads per worker oversubscribe the CPU and a 64 px forward takes ~10x longer."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 def small_net(**kw) -> UnifiedNet:
     torch.manual_seed(0)
     args = dict(num_clusters=3, pca_dim=8, num_classes=4, class_names=("a", "b", "c", "d"), input_size=32)

@@ -22,14 +22,6 @@ from placebench.traverse import Traverse
 SMALL = dict(weights="random", num_clusters=8, input_size=32, cluster_iterations=10, progress=False)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """Tiny CPU forwards run on one intra-op thread: under ``pytest -n 2`` on two cores, torch's default
-    threads per worker oversubscribe the CPU and a 64 px forward takes ~10x longer."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 def random_traverse(n: int, seed: int, source: str) -> tuple[Traverse, np.ndarray]:

@@ -11,16 +11,6 @@ from baselines.unified.net import BACKBONES, UnifiedConfig, UnifiedNet
 from baselines.unified.pca import PCAWhitening, whitening_matrix
 from placebench.errors import CheckpointError, ModelStateError, UnknownNameError
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """Tiny CPU forwards run on one intra-op thread: under ``pytest -n 2`` on two cores, torch's default
-    threads per worker oversubscribe the CPU and a 64 px forward takes ~10x longer."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
 # ALGORITHMS 1.1 table (MobileNetV2) and 1.2 (ShuffleNetV2 keeps its max-pool: stage3 runs at /16)
 BASE_SHAPES = {
     ("mobilenet_v2", 5): (96, 14, 14),
