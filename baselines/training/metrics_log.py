@@ -7,30 +7,20 @@ standard library's ``logging``.)
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import pandas as pd
 
-from baselines.training.state import default_mode
+from placebench.atomic import atomic_path
 
 
 def write_csv(history: Sequence[dict[str, float]], path: str | os.PathLike[str]) -> Path:
     """Write one row per epoch (columns in first-seen order) to ``path`` via a temp file + rename."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     frame = pd.DataFrame(list(history))
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         frame.to_csv(tmp, index=False, float_format="%.6g")
-        default_mode(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return path
 
 
@@ -68,14 +58,9 @@ def plot_curves(history: Sequence[dict[str, float]], path: str | os.PathLike[str
     ax.legend(handles, labels, loc="best", fontsize=8)
     ax.set_title(title)
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".png", dir=path.parent)
-    os.close(fd)
     try:
-        fig.savefig(tmp)
-        default_mode(tmp)
-        os.replace(tmp, path)
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, format="png")
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path

@@ -67,23 +67,12 @@ class PCAFit:
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the fit as ``.npz`` atomically."""
-        import tempfile
-
-        from baselines.training.state import default_mode
+        from placebench.atomic import atomic_path
 
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".npz", dir=path.parent)
-        os.close(fd)
-        try:
+        with atomic_path(path, suffix=".npz") as tmp:  # numpy adds .npz to names without it
             np.savez(tmp, mean=self.mean, components=self.components, singular_values=self.singular_values,
                      n_samples=np.int64(self.n_samples))
-            default_mode(tmp)
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
         return path
 
     @classmethod

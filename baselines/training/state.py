@@ -17,41 +17,22 @@ from __future__ import annotations
 
 import os
 import random
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from placebench.atomic import atomic_path
 from placebench.errors import CheckpointError
 
 STATE_VERSION = 1
 
 
-def default_mode(path: str | os.PathLike[str]) -> None:
-    """Give a ``mkstemp`` file (mode 0600) the permissions a plain ``open`` would (0666 minus the umask)."""
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(path, 0o666 & ~umask)
-
-
 def atomic_save(obj: Any, path: str | os.PathLike[str]) -> None:
-    """``torch.save`` to a temporary file beside ``path``, then rename it over ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            torch.save(obj, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        default_mode(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """``torch.save`` to a temporary file beside ``path``, then rename it over ``path`` (placebench.atomic)."""
+    with atomic_path(path) as tmp:
+        torch.save(obj, tmp)
 
 
 def rng_state(rng: np.random.Generator) -> dict[str, Any]:
