@@ -34,7 +34,6 @@ from __future__ import annotations
 import contextlib
 import numbers
 import os
-import tempfile
 import time
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -42,6 +41,7 @@ from typing import Literal
 
 import numpy as np
 
+from placebench.atomic import atomic_path
 from placebench.errors import RetrievalInputError
 
 __all__ = [
@@ -671,10 +671,7 @@ def write_descriptors(
     """Stream row batches (e.g. one per extraction batch) into an ``(n, dim)`` .npy file without holding the
     whole array in memory; written to a temp file and renamed into place only when exactly n rows arrived."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=".npy") as tmp:
         out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.dtype(dtype), shape=(int(n), int(dim)))
         filled = 0
         for batch in batches:
@@ -689,11 +686,6 @@ def write_descriptors(
             raise RetrievalInputError(f"{filled} descriptor rows were written to {path}, expected {n}")
         out.flush()
         del out
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
     return path
 
 
