@@ -418,6 +418,10 @@ def _netvlad_parser(sub: Any) -> argparse.ArgumentParser:
                                ("patience", int, 5), ("n-neg", int, 10), ("n-sample", int, 1000),
                                ("n-candidates", int, 100), ("workers", int, 0)):
         r.add_argument(f"--{name}", type=typ, default=default)
+    r.add_argument("--branch-bn", dest="bn_mode", choices=("train", "eval"), default=None,
+                   help="Branch-2 batch norms during triplet training: 'train' (batch statistics, the reference's "
+                        "model.train()) or 'eval' (the statistics the clusters were fitted with; affine weights "
+                        "still trained); default: NetVLADConfig's")
     p.add_argument("--out", required=True, help="run folder (state, metrics CSV, curve, netvlad.pt)")
     p.add_argument("--no-resume", action="store_true")
     _add_common(p)

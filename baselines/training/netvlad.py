@@ -38,7 +38,7 @@ from placebench.metrics import recall_at_k
 
 STATE_FILE = "netvlad_state.pt"
 RESUME_KEYS = ("lr", "momentum", "weight_decay", "step_size", "gamma", "batch_size", "refresh_every", "n_neg",
-               "n_sample", "n_candidates", "margin", "seed", "image_size")
+               "n_sample", "n_candidates", "margin", "bn_mode", "seed", "image_size")
 
 
 @dataclass
@@ -60,6 +60,10 @@ class NetVLADConfig:
     n_sample: int = 1000
     n_candidates: int = 100
     margin: float = MARGIN
+    # "train": every Branch-2 batch norm normalises with batch statistics and updates its running stats during
+    # triplet training (the reference's model.train()); "eval": they keep the statistics the clusters were
+    # fitted with (affine weights still trained): tuples of a few images give noisy batch statistics
+    bn_mode: str = "train"
     image_size: tuple[int, int] | None = None
     ks: tuple[int, ...] = (1, 5, 10)
     select: str = "recall_at_5"
@@ -116,15 +120,21 @@ class NetVLADResult:
 class DescriptorNet(nn.Module):
     """``trained(frozen(x))`` with ``frozen`` always in eval mode and without gradients."""
 
-    def __init__(self, frozen: nn.Module, trained: nn.Module) -> None:
+    def __init__(self, frozen: nn.Module, trained: nn.Module, *, bn_mode: str = "train") -> None:
         super().__init__()
-        self.frozen, self.trained = frozen, trained
+        if bn_mode not in ("train", "eval"):
+            raise ValueError(f"bn_mode must be 'train' or 'eval', got {bn_mode!r}")
+        self.frozen, self.trained, self.bn_mode = frozen, trained, bn_mode
         for p in self.frozen.parameters():
             p.requires_grad_(False)
 
     def train(self, mode: bool = True) -> DescriptorNet:
         super().train(mode)
         self.frozen.eval()
+        if self.bn_mode == "eval":
+            for mod in self.trained.modules():
+                if isinstance(mod, nn.modules.batchnorm._BatchNorm):
+                    mod.eval()
         return self
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -209,7 +219,7 @@ def train_netvlad(frozen: nn.Module, trained: nn.Module, train: TripletData, val
     out.mkdir(parents=True, exist_ok=True)
     device = resolve_device(config.device)
     rng = st.seed_everything(config.seed)
-    net = DescriptorNet(frozen, trained).to(device)
+    net = DescriptorNet(frozen, trained, bn_mode=config.bn_mode).to(device)
     params = [p for p in trained.parameters() if p.requires_grad]
     if not params:
         raise TrainingDataError("the trained part (Branch-2 + NetVLAD) has no trainable parameter")

@@ -119,3 +119,36 @@ def test_sample_indices_with_replacement_seeded():
     a = sample_indices(50, 200, seed=123)
     assert a.shape == (200,) and a.max() < 50 and len(np.unique(a)) < 200
     assert np.array_equal(a, sample_indices(50, 200, seed=123))
+
+
+def _bn_head():
+    torch.manual_seed(0)
+    return torch.nn.Sequential(torch.nn.Conv2d(3, 4, 1), torch.nn.BatchNorm2d(4), torch.nn.Flatten())
+
+
+@pytest.mark.parametrize("bn_mode", ["train", "eval"])
+def test_descriptor_net_branch_bn_mode(bn_mode):
+    from baselines.training.netvlad import DescriptorNet
+
+    frozen_bn = torch.nn.BatchNorm2d(3)
+    head = _bn_head()
+    net = DescriptorNet(frozen_bn, head, bn_mode=bn_mode).train()
+    assert not frozen_bn.training  # BaseNet stays in eval mode either way
+    assert head[1].training is (bn_mode == "train")
+    assert head[0].training  # only batch norms change mode
+    before = head[1].running_mean.clone(), head[1].weight.detach().clone()
+    opt = torch.optim.SGD([p for p in head.parameters()], lr=0.1)
+    x = torch.randn(4, 3, 2, 2) * 3 + 1
+    net(x).pow(2).sum().backward()
+    opt.step()
+    stats_moved = not torch.equal(head[1].running_mean, before[0])
+    assert stats_moved is (bn_mode == "train")
+    assert not torch.equal(head[1].weight.detach(), before[1])  # affine weights are trained in both modes
+    assert not net.eval().trained[1].training
+
+
+def test_descriptor_net_rejects_unknown_bn_mode():
+    from baselines.training.netvlad import DescriptorNet
+
+    with pytest.raises(ValueError, match="bn_mode"):
+        DescriptorNet(torch.nn.Identity(), _bn_head(), bn_mode="frozen")
