@@ -48,6 +48,7 @@ class DemoConfig:
     netvlad_epochs: int = 3
     netvlad_lr: float = 1e-3
     n_neg: int = 5
+    netvlad_bn: str = "train"  # Branch-2 batch norms during triplet training ("eval": NetVLADConfig.bn_mode)
     # tuples from the route's own ground truth (the preset's radius / soft_radius: 3 m / 6 m on "hard"), which
     # Recall@K is scored against; "positions" uses the Pittsburgh radii (10 m / 25 m), loose on a 1.5 m route
     tuples: str = "ground_truth"
@@ -111,6 +112,8 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
 
     if cfg.tuples not in ("auto", "positions", "ground_truth"):  # checked before anything is trained
         raise TrainingDataError(f"tuples must be 'auto', 'positions' or 'ground_truth', got {cfg.tuples!r}")
+    if cfg.netvlad_bn not in ("train", "eval"):
+        raise TrainingDataError(f"netvlad_bn must be 'train' or 'eval', got {cfg.netvlad_bn!r}")
     held_out = set(cfg.val_seeds) | set(cfg.test_seeds)
     if held_out & (set(cfg.train_seeds) | set(cfg.scene_seeds)) or set(cfg.val_seeds) & set(cfg.test_seeds):
         raise TrainingDataError(f"seeds overlap: training {cfg.train_seeds} / scene {cfg.scene_seeds}, validation "
@@ -187,7 +190,8 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
     val = RetrievalData.concat([RetrievalData.from_episode(e) for e in val_eps], name="val")
     net.freeze_base()
     ncfg = NetVLADConfig(epochs=cfg.netvlad_epochs, lr=cfg.netvlad_lr, n_neg=cfg.n_neg, n_sample=cfg.n_sample,
-                         seed=cfg.seed, device=str(device), progress=cfg.progress, cache_batch=64)
+                         seed=cfg.seed, device=str(device), progress=cfg.progress, cache_batch=64,
+                         bn_mode=cfg.netvlad_bn)
 
     def on_best(epoch: int, row: dict[str, float]) -> None:
         m.save(net, out / "netvlad.pt", meta={"stage": "netvlad", "epoch": epoch})

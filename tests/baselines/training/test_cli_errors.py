@@ -64,3 +64,22 @@ def test_missing_checkpoint_and_both_sources(tmp_path, capsys):
     assert "not both" in capsys.readouterr().err
     assert main(args) == 2
     assert "--init" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("field,value,match", [("netvlad_bn", "frozen", "netvlad_bn"),
+                                               ("tuples", "nearby", "tuples")])
+def test_demo_bad_setting_rejected_before_anything_runs(tmp_path, field, value, match):
+    from baselines.training.demo import DemoConfig, run_demo
+    from placebench.errors import TrainingDataError
+
+    with pytest.raises(TrainingDataError, match=match):
+        run_demo(tmp_path / "demo", DemoConfig(**{field: value}, progress=False, device="cpu"))
+    assert not (tmp_path / "demo").exists()
+
+
+def test_netvlad_cli_rejects_unknown_branch_bn(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "netvlad", "--synthetic", "hard", "--branch-bn", "frozen", "--out", str(tmp_path / "r")])
+    assert exc.value.code == 2
+    assert "--branch-bn" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
