@@ -33,7 +33,7 @@ def test_scene_branch_well_above_chance_on_held_out_routes(figures):
                    "4 scene routes) the cluster-initialised Branch-2 already reaches test R@1 0.50 and 3 triplet "
                    "epochs on 185 tuples give 0.46; with the weaker BaseNet of 2 scene routes it was 0.10 -> 0.39. "
                    "Follow-up (notes/issue-7.md): eval-mode Branch-2 BN, 6 training routes, 8 epochs, lr 1e-4, "
-                   "n_neg 10 raise R@5 (to 0.86-0.90) but R@1 by at most +0.07 and never on both test routes")
+                   "n_neg 10, 3 validation routes: R@1 -0.04..+0.13 by mining seed; no setting gains for every seed")
 def test_triplet_training_raises_recall_at_1_over_cluster_init(figures):
     before = figures["clusters"]["test"]["joint"]["recall_at_1"]
     after = figures["netvlad"]["test"]["joint"]["recall_at_1"]
