@@ -223,6 +223,7 @@ class ExactIndex:
         self._seed = int(seed)
         self._first_pass = None
         self._refine = None
+        self._refine_params: dict[int, object] = {}  # faiss search parameters of the refine path, per m
         if storage != "float32":
             self._first_pass = _FIRST_PASSES[storage](self, pq_m=pq_m, prefix_dim=prefix_dim)
             self._refine = _refine_index(self)
@@ -543,9 +544,7 @@ def _refine_index(index: ExactIndex) -> object | None:
         return None
     import faiss
 
-    refine = faiss.IndexRefineFlat(index._first_pass.index, faiss.swig_ptr(db))
-    index._refine_params = {}
-    return refine
+    return faiss.IndexRefineFlat(index._first_pass.index, faiss.swig_ptr(db))
 
 
 class _PrefixPass:
