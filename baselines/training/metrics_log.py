@@ -34,7 +34,6 @@ def plot_curves(history: Sequence[dict[str, float]], path: str | os.PathLike[str
 
     frame = pd.DataFrame(list(history))
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
     x = frame["epoch"] if "epoch" in frame else range(len(frame))
     for col in left:

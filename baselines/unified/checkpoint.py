@@ -36,7 +36,6 @@ _MAX_LISTED = 8
 def save_checkpoint(net: UnifiedNet, path: str | os.PathLike[str], *, meta: dict[str, Any] | None = None) -> Path:
     """Write ``net`` (config + full state) to ``path`` atomically; returns the path."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
         "format": CHECKPOINT_FORMAT,
         "format_version": FORMAT_VERSION,

@@ -382,7 +382,6 @@ class UnifiedLocalizer(Localizer):
         netvlad.init_from_clusters(centroids, local, variant=self.init_variant)
         if path is not None:
             state = {k: v.detach().cpu() for k, v in self.net.state_dict().items() if _is_fitted_key(k)}
-            path.parent.mkdir(parents=True, exist_ok=True)
             with atomic_path(path) as tmp:
                 torch.save(state, tmp)
 
