@@ -47,11 +47,18 @@ def draw_pr_curves(ax: Any, runs: Sequence[tuple[str, Report]], *, recall: str =
     ax.set_xlabel(xlabel)
     ax.set_ylabel("precision")
     ax.grid(True, alpha=0.3)
-    ax.set_title(title)
+    ax.set_title(title, fontsize="medium")
     if len(runs) > LEGEND_INSIDE_MAX:  # below the panel, so it never hides the curves' top-left corner
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), fontsize="small", frameon=False)
     elif runs:
         ax.legend(loc="best", fontsize="small")
+
+
+def _colour_cycle() -> list[str]:
+    """The colours of matplotlib's default property cycle (what unstyled lines get, in order)."""
+    import matplotlib
+
+    return list(matplotlib.rcParams["axes.prop_cycle"].by_key()["color"])
 
 
 def run_labels(table: pd.DataFrame) -> list[str]:
@@ -67,9 +74,7 @@ def draw_metric_bars(ax: Any, table: pd.DataFrame, metric: str) -> None:
     get_metric(metric)
     if metric not in table.columns:
         raise ReportError(f"metric {metric!r} is not a column of the leaderboard; columns: {list(table.columns)}")
-    import matplotlib
-
-    colours = matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
+    colours = _colour_cycle()
     groups = list(dict.fromkeys(table["group"]))
     names = run_labels(table)
     labels = [f"{name} [{r.group}]" for name, r in zip(names, table.itertuples())]
@@ -105,9 +110,7 @@ def leaderboard_figure(runs: Sequence[tuple[Path, Report]], table: pd.DataFrame,
     by_dir = {str(d): r for d, r in runs}
     table = table.assign(plot_label=run_labels(table))
     groups = list(dict.fromkeys(table["group"]))
-    import matplotlib
-
-    cycle = matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
+    cycle = _colour_cycle()
     colors = {label: cycle[k % len(cycle)] for k, label in enumerate(dict.fromkeys(table["plot_label"]))}
     n = len(groups) + 1
     cols = min(n, max(2, math.ceil(math.sqrt(n))))
@@ -121,7 +124,7 @@ def leaderboard_figure(runs: Sequence[tuple[Path, Report]], table: pd.DataFrame,
         sub = table[table["group"] == group]
         first = sub.iloc[0]
         draw_pr_curves(ax, [(r.plot_label, by_dir[r.run]) for r in sub.itertuples()], recall=recall, colors=colors,
-                       title=f"{group}: {first['ground_truth']}, protocol {first['protocol']}")
+                       title=f"{group}\n{first['ground_truth']}, protocol {first['protocol']}")
     draw_metric_bars(flat[len(groups)], table, metric)
     for ax in flat[n:]:
         ax.set_visible(False)
