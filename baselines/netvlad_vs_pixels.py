@@ -43,13 +43,13 @@ def _unit(x: np.ndarray) -> np.ndarray:
 def score(db: np.ndarray, q: np.ndarray, positives: list[np.ndarray], *, sequence: bool = True) -> dict[str, float]:
     """Recall@1 and max F1 of cosine NN (and of the cone matcher over its top 5) for descriptors ``db``/``q``."""
     from baselines.sequence import ConeMatcher
-    from placebench.metrics import localization_summary
+    from placebench.metrics import localization_summary, recall_at_k
 
     sims = _unit(q) @ _unit(db).T
-    has = [i for i, p in enumerate(positives) if len(p)]
 
-    def r1(answers: np.ndarray) -> float:
-        return float(np.mean([int(answers[i]) in set(positives[i].tolist()) for i in has]))
+    def r1(answers: np.ndarray) -> float:  # over the queries with a positive
+        return recall_at_k(rankings=np.asarray(answers)[:, None], positives=positives,
+                           ks=(1,))["recall_at_1_with_positive"]
 
     best = sims.argmax(axis=1)
     out = {"R@1": r1(best), "max_f1": localization_summary(answers=best, confidences=sims.max(axis=1),
