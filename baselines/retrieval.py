@@ -159,7 +159,9 @@ class ExactIndex:
             ``candidates`` best rows, which are then re-ranked exactly (float64 distances from
             ``descriptors``): ``"float16"``/``"int8"`` (faiss scalar quantizers), ``"binary"`` (sign bits
             of the mean-centred descriptor, Hamming scan with faiss ``IndexBinaryFlat``), ``"pq"`` (faiss
-            fast-scan product quantizer ``PQ{pq_m}x4fs``: ``pq_m`` sub-vectors of 4 bits, SIMD scan),
+            fast-scan product quantizer ``PQ{pq_m}x4fs``: ``pq_m`` sub-vectors of 4 bits, SIMD scan; single
+            queries on an in-memory float32 database re-rank the candidates against a float16 copy in C++
+            first, which costs half the database's size again: see ``_RefinedPQ``),
             ``"prefix"`` (float32 BLAS scan of the first ``prefix_dim`` coordinates: effective for
             PCA-whitened descriptors, whose leading coordinates carry the most variance). A compressed
             pass can miss a true neighbour; with ``candidates >= n`` every row is re-ranked and the answer
@@ -222,8 +224,7 @@ class ExactIndex:
         self._max_norm = float(np.sqrt(self._sqnorms.max()))
         self._seed = int(seed)
         self._first_pass = None
-        self._refine = None
-        self._refine_params: dict[int, object] = {}  # faiss search parameters of the refine path, per m
+        self._refine: _RefinedPQ | None = None
         if storage != "float32":
             self._first_pass = _FIRST_PASSES[storage](self, pq_m=pq_m, prefix_dim=prefix_dim)
             self._refine = _refine_index(self)
@@ -252,7 +253,7 @@ class ExactIndex:
         q, single = self._check_query(query)
         kk = min(k, self.n)
         if single and self._refine is not None and kk < self.candidates < self.n:
-            found = self._refined_search(q, kk)
+            found = self._refine.search(q, float(np.sqrt(q @ q)), kk)
             if found is not None:
                 return found
         if single and self._first_pass is None:  # the online path: as little work as possible after the scan
@@ -377,43 +378,6 @@ class ExactIndex:
         order = np.lexsort((cand, sq))[:k]
         return cand[order], np.sqrt(sq[order])
 
-    def _refined_search(self, q: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray] | None:
-        """One query through faiss's ``IndexRefineFlat`` (first pass + float32 re-rank in C++), made exact.
-
-        faiss re-ranks the same ``candidates`` first-pass rows in float32 and returns the ``m`` best; every row
-        within ``2 tau_r`` of the k-th of them is then re-ranked in float64. When the m-th returned distance is
-        itself within that margin, rows faiss did not return could belong to the top k: ``None`` (the caller
-        re-ranks every candidate). The answer is therefore the exact float64 re-rank of the candidates, the
-        same as the general path's, ties included (tested).
-        """
-        m = min(self.candidates, max(2 * k, k + 8))
-        params = self._refine_params.get(m)
-        if params is None:
-            import faiss
-
-            params = faiss.IndexRefineSearchParameters(k_factor=(self.candidates + 0.5) / m)
-            self._refine_params[m] = params
-        q32 = q.astype(np.float32)[None, :]
-        with faiss_threads(1):
-            dist, idx = self._refine.search(q32, m, params=params)
-        dist, idx = dist[0], idx[0]
-        ok = idx >= 0
-        if int(ok.sum()) < k:
-            return None
-        dist, idx = dist[ok], idx[ok]
-        qn = float(np.sqrt(q @ q))
-        side = qn + self._max_norm
-        # float32 (d - q)^2 summed in any order, the float64 -> float32 query conversion, float64 side; x2 margin
-        tau_r = 2.0 * (_gamma(self.dim + 3, _U32) * side * side + 2.0 * _U32 * qn * side
-                       + 4.0 * _gamma(self.dim + 2, _U64) * side * side) + 1e-30
-        thr = float(dist[k - 1]) + 2.0 * tau_r
-        if len(idx) == m and float(dist[-1]) <= thr:
-            return None
-        keep = np.unique(idx[dist <= thr])
-        sq = _exact_sq(self._db[keep], q)
-        order = np.lexsort((keep, sq))[:k]
-        return keep[order], np.sqrt(sq[order])
-
     def _rerank_candidates(
         self, q: np.ndarray, q32: np.ndarray, cand: np.ndarray, k: int
     ) -> tuple[np.ndarray, np.ndarray]:
@@ -530,21 +494,111 @@ def _pq_pass(index: ExactIndex, *, pq_m: int | None = None, **_: object) -> _Fai
     return _FaissPass(pq)
 
 
-#: Largest in-memory float32 database that gets a faiss refine copy for single queries (doubles its memory).
+#: Largest in-memory float32 database that gets the single-query refine path (its float16 copy is half its size).
 _REFINE_MAX_BYTES = 1 << 30
+_FLOAT16_MAX = float(np.finfo(np.float16).max)
 
 
-def _refine_index(index: ExactIndex) -> object | None:
-    """faiss ``IndexRefineFlat`` over the fast-scan PQ pass and a float32 copy of the database, for the
-    single-query path (first pass and candidate re-rank in one C++ call: 0.52 vs 0.78 ms at 10,000 x 2560
-    on PCA-whitened NetVLAD, same answers). Only for ``"pq"`` on an in-memory float32 database <= 1 GiB."""
+class _RefinedPQ:
+    """The single-query path of ``"pq"``: the fast-scan PQ pass and a re-rank of its ``candidates`` rows against a
+    float16 copy of the database in one faiss call (``IndexRefine``), then made exact in float64.
+
+    Why: at 10,000 x 2560 the general path (PQ scan, then numpy gathers the candidate rows) spends about as long
+    gathering 200 float32 rows (2 MB) as scanning; the float16 rows are half the bytes and the C++ call has no
+    Python between the passes (measured: ``python -m benchmarks.pq_single_query``).
+
+    Exactness. faiss returns the ``m`` candidates with the smallest ``s_i = fl32(||q32 - h_i||^2)``, ``h_i`` the
+    float16 rounding of row ``d_i``. With ``e_i = ||d_i - h_i||`` (float64, at build), ``e_q`` a bound on
+    ``||q - q32||`` and ``t`` a bound on the float32 rounding of ``s_i`` (any summation order, either the
+    ``(q - h)^2`` or the ``||q||^2 + ||h||^2 - 2 q.h`` form, factor 2 of margin), the triangle inequality gives
+    ``lo_i = sqrt(max(s_i - t, 0)) - e_i - e_q <= ||q - d_i|| <= sqrt(s_i + t) + e_i + e_q = hi_i``.
+    ``U``, the k-th smallest ``hi`` of the returned rows, bounds the k-th true distance; a returned row with
+    ``lo_i > U`` cannot be in the top k, and neither can a candidate faiss did not return when
+    ``sqrt(max(s_(m) - t, 0)) - max_i e_i - e_q > U``. Otherwise :meth:`search` returns ``None`` and the caller
+    re-ranks every candidate. The rows left are re-ranked in float64, so the answer is the general path's (the
+    exact re-rank of the candidates), ties included (tested). A database float16 cannot hold (a value beyond
+    65504) is re-ranked from its float32 rows instead (``e_i = 0``).
+    """
+
+    def __init__(self, index: ExactIndex) -> None:
+        import faiss
+
+        self._index = index
+        db = index.descriptors
+        finite16 = all(float(np.abs(rows).max(initial=0.0)) <= _FLOAT16_MAX for _, _, rows in index._row_blocks())
+        if finite16:
+            sq = faiss.IndexScalarQuantizer(index.dim, faiss.ScalarQuantizer.QT_fp16, faiss.METRIC_L2)
+            err = np.empty(index.n, dtype=np.float64)
+            max_h = 0.0
+            for start, stop, rows in index._row_blocks():
+                half = rows.astype(np.float16)
+                sq.add(rows)
+                h = half.astype(np.float64)
+                max_h = max(max_h, float(np.sqrt(np.einsum("ij,ij->i", h, h).max(initial=0.0))))
+                h -= rows
+                err[start:stop] = np.sqrt(np.einsum("ij,ij->i", h, h))
+            self.refine = faiss.IndexRefine(index._first_pass.index, sq)
+            self._keep = sq  # IndexRefine does not own the refine index: keep it alive
+            self._err = err * (1.0 + 1e-12) + 1e-300  # computed in float64: a relative 1e-12 covers its rounding
+            self._err_max = float(self._err.max(initial=0.0))
+        else:
+            self.refine = faiss.IndexRefineFlat(index._first_pass.index, faiss.swig_ptr(db))
+            self._err = np.zeros(index.n, dtype=np.float64)
+            self._err_max, max_h = 0.0, index._max_norm
+        self._max_h = max_h
+        self._params: dict[int, object] = {}  # faiss search parameters per m
+        self._gamma = 2.0 * _gamma(index.dim + 3, _U32)
+
+    def search(self, q: np.ndarray, qn: float, k: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """The exact top k of the candidates for the float64 query ``q`` (norm ``qn``), or ``None`` (see above)."""
+        import faiss
+
+        index = self._index
+        m = min(index.candidates, max(2 * k, k + 8))
+        params = self._params.get(m)
+        if params is None:
+            params = self._params[m] = faiss.IndexRefineSearchParameters(k_factor=(index.candidates + 0.5) / m)
+        q32 = q.astype(np.float32)
+        dist = np.empty((1, m), dtype=np.float32)
+        idx = np.empty((1, m), dtype=np.int64)
+        threads = faiss.omp_get_max_threads()
+        if threads != 1:
+            faiss.omp_set_num_threads(1)
+        try:
+            self.refine.search_c(1, faiss.swig_ptr(q32), m, faiss.swig_ptr(dist), faiss.swig_ptr(idx), params)
+        finally:
+            if threads != 1:
+                faiss.omp_set_num_threads(threads)
+        s, idx = dist[0].astype(np.float64), idx[0]
+        if idx[-1] < 0:  # fewer than m candidates: every candidate was returned
+            ok = idx >= 0
+            s, idx = s[ok], idx[ok]
+            if len(idx) < k:
+                return None
+        side = qn + self._max_h
+        t = self._gamma * side * side + 1e-300
+        e_q = _U32 * qn + 1e-30
+        err = self._err[idx] + e_q
+        hi = np.sqrt(s + t) + err
+        upper = float(np.partition(hi, k - 1)[k - 1])
+        if len(idx) == m and m < index.candidates:
+            unseen = np.sqrt(max(float(s[-1]) - t, 0.0)) - self._err_max - e_q
+            if unseen <= upper:
+                return None
+        lo = np.sqrt(np.maximum(s - t, 0.0)) - err
+        keep = idx[lo <= upper]
+        sq = _exact_sq(index.descriptors[keep], q)
+        order = np.lexsort((keep, sq))[:k]
+        return keep[order], np.sqrt(sq[order])
+
+
+def _refine_index(index: ExactIndex) -> _RefinedPQ | None:
+    """The single-query refine path, only for ``"pq"`` on an in-memory float32 database <= 1 GiB."""
     db = index.descriptors
     if (index.storage != "pq" or not index._direct or isinstance(db, np.memmap)
             or db.nbytes > _REFINE_MAX_BYTES):
         return None
-    import faiss
-
-    return faiss.IndexRefineFlat(index._first_pass.index, faiss.swig_ptr(db))
+    return _RefinedPQ(index)
 
 
 class _PrefixPass:

@@ -303,9 +303,14 @@ def _reference_pq_answer(index: ExactIndex, q: np.ndarray, k: int) -> tuple[np.n
     return index._rerank(np.asarray(q, np.float64), cand, k)
 
 
+def _refined(index: ExactIndex, q: np.ndarray, k: int):
+    q = np.asarray(q, np.float64)
+    return index._refine.search(q, float(np.sqrt(q @ q)), k)
+
+
 def test_pq_single_query_refine_path_equals_the_exact_rerank_of_the_candidates(tied_db, rng) -> None:
-    """Single PQ queries go through faiss's IndexRefineFlat (float32 re-rank in C++) and are then made exact:
-    the answer must be the float64 re-rank of the same candidates, ties (lowest index first) included."""
+    """Single PQ queries go through faiss's IndexRefine (re-rank against a float16 copy in C++) and are then made
+    exact: the answer must be the float64 re-rank of the same candidates, ties (lowest index first) included."""
     index = ExactIndex(tied_db, "pq", candidates=60, pq_m=8)
     assert index._refine is not None
     queries = [tied_db[90], tied_db[61], tied_db[90] + 1e-4, *rng.standard_normal((20, 48))]
@@ -316,7 +321,7 @@ def test_pq_single_query_refine_path_equals_the_exact_rerank_of_the_candidates(t
             ref = _reference_pq_answer(index, q, k)
             np.testing.assert_array_equal(got[0], ref[0])
             np.testing.assert_allclose(got[1], ref[1], rtol=0, atol=0)
-            used += index._refined_search(np.asarray(q, np.float64), k) is not None
+            used += _refined(index, q, k) is not None
     assert used > 0  # the refine path answered (not only the fallback)
     idx, _ = index.search(tied_db[90], 4)
     assert idx.tolist() == [3, 17, 90, 150]
@@ -329,10 +334,46 @@ def test_pq_refine_path_falls_back_when_faiss_returned_too_few_rows(rng) -> None
     db[::7] += 0.5
     index = ExactIndex(db, "pq", candidates=50, pq_m=4)
     q = db[1].astype(np.float64)
-    assert index._refined_search(q, 3) is None
+    assert _refined(index, q, 3) is None
     got, ref = index.search(q, 3), _reference_pq_answer(index, q, 3)
     np.testing.assert_array_equal(got[0], ref[0])
     assert got[0].tolist() == [1, 2, 3]
+
+
+def test_pq_refine_path_is_exact_below_float16_resolution(rng) -> None:
+    """float16 rounding can reverse two rows' order: A = base + 0.49 step_0 e_0 rounds back to base, B = base +
+    0.51 step_1 e_1 rounds up to a full step_1 = step_0 / 2. For q = base + e_0 + e_1, A is truly nearer but its
+    float16 copy is farther; the answer must still be A first (this fails if the float16 rounding error e_i is
+    left out of the bounds)."""
+    step0, step1 = 2.0**-10, 2.0**-11  # float16 steps in [1, 2) and [0.5, 1)
+    base = (rng.standard_normal(64) * 0.1).astype(np.float16).astype(np.float32)
+    base[0], base[1] = 1.5, 0.75
+    a, b = base.copy(), base.copy()
+    a[0] += 0.49 * step0
+    b[1] += 0.51 * step1
+    assert np.array_equal(a.astype(np.float16), base.astype(np.float16)) and b.astype(np.float16)[1] == 0.75 + step1
+    db = np.vstack([base + 0.3 * rng.standard_normal((150, 64)).astype(np.float32), a, b])
+    index = ExactIndex(db, "pq", candidates=80, pq_m=16)
+    q = base.astype(np.float64)
+    q[:2] += 1.0
+    for k in (1, 2, 5):
+        got, ref = index.search(q, k), _reference_pq_answer(index, q, k)
+        np.testing.assert_array_equal(got[0], ref[0])
+        np.testing.assert_array_equal(got[1], ref[1])
+        assert_same(got, db, q, k)
+        assert _refined(index, q, k) is not None  # answered by the refine path, not the fallback
+    assert index.search(q, 2)[0].tolist() == [150, 151]
+
+
+def test_pq_refine_path_reranks_from_float32_when_float16_overflows(rng) -> None:
+    """A database with values beyond float16's range (65504) is re-ranked from its float32 rows (error 0)."""
+    db = rng.standard_normal((120, 16)).astype(np.float32) * 1e5
+    index = ExactIndex(db, "pq", candidates=40, pq_m=4)
+    assert index._refine is not None and index._refine._err_max == 0
+    for q in (db[7], rng.standard_normal(16) * 1e5):
+        got, ref = index.search(q, 4), _reference_pq_answer(index, q, 4)
+        np.testing.assert_array_equal(got[0], ref[0])
+    assert index.search(db[7], 1)[0].tolist() == [7]
 
 
 def test_pq_refine_copy_is_skipped_for_memmaps(tmp_path, rng) -> None:
