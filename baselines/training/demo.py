@@ -3,17 +3,17 @@
 Training routes come from some seeds, validation routes (early stopping) from others and the *test* routes,
 on which every figure is measured, from still others, so nothing is measured on what was trained on:
 
-1. scene branch on the scene-training routes' labels (``scene_seeds``: the training routes and two more, since
-   two 70-frame routes show only a few of the eight classes) -> top-1 on the test routes vs chance, from the
-   epoch with the best validation top-1 (the recipe's rule);
+1. scene branch on the scene-training routes' labels (``scene_seeds``, by default the training routes) -> top-1
+   on the test routes vs chance, from the epoch with the best validation top-1 (the recipe's rule);
 2. Branch-2 <- Branch-1, NetVLAD clusters from the training databases -> test Recall@K ("cluster-initialised");
-3. triplet training (tuples from the routes' own ground truth by default, ``--tuples positions`` for the
-   10 m / 25 m radii) -> test Recall@K ("triplet-trained");
+3. triplet training (the recipe's tuples: positives within 10 m, negatives beyond 25 m; ``--tuples
+   ground_truth`` for the route's own 3 m / 6 m) -> test Recall@K ("triplet-trained");
 4. PCA-whitening fit -> a unified checkpoint, run unchanged by the ``unified`` localizer on the test routes
    against the same localizer without training (``weights="random"``: random network, clusters fitted on
    the database by the localizer itself) and, when the ImageNet weights are cached, ``weights=IMAGENET1K_V1``.
 
-Writes ``OUT/demo.json`` (all figures), the per-stage CSVs and curves, and the checkpoints.
+Writes ``OUT/demo.json`` (all figures), the per-stage CSVs and curves, ``OUT/training_curves.png`` (both
+stages side by side: the README's figure) and the checkpoints.
 """
 
 from __future__ import annotations
@@ -35,23 +35,25 @@ class DemoConfig:
     preset: str = "hard"
     num_frames: int = 70
     image_size: int = 96
-    train_seeds: tuple[int, ...] = (0, 1)
-    scene_seeds: tuple[int, ...] = (0, 1, 2, 3)  # the scene stage's training routes
-    val_seeds: tuple[int, ...] = (100,)
-    test_seeds: tuple[int, ...] = (200, 201)
+    train_seeds: tuple[int, ...] = (0, 1, 2, 3, 4, 5)
+    scene_seeds: tuple[int, ...] = (0, 1, 2, 3, 4, 5)  # the scene stage's training routes
+    val_seeds: tuple[int, ...] = (100, 101, 102)  # three routes: one 70-frame route picks epochs by noise
+    test_seeds: tuple[int, ...] = (200, 201, 202, 203, 204, 205)
     init: str = "imagenet"
     scene_epochs: int = 2
     scene_batch: int = 32
     scene_lr: float = 0.01
     cluster_images: int = 140
     cluster_per_image: int = 100
-    netvlad_epochs: int = 3
-    netvlad_lr: float = 1e-3
+    netvlad_epochs: int = 5
+    netvlad_lr: float = 1e-4  # the recipe's; 1e-3 lost validation Recall@1 within one epoch here
     n_neg: int = 5
-    netvlad_bn: str = "train"  # Branch-2 batch norms during triplet training ("eval": NetVLADConfig.bn_mode)
-    # tuples from the route's own ground truth (the preset's radius / soft_radius: 3 m / 6 m on "hard"), which
-    # Recall@K is scored against; "positions" uses the Pittsburgh radii (10 m / 25 m), loose on a 1.5 m route
-    tuples: str = "ground_truth"
+    # Branch-2 batch norms during triplet training (NetVLADConfig.bn_mode): "eval" keeps the statistics the
+    # clusters were fitted with; batch statistics of 3 tuples ("train", the reference's) lost Recall@1 here
+    netvlad_bn: str = "eval"
+    # the recipe's tuples: positives within 10 m, negatives beyond 25 m ("positions"); "ground_truth" uses the
+    # preset's 3 m / 6 m, what Recall@K is scored against
+    tuples: str = "positions"
     n_sample: int = 200
     pca_dim: int = 128
     pca_samples: int = 600
@@ -205,6 +207,14 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
     figs["netvlad"] = {"train_queries": train.n_queries, "dropped": train.dropped, "best_epoch": nres.best_epoch,
                        "test": trained, "history": nres.history}
     dump()
+    from baselines.training.metrics_log import plot_panels
+
+    panels = [{"history": nres.history, "title": f"description branch (triplet loss; best val R@5: epoch "
+               f"{nres.best_epoch})", "left": ["train_loss"], "right": [f"recall_at_{k}" for k in ncfg.ks]}]
+    if "scene" in figs:
+        panels.insert(0, {"history": figs["scene"]["history"], "title": "scene branch",
+                          "left": ["train_loss", "val_loss"], "right": ["train_top1", "val_top1", "val_top5"]})
+    plot_panels(panels, out / "training_curves.png")
 
     # 4. PCA + the unified localizer ---------------------------------------------------------------------
     from baselines.training.loaders import load_batch

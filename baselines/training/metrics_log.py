@@ -24,23 +24,16 @@ def write_csv(history: Sequence[dict[str, float]], path: str | os.PathLike[str])
     return path
 
 
-def plot_curves(history: Sequence[dict[str, float]], path: str | os.PathLike[str], *, title: str,
-                left: Sequence[str], right: Sequence[str] = ()) -> Path:
-    """Plot ``left`` columns (e.g. losses) and ``right`` columns (e.g. accuracies) against the epoch."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+def _draw_panel(ax, history: Sequence[dict[str, float]], *, title: str, left: Sequence[str],
+                right: Sequence[str]) -> None:
+    """One stage's curves on ``ax``: ``left`` columns on its axis, ``right`` ones (fractions) on a twin axis."""
+    from matplotlib.ticker import MaxNLocator
 
     frame = pd.DataFrame(list(history))
-    path = Path(path)
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
     x = frame["epoch"] if "epoch" in frame else range(len(frame))
     for col in left:
         if col in frame:
             ax.plot(x, frame[col], marker="o", label=col)
-    from matplotlib.ticker import MaxNLocator
-
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("epoch")
     ax.set_ylabel(", ".join(c for c in left if c in frame))
@@ -56,10 +49,29 @@ def plot_curves(history: Sequence[dict[str, float]], path: str | os.PathLike[str
         handles, labels = handles + h2, labels + l2
     ax.legend(handles, labels, loc="best", fontsize=8)
     ax.set_title(title)
-    fig.tight_layout()
+
+
+def plot_panels(panels: Sequence[dict], path: str | os.PathLike[str]) -> Path:
+    """Side-by-side curves, one panel per ``dict(history=..., title=..., left=[...], right=[...])``."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    fig, axes = plt.subplots(1, len(panels), figsize=(7 * len(panels), 4), dpi=110, squeeze=False)
     try:
+        for ax, panel in zip(axes[0], panels):
+            _draw_panel(ax, panel["history"], title=panel["title"], left=panel["left"], right=panel.get("right", ()))
+        fig.tight_layout()
         with atomic_path(path, suffix=".png") as tmp:
             fig.savefig(tmp, format="png")
     finally:
         plt.close(fig)
     return path
+
+
+def plot_curves(history: Sequence[dict[str, float]], path: str | os.PathLike[str], *, title: str,
+                left: Sequence[str], right: Sequence[str] = ()) -> Path:
+    """Plot ``left`` columns (e.g. losses) and ``right`` columns (e.g. accuracies) against the epoch."""
+    return plot_panels([{"history": history, "title": title, "left": left, "right": right}], path)

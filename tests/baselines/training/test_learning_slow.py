@@ -1,7 +1,7 @@
-"""The learning effect on held-out synthetic routes (slow: ~12 CPU-min, ~16 min wall on 2 shared cores; ``-m slow``).
+"""The learning effect on held-out synthetic routes (slow: ~10 min wall on 2 cores; ``-m slow``).
 
-Runs :func:`baselines.training.demo.run_demo` with its defaults (scene stage on seeds 0-3, triplet stage on
-seeds 0,1, validation seed 100, every figure on test seeds 200,201) and checks what each stage must gain.
+Runs :func:`baselines.training.demo.run_demo` with its defaults (scene and triplet stages on seeds 0-5,
+validation seeds 100-102, every figure on test seeds 200-205) and checks what each stage must gain.
 """
 
 from __future__ import annotations
@@ -29,18 +29,22 @@ def test_scene_branch_well_above_chance_on_held_out_routes(figures):
     assert s["test_after"]["val_top1"] >= s["test_before"]["val_top1"] + 0.2
 
 
-@pytest.mark.xfail(strict=True, reason="measured 2026-12-15: with the scene-trained BaseNet (best val epoch, "
-                   "4 scene routes) the cluster-initialised Branch-2 already reaches test R@1 0.50 and 3 triplet "
-                   "epochs on 185 tuples give 0.46; with the weaker BaseNet of 2 scene routes it was 0.10 -> 0.39. "
-                   "Follow-up (notes/issue-7.md): eval-mode Branch-2 BN, 6 training routes, 8 epochs, lr 1e-4, "
-                   "n_neg 10, 3 validation routes: R@1 -0.04..+0.13 by mining seed; no setting gains for every seed")
 def test_triplet_training_raises_recall_at_1_over_cluster_init(figures):
-    before = figures["clusters"]["test"]["joint"]["recall_at_1"]
-    after = figures["netvlad"]["test"]["joint"]["recall_at_1"]
-    assert after >= before + 0.05
+    """Measured 2026-12-15 from the demo's clusters with mining seeds 0, 1, 2: joint test Recall@1 0.379 ->
+    0.490, 0.503, 0.475 (R@5 0.667 -> 0.763, 0.778, 0.765). Asserted: +0.05 on the six test routes together,
+    R@5 not lower, and no test route losing more than 0.1 (the worst measured was +0.0)."""
+    before, after = figures["clusters"]["test"], figures["netvlad"]["test"]
+    assert after["joint"]["recall_at_1"] >= before["joint"]["recall_at_1"] + 0.05
+    assert after["joint"]["recall_at_5"] >= before["joint"]["recall_at_5"]
+    for b, a in zip(before["per_route"], after["per_route"]):
+        assert a["recall_at_1"] >= b["recall_at_1"] - 0.1
 
 
 def test_trained_checkpoint_beats_untrained_unified_localizer(figures):
     loc = figures["localizer"]
     assert loc["trained_checkpoint"]["max_f1"] > loc["untrained_random"]["max_f1"]
     assert loc["trained_checkpoint"]["recall_at_1_with_positive"] > loc["untrained_random"]["recall_at_1_with_positive"]
+    # and the untrained network the localizer uses by default (ImageNet weights, clusters fitted on each test
+    # database itself): the fixture skips without those weights
+    for key in ("max_f1", "recall_at_1_with_positive"):
+        assert loc["trained_checkpoint"][key] > loc["untrained_imagenet"][key]

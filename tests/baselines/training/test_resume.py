@@ -73,6 +73,22 @@ def test_metrics_csv_and_curve(tmp_path):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_stage_panels_side_by_side(tmp_path):
+    """The demo's figure: one panel per stage, one image twice as wide as a single curve."""
+    from PIL import Image
+
+    from baselines.training.metrics_log import plot_curves, plot_panels
+
+    hist = [{"epoch": 1, "train_loss": 0.5, "val_top1": 0.3}, {"epoch": 2, "train_loss": 0.4, "val_top1": 0.5}]
+    one = plot_curves(hist, tmp_path / "one.png", title="a", left=["train_loss"], right=["val_top1"])
+    two = plot_panels([{"history": hist, "title": "a", "left": ["train_loss"], "right": ["val_top1"]},
+                       {"history": hist, "title": "b", "left": ["train_loss"]}], tmp_path / "two.png")
+    w1, h1 = Image.open(one).size
+    w2, h2 = Image.open(two).size
+    assert (w2, h2) == (2 * w1, h1)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["one.png", "two.png"]  # no temp file left
+
+
 def _scene_data(seed, n=24):
     rng = np.random.default_rng(seed)
     labels = np.arange(n) % 3
