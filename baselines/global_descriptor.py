@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from placebench import Answer, Localizer, Traverse
-from placebench.errors import InvalidActionError, LocalizerError, WeightsNotFoundError
+from placebench.errors import InvalidActionError, LocalizerError, PlacebenchError, WeightsNotFoundError
 
 IMAGENET_MEAN: tuple[float, float, float] = (0.485, 0.456, 0.406)
 IMAGENET_STD: tuple[float, float, float] = (0.229, 0.224, 0.225)
@@ -103,6 +103,10 @@ class GlobalDescriptorLocalizer(Localizer):
         device: torch device string ("cpu", "cuda").
         resize, crop: preprocessing (:func:`to_network_input`); ``None`` keeps the frame size.
         ranking_k: length of the ranked candidate list in each answer (Recall@K).
+        index, index_params: ``None`` (default) ranks by an exact cosine scan of the database; otherwise the
+            retrieval index :func:`baselines.retrieval.make_index` builds (``"pq"``, ``"HNSW32,Flat"``, ...) over
+            the L2-normalised descriptors, whose L2 order is the cosine order (``cos = 1 - d^2 / 2``); rows an
+            approximate index does not find are left out of the ranking.
         sequence: use online cone sequence matching instead of single-image NN.
         top_k, n_q, v_min, v_max, window, mu: sequence-matching parameters (ALGORITHMS.md sections 5-7);
             ``mu=None`` always answers (the PR sweep thresholds the ratio).
@@ -112,7 +116,8 @@ class GlobalDescriptorLocalizer(Localizer):
     std: Sequence[float] = IMAGENET_STD
 
     def __init__(self, *, batch_size: int = 32, device: str = "cpu", resize: int | None = 224,
-                 crop: int | None = 224, ranking_k: int = 20, sequence: bool = False, top_k: int = 5,
+                 crop: int | None = 224, ranking_k: int = 20, index: str | None = None,
+                 index_params: Mapping[str, Any] | None = None, sequence: bool = False, top_k: int = 5,
                  n_q: int = 10, v_min: float = 0.4, v_max: float = 2.5, window: int = 10,
                  mu: float | None = None) -> None:
         if batch_size < 1 or ranking_k < 1 or top_k < 1:
@@ -125,7 +130,19 @@ class GlobalDescriptorLocalizer(Localizer):
         self.top_k, self.n_q, self.v_min, self.v_max, self.window = int(top_k), int(n_q), float(v_min), \
             float(v_max), int(window)
         self.mu = None if mu is None else float(mu)
+        self.index = index
+        self.index_params: dict[str, Any] = {}
+        if index is not None:
+            from baselines.retrieval import check_index_spec
+
+            try:
+                self.index_params = check_index_spec(index, index_params)
+            except PlacebenchError as exc:
+                raise LocalizerError(f"{self.name}: {exc}") from exc
+        elif index_params:
+            raise LocalizerError(f"{self.name}: index_params {dict(index_params)} given without an index")
         self._db: np.ndarray | None = None
+        self._index: Any = None
         self._matcher: Any = None
 
     # --- to implement -------------------------------------------------------------------------------
@@ -155,6 +172,10 @@ class GlobalDescriptorLocalizer(Localizer):
                           disable=n < 4 * self.batch_size):
             chunks.append(self.descriptors([database[i] for i in range(start, min(n, start + self.batch_size))]))
         self._db = np.concatenate(chunks)
+        if self.index is not None:
+            from baselines.retrieval import make_index
+
+            self._index = make_index(self._db, self.index, self.index_params)
         if self.sequence:
             from baselines.sequence import ConeMatcher
 
@@ -168,13 +189,22 @@ class GlobalDescriptorLocalizer(Localizer):
         if self._db is None:
             raise LocalizerError(f"{self.name}: localize() called before build(database)")
         q = self.descriptors([observation["image"]])[0]
-        cos = self._db @ q
-        ranking = _top_k(cos, self.ranking_k)
-        if not self.sequence:
-            best = int(ranking[0])
-            return Answer(best, float(cos[best]), ranking=ranking)
-        hits = _top_k(cos, self.top_k)
-        dist = np.sqrt(np.maximum(2.0 - 2.0 * cos[hits].astype(np.float64), 0.0))
+        if self._index is None:
+            cos = self._db @ q
+            ranking = _top_k(cos, self.ranking_k)
+            if not self.sequence:
+                return Answer(int(ranking[0]), float(cos[ranking[0]]), ranking=ranking)
+            hits = _top_k(cos, self.top_k)
+            dist = np.sqrt(np.maximum(2.0 - 2.0 * cos[hits].astype(np.float64), 0.0))
+        else:
+            found, d = self._index.search(q, max(self.ranking_k, self.top_k))
+            keep = found >= 0
+            found, d = found[keep], d[keep]
+            if not found.size:  # an approximate index found nothing
+                return Answer.abstain(0.0, ranking=found)
+            ranking, hits, dist = found[: self.ranking_k], found[: self.top_k], d[: self.top_k]
+            if not self.sequence:
+                return Answer(int(ranking[0]), 1.0 - float(d[0]) ** 2 / 2.0, ranking=ranking)
         result = self._matcher.step(hits, 1.0 / np.maximum(dist, 1e-12))
         ratio = float(result.ratio)
         if self.mu is not None and not ratio > self.mu:
@@ -184,6 +214,8 @@ class GlobalDescriptorLocalizer(Localizer):
     def config(self) -> dict[str, Any]:
         cfg: dict[str, Any] = {**self.network_config(), "resize": self.resize, "crop": self.crop,
                                "ranking_k": self.ranking_k, "sequence": self.sequence}
+        if self.index is not None:
+            cfg.update(index=self.index, index_params=self.index_params)
         if self.sequence:
             cfg.update(top_k=self.top_k, n_q=self.n_q, v_min=self.v_min, v_max=self.v_max, window=self.window,
                        mu=self.mu)

@@ -51,13 +51,20 @@ from torchvision.transforms import InterpolationMode
 from torchvision.transforms import functional as TF
 from tqdm.auto import tqdm
 
-from baselines.retrieval import ExactIndex, load_descriptors, write_descriptors
+from baselines.retrieval import (
+    ApproximateIndex,
+    ExactIndex,
+    check_index_spec,
+    load_descriptors,
+    make_index,
+    write_descriptors,
+)
 from baselines.sequence import ConeMatcher
 from baselines.unified.checkpoint import load_checkpoint, model_fingerprint
 from baselines.unified.net import UnifiedNet
 from baselines.unified.netvlad import INIT_VARIANTS, kmeans_centroids, sample_local_features
 from placebench.atomic import atomic_path, atomic_write
-from placebench.errors import EnvStateError, LocalizerError, TrainingDataError
+from placebench.errors import EnvStateError, LocalizerError, PlacebenchError, TrainingDataError
 from placebench.localizer import Answer, Localizer
 from placebench.traverse import Traverse
 
@@ -118,6 +125,11 @@ class UnifiedLocalizer(Localizer):
         input_size: square crop of the preprocessing (default: the network's, 224).
         batch_size: database extraction batch size.
         top_k: retrieval depth K (the ranking length and the sparse similarity's support).
+        index, index_params: the retrieval index over the database descriptors
+            (:func:`baselines.retrieval.make_index`): ``"float32"`` (exact, default), a compressed first pass
+            re-ranked exactly (``"pq"`` with e.g. ``{"candidates": 200}``) or a faiss index-factory string
+            (``"HNSW32,Flat"`` with ``{"ef_search": 128}``, ``"IVF1024,Flat"`` with ``{"nprobe": 16}``) for large
+            databases; approximate indexes may return fewer than ``top_k`` rows, which are then dropped.
         sequence: cone sequence matching (``False``: answer the retrieval top-1).
         n_q, v_min, v_max, window, mu: sequence length, speed bounds, uniqueness window, ratio threshold.
         num_scenes: scene guesses per frame (5); ``report_scenes`` (default: when the network has named,
@@ -139,7 +151,8 @@ class UnifiedLocalizer(Localizer):
     def __init__(self, checkpoint: str | os.PathLike[str] | None = None, *, weights: str = "IMAGENET1K_V1",
                  backbone: str = "mobilenet_v2", volume: int = 11, num_clusters: int = 64,
                  net: UnifiedNet | None = None, input_size: int | None = None, batch_size: int = 16,
-                 top_k: int = 5, sequence: bool = True, n_q: int = 10, v_min: float = 0.4, v_max: float = 2.5,
+                 top_k: int = 5, index: str = "float32", index_params: Mapping[str, Any] | None = None,
+                 sequence: bool = True, n_q: int = 10, v_min: float = 0.4, v_max: float = 2.5,
                  window: int = 10, mu: float = 1.2, num_scenes: int = 5, report_scenes: bool | None = None,
                  scene_vocabulary: str = "database", cache_dir: str | os.PathLike[str] | None = None,
                  cache: bool = True, cluster_images: int = 500, cluster_per_image: int = 100,
@@ -173,6 +186,11 @@ class UnifiedLocalizer(Localizer):
         if self.input_size < 16:
             raise LocalizerError(f"unified: input_size must be >= 16, got {self.input_size}")
         self.batch_size, self.top_k, self.sequence = int(batch_size), int(top_k), bool(sequence)
+        try:
+            self.index_params = check_index_spec(index, index_params)
+        except PlacebenchError as exc:
+            raise LocalizerError(f"unified: {exc}") from exc
+        self.index = index
         self.matcher_params = {"n_q": n_q, "v_min": v_min, "v_max": v_max, "window": window}
         ConeMatcher(1, **self.matcher_params)  # validate now, not at build time
         self.mu, self.num_scenes = float(mu), int(num_scenes)
@@ -191,7 +209,7 @@ class UnifiedLocalizer(Localizer):
         self.progress, self.seed = bool(progress), int(seed)
         self.scene_classes: tuple[str, ...] = tuple(names) if names is not None else ()
         self._scene_mask: torch.Tensor | None = None
-        self._index: ExactIndex | None = None
+        self._index: ExactIndex | ApproximateIndex | None = None
         self._matcher: ConeMatcher | None = None
         self._fingerprint: str | None = None
         self._fp_memo: tuple[object, str] | None = None
@@ -232,7 +250,7 @@ class UnifiedLocalizer(Localizer):
             self._fit_on_database(database, db_fp)
         self._fingerprint = self._model_fingerprint()
         descriptors = self._database_descriptors(database, db_fp)
-        self._index = ExactIndex(descriptors, storage="float32")
+        self._index = make_index(descriptors, self.index, self.index_params)
         self._matcher = ConeMatcher(n, **self.matcher_params)
         self._scene_mask = self._make_scene_mask(database)
 
@@ -250,12 +268,17 @@ class UnifiedLocalizer(Localizer):
             out = self.net(x, scenes=self.report_scenes)
         descriptor = out.descriptor[0].float().cpu().numpy()
         indices, distances = self._index.search(descriptor, self.top_k)
+        if indices.size and indices[-1] < 0:  # an approximate index found fewer than top_k rows
+            found = indices >= 0
+            indices, distances = indices[found], distances[found]
         similarity = 1.0 / np.maximum(distances, 1e-12)
         scenes = self._scenes(out.logits[0]) if out.logits is not None else None
         if self.sequence:
             best, ratio = self._matcher.step(indices, similarity)
             match = best if ratio > self.mu else None
             return Answer(match, float(ratio), ranking=indices, scenes=scenes)
+        if not indices.size:  # an approximate index found nothing: no answer for this frame
+            return Answer(None, 0.0, ranking=indices, scenes=scenes)
         return Answer(int(indices[0]), float(similarity[0]), ranking=indices, scenes=scenes)
 
     def config(self) -> dict[str, Any]:
@@ -264,7 +287,8 @@ class UnifiedLocalizer(Localizer):
             "source": self.source, "backbone": cfg.backbone, "volume": cfg.volume,
             "num_clusters": cfg.num_clusters, "pca_dim": cfg.pca_dim, "whitening": cfg.whitening,
             "descriptor_dim": cfg.descriptor_dim, "input_size": self.input_size, "batch_size": self.batch_size,
-            "top_k": self.top_k, "similarity": "1/L2", "sequence": self.sequence, **self.matcher_params,
+            "top_k": self.top_k, "index": self.index, "index_params": self.index_params, "similarity": "1/L2",
+            "sequence": self.sequence, **self.matcher_params,
             "mu": self.mu, "num_scenes": self.num_scenes if self.report_scenes else 0,
             "scene_vocabulary": self.scene_vocabulary, "trained_netvlad": self._trained,
             "cluster_fit": None if self._trained else {

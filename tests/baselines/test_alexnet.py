@@ -147,3 +147,32 @@ def test_passes_check_localizer(sequence: bool) -> None:
     loc = AlexNetLocalizer(random_init=True, resize=64, crop=64, sequence=sequence)
     facts = check_localizer(loc, _route(), check_determinism=True)
     assert facts["frames"] == 2 * 24
+
+
+def test_index_option_ranks_like_the_cosine_scan() -> None:
+    """``index=`` (any GlobalDescriptorLocalizer): the L2 order of the unit descriptors is the cosine order, so
+    an exact or fully re-ranked index answers as the default scan; bad choices fail at construction."""
+    frames = _frames(24, seed=3)
+    kw = dict(random_init=True, resize=64, crop=64, ranking_k=6)
+    scan = AlexNetLocalizer(**kw)
+    exact = AlexNetLocalizer(index="float32", **kw)
+    pq = AlexNetLocalizer(index="pq", index_params={"candidates": 24}, **kw)
+    seq = [AlexNetLocalizer(index=i, sequence=True, mu=1.0, **kw) for i in (None, "float32")]
+    for loc in (scan, exact, pq, *seq):
+        loc.build(_traverse(frames))
+        loc.reset()
+    queries = [frames[i] + np.uint8(3) for i in range(12)]  # near, not equal to, the database frames
+    for q in queries:
+        want = scan.localize({"image": q})
+        for loc in (exact, pq):
+            got = loc.localize({"image": q})
+            np.testing.assert_array_equal(got.ranking, want.ranking)
+            assert got.match == want.match and got.confidence == pytest.approx(want.confidence, abs=1e-5)
+        a, b = (loc.localize({"image": q}) for loc in seq)
+        assert a.match == b.match  # ratios differ in the 5th digit: sqrt(2 - 2 cos) loses digits to cancellation
+        assert a.confidence == pytest.approx(b.confidence, rel=1e-4)
+    assert exact.config()["index"] == "float32" and "index" not in scan.config()
+    with pytest.raises(LocalizerError, match="without an index"):
+        AlexNetLocalizer(index_params={"candidates": 5}, **kw)
+    with pytest.raises(LocalizerError, match="takes no parameter"):
+        AlexNetLocalizer(index="HNSW32,Flat", index_params={"candidates": 5}, **kw)

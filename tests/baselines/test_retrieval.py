@@ -383,3 +383,28 @@ def test_pq_refine_copy_is_skipped_for_memmaps(tmp_path, rng) -> None:
     assert index._refine is None
     q = rng.standard_normal(16)
     np.testing.assert_array_equal(index.search(q, 5)[0], _reference_pq_answer(index, q, 5)[0])
+
+
+def test_make_index_by_name(rng: np.random.Generator) -> None:
+    """A storage name gives an ExactIndex, anything else a faiss factory string; parameters are checked
+    against the class before any index is built."""
+    from baselines.retrieval import check_index_spec, make_index
+
+    db = rng.standard_normal((64, 16)).astype(np.float32)
+    exact = make_index(db)
+    assert isinstance(exact, ExactIndex) and exact.storage == "float32"
+    pq = make_index(db, "pq", {"candidates": 64, "pq_m": 4})
+    assert isinstance(pq, ExactIndex) and pq.candidates == 64
+    q = rng.standard_normal(16)
+    assert_same(pq.search(q, 5), db, q, 5)
+    flat = make_index(db, "IVF1,Flat", {"nprobe": 1})
+    assert isinstance(flat, ApproximateIndex)
+    np.testing.assert_array_equal(flat.search(q, 5)[0], brute_force(db, q, 5)[0])  # one list: exhaustive
+    with pytest.raises(RetrievalInputError, match=r"takes no parameter ef_serch.*ef_search"):
+        check_index_spec("HNSW32,Flat", {"ef_serch": 10})
+    with pytest.raises(RetrievalInputError, match="candidates"):
+        check_index_spec("float32", {"cands": 3})
+    with pytest.raises(RetrievalInputError, match="index must be"):
+        check_index_spec(None)  # type: ignore[arg-type]
+    with pytest.raises(RetrievalInputError, match="Bogus"):
+        make_index(db, "Bogus,Flat")

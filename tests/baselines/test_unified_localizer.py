@@ -250,3 +250,36 @@ def test_sequence_matching_on_hard_with_imagenet_features(tmp_path: Path) -> Non
     assert all(r["hard_recall1"] > 2 * r["hard_chance"] for r in rows)  # the descriptors carry signal
     assert mean["hard_seq_f1"] >= mean["hard_single_f1"], rows
     assert mean["soft_seq_f1"] >= mean["soft_single_f1"], rows
+
+
+def test_index_choice(tmp_path: Path) -> None:
+    """``index=`` picks the retrieval index: a compressed pass re-ranked over every row answers exactly as the
+    default exact index, an approximate faiss index is used as given, and a bad choice fails at construction."""
+    db, imgs = random_traverse(30, 6, "db-g")
+    exact = UnifiedLocalizer(cache_dir=tmp_path, sequence=False, **SMALL)
+    exact.build(db)
+    assert isinstance(exact._index, ExactIndex) and exact._index.storage == "float32"
+    pq = UnifiedLocalizer(cache_dir=tmp_path, sequence=False, index="pq", index_params={"candidates": 30},
+                          **SMALL)
+    hnsw = UnifiedLocalizer(cache_dir=tmp_path, sequence=False, index="HNSW8,Flat",
+                            index_params={"ef_search": 64}, **SMALL)
+    for loc in (pq, hnsw):
+        loc.build(db)
+    assert pq._index.storage == "pq" and type(hnsw._index).__name__ == "ApproximateIndex"
+    assert hnsw._index.index.hnsw.efSearch == 64
+    for i in (0, 11, 29):
+        want = exact.localize({"image": imgs[i]})
+        got = pq.localize({"image": imgs[i]})
+        np.testing.assert_array_equal(got.ranking, want.ranking)
+        assert got.match == want.match == i and got.confidence == want.confidence
+        assert hnsw.localize({"image": imgs[i]}).match == i  # a database image retrieves itself
+    cfg = hnsw.config()
+    assert (cfg["index"], cfg["index_params"]) == ("HNSW8,Flat", {"ef_search": 64})
+    json.dumps(cfg)
+    with pytest.raises(LocalizerError, match="nprobe"):
+        UnifiedLocalizer(index="pq", index_params={"nprobe": 4}, **SMALL)
+    with pytest.raises(LocalizerError, match="index must be"):
+        UnifiedLocalizer(index="", **SMALL)
+    bad = UnifiedLocalizer(cache_dir=tmp_path, index="NotAnIndex", **SMALL)
+    with pytest.raises(Exception, match="NotAnIndex"):
+        bad.build(db)
