@@ -256,7 +256,7 @@ class ExactIndex:
         q, single = self._check_query(query)
         kk = min(k, self.n)
         if single and self._refine is not None and kk < self.candidates < self.n:
-            found = self._refine.search(q, float(np.sqrt(q @ q)), kk)
+            found = self._refine.search(q, float(np.sqrt(q @ q)), kk, self.candidates)
             if found is not None:
                 return found
         if single and self._first_pass is None:  # the online path: as little work as possible after the scan
@@ -526,8 +526,7 @@ class _RefinedPQ:
     def __init__(self, index: ExactIndex) -> None:
         import faiss
 
-        self._index = index
-        db = index.descriptors
+        self._db = db = index.descriptors
         finite16 = all(float(np.abs(rows).max(initial=0.0)) <= _FLOAT16_MAX for _, _, rows in index._row_blocks())
         if finite16:
             sq = faiss.IndexScalarQuantizer(index.dim, faiss.ScalarQuantizer.QT_fp16, faiss.METRIC_L2)
@@ -549,18 +548,19 @@ class _RefinedPQ:
             self._err = np.zeros(index.n, dtype=np.float64)
             self._err_max, max_h = 0.0, index._max_norm
         self._max_h = max_h
-        self._params: dict[int, object] = {}  # faiss search parameters per m
+        self._params: dict[tuple[int, int], object] = {}  # faiss search parameters per (m, candidates)
         self._gamma = 2.0 * _gamma(index.dim + 3, _U32)
 
-    def search(self, q: np.ndarray, qn: float, k: int) -> tuple[np.ndarray, np.ndarray] | None:
-        """The exact top k of the candidates for the float64 query ``q`` (norm ``qn``), or ``None`` (see above)."""
+    def search(self, q: np.ndarray, qn: float, k: int, candidates: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """The exact top k of the PQ pass's ``candidates`` best rows for the float64 query ``q`` (norm ``qn``), or
+        ``None`` (see above)."""
         import faiss
 
-        index = self._index
-        m = min(index.candidates, max(2 * k, k + 8))
-        params = self._params.get(m)
+        m = min(candidates, max(2 * k, k + 8))
+        params = self._params.get((m, candidates))
         if params is None:
-            params = self._params[m] = faiss.IndexRefineSearchParameters(k_factor=(index.candidates + 0.5) / m)
+            params = faiss.IndexRefineSearchParameters(k_factor=(candidates + 0.5) / m)
+            self._params[(m, candidates)] = params
         q32 = q.astype(np.float32)
         dist = np.empty((1, m), dtype=np.float32)
         idx = np.empty((1, m), dtype=np.int64)
@@ -584,13 +584,13 @@ class _RefinedPQ:
         err = self._err[idx] + e_q
         hi = np.sqrt(s + t) + err
         upper = float(np.partition(hi, k - 1)[k - 1])
-        if len(idx) == m and m < index.candidates:
+        if len(idx) == m and m < candidates:
             unseen = np.sqrt(max(float(s[-1]) - t, 0.0)) - self._err_max - e_q
             if unseen <= upper:
                 return None
         lo = np.sqrt(np.maximum(s - t, 0.0)) - err
         keep = idx[lo <= upper]
-        sq = _exact_sq(index.descriptors[keep], q)
+        sq = _exact_sq(self._db[keep], q)
         order = np.lexsort((keep, sq))[:k]
         return keep[order], np.sqrt(sq[order])
 

@@ -305,7 +305,7 @@ def _reference_pq_answer(index: ExactIndex, q: np.ndarray, k: int) -> tuple[np.n
 
 def _refined(index: ExactIndex, q: np.ndarray, k: int):
     q = np.asarray(q, np.float64)
-    return index._refine.search(q, float(np.sqrt(q @ q)), k)
+    return index._refine.search(q, float(np.sqrt(q @ q)), k, index.candidates)
 
 
 def test_pq_single_query_refine_path_equals_the_exact_rerank_of_the_candidates(tied_db, rng) -> None:
@@ -325,6 +325,10 @@ def test_pq_single_query_refine_path_equals_the_exact_rerank_of_the_candidates(t
     assert used > 0  # the refine path answered (not only the fallback)
     idx, _ = index.search(tied_db[90], 4)
     assert idx.tolist() == [3, 17, 90, 150]
+    index.candidates = 12  # a changed candidate count is what the next search re-ranks
+    for q in queries[3:]:
+        got, ref = index.search(q, 5), _reference_pq_answer(index, q, 5)
+        np.testing.assert_array_equal(got[0], ref[0])
 
 
 def test_pq_refine_path_falls_back_when_faiss_returned_too_few_rows(rng) -> None:
