@@ -35,9 +35,13 @@ from pathlib import Path
 
 import numpy as np
 
+from baselines.retrieval import ExactIndex
+
 from .descriptors import DescriptorSet, random_descriptors, route_descriptors
 from .retrieval_study import (
+    COMPRESSED_CONFIGS,
     approximate_sweep,
+    back_to_back_ms,
     compressed_sweep,
     faiss_batch_ms,
     faiss_wait_policy,
@@ -438,6 +442,19 @@ def write_page(results: dict, out: Path, pytest_json: Path | None = None) -> Pat
                 "holds": f"wall {_holds(best['ms'] <= 0.6)}, CPU {_holds(best['cpu_ms'] <= 0.6)}",
             }
         )
+        b2b = results.get("compressed_back_to_back")
+        if b2b is not None:
+            goals.append(
+                {
+                    "goal": f"(b) the same, {b2b['queries']} single queries answered back to back (a stream: warm "
+                    "caches, no pause; best of 3 passes)",
+                    "target": "<= 0.6 ms",
+                    "wall": f"{b2b['ms']:.3f} ms ({b2b['ms'] / b2b['numpy_ms']:.2f}x numpy, "
+                    f"{b2b['numpy_ms']:.2f} ms)",
+                    "cpu": "",
+                    "holds": f"wall {_holds(b2b['ms'] <= 0.6)}",
+                }
+            )
     else:
         goals.append(
             {
@@ -807,6 +824,20 @@ def run(out: Path, *, quick: bool, descriptors_dir: Path | None, large_sizes: bo
     results["compressed"] = compressed_sweep(
         real, candidates=cands, timed_queries=results["compressed_timed"], repeat=2, **kwargs
     )
+    ok99 = [r for r in results["compressed"] if r["agreement"] >= 0.99]
+    if ok99:  # the goal's setting again, as a stream of single queries (no pause between them)
+        best = min(ok99, key=lambda r: r["ms"])
+        storage, kw = {label: (st, kw) for label, st, kw in (configs or COMPRESSED_CONFIGS)}[best["config"]]
+        index = ExactIndex(real.database, storage, candidates=best["candidates"], **kw)
+        db = real.database
+        timed = real.queries[: results["compressed_timed"] * 3]
+        ms = back_to_back_ms({"numpy mat-vec": lambda q: db @ q, "compressed": lambda q: index.search(q, 5)}, timed)
+        results["compressed_back_to_back"] = {"config": best["config"], "candidates": best["candidates"],
+                                              "queries": len(timed), "ms": ms["compressed"],
+                                              "numpy_ms": ms["numpy mat-vec"]}
+        print(f"  back to back: {best['config']} / {best['candidates']}: {ms['compressed']:.3f} ms, numpy mat-vec "
+              f"{ms['numpy mat-vec']:.3f} ms", flush=True)
+        del index
     print("approximate indexes", flush=True)
     approx_cfg = (("IVF16,Flat", {"nprobe": 4}), ("HNSW16,Flat", {"ef_search": 32})) if quick else None
     results["approximate"] = approximate_sweep(

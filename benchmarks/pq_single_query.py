@@ -3,32 +3,22 @@
     python -m benchmarks.pq_single_query [--descriptors DIR] [--candidates 200] [--pq-m 1280]
 
 Reads the PCA-whitened NetVLAD descriptors of the synthetic route written by ``python -m
-benchmarks.real_descriptors`` (default ``/tmp/placebench-bench``), and prints the best-of-3 mean per query of
-``db @ q`` (the memory-bandwidth bound of an exact query), ``ExactIndex(db)`` and ``ExactIndex(db, "pq")``,
-and how often the compressed path returns the exact top-5.
+benchmarks.real_descriptors`` (default ``/tmp/placebench-bench``), and prints the best-of-3 mean per query,
+queries answered back to back, of ``db @ q`` (the memory-bandwidth bound of an exact query), ``ExactIndex(db)``
+and ``ExactIndex(db, "pq")``, and how often the compressed path returns the exact top-5.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import time
 from pathlib import Path
 
 import numpy as np
 
 from baselines.retrieval import ExactIndex
 
-
-def per_query_ms(fn, queries: np.ndarray, repeat: int = 3) -> float:
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        for q in queries:
-            fn(q)
-        best = min(best, (time.perf_counter() - t0) / len(queries))
-        time.sleep(0.01)
-    return best * 1e3
+from .retrieval_study import back_to_back_ms
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -47,9 +37,9 @@ def main(argv: list[str] | None = None) -> None:
     exact = ExactIndex(db)
     pq = ExactIndex(db, "pq", pq_m=args.pq_m, candidates=args.candidates)
     timed = queries[: args.timed]
-    mv = per_query_ms(lambda q: db @ q.astype(np.float32), timed)
-    ex = per_query_ms(lambda q: exact.search(q, 5), timed)
-    cp = per_query_ms(lambda q: pq.search(q, 5), timed)
+    ms = back_to_back_ms({"mv": lambda q: db @ q.astype(np.float32), "exact": lambda q: exact.search(q, 5),
+                          "pq": lambda q: pq.search(q, 5)}, timed)
+    mv, ex, cp = ms["mv"], ms["exact"], ms["pq"]
     agree = np.mean([np.array_equal(exact.search(q, 5)[0], pq.search(q, 5)[0]) for q in queries])
     print(f"{db.shape[0]} x {db.shape[1]}, load {os.getloadavg()[0]:.2f}: numpy mat-vec {mv:.3f} ms, "
           f"ExactIndex {ex:.3f} ms ({ex / mv:.2f}x), pq {args.pq_m}x4fs + re-rank of {args.candidates}: "

@@ -49,6 +49,25 @@ def interleaved_times(
     return {name: (float(np.median(wall[name])), float(np.median(cpu[name]))) for name in funcs}
 
 
+def back_to_back_ms(
+    funcs: Mapping[str, Callable[[np.ndarray], object]], queries: np.ndarray, repeat: int = 3
+) -> dict[str, float]:
+    """Mean wall milliseconds per call of each function over ``queries`` answered one after another (a stream
+    of single queries, as a localizer issues them at full rate: warm caches, no pause), best of ``repeat``
+    passes; the functions take turns pass by pass, so the machine's state drifts for all of them alike."""
+    best = {name: float("inf") for name in funcs}
+    for f in funcs.values():
+        f(queries[0])
+    for _ in range(repeat):
+        for name, f in funcs.items():
+            t0 = time.perf_counter()
+            for q in queries:
+                f(q)
+            best[name] = min(best[name], (time.perf_counter() - t0) / len(queries))
+            time.sleep(0.01)
+    return {name: t * 1e3 for name, t in best.items()}
+
+
 def interleaved_median(
     funcs: Mapping[str, Callable[[np.ndarray], object]], queries: np.ndarray, repeat: int = 3
 ) -> dict[str, float]:
