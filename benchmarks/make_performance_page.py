@@ -686,6 +686,21 @@ def write_page(results: dict, out: Path, pytest_json: Path | None = None) -> Pat
             + " Use it as `ExactIndex(db, storage=..., candidates=...)`.",
             "",
         ]
+        b2b = results.get("compressed_back_to_back")
+        if b2b is not None:
+            lines += [
+                f"The same setting answering {b2b['queries']} queries back to back (a stream of single queries, "
+                f"as a localizer issues them at full rate; best of 3 passes, the mat-vec measured the same way): "
+                f"**{b2b['ms']:.3f} ms per query**, {b2b['ms'] / b2b['numpy_ms']:.2f}x the mat-vec's "
+                f"{b2b['numpy_ms']:.2f} ms (the 0.6 ms target "
+                + ("holds" if b2b["ms"] <= 0.6 else "does NOT hold")
+                + "). The table's loop pauses 3 ms before every call, so each query starts on an idle core with "
+                "cold caches; that costs the sub-millisecond compressed query a few tenths of a millisecond, a "
+                "fixed cost the mat-vec pays as well. The single-query path is one faiss call (`IndexRefine`: the "
+                "fast-scan PQ pass, then the candidates re-ranked against a float16 copy of the database) made "
+                "exact by per-row float16 rounding bounds and a float64 re-rank of the few rows they leave.",
+                "",
+            ]
     lines += [
         "## 4. Approximate faiss indexes (large databases)",
         "",
