@@ -24,6 +24,7 @@ descriptors (faiss squared distances squared again), ``alpha = -ln(0.01) / mean_
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Literal
 
 import numpy as np
@@ -36,6 +37,8 @@ from placebench.errors import CheckpointError, TrainingDataError
 __all__ = ["INIT_VARIANTS", "NetVLAD", "kmeans_centroids", "sample_local_features"]
 
 InitVariant = Literal["eq3", "code"]
+#: alpha above this (eq3: a mean d_2^2 - d_1^2 below ~5e-7 between unit-norm features) means degenerate features
+_ALPHA_WARN = 1e7
 INIT_VARIANTS: tuple[str, ...] = ("eq3", "code")
 
 
@@ -108,6 +111,12 @@ class NetVLAD(nn.Module):
             raise TrainingDataError(f"NetVLAD.init_from_clusters: the mean second-minus-first squared distance is "
                                     f"{gap!r}; need > 0 (are descriptors or centroids all identical?)")
         alpha = -math.log(0.01) / gap
+        if alpha > _ALPHA_WARN:
+            warnings.warn(f"NetVLAD.init_from_clusters: alpha = {alpha:.3g} (mean second-minus-first distance term "
+                          f"{gap:.3g}): the local features are nearly identical, so the clusters carry no information "
+                          "and the soft assignment is a hard argmax that training cannot move; the network's "
+                          "features are degenerate (an untrained or barely trained BaseNet?)", RuntimeWarning,
+                          stacklevel=2)
         dtype = self.centroids.dtype
         self.centroids.copy_(torch.as_tensor(c, dtype=dtype))
         self.conv.weight.copy_(torch.as_tensor(2.0 * alpha * c, dtype=dtype).view(self.num_clusters, self.dim, 1, 1))

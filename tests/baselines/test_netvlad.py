@@ -117,6 +117,24 @@ def test_init_rejects_bad_input() -> None:
         layer.init_from_clusters(np.eye(4, 3), np.eye(3)[[0, 1, 2, 0]], variant="nope")  # type: ignore[arg-type]
 
 
+def test_init_warns_when_the_features_are_degenerate() -> None:
+    """Nearly identical local features (an untrained BaseNet) give a huge alpha: say so instead of training on it."""
+    import warnings
+
+    rng = np.random.default_rng(0)
+    base = rng.standard_normal(3)
+    base /= np.linalg.norm(base)
+    feats = base + 1e-5 * rng.standard_normal((40, 3))
+    cents = base + 1e-5 * rng.standard_normal((4, 3))
+    with pytest.warns(RuntimeWarning, match="nearly identical"):
+        NetVLAD(4, 3).init_from_clusters(cents, feats)
+    spread = rng.standard_normal((40, 3))
+    spread /= np.linalg.norm(spread, axis=1, keepdims=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        NetVLAD(4, 3).init_from_clusters(spread[:4], spread)  # ordinary features: no warning
+
+
 def test_kmeans_and_local_feature_sampling() -> None:
     g = torch.Generator().manual_seed(0)
     maps = torch.randn(3, 8, 4, 4, generator=g)
