@@ -400,6 +400,12 @@ def _holds(ok: bool) -> str:
     return "**yes**" if ok else "**no**"
 
 
+def fastest_at_99(rows: list[dict]) -> dict | None:
+    """The compressed-sweep row of goal (b): the fastest setting with the exact top-5 on >= 99% of queries."""
+    ok = [r for r in rows if r["agreement"] >= 0.99]
+    return min(ok, key=lambda r: r["ms"]) if ok else None
+
+
 def write_page(results: dict, out: Path, pytest_json: Path | None = None) -> Path:
     m = results["machine"]
     single = results["single"]
@@ -409,8 +415,7 @@ def write_page(results: dict, out: Path, pytest_json: Path | None = None) -> Pat
     faiss_ratio = fd["ms"] / ex["ms"]
     faiss_cpu_ratio = fd["cpu_ms"] / ex["cpu_ms"]
     comp = results["compressed"]
-    ok99 = [r for r in comp if r["agreement"] >= 0.99]
-    best = min(ok99, key=lambda r: r["ms"]) if ok99 else None
+    best = fastest_at_99(comp)
     seq = results.get("sequence")
     large = results.get("large")
     quick = results.get("quick")
@@ -839,9 +844,8 @@ def run(out: Path, *, quick: bool, descriptors_dir: Path | None, large_sizes: bo
     results["compressed"] = compressed_sweep(
         real, candidates=cands, timed_queries=results["compressed_timed"], repeat=2, **kwargs
     )
-    ok99 = [r for r in results["compressed"] if r["agreement"] >= 0.99]
-    if ok99:  # the goal's setting again, as a stream of single queries (no pause between them)
-        best = min(ok99, key=lambda r: r["ms"])
+    best = fastest_at_99(results["compressed"])
+    if best is not None:  # the goal's setting again, as a stream of single queries (no pause between them)
         storage, kw = {label: (st, kw) for label, st, kw in (configs or COMPRESSED_CONFIGS)}[best["config"]]
         index = ExactIndex(real.database, storage, candidates=best["candidates"], **kw)
         db = real.database
