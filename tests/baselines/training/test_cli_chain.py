@@ -15,6 +15,8 @@ DATA = ["--synthetic", "easy", "--seeds", "0", "--num-frames", "16", "--image-si
 RADII = ["--positive-radius", "4", "--negative-radius", "8"]  # a 16-frame route is 24 m long
 
 
+# a random network trained briefly on a 16-frame route has near-identical features: the cluster stage says so
+@pytest.mark.filterwarnings("ignore:NetVLAD.init_from_clusters. alpha:RuntimeWarning")
 def test_train_chain_to_unified_localizer(tmp_path, capsys):
     from baselines.unified import load_checkpoint
     from baselines.unified.localizer import UnifiedLocalizer
