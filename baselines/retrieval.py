@@ -67,6 +67,7 @@ STORAGES: tuple[str, ...] = ("float32", "float16", "int8", "binary", "pq", "pref
 _U32 = float(np.finfo(np.float32).eps) / 2  # unit roundoff of float32
 _U64 = float(np.finfo(np.float64).eps) / 2
 #: Elements per block of float64 work (about 128 MB): bounds the temporary memory of chunked passes.
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
 _BLOCK_ELEMENTS = 1 << 24
 #: Largest matrix (elements) of one single-threaded BLAS mat-vec for the *small* products of a single query
 #: (first-pass prefix scan, candidate re-rank). OpenBLAS 0.3.31 runs an sgemv on one thread below about 400k
@@ -307,10 +308,12 @@ class ExactIndex:
         if q.shape[-1] != self.dim:
             raise RetrievalInputError(f"query has dimension {q.shape[-1]}, the database has dimension {self.dim}")
         q = q.astype(np.float64, copy=False)
-        finite = np.isfinite(q @ q) if q.ndim == 1 else np.isfinite(q).all()
-        if not finite:
-            where = "" if q.ndim == 1 else f" row {int(np.flatnonzero(~np.isfinite(q).all(axis=1))[0])}"
-            raise RetrievalInputError(f"query{where} holds NaN or inf (or values too large to square)")
+        # every first pass computes in float32: NaN, inf and values beyond its range (3.4e38) are refused
+        fits = np.abs(q) <= _FLOAT32_MAX
+        if not fits.all():
+            where = "" if q.ndim == 1 else f" row {int(np.flatnonzero(~fits.all(axis=1))[0])}"
+            raise RetrievalInputError(f"query{where} holds NaN or inf or a value beyond float32's range "
+                                      f"(|x| > {_FLOAT32_MAX:.3g}; the first pass computes in float32)")
         return q, q.ndim == 1
 
     def _row_blocks(self) -> Iterator[tuple[int, int, np.ndarray]]:
@@ -686,8 +689,9 @@ class ApproximateIndex:
         q2 = q[None, :] if single else q
         if q2.ndim != 2 or q2.shape[1] != self.dim:
             raise RetrievalInputError(f"query must have shape (dim,) or (m, dim) with dim={self.dim}, got {q.shape}")
-        if not np.isfinite(q2).all():
-            raise RetrievalInputError("query holds NaN or inf")
+        if not (np.abs(q2) <= _FLOAT32_MAX).all():  # faiss searches in float32
+            raise RetrievalInputError(f"query holds NaN or inf or a value beyond float32's range (|x| > "
+                                      f"{_FLOAT32_MAX:.3g})")
         kk = min(k, self.n)
         threads = 1 if q2.shape[0] == 1 else None
         with faiss_threads(threads) if threads else contextlib.nullcontext():

@@ -223,6 +223,10 @@ def test_bad_queries_and_parameters(tied_db: np.ndarray) -> None:
         index.search(bad, 1)
     with pytest.raises(RetrievalInputError, match="row 1 holds NaN"):
         index.search(np.vstack([q, bad]), 1)
+    huge = q.astype(np.float64) * 1e39  # finite in float64, beyond float32 (the first passes' precision)
+    for storage in ("float32", "pq"):
+        with pytest.raises(RetrievalInputError, match="beyond float32's range"):
+            ExactIndex(tied_db, storage, candidates=50, pq_m=8).search(huge, 5)
     with pytest.raises(RetrievalInputError, match="numeric"):
         index.search(np.array(["x"] * 48), 1)
     with pytest.raises(RetrievalInputError, match="unknown storage 'int4'"):
@@ -412,3 +416,5 @@ def test_make_index_by_name(rng: np.random.Generator) -> None:
         check_index_spec(None)  # type: ignore[arg-type]
     with pytest.raises(RetrievalInputError, match="Bogus"):
         make_index(db, "Bogus,Flat")
+    with pytest.raises(RetrievalInputError, match="beyond float32's range"):
+        flat.search(q * 1e39, 5)
