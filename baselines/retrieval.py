@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import contextlib
 import inspect
+import math
 import numbers
 import os
 import time
@@ -257,7 +258,9 @@ class ExactIndex:
         q, single = self._check_query(query)
         kk = min(k, self.n)
         if single and self._refine is not None and kk < self.candidates < self.n:
-            found = self._refine.search(q, float(np.sqrt(q @ q)), kk, self.candidates)
+            raw = np.asarray(query)
+            q32 = raw if raw.dtype == np.float32 and raw.flags.c_contiguous else None
+            found = self._refine.search(q, math.sqrt(float(q @ q)), kk, self.candidates, q32)
             if found is not None:
                 return found
         if single and self._first_pass is None:  # the online path: as little work as possible after the scan
@@ -416,9 +419,8 @@ def _blocked_matvec(rows: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 def _exact_sq(rows: np.ndarray, q: np.ndarray) -> np.ndarray:
     """``((d - q) ** 2).sum(axis=1)`` in float64 (numpy's pairwise sum): the reference squared distance."""
-    diff = np.array(rows, dtype=np.float64)
-    diff -= q
-    diff *= diff
+    diff = np.subtract(rows, q, dtype=np.float64)
+    np.square(diff, out=diff)
     return diff.sum(axis=1)
 
 
@@ -536,9 +538,8 @@ class _RefinedPQ:
             err = np.empty(index.n, dtype=np.float64)
             max_h = 0.0
             for start, stop, rows in index._row_blocks():
-                half = rows.astype(np.float16)
                 sq.add(rows)
-                h = half.astype(np.float64)
+                h = sq.reconstruct_n(start, stop - start).astype(np.float64)  # faiss's own float16 rounding
                 max_h = max(max_h, float(np.sqrt(np.einsum("ij,ij->i", h, h).max(initial=0.0))))
                 h -= rows
                 err[start:stop] = np.sqrt(np.einsum("ij,ij->i", h, h))
@@ -551,12 +552,18 @@ class _RefinedPQ:
             self._err = np.zeros(index.n, dtype=np.float64)
             self._err_max, max_h = 0.0, index._max_norm
         self._max_h = max_h
+        self._err_list: list[float] = self._err.tolist()  # read per returned row in plain Python (see search)
         self._params: dict[tuple[int, int], object] = {}  # faiss search parameters per (m, candidates)
         self._gamma = 2.0 * _gamma(index.dim + 3, _U32)
 
-    def search(self, q: np.ndarray, qn: float, k: int, candidates: int) -> tuple[np.ndarray, np.ndarray] | None:
-        """The exact top k of the PQ pass's ``candidates`` best rows for the float64 query ``q`` (norm ``qn``), or
-        ``None`` (see above)."""
+    def search(self, q: np.ndarray, qn: float, k: int, candidates: int, q32: np.ndarray | None = None,
+               ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The exact top k of the PQ pass's ``candidates`` best rows for the float64 query ``q`` (norm ``qn``;
+        ``q32``: its float32 rounding when the caller has it), or ``None`` (see above).
+
+        The bounds are evaluated on the ``m`` (about k + 8) returned rows in plain Python floats: after the scan
+        has flushed the caches, a dozen small numpy calls cost more than the arithmetic (measured 0.06 ms of
+        0.63 at 10,000 x 2560)."""
         import faiss
 
         m = min(candidates, max(2 * k, k + 8))
@@ -564,9 +571,10 @@ class _RefinedPQ:
         if params is None:
             params = faiss.IndexRefineSearchParameters(k_factor=(candidates + 0.5) / m)
             self._params[(m, candidates)] = params
-        q32 = q.astype(np.float32)
-        dist = np.empty((1, m), dtype=np.float32)
-        idx = np.empty((1, m), dtype=np.int64)
+        if q32 is None:
+            q32 = q.astype(np.float32)
+        dist = np.empty(m, dtype=np.float32)
+        idx = np.empty(m, dtype=np.int64)
         threads = faiss.omp_get_max_threads()
         if threads != 1:
             faiss.omp_set_num_threads(1)
@@ -575,24 +583,18 @@ class _RefinedPQ:
         finally:
             if threads != 1:
                 faiss.omp_set_num_threads(threads)
-        s, idx = dist[0].astype(np.float64), idx[0]
-        if idx[-1] < 0:  # fewer than m candidates: every candidate was returned
-            ok = idx >= 0
-            s, idx = s[ok], idx[ok]
-            if len(idx) < k:
-                return None
+        pairs = [(x, i) for x, i in zip(dist.tolist(), idx.tolist()) if i >= 0]  # -1: fewer than m candidates
+        if len(pairs) < k:
+            return None
         side = qn + self._max_h
         t = self._gamma * side * side + 1e-300
         e_q = _U32 * qn + 1e-30
-        err = self._err[idx] + e_q
-        hi = np.sqrt(s + t) + err
-        upper = float(np.partition(hi, k - 1)[k - 1])
-        if len(idx) == m and m < candidates:
-            unseen = np.sqrt(max(float(s[-1]) - t, 0.0)) - self._err_max - e_q
-            if unseen <= upper:
+        err = self._err_list
+        upper = sorted(math.sqrt(x + t) + err[i] + e_q for x, i in pairs)[k - 1]
+        if len(pairs) == m and m < candidates:  # could a candidate faiss did not return be in the top k?
+            if math.sqrt(max(pairs[-1][0] - t, 0.0)) - self._err_max - e_q <= upper:
                 return None
-        lo = np.sqrt(np.maximum(s - t, 0.0)) - err
-        keep = idx[lo <= upper]
+        keep = np.array([i for x, i in pairs if math.sqrt(max(x - t, 0.0)) - err[i] - e_q <= upper], dtype=np.int64)
         sq = _exact_sq(self._db[keep], q)
         order = np.lexsort((keep, sq))[:k]
         return keep[order], np.sqrt(sq[order])
