@@ -100,15 +100,29 @@ def build_threads() -> int:
 
 @contextlib.contextmanager
 def faiss_threads(n: int) -> Iterator[None]:
-    """Temporarily set faiss's OpenMP thread count (restored afterwards, also on error)."""
+    """Temporarily set faiss's OpenMP thread count (restored afterwards, also on error; nothing to do when it
+    already is ``n``, the common case of single queries in a loop)."""
     import faiss
 
     old = faiss.omp_get_max_threads()
+    if old == int(n):
+        yield
+        return
     faiss.omp_set_num_threads(int(n))
     try:
         yield
     finally:
         faiss.omp_set_num_threads(old)
+
+
+def _check_float32_range(q: np.ndarray) -> None:
+    """Refuse NaN, inf and values beyond float32's range (3.4e38) in a 1-D or 2-D query: every first pass and
+    every faiss index computes in float32."""
+    fits = np.abs(q) <= _FLOAT32_MAX
+    if not fits.all():
+        where = "" if q.ndim == 1 else f" row {int(np.flatnonzero(~fits.all(axis=1))[0])}"
+        raise RetrievalInputError(f"query{where} holds NaN or inf or a value beyond float32's range "
+                                  f"(|x| > {_FLOAT32_MAX:.3g}; searches compute in float32)")
 
 
 def _check_k(k: object) -> int:
@@ -311,12 +325,7 @@ class ExactIndex:
         if q.shape[-1] != self.dim:
             raise RetrievalInputError(f"query has dimension {q.shape[-1]}, the database has dimension {self.dim}")
         q = q.astype(np.float64, copy=False)
-        # every first pass computes in float32: NaN, inf and values beyond its range (3.4e38) are refused
-        fits = np.abs(q) <= _FLOAT32_MAX
-        if not fits.all():
-            where = "" if q.ndim == 1 else f" row {int(np.flatnonzero(~fits.all(axis=1))[0])}"
-            raise RetrievalInputError(f"query{where} holds NaN or inf or a value beyond float32's range "
-                                      f"(|x| > {_FLOAT32_MAX:.3g}; the first pass computes in float32)")
+        _check_float32_range(q)
         return q, q.ndim == 1
 
     def _row_blocks(self) -> Iterator[tuple[int, int, np.ndarray]]:
@@ -575,14 +584,8 @@ class _RefinedPQ:
             q32 = q.astype(np.float32)
         dist = np.empty(m, dtype=np.float32)
         idx = np.empty(m, dtype=np.int64)
-        threads = faiss.omp_get_max_threads()
-        if threads != 1:
-            faiss.omp_set_num_threads(1)
-        try:
+        with faiss_threads(1):
             self.refine.search_c(1, faiss.swig_ptr(q32), m, faiss.swig_ptr(dist), faiss.swig_ptr(idx), params)
-        finally:
-            if threads != 1:
-                faiss.omp_set_num_threads(threads)
         pairs = [(x, i) for x, i in zip(dist.tolist(), idx.tolist()) if i >= 0]  # -1: fewer than m candidates
         if len(pairs) < k:
             return None
@@ -691,9 +694,7 @@ class ApproximateIndex:
         q2 = q[None, :] if single else q
         if q2.ndim != 2 or q2.shape[1] != self.dim:
             raise RetrievalInputError(f"query must have shape (dim,) or (m, dim) with dim={self.dim}, got {q.shape}")
-        if not (np.abs(q2) <= _FLOAT32_MAX).all():  # faiss searches in float32
-            raise RetrievalInputError(f"query holds NaN or inf or a value beyond float32's range (|x| > "
-                                      f"{_FLOAT32_MAX:.3g})")
+        _check_float32_range(q)
         kk = min(k, self.n)
         threads = 1 if q2.shape[0] == 1 else None
         with faiss_threads(threads) if threads else contextlib.nullcontext():
