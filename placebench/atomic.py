@@ -5,18 +5,65 @@ state) goes through these helpers: the data is written to a temporary file in th
 filesystem, so the rename is atomic), flushed and fsynced, given the permissions a plain ``open`` would give
 it (``mkstemp`` creates files 0600), and only then renamed over the target with :func:`os.replace`. On any
 exception, ``KeyboardInterrupt`` included, the temporary file is removed and the target is untouched.
+
+A *set* of files that only make sense together (a report's ``queries.csv``, ``metadata.json`` and
+``summary.json``) is replaced with :func:`replace_files` and read with :func:`read_files`:
+
+- writers of one folder are serialised by :func:`folder_lock` (``fcntl.flock`` on ``DIR/.placebench.lock``,
+  non-blocking: the second writer fails at once with :class:`~placebench.errors.FolderLockedError` naming
+  the folder and writes nothing; the lock file is removed when the lock is released, and a killed holder's
+  lock is released by the kernel);
+- before touching the set, the files it replaces are hard-linked (copied where links are unsupported) into
+  ``DIR/.placebench-previous/``, a rollback journal made visible by one ``rename``; then each new file is
+  written with :func:`atomic_write`, the file that commits the set (``summary.json``) last; then the journal
+  is retired by one ``rename`` and deleted. On an exception the journal is put back and the old files are
+  exactly as they were;
+- a reader takes the folder's files when they are consistent (the caller's ``check``: for a report, the
+  hashes ``summary.json`` names), else the journal's (a save in progress or killed half-way: the old set,
+  complete); when neither is, it reads again only if the bytes changed under it, so a hand-edited file is
+  reported, never retried. Each file is read once; the caller parses the bytes it checked.
+
+So at every instant, SIGKILL and power loss included, a reader finds the old set or the new one. Temporary
+names (``.placebench-previous``, ``.placebench-staging-*``, ``.placebench-done-*``, ``.NAME.*.tmp``) exist only
+during a save; those of a killed save are rolled back and removed by the next save into the folder.
+
+:func:`check_writable_target` checks an output path before any work is done, so a long computation never
+ends in a permission error.
 """
 
 from __future__ import annotations
 
+import errno
 import os
+import shutil
 import tempfile
-from collections.abc import Iterator
-from contextlib import contextmanager
+import uuid
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import BinaryIO
 
-__all__ = ["atomic_file", "atomic_path", "atomic_write"]
+from placebench.errors import FolderLockedError, UnwritablePathError
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX: an O_EXCL lock file instead (see folder_lock)
+    fcntl = None  # type: ignore[assignment]
+
+__all__ = ["LOCK_NAME", "PREVIOUS_NAME", "atomic_file", "atomic_path", "atomic_write", "check_writable_target",
+           "folder_lock", "read_files", "replace_files"]
+
+#: lock file of :func:`folder_lock`, inside the folder (exists only while a writer holds it)
+LOCK_NAME = ".placebench.lock"
+#: rollback journal of :func:`replace_files`: the previous set of files, complete, while a save runs
+PREVIOUS_NAME = ".placebench-previous"
+_STAGING_PREFIX = ".placebench-staging-"
+_DONE_PREFIX = ".placebench-done-"
+#: how often :func:`read_files` reads again while the bytes keep changing under it
+READ_ATTEMPTS = 50
+
+#: ``check(folder, {name: bytes or None})`` -> the problem (an exception to raise) or ``None`` when consistent
+Check = Callable[[Path, Mapping[str, "bytes | None"]], "Exception | None"]
 
 
 def _default_mode(path: str | os.PathLike[str]) -> None:
@@ -66,3 +113,251 @@ def atomic_write(path: str | os.PathLike[str], data: bytes | str) -> Path:
     with atomic_file(path) as fh:
         fh.write(data.encode("utf-8") if isinstance(data, str) else data)
     return Path(path)
+
+
+def check_writable_target(path: str | os.PathLike[str], *, directory: bool = False) -> Path:
+    """Check up front that ``path`` can be written, so a long run does not end in ``PermissionError``.
+
+    ``directory=False``: ``path`` is a file to be (re)placed: it must not be a folder. ``directory=True``:
+    ``path`` is a folder to write into: it must not be a file. Either way the nearest existing folder
+    (``path`` itself for an existing folder, else its closest existing parent, which missing parents would
+    be created in) must be a folder in which a file can really be created: a probe file is created and
+    removed there, as ``pip`` does, because permission bits lie (root, read-only mounts, ``/proc``).
+    Nothing else is created. Returns ``path`` as a :class:`~pathlib.Path`; raises
+    :class:`~placebench.errors.UnwritablePathError` naming the path and the reason.
+    """
+    target = Path(path)
+    if str(path) == "":
+        raise UnwritablePathError("output path is empty; expected a file or folder name")
+    if target.exists() or target.is_symlink():
+        if directory and not target.is_dir():
+            raise UnwritablePathError(f"{target}: exists and is not a folder; expected a folder to write into")
+        if not directory and target.is_dir():
+            raise UnwritablePathError(f"{target}: is a folder; expected a file name")
+    probe_in = target if directory and target.is_dir() else target.parent
+    while not probe_in.exists() and probe_in != probe_in.parent:
+        probe_in = probe_in.parent
+    if not probe_in.is_dir():
+        raise UnwritablePathError(f"{target}: cannot be created: {probe_in} is a file, not a folder")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".placebench-write-test-", dir=probe_in)
+    except OSError as exc:
+        raise UnwritablePathError(f"{target}: cannot write in {probe_in} ({exc.strerror or exc})") from None
+    os.close(fd)
+    os.unlink(probe)
+    return target
+
+
+@contextmanager
+def folder_lock(directory: str | os.PathLike[str]) -> Iterator[Path]:
+    """Hold the exclusive writer lock of ``directory`` (created if needed) for the block; yields the folder.
+
+    Non-blocking: when another process holds it, raises :class:`~placebench.errors.FolderLockedError` at
+    once, naming the folder (and the holder's process id when known), and nothing is written. POSIX:
+    ``fcntl.flock`` on ``directory/.placebench.lock``, released by the kernel if the holder dies; the holder
+    removes the file when it lets go (after checking on each take that the file it locked is still the one
+    at that name, so a writer never holds a removed file). Elsewhere: the lock file created with
+    ``O_EXCL`` (a killed holder leaves it; the error then says to delete it). Not re-entrant.
+    """
+    folder = Path(directory)
+    folder.mkdir(parents=True, exist_ok=True)
+    lock = folder / LOCK_NAME
+    if fcntl is None:  # pragma: no cover - exercised on POSIX by monkeypatching fcntl away
+        fd = _take_exclusive_file(folder, lock)
+    else:
+        fd = _take_flock(folder, lock)
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        yield folder
+    finally:
+        with suppress(OSError):
+            lock.unlink()
+        os.close(fd)
+
+
+def _holder(lock: Path) -> str:
+    try:
+        pid = lock.read_text().strip()
+    except (OSError, UnicodeDecodeError):
+        return ""
+    return f" (process {pid})" if pid.isdigit() else ""
+
+
+def _take_flock(folder: Path, lock: Path) -> int:
+    while True:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise FolderLockedError(f"{folder}: another process is writing into this folder{_holder(lock)}; "
+                                    "nothing was written (one writer per folder at a time)") from None
+        except BaseException:
+            os.close(fd)
+            raise
+        try:
+            current = os.stat(lock)
+        except FileNotFoundError:
+            current = None
+        if current is not None and os.path.samestat(os.fstat(fd), current):
+            return fd
+        os.close(fd)  # the previous holder removed this file as it let go: lock the new one
+
+
+def _take_exclusive_file(folder: Path, lock: Path) -> int:
+    try:
+        return os.open(lock, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o666)
+    except FileExistsError:
+        raise FolderLockedError(f"{folder}: another process is writing into this folder{_holder(lock)}; "
+                                f"nothing was written (if no save is running, delete {lock})") from None
+
+
+def _fsync_dir(path: Path) -> None:
+    """Make renames in ``path`` durable (a no-op where folders cannot be opened, e.g. Windows)."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError as exc:
+        if exc.errno not in (errno.EINVAL, errno.ENOTSUP, errno.EBADF):
+            raise
+    finally:
+        os.close(fd)
+
+
+def _link_or_copy(src: Path, dst: Path) -> None:
+    try:
+        os.link(src, dst)
+    except OSError as exc:
+        if exc.errno not in (errno.EPERM, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EXDEV, errno.EMLINK):
+            raise
+        shutil.copy2(src, dst)  # a filesystem without hard links
+        _fsync(dst)
+
+
+def _read_set(folder: Path, names: Sequence[str]) -> dict[str, bytes | None]:
+    out: dict[str, bytes | None] = {}
+    for name in names:
+        try:
+            out[name] = (folder / name).read_bytes()
+        except FileNotFoundError:
+            out[name] = None
+    return out
+
+
+def _remove_tree(path: Path) -> None:
+    """Retire ``path`` with one rename (so it is whole or gone), then delete it."""
+    done = path.parent / f"{_DONE_PREFIX}{uuid.uuid4().hex[:12]}"
+    os.rename(path, done)
+    shutil.rmtree(done, ignore_errors=True)
+
+
+def _restore(folder: Path, previous: Path, names: Sequence[str]) -> None:
+    """Put the journal's files back in ``folder``; names of the set the journal lacks did not exist."""
+    for name in names:
+        saved = previous / name
+        if saved.exists():
+            tmp = folder / f".{name}.{uuid.uuid4().hex[:12]}.restore"
+            try:
+                _link_or_copy(saved, tmp)
+                os.replace(tmp, folder / name)
+            finally:
+                with suppress(FileNotFoundError):
+                    os.unlink(tmp)
+        else:
+            with suppress(FileNotFoundError):
+                os.unlink(folder / name)
+    _fsync_dir(folder)
+
+
+def _recover(folder: Path, names: Sequence[str], check: Check) -> None:
+    """Under the lock: finish what a killed save left (journal, staging folders, temporary files)."""
+    previous = folder / PREVIOUS_NAME
+    if previous.is_dir():
+        if check(folder, _read_set(folder, names)) is not None:  # killed half-way: roll back
+            _restore(folder, previous, names)
+        _remove_tree(previous)  # else it had completed: its journal is stale
+    for entry in folder.iterdir():
+        stale = entry.name.startswith((_STAGING_PREFIX, _DONE_PREFIX)) or any(
+            entry.name.startswith(f".{n}.") and entry.name.endswith((".tmp", ".restore")) for n in names)
+        if stale:
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry, ignore_errors=True)
+            else:
+                with suppress(FileNotFoundError):
+                    entry.unlink()
+
+
+def replace_files(directory: str | os.PathLike[str], files: Mapping[str, bytes], *, check: Check) -> Path:
+    """Replace the files ``files`` names in ``directory`` (created if needed) all together, or not at all.
+
+    ``files`` maps a file name to its new bytes, in writing order: the last one should be the file that
+    commits the set (it names the others' content, so ``check`` can tell a complete set from a mix).
+    ``check(folder, {name: bytes or None})`` returns ``None`` when a set of bytes is consistent, else the
+    exception describing the problem; it decides whether a killed earlier save had completed. Files not
+    named are left alone. See the module docstring for the protocol. Raises
+    :class:`~placebench.errors.FolderLockedError` when another process is writing the folder; on any other
+    exception (``KeyboardInterrupt`` included) the previous files are put back and the exception
+    propagates. Returns the folder.
+    """
+    names = list(files)
+    with folder_lock(directory) as folder:
+        _recover(folder, names, check)
+        staging = folder / f"{_STAGING_PREFIX}{uuid.uuid4().hex[:12]}"
+        previous = folder / PREVIOUS_NAME
+        os.mkdir(staging)
+        try:
+            for name in names:
+                if (folder / name).exists():
+                    _link_or_copy(folder / name, staging / name)
+            _fsync_dir(staging)
+            os.rename(staging, previous)  # the journal exists, whole, from here on
+        except BaseException:
+            shutil.rmtree(staging, ignore_errors=True)
+            raise
+        try:
+            _fsync_dir(folder)
+            for name in names:
+                atomic_write(folder / name, files[name])
+            _fsync_dir(folder)
+        except BaseException:
+            with suppress(Exception):  # if putting back fails too, the journal stays for readers and the next save
+                _restore(folder, previous, names)
+                _remove_tree(previous)
+            raise
+        with suppress(OSError):  # the new set is complete and durable; a journal left here is discarded later
+            _remove_tree(previous)
+            _fsync_dir(folder)
+    return folder
+
+
+def read_files(directory: str | os.PathLike[str], names: Sequence[str], *,
+               check: Check) -> tuple[Path, dict[str, bytes | None]]:
+    """Read a set of files written by :func:`replace_files`: ``(folder read, {name: bytes or None})``.
+
+    Each file is read once per attempt and the bytes returned are those ``check`` passed, so the caller
+    parses exactly what was checked. The folder's own files are taken when consistent; otherwise those of
+    the rollback journal (a save in progress or killed: the previous, complete set). When neither is
+    consistent, the folder is read again only if its bytes changed meanwhile (a writer was active); if they
+    did not, ``check``'s exception for the folder is raised. No lock is taken: readers never block
+    writers, nor each other.
+    """
+    folder = Path(directory)
+    seen: dict[str, bytes | None] | None = None
+    for _ in range(READ_ATTEMPTS):
+        current = _read_set(folder, names)
+        problem = check(folder, current)
+        if problem is None:
+            return folder, current
+        previous = folder / PREVIOUS_NAME
+        if previous.is_dir():
+            journal = _read_set(previous, names)
+            if check(previous, journal) is None:
+                return previous, journal
+        if current == seen:
+            raise problem
+        seen = current
+    raise problem

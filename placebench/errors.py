@@ -108,3 +108,11 @@ class ModelStateError(PlacebenchError, RuntimeError):
 
 class SyntheticConfigError(PlacebenchError, ValueError):
     """A synthetic-route parameter has a bad value (wrong type, out of range, inconsistent with another)."""
+
+
+class FolderLockedError(PlacebenchError, BlockingIOError):
+    """Another process is writing the same result folder (a report directory) right now; nothing was written."""
+
+
+class UnwritablePathError(PlacebenchError, OSError):
+    """An output path cannot be written (its folder is a file, read-only, or not creatable); checked up front."""

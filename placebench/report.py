@@ -13,6 +13,17 @@ On disk (``Report.save(dir)`` / ``Report.load(dir)``)::
 ``summary.json`` is written last and names the exact bytes of the other two, so a load never silently mixes
 two runs: a truncated, hand-edited or inconsistent file raises :class:`ReportError` naming the file and field.
 
+Saving and loading (:func:`placebench.atomic.replace_files` / :func:`placebench.atomic.read_files`) keep
+this layout and are all-or-nothing at every instant: while a save runs, the previous three files stay
+complete in ``dir/.placebench-previous/`` (a rollback journal, hard links), and a load that finds the
+three public files inconsistent (a save half-way, or killed: SIGKILL, power loss) reads the journal, i.e.
+the previous report; the next save into ``dir`` rolls such a killed save back and removes its leftovers.
+So a reader sees the previous report or the new one, never a mix, and code that reads ``dir/*.json``
+directly sees plain files. One writer per folder: a second concurrent save raises
+:class:`placebench.errors.FolderLockedError` naming the folder (``fcntl.flock`` on
+``dir/.placebench.lock``, which exists only during a save). A load reads each file once into memory and
+parses the bytes it hashed.
+
 Metadata keys the leaderboard reads (the runner fills them; all optional, all JSON)::
 
     {"placebench_version": "0.1.0",
@@ -30,12 +41,11 @@ Metadata keys the leaderboard reads (the runner fills them; all optional, all JS
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import math
 import os
 import platform
-import tempfile
-import uuid
 from collections.abc import Iterable, Mapping, Sequence
 from datetime import datetime, timezone
 from pathlib import Path
@@ -45,7 +55,7 @@ import numpy as np
 import pandas as pd
 
 from placebench import metrics as M
-from placebench.atomic import atomic_write
+from placebench.atomic import atomic_write, read_files, replace_files
 from placebench.errors import MetricInputError, ReportError
 
 FORMAT = "placebench-report"
@@ -376,49 +386,15 @@ class Report:
     def save(self, directory: str | os.PathLike[str]) -> Path:
         """Write ``queries.csv``, ``metadata.json`` and ``summary.json`` into ``directory`` (created if needed).
 
-        Atomic per report: all three are first written in full to temporary files in the same directory
-        (and fsynced); only then are they moved into place with ``os.replace``, ``summary.json`` last. An
-        exception at any point (while serialising, writing or renaming) restores the files that were there
-        before, so an earlier report in ``directory`` stays intact. A hard crash between the renames leaves
-        a ``summary.json`` whose SHA-256 fields do not match, which :meth:`load` reports. Other files in
+        All or nothing at every instant, SIGKILL included: :func:`placebench.atomic.replace_files` keeps the
+        previous three files as a rollback journal while it writes the new ones (``summary.json`` last), so
+        a concurrent :meth:`load` or one after a crash reads either the previous report or this one, never a
+        mix. An exception while saving puts the previous files back. One writer per folder: a save while
+        another process saves into ``directory`` raises :class:`placebench.errors.FolderLockedError` naming
+        it, and writes nothing. Files are created with the umask's permissions; other files in
         ``directory`` are left alone. Returns the directory.
         """
-        target = Path(directory)
-        target.mkdir(parents=True, exist_ok=True)
-        token = uuid.uuid4().hex[:12]
-        staged: dict[str, Path] = {}
-        backups: dict[str, Path] = {}
-        placed: list[str] = []
-        try:
-            for name, data in self._files().items():
-                fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=target)
-                staged[name] = Path(tmp)
-                with os.fdopen(fd, "wb") as fh:
-                    fh.write(data)
-                    fh.flush()
-                    os.fsync(fh.fileno())
-            for name in (QUERIES_FILE, METADATA_FILE, SUMMARY_FILE):
-                final = target / name
-                if final.exists():
-                    bak = target / f".{name}.{token}.bak"
-                    os.link(final, bak)
-                    backups[name] = bak
-                os.replace(staged[name], final)
-                del staged[name]
-                placed.append(name)
-        except BaseException:
-            for name in reversed(placed):
-                final = target / name
-                if name in backups:
-                    os.replace(backups.pop(name), final)
-                else:
-                    final.unlink(missing_ok=True)
-            raise
-        finally:
-            for path in (*staged.values(), *backups.values()):
-                path.unlink(missing_ok=True)
-        _fsync_dir(target)
-        return target
+        return replace_files(directory, self._files(), check=_check_files)
 
     @classmethod
     def load(cls, directory: str | os.PathLike[str]) -> Report:
@@ -427,35 +403,23 @@ class Report:
         Checks the format version, that ``queries.csv`` and ``metadata.json`` are the bytes
         ``summary.json`` names (SHA-256), every field's type, and that the stored metrics equal those
         recomputed from ``queries.csv``. Any failure raises :class:`ReportError` naming the file and field.
+        Each file is read once and the bytes hashed are the bytes parsed; while a save into ``directory`` is
+        running (or after one was killed) the previous, complete report is read
+        (:func:`placebench.atomic.read_files`). Never writes.
         """
-        d = Path(directory)
-        summary = _read_json(d / SUMMARY_FILE)
-        _field(summary, "format", str, d / SUMMARY_FILE, lambda v: v == FORMAT, f"{FORMAT!r}")
-        _field(summary, "format_version", int, d / SUMMARY_FILE, lambda v: v == FORMAT_VERSION,
-               f"{FORMAT_VERSION} (this placebench reads format {FORMAT_VERSION})")
-        n_db = _field(summary, "n_db", int, d / SUMMARY_FILE, lambda v: v > 0, "a positive integer")
-        tol = _field(summary, "tolerance", (int, type(None)), d / SUMMARY_FILE,
-                     lambda v: v is None or v >= 0, "a non-negative integer or null")
-        n_rows = _field(summary, "n_rows", int, d / SUMMARY_FILE, lambda v: v >= 0, "a non-negative integer")
-        stored = _field(summary, "metrics", dict, d / SUMMARY_FILE, lambda v: True, "an object")
-        files = _field(summary, "files", dict, d / SUMMARY_FILE, lambda v: True, "an object")
-        raw: dict[str, bytes] = {}
-        for name in (QUERIES_FILE, METADATA_FILE):
-            path = d / name
-            if not path.is_file():
-                raise ReportError(f"{path}: missing (summary.json names it); the report directory is incomplete")
-            raw[name] = path.read_bytes()
-            want = files.get(name, {}).get("sha256") if isinstance(files.get(name), dict) else None
-            if want != _sha256(raw[name]):
-                raise ReportError(f"{path}: its SHA-256 does not match field files.{name}.sha256 in "
-                                  f"{d / SUMMARY_FILE} (file edited, or a save was interrupted)")
         try:
-            metadata = json.loads(raw[METADATA_FILE])
+            d, raw = read_files(directory, _REPORT_FILES, check=_check_files)
+        except OSError as exc:
+            raise ReportError(f"{exc.filename or directory}: cannot be read ({exc.strerror or exc})") from None
+        summary = _summary_fields(d, raw)
+        n_db, tol, n_rows, stored = (summary[k] for k in ("n_db", "tolerance", "n_rows", "metrics"))
+        try:
+            metadata = json.loads(raw[METADATA_FILE])  # type: ignore[arg-type]
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise ReportError(f"{d / METADATA_FILE}: not valid JSON ({exc})") from None
         if not isinstance(metadata, dict):
             raise ReportError(f"{d / METADATA_FILE}: expected a JSON object at the top level")
-        table = _read_queries(d / QUERIES_FILE)
+        table = _read_queries(d / QUERIES_FILE, raw[QUERIES_FILE])  # type: ignore[arg-type]
         if len(table) != n_rows:
             raise ReportError(f"{d / SUMMARY_FILE}: field n_rows = {n_rows} but {d / QUERIES_FILE} has "
                               f"{len(table)} rows")
@@ -557,29 +521,53 @@ def _same_number(a: Any, b: Any) -> bool:
     return a == b or math.isclose(float(a), float(b), rel_tol=1e-12, abs_tol=1e-15)
 
 
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
+_REPORT_FILES = (QUERIES_FILE, METADATA_FILE, SUMMARY_FILE)  # writing order: summary.json commits the set
 
 
-def _read_json(path: Path) -> dict[str, Any]:
-    if not path.is_file():
+def _read_json(path: Path, data: bytes | None) -> dict[str, Any]:
+    if data is None:
         raise ReportError(f"{path}: not found; expected a report directory written by Report.save")
     try:
-        obj = json.loads(path.read_bytes())
+        obj = json.loads(data)
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ReportError(f"{path}: not valid JSON (truncated or hand-edited?): {exc}") from None
     if not isinstance(obj, dict):
         raise ReportError(f"{path}: expected a JSON object at the top level, got {type(obj).__name__}")
     return obj
+
+
+def _summary_fields(d: Path, raw: Mapping[str, bytes | None]) -> dict[str, Any]:
+    """``summary.json``'s fields, type-checked, from its bytes in ``raw``."""
+    path = d / SUMMARY_FILE
+    summary = _read_json(path, raw[SUMMARY_FILE])
+    _field(summary, "format", str, path, lambda v: v == FORMAT, f"{FORMAT!r}")
+    _field(summary, "format_version", int, path, lambda v: v == FORMAT_VERSION,
+           f"{FORMAT_VERSION} (this placebench reads format {FORMAT_VERSION})")
+    return {
+        "n_db": _field(summary, "n_db", int, path, lambda v: v > 0, "a positive integer"),
+        "tolerance": _field(summary, "tolerance", (int, type(None)), path, lambda v: v is None or v >= 0,
+                            "a non-negative integer or null"),
+        "n_rows": _field(summary, "n_rows", int, path, lambda v: v >= 0, "a non-negative integer"),
+        "metrics": _field(summary, "metrics", dict, path, lambda v: True, "an object"),
+        "files": _field(summary, "files", dict, path, lambda v: True, "an object"),
+    }
+
+
+def _check_files(d: Path, raw: Mapping[str, bytes | None]) -> ReportError | None:
+    """``None`` when ``raw`` is one complete report (``summary.json`` valid and naming the others' bytes)."""
+    try:
+        files = _summary_fields(d, raw)["files"]
+    except ReportError as exc:
+        return exc
+    for name in (QUERIES_FILE, METADATA_FILE):
+        data = raw[name]
+        if data is None:
+            return ReportError(f"{d / name}: missing (summary.json names it); the report directory is incomplete")
+        want = files.get(name, {}).get("sha256") if isinstance(files.get(name), dict) else None
+        if want != _sha256(data):
+            return ReportError(f"{d / name}: its SHA-256 does not match field files.{name}.sha256 in "
+                               f"{d / SUMMARY_FILE} (file edited, or written by another save)")
+    return None
 
 
 def _field(obj: Mapping[str, Any], key: str, types: Any, path: Path, ok: Any, expected: str) -> Any:
@@ -592,9 +580,10 @@ def _field(obj: Mapping[str, Any], key: str, types: Any, path: Path, ok: Any, ex
     return value
 
 
-def _read_queries(path: Path) -> pd.DataFrame:
+def _read_queries(path: Path, data: bytes) -> pd.DataFrame:
+    """The per-query table parsed from ``data`` (the bytes of ``path`` that were hashed)."""
     try:
-        table = pd.read_csv(path, dtype=str, keep_default_na=False)
+        table = pd.read_csv(io.BytesIO(data), dtype=str, keep_default_na=False)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise ReportError(f"{path}: not a readable CSV table ({exc})") from None
     missing = [c for c in COLUMNS if c not in table.columns]
