@@ -232,9 +232,14 @@ def wait_exit(pid: int) -> int:
     return os.waitstatus_to_exitcode(status)
 
 
-def saver(target, a: Report, b: Report, progress: int):
-    """A child body: save a, b, a, ... into ``target`` forever, writing a byte to ``progress`` after each."""
+def saver(target, a: Report, b: Report, progress: int, *, per_step: bool = False):
+    """A child body: save a, b, a, ... into ``target`` forever, writing a byte to ``progress`` after each
+    save, or, with ``per_step``, before each step of a save too (so the parent can kill it at any step)."""
     def body():
+        if per_step:  # the child's own copy of os: nothing to undo
+            for name in MUTATING:
+                real = getattr(os, name)
+                setattr(os, name, lambda *a, _real=real, **k: (os.write(progress, b"s"), _real(*a, **k))[1])
         i = 0
         while True:
             (a if i % 2 else b).save(target)
@@ -256,15 +261,17 @@ def test_sigkill_of_a_saving_process_leaves_the_old_or_the_new_report(tmp_path, 
     target = tmp_path / "run"
     old.save(target)
     rng = np.random.default_rng(0)
-    for _ in range(8):
+    seen = set()
+    for _ in range(10):
         r, w = os.pipe()
-        pid = fork(saver(target, old, new, w))
+        pid = fork(saver(target, old, new, w, per_step=True))
         os.close(w)
-        read_bytes(r, int(rng.integers(1, 4)))  # let it finish 1-3 saves, then kill it wherever it is
+        read_bytes(r, int(rng.integers(1, 100)))  # let it run to a random step of its 1st-3rd save, kill it
         os.kill(pid, signal.SIGKILL)
         assert wait_exit(pid) == -signal.SIGKILL
         os.close(r)
-        old_or_new(target, old, new)
+        seen.add(old_or_new(target, old, new))
+    assert seen == {"old", "new"}
     new.save(target)
     assert sorted(os.listdir(target)) == PUBLIC and Report.load(target) == new
 
