@@ -116,3 +116,11 @@ class FolderLockedError(PlacebenchError, BlockingIOError):
 
 class UnwritablePathError(PlacebenchError, OSError):
     """An output path cannot be written (its folder is a file, read-only, or not creatable); checked up front."""
+
+
+class InvalidRunError(ReportError):
+    """A run given to the leaderboard does not load; ``run`` is its directory, the message says why."""
+
+    def __init__(self, run: object, message: str) -> None:
+        self.run = run
+        super().__init__(message)

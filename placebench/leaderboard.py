@@ -22,7 +22,7 @@ from typing import Any
 import pandas as pd
 
 from placebench import metrics as M
-from placebench.errors import ReportError, UnknownNameError
+from placebench.errors import InvalidRunError, PlacebenchError, ReportError, UnknownNameError
 from placebench.report import SUMMARY_FILE, Report
 
 #: metric columns shown by default (those no report has are dropped)
@@ -41,10 +41,12 @@ def find_runs(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
     """Report directories under ``paths``.
 
     A path is a report directory (has ``summary.json``), a ``summary.json`` file, or a folder searched
-    recursively for report directories. Other files (``runs/leaderboard.png`` matched by ``runs/*``) are
-    skipped with a warning. Raises :class:`ReportError` when a named directory does not exist or nothing is
-    found.
+    recursively for report directories (hidden folders below it are not searched: they hold the rollback
+    journal of a save in progress, ``.git``, editor backups). Other files (``runs/leaderboard.png`` matched
+    by ``runs/*``) are skipped with a warning. Raises :class:`ReportError` when a named directory does not
+    exist or nothing is found.
     """
+    paths = list(paths)
     found: list[Path] = []
     for raw in paths:
         p = Path(raw)
@@ -57,7 +59,8 @@ def find_runs(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
             if (p / SUMMARY_FILE).is_file():
                 found.append(p)
             else:
-                found.extend(sorted(s.parent for s in p.rglob(SUMMARY_FILE)))
+                found.extend(sorted(s.parent for s in p.rglob(SUMMARY_FILE)
+                                    if not any(part.startswith(".") for part in s.relative_to(p).parts)))
         else:
             raise ReportError(f"{p}: no such report directory")
     unique = list({f.resolve(): f for f in reversed(found)}.values())[::-1]  # dedupe, keep first spelling
@@ -66,9 +69,33 @@ def find_runs(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
     return unique
 
 
-def load_runs(paths: Iterable[str | os.PathLike[str]]) -> list[tuple[Path, Report]]:
-    """``(directory, Report)`` for every report under ``paths`` (see :func:`find_runs`)."""
-    return [(d, Report.load(d)) for d in find_runs(paths)]
+class SkippedRunWarning(UserWarning):
+    """A run left out by ``skip_invalid=True``; the message names its directory and why it is invalid."""
+
+
+def load_runs(paths: Iterable[str | os.PathLike[str]], *, skip_invalid: bool = False) -> list[tuple[Path, Report]]:
+    """``(directory, Report)`` for every report under ``paths`` (see :func:`find_runs`).
+
+    A run that does not load (:meth:`Report.load` raises) fails the whole call with an
+    :class:`~placebench.errors.InvalidRunError` (a :class:`ReportError`) naming the run, unless
+    ``skip_invalid``: then it is left out with one :class:`SkippedRunWarning`
+    (``"<directory>: skipped: <reason>"``) and the others are returned; a :class:`ReportError` still says
+    so when none is left.
+    """
+    paths = list(paths)
+    runs, skipped = [], []
+    for d in find_runs(paths):
+        try:
+            runs.append((d, Report.load(d)))
+        except PlacebenchError as exc:
+            reason = " ".join(str(exc).split())
+            if not skip_invalid:
+                raise InvalidRunError(d, f"run {d} is invalid: {reason}") from exc
+            skipped.append(d)
+            warnings.warn(SkippedRunWarning(f"{d}: skipped: {reason}"), stacklevel=2)
+    if not runs:
+        raise ReportError(f"no valid report under {', '.join(map(str, paths))}: all {len(skipped)} skipped")
+    return runs
 
 
 def _describe(value: Any) -> str:
@@ -161,7 +188,8 @@ def build_table(runs: Sequence[tuple[Path | str, Report]], *, metrics: Sequence[
 
 
 def leaderboard(paths: Iterable[str | os.PathLike[str]], *, metrics: Sequence[str] | None = None,
-                sort: str = DEFAULT_SORT, ascending: bool | None = None) -> pd.DataFrame:
+                sort: str = DEFAULT_SORT, ascending: bool | None = None,
+                skip_invalid: bool = False) -> pd.DataFrame:
     """One row per saved run (localizer x dataset x ground truth), ranked within comparable groups.
 
     Args:
@@ -171,6 +199,9 @@ def leaderboard(paths: Iterable[str | os.PathLike[str]], *, metrics: Sequence[st
             :class:`placebench.errors.UnknownNameError` listing the known ones.
         sort: the column to rank by within each group (default ``max_f1``).
         ascending: sort direction; default: best first by the metric's direction.
+        skip_invalid: rank the runs that load and leave out the others, each with a
+            :class:`SkippedRunWarning` naming it and the reason; default: one invalid run raises
+            :class:`ReportError` naming it (see :func:`load_runs`).
 
     Columns: ``group`` (rows with the same group share dataset, fingerprint, ground-truth rule and
     protocol; only they are ranked against each other), ``rank`` (within the group), ``localizer``,
@@ -178,7 +209,7 @@ def leaderboard(paths: Iterable[str | os.PathLike[str]], *, metrics: Sequence[st
     ``n_queries``, ``step_ms_p50`` (median per-step latency, when recorded), ``run`` (directory) and
     ``note`` (what differs from the dataset's other groups; duplicate runs).
     """
-    return build_table(load_runs(paths), metrics=metrics, sort=sort, ascending=ascending)
+    return build_table(load_runs(paths, skip_invalid=skip_invalid), metrics=metrics, sort=sort, ascending=ascending)
 
 
 def to_markdown(table: pd.DataFrame, *, floatfmt: str = ".3f") -> str:
@@ -210,4 +241,5 @@ class _CallableModule(types.ModuleType):
 
 sys.modules[__name__].__class__ = _CallableModule
 
-__all__ = ["DEFAULT_METRICS", "DEFAULT_SORT", "build_table", "find_runs", "leaderboard", "load_runs", "to_markdown"]
+__all__ = ["DEFAULT_METRICS", "DEFAULT_SORT", "SkippedRunWarning", "build_table", "find_runs", "leaderboard",
+           "load_runs", "to_markdown"]

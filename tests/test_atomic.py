@@ -50,3 +50,29 @@ def test_path_keeps_the_suffix_and_the_file_gets_ordinary_permissions(tmp_path):
     os.umask(umask)
     assert stat.S_IMODE(target.stat().st_mode) == 0o666 & ~umask
     assert target.read_bytes() == b"png"
+
+
+def test_check_writable_target(tmp_path):
+    from placebench.atomic import check_writable_target
+    from placebench.errors import UnwritablePathError
+
+    (tmp_path / "file.txt").write_text("x")
+    assert check_writable_target(tmp_path / "new" / "deeper" / "plot.png") == tmp_path / "new" / "deeper" / "plot.png"
+    assert check_writable_target(tmp_path / "file.txt") == tmp_path / "file.txt"  # replacing a file is fine
+    assert check_writable_target(tmp_path / "runs" / "x", directory=True)
+    assert check_writable_target(tmp_path, directory=True)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file.txt"]  # nothing created, no probe left
+    with pytest.raises(UnwritablePathError, match=r"file\.txt is a file, not a folder"):
+        check_writable_target(tmp_path / "file.txt" / "plot.png")
+    with pytest.raises(UnwritablePathError, match="is a folder; expected a file name"):
+        check_writable_target(tmp_path)
+    with pytest.raises(UnwritablePathError, match="exists and is not a folder"):
+        check_writable_target(tmp_path / "file.txt", directory=True)
+    with pytest.raises(UnwritablePathError, match="empty"):
+        check_writable_target("")
+    assert isinstance(UnwritablePathError("x"), OSError)
+    if os.path.isdir("/proc/self"):  # permission bits say root may write there; creating a file says no
+        with pytest.raises(UnwritablePathError, match=r"/proc/placebench\.png: cannot write in /proc"):
+            check_writable_target("/proc/placebench.png")
+        with pytest.raises(UnwritablePathError, match="cannot write in /proc"):
+            check_writable_target("/proc/placebench-runs/x", directory=True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pandas as pd
@@ -168,3 +169,82 @@ def test_run_labels_tell_repeated_localizers_apart_within_a_group():
     table = pd.DataFrame({"group": ["a", "a", "a", "b"], "localizer": ["unified", "unified", "pixel-nn", "unified"],
                           "run": ["runs/u1", "runs/u2", "runs/px", "other/u"]})
     assert run_labels(table) == ["unified (u1)", "unified (u2)", "pixel-nn", "unified"]
+
+
+def corrupt(run_dir):
+    """A run whose queries.csv no longer matches the hash summary.json names."""
+    q = run_dir / "queries.csv"
+    q.write_text(q.read_text().replace("TP", "FP", 1))
+
+
+def test_one_invalid_run_fails_the_leaderboard_naming_it(two_runs, capsys):
+    from placebench.errors import InvalidRunError
+
+    root, (good_dir, _), (bad_dir, _) = two_runs
+    corrupt(bad_dir)
+    with pytest.raises(InvalidRunError, match=rf"run {re.escape(str(bad_dir))} is invalid: .*SHA-256") as err:
+        LB.leaderboard([root])
+    assert err.value.run == bad_dir
+    assert main(["leaderboard", str(good_dir), str(bad_dir)]) == 2
+    out, errors = capsys.readouterr()
+    assert out == ""
+    assert errors.startswith(f"placebench leaderboard: error: run {bad_dir} is invalid")
+    assert errors.rstrip().endswith("--skip-invalid ranks the other runs") and errors.count("\n") == 1
+
+
+def test_skip_invalid_ranks_the_rest_and_lists_what_was_skipped(two_runs, tmp_path, capsys):
+    root, (good_dir, _), (bad_dir, _) = two_runs
+    third_dir, _ = save_run(tmp_path, "third", error_rate=0.3, seed=3)
+    corrupt(bad_dir)
+    (third_dir / "summary.json").write_text("{ truncated")
+    with pytest.warns(LB.SkippedRunWarning) as caught:
+        table = LB.leaderboard([root], skip_invalid=True)
+    assert table["localizer"].tolist() == ["good"]
+    assert sorted(str(w.message).split(": skipped: ")[0] for w in caught) == sorted([str(bad_dir), str(third_dir)])
+    assert main(["leaderboard", str(root), "--skip-invalid"]) == 0
+    out, errors = capsys.readouterr()
+    assert "| good |" in out and "| bad |" not in out
+    lines = errors.splitlines()
+    assert sorted(lines) == sorted([
+        f"placebench leaderboard: {bad_dir}: skipped: {bad_dir / 'queries.csv'}: its SHA-256 does not match field "
+        f"files.queries.csv.sha256 in {bad_dir / 'summary.json'} (file edited, or written by another save)",
+        next(line for line in lines if line.startswith(f"placebench leaderboard: {third_dir}: skipped: "
+                                                       f"{third_dir / 'summary.json'}: not valid JSON"))])
+    corrupt(good_dir)  # nothing left to rank: still an error, after listing each skipped run
+    with pytest.warns(LB.SkippedRunWarning), pytest.raises(ReportError, match=r"no valid report .*all 3 skipped"):
+        LB.load_runs([root], skip_invalid=True)
+    assert main(["leaderboard", str(root), "--skip-invalid"]) == 2
+    out, errors = capsys.readouterr()
+    assert out == "" and errors.count(": skipped: ") == 3 and "error: no valid report" in errors
+
+
+@pytest.mark.parametrize("where", ["under-a-file", "a-folder", "proc"])
+def test_plot_or_output_to_an_unwritable_path_fails_before_printing_anything(two_runs, tmp_path, capsys, where):
+    import os
+
+    root, _, _ = two_runs
+    (tmp_path / "notes.txt").write_text("a file")
+    (tmp_path / "figs").mkdir()
+    bad = {"under-a-file": tmp_path / "notes.txt" / "lb.png", "a-folder": tmp_path / "figs",
+           "proc": "/proc/placebench-lb.png"}[where]
+    if where == "proc" and not os.path.isdir("/proc/self"):
+        pytest.skip("no /proc")
+    for option in ("--plot", "--output"):
+        assert main(["leaderboard", str(root), option, str(bad)]) == 2
+        out, errors = capsys.readouterr()
+        assert out == "" and errors.startswith(f"placebench leaderboard: error: {bad}") and errors.count("\n") == 1
+    assert main(["leaderboard", str(root), "--plot", str(tmp_path / "lb.png"), "--plot-metric", "nope"]) == 2
+    assert capsys.readouterr().out == ""
+    assert not (tmp_path / "lb.png").exists()
+
+
+def test_the_journal_of_a_save_in_progress_is_not_a_second_run(two_runs):
+    from placebench.atomic import PREVIOUS_NAME
+
+    root, (good_dir, _), _ = two_runs
+    journal = good_dir / PREVIOUS_NAME
+    journal.mkdir()
+    for name in ("queries.csv", "metadata.json", "summary.json"):
+        (journal / name).write_bytes((good_dir / name).read_bytes())
+    assert sorted(LB.find_runs([root])) == sorted(p for p in root.iterdir() if p.is_dir())
+    assert len(LB.leaderboard([root])) == 2

@@ -1,4 +1,8 @@
-"""``placebench leaderboard RUN_DIR... [--format markdown|csv] [--sort COLUMN] [--plot FILE.png]``."""
+"""``placebench leaderboard RUN_DIR... [--format markdown|csv] [--sort COLUMN] [--plot FILE.png] [--skip-invalid]``.
+
+Output paths (``--plot``, ``--output``) and the plot metric are checked before any run is loaded, so a bad
+one fails before anything is printed.
+"""
 
 from __future__ import annotations
 
@@ -27,20 +31,36 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--recall", choices=("standard", "paper"), default="standard",
                    help="recall on the PR curves' x axis (default: standard)")
     p.add_argument("--output", "-o", default=None, metavar="FILE", help="write the table here instead of stdout")
+    p.add_argument("--skip-invalid", action="store_true",
+                   help="rank the runs that load and list the others on stderr, one line each with the reason "
+                        "(default: one invalid run fails the command, naming it)")
     p.set_defaults(func=run)
     return p
 
 
 def run(args: argparse.Namespace) -> int:
+    from placebench.atomic import check_writable_target
+    from placebench.errors import InvalidRunError
     from placebench.leaderboard import build_table, load_runs, to_markdown
     from placebench.metrics import get_metric
 
     metrics = [m.strip() for m in args.metrics.split(",") if m.strip()] if args.metrics else None
+    for path in (args.output, args.plot):  # before any work: a bad path must not cost the output
+        if path is not None:
+            check_writable_target(path)
+    if args.plot:
+        from placebench.plots import leaderboard_figure
+
+        get_metric(args.plot_metric or args.sort)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        runs = load_runs(args.runs)
-    for w in caught:
-        print(f"placebench leaderboard: {w.message}", file=sys.stderr)
+        try:
+            runs = load_runs(args.runs, skip_invalid=args.skip_invalid)
+        except InvalidRunError as exc:
+            raise InvalidRunError(exc.run, f"{exc}; --skip-invalid ranks the other runs") from None
+        finally:
+            for w in caught:
+                print(f"placebench leaderboard: {w.message}", file=sys.stderr)
     table = build_table(runs, metrics=metrics, sort=args.sort)
     text = to_markdown(table) if args.format == "markdown" else table.to_csv(index=False, lineterminator="\n")
     if args.output:
@@ -50,10 +70,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         sys.stdout.write(text)
     if args.plot:
-        from placebench.plots import leaderboard_figure
-
         metric = args.plot_metric or args.sort
-        get_metric(metric)
         path = leaderboard_figure(runs, table, args.plot, metric=metric, recall=args.recall)
         print(f"placebench leaderboard: wrote {path}", file=sys.stderr)
     return 0
