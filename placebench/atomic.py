@@ -160,9 +160,11 @@ def folder_lock(directory: str | os.PathLike[str]) -> Iterator[Path]:
     ``O_EXCL`` (a killed holder leaves it; the error then says to delete it). Not re-entrant.
     """
     folder = Path(directory)
+    if folder.exists() and not folder.is_dir():
+        raise UnwritablePathError(f"{folder}: exists and is not a folder; expected a folder to write into")
     folder.mkdir(parents=True, exist_ok=True)
     lock = folder / LOCK_NAME
-    if fcntl is None:  # pragma: no cover - exercised on POSIX by monkeypatching fcntl away
+    if fcntl is None:  # not POSIX (tests monkeypatch fcntl away)
         fd = _take_exclusive_file(folder, lock)
     else:
         fd = _take_flock(folder, lock)

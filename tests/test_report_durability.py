@@ -377,3 +377,12 @@ def test_unreadable_report_file_is_a_report_error(tmp_path, reports):
     (tmp_path / "run" / "queries.csv").mkdir()  # readable by nobody as a file, root included
     with pytest.raises(ReportError, match=r"queries\.csv: cannot be read"):
         Report.load(tmp_path / "run")
+
+
+def test_saving_over_a_file_names_it(tmp_path, reports):
+    from placebench.errors import UnwritablePathError
+
+    (tmp_path / "run").write_text("not a folder")
+    with pytest.raises(UnwritablePathError, match=r"run: exists and is not a folder"):
+        reports[0].save(tmp_path / "run")
+    assert (tmp_path / "run").read_text() == "not a folder"
