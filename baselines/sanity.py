@@ -99,6 +99,18 @@ def _top_k(scores: np.ndarray, k: int) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------------
 # localizers
 # --------------------------------------------------------------------------------------------------------
+def _positive_ints(name: str, value: Any, count: int) -> tuple[int, ...]:
+    """``value`` as ``count`` positive integers, else a ValueError naming ``name`` (checked at construction,
+    so a bad argument fails before any image is read)."""
+    items = list(value) if isinstance(value, (list, tuple, np.ndarray)) else None
+    ok = (items is not None and len(items) == count
+          and all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v > 0 for v in items))
+    if not ok:
+        shape = "a positive integer" if count == 1 else f"{count} positive integers"
+        raise ValueError(f"{name} must be {shape}, got {value!r}")
+    return tuple(int(v) for v in items)  # type: ignore[union-attr]
+
+
 class PixelNNLocalizer(Localizer):
     """Nearest neighbour on :func:`pixel_descriptor`; always answers, confidence = cosine similarity.
 
@@ -112,9 +124,9 @@ class PixelNNLocalizer(Localizer):
     version = "1"
 
     def __init__(self, size: Sequence[int] = (32, 64), patch: int = 8, ranking_k: int = 20) -> None:
-        self.size = (int(size[0]), int(size[1]))
-        self.patch = int(patch)
-        self.ranking_k = int(ranking_k)
+        self.size = _positive_ints("size", size, 2)
+        self.patch = _positive_ints("patch", [patch], 1)[0]
+        self.ranking_k = _positive_ints("ranking_k", [ranking_k], 1)[0]
         self._db: np.ndarray | None = None
 
     def build(self, database: Traverse) -> None:
@@ -187,12 +199,15 @@ class OracleLocalizer(Localizer):
     no positive. If two query frames are byte-identical but have different positives, it answers a
     positive they share, or the first frame's.
 
-    Construct it with the same environment the run uses, either
+    It needs the environment the run uses. ``placebench.evaluate`` hands it over through the localizer
+    hook ``bind_environment`` (see :mod:`placebench.localizer`) whenever the run's environment has a
+    registered id, so ``OracleLocalizer()`` just works there (``placebench run oracle --env ID``).
+    Otherwise construct it with the environment, either
 
-    - ``OracleLocalizer(env="placebench/Synthetic-v0", env_kwargs={...})`` (what ``placebench run oracle
-      --env ID --arg env=ID --arg env_kwargs='{...}'`` does), or
+    - ``OracleLocalizer(env="placebench/Synthetic-v0", env_kwargs={...})`` (an explicit environment wins
+      over the bound one), or
     - ``OracleLocalizer(episode_data=data, env_kwargs={"image_size": (H, W)})`` for an env made with
-      ``placebench.make_env(data, **env_kwargs)``.
+      ``placebench.make_env(data, **env_kwargs)`` (no registered id, so nothing is bound).
 
     A frame the oracle has never seen raises :class:`~placebench.errors.LocalizerError`: the oracle was
     built for a different environment.
@@ -203,9 +218,8 @@ class OracleLocalizer(Localizer):
 
     def __init__(self, env: str | None = None, env_kwargs: Mapping[str, Any] | None = None, *,
                  episode_data: EpisodeData | None = None, ranking_k: int = 20) -> None:
-        if (env is None) == (episode_data is None):
-            raise ValueError("oracle: pass exactly one of env=<env id> or episode_data=<EpisodeData> "
-                             "(the oracle needs the ground truth of the environment it is run on)")
+        if env is not None and episode_data is not None:
+            raise ValueError("oracle: pass at most one of env=<env id> or episode_data=<EpisodeData>")
         self.env_id = env
         self.env_kwargs = dict(env_kwargs or {})
         self.episode_data = episode_data
@@ -213,11 +227,20 @@ class OracleLocalizer(Localizer):
         self._table: dict[bytes, tuple[np.ndarray, list[int]]] | None = None
         self._n_db = 0
 
+    def bind_environment(self, environment: Any) -> None:
+        """The run's environment (``placebench.RunEnvironment``: ``id``, ``kwargs``), unless one was given."""
+        if self.env_id is None and self.episode_data is None:
+            self.env_id, self.env_kwargs = environment.id, dict(environment.kwargs)
+
     def build(self, database: Traverse) -> None:
         import gymnasium
 
         from placebench import make_env
 
+        if self.env_id is None and self.episode_data is None:
+            raise LocalizerError("oracle: it does not know the environment (the ground truth it reads): run it "
+                                 "through placebench.evaluate on a registered env id, or construct it with "
+                                 "env=<env id> or episode_data=<EpisodeData>")
         env = (gymnasium.make(self.env_id, **self.env_kwargs) if self.env_id is not None
                else make_env(self.episode_data, **self.env_kwargs))
         try:

@@ -21,6 +21,7 @@ _EXPORTS: dict[str, str] = {
     "EpisodeData": "placebench.episode_data",
     "Answer": "placebench.localizer",
     "Localizer": "placebench.localizer",
+    "RunEnvironment": "placebench.localizer",
     "PlacebenchError": "placebench.errors",
     "PlaceRecognitionEnv": "placebench.env.core",
     "make_env": "placebench.env.core",

@@ -16,7 +16,9 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import BinaryIO
 
-__all__ = ["atomic_file", "atomic_path", "atomic_write"]
+from placebench.errors import OutputPathError
+
+__all__ = ["atomic_file", "atomic_path", "atomic_write", "check_writable_dir"]
 
 
 def _default_mode(path: str | os.PathLike[str]) -> None:
@@ -66,3 +68,38 @@ def atomic_write(path: str | os.PathLike[str], data: bytes | str) -> Path:
     with atomic_file(path) as fh:
         fh.write(data.encode("utf-8") if isinstance(data, str) else data)
     return Path(path)
+
+
+def check_writable_dir(path: str | os.PathLike[str], *, what: str = "output folder") -> Path:
+    """Check, before any work starts, that ``path`` can be a folder the caller writes files into.
+
+    ``path`` must be non-empty and either an existing directory or a path whose nearest existing ancestor
+    is a directory (it is created later, by the writer); the directory that would receive the files must
+    accept a new file, which is tried for real (a temporary file is created and removed), because
+    permission bits do not tell the whole story (``/proc``, read-only mounts, root). Nothing is created.
+
+    Raises :class:`~placebench.errors.OutputPathError` naming ``what``, the path and the reason. Returns
+    ``Path(path)``.
+    """
+    text = os.fspath(path)
+    if not str(text).strip():
+        raise OutputPathError(f"{what}: an empty path; give a directory")
+    target = Path(text)
+    probe = target
+    while not probe.exists():
+        if probe.is_symlink():
+            raise OutputPathError(f"{what} {str(target)!r}: {str(probe)!r} is a dangling symbolic link")
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        where = "is a file" if probe == target else f"lies under {str(probe)!r}, which is a file"
+        raise OutputPathError(f"{what} {str(target)!r} {where}; expected a directory")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".placebench-write-check.", dir=probe)
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise OutputPathError(f"{what} {str(target)!r}: cannot write in {str(probe)!r} ({reason})") from None
+    os.close(fd)
+    os.unlink(tmp)
+    return target

@@ -108,3 +108,66 @@ class ModelStateError(PlacebenchError, RuntimeError):
 
 class SyntheticConfigError(PlacebenchError, ValueError):
     """A synthetic-route parameter has a bad value (wrong type, out of range, inconsistent with another)."""
+
+
+class OutputPathError(PlacebenchError, OSError):
+    """An output location cannot be written: it is a file, lies under a file, or its folder refuses writes.
+
+    Raised before any work starts (``placebench run --out``), so no result is computed only to be lost.
+    """
+
+
+class ReportExistsError(PlacebenchError, FileExistsError):
+    """The output folder already holds a report and replacing it was not asked for (``--overwrite``)."""
+
+
+class _StoppedRun:
+    """What an evaluation that stopped early leaves: where it stopped and the frames scored before.
+
+    Attributes:
+        partial_report: a :class:`placebench.Report` of the frames scored before the stop, its metadata
+            marked ``"complete": false`` (see :attr:`placebench.Report.complete`), or ``None`` when no frame
+            was scored (``build()`` failed, or the first frame did).
+        localizer: the localizer's name.
+        phase: where it stopped: ``"build"``, ``"reset"``, ``"localize"``, ``"answer"`` (the answer was
+            refused), ``"env"`` (the environment raised) or ``"interrupted"`` (Ctrl-C).
+        episode, frame: the 0-based episode and frame within it being processed (``None`` for ``build``).
+        cause: the exception that stopped the run (also ``__cause__``).
+    """
+
+    partial_report: object | None
+    localizer: str
+    phase: str
+    episode: int | None
+    frame: int | None
+    cause: BaseException
+
+    def _set(self, *, partial_report: object | None, localizer: str, phase: str, episode: int | None,
+             frame: int | None, cause: BaseException) -> None:
+        self.partial_report, self.localizer, self.phase = partial_report, localizer, phase
+        self.episode, self.frame, self.cause = episode, frame, cause
+
+
+class EvaluationInterrupted(LocalizerError, _StoppedRun):
+    """``placebench.evaluate`` stopped because the localizer (or the environment) raised mid-run.
+
+    The message reads ``<localizer> raised <Type> at episode E, frame F: <message>``; the original
+    exception is ``__cause__`` and :attr:`cause`, and :attr:`partial_report` keeps the frames scored before
+    it. A localizer calling ``sys.exit`` is reported the same way (its ``SystemExit`` is the cause).
+    """
+
+    def __init__(self, message: str, **where: object) -> None:
+        super().__init__(message)
+        self._set(**where)  # type: ignore[arg-type]
+
+
+class EvaluationCancelled(KeyboardInterrupt, _StoppedRun):
+    """``placebench.evaluate`` was interrupted (Ctrl-C): a ``KeyboardInterrupt`` carrying the partial report.
+
+    It stays a ``KeyboardInterrupt`` (not a :class:`PlacebenchError`), so ``except Exception`` never
+    swallows a Ctrl-C; catch it to keep :attr:`partial_report`.
+    """
+
+    def __init__(self, message: str, **where: object) -> None:
+        super().__init__(message)
+        self._set(**where)  # type: ignore[arg-type]

@@ -7,6 +7,13 @@ and frame ``i + 1`` only exists once the answer for frame ``i`` has been given t
 
 Timings are taken here, outside the environment (its ``info`` stays deterministic): ``build_s`` for
 ``localizer.build(database)``, and per step the wall time of ``localizer.localize(observation)`` alone.
+
+A run that stops early never loses the frames already scored: an exception from the localizer's
+``build``/``reset``/``localize`` (``SystemExit`` included), a refused answer, or an environment error
+raises :class:`~placebench.errors.EvaluationInterrupted`, and a Ctrl-C raises
+:class:`~placebench.errors.EvaluationCancelled` (a ``KeyboardInterrupt``); both name the 0-based episode
+and frame and carry ``partial_report``, the frames scored so far as a :class:`Report` whose metadata says
+``"complete": false`` and why (``metadata["incomplete"]``).
 """
 
 from __future__ import annotations
@@ -15,7 +22,7 @@ import copy
 import json
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import gymnasium
@@ -23,8 +30,17 @@ import numpy as np
 
 from placebench.env.core import PROTOCOLS, PlaceRecognitionEnv, parse_action
 from placebench.env.registration import DEFAULT_ENV_ID, env_ids
-from placebench.errors import EnvConfigError, LocalizerError, UnknownNameError
-from placebench.localizer import Answer
+from placebench.errors import (
+    EnvConfigError,
+    EvaluationCancelled,
+    EvaluationInterrupted,
+    InvalidActionError,
+    LocalizerError,
+    PlacebenchError,
+    UnknownNameError,
+)
+from placebench.localizer import Answer, RunEnvironment
+from placebench.progress import show_progress
 from placebench.report import Report
 
 __all__ = ["answer_to_action", "evaluate", "resolve_env_id"]
@@ -107,17 +123,56 @@ def _json_safe(value: Any) -> Any:
     return json.loads(json.dumps(value, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
 
 
-def _localizer_meta(localizer: Any, name: str | None) -> dict[str, Any]:
+def _localizer_meta(localizer: Any, name: str | None, bound_environment: bool = False) -> dict[str, Any]:
     config = localizer.config() if callable(getattr(localizer, "config", None)) else {}
-    return {"name": name or getattr(localizer, "name", None) or type(localizer).__name__,
+    meta = {"name": name or getattr(localizer, "name", None) or type(localizer).__name__,
             "class": f"{type(localizer).__module__}.{type(localizer).__qualname__}",
             "version": str(getattr(localizer, "version", "")), "config": _json_safe(config)}
+    if bound_environment:  # it was told the run's environment (the oracle): see placebench.localizer
+        meta["bound_environment"] = True
+    return meta
+
+
+def _check_int(name: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise EnvConfigError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
 
 
 def _check_episodes(episodes: int) -> int:
-    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
-        raise EnvConfigError(f"episodes must be an integer >= 1, got {episodes!r}")
-    return int(episodes)
+    return _check_int("episodes", episodes, 1)
+
+
+def _make(env_id: str, num_envs: int, vectorization_mode: str, kwargs: Mapping[str, Any]) -> Any:
+    """``gymnasium.make`` (or ``make_vec``) of a registered id; a constructor's own non-placebench error
+    becomes one :class:`EnvConfigError` naming the id and kwargs (a placebench error passes unchanged)."""
+    try:
+        if num_envs > 1:
+            return gymnasium.make_vec(env_id, num_envs=num_envs, vectorization_mode=vectorization_mode, **kwargs)
+        return gymnasium.make(env_id, **kwargs)
+    except PlacebenchError:
+        raise
+    except Exception as exc:
+        # gymnasium re-raises a creator's TypeError with the kwargs appended: show the original message
+        original = exc.__cause__ if type(exc.__cause__) is type(exc) else exc
+        hint = ""
+        if not env_id.startswith("placebench"):
+            hint = f" (is it a placebench environment? placebench's: {', '.join(sorted(env_ids()))})"
+        raise EnvConfigError(f"environment {env_id!r} could not be made with kwargs {dict(kwargs)}: "
+                             f"{type(original).__name__}: {original}{hint}") from exc
+
+
+def _run_environment(env: Any, env_id: str | None, kwargs: Mapping[str, Any] | None) -> RunEnvironment | None:
+    """How the run's environment is made, for a localizer's ``bind_environment`` hook (None: no id)."""
+    if env_id is None:
+        return None
+    if kwargs is None:  # a made environment: what its spec recorded
+        spec = getattr(env, "spec", None)
+        if spec is None or getattr(spec, "id", None) != env_id:
+            return None
+        vector_only = ("num_envs", "vectorization_mode", "vector_kwargs", "wrappers")
+        kwargs = {k: v for k, v in (spec.kwargs or {}).items() if k not in vector_only}
+    return RunEnvironment(id=env_id, kwargs=_json_safe(dict(kwargs)))
 
 
 def evaluate(localizer: Any, env_or_id: str | gymnasium.Env | gymnasium.vector.VectorEnv = DEFAULT_ENV_ID, *,
@@ -149,6 +204,9 @@ def evaluate(localizer: Any, env_or_id: str | gymnasium.Env | gymnasium.vector.V
     if protocol not in PROTOCOLS:
         raise EnvConfigError(f"unknown protocol {protocol!r}; known: {', '.join(PROTOCOLS)}")
     episodes = _check_episodes(episodes)
+    seed = _check_int("seed", seed, 0)
+    num_envs = _check_int("num_envs", num_envs, 1)
+    progress = show_progress(progress)
     for method in ("build", "localize"):
         if not callable(getattr(localizer, method, None)):
             raise LocalizerError(f"{type(localizer).__name__} has no {method}() method; a localizer needs "
@@ -157,12 +215,8 @@ def evaluate(localizer: Any, env_or_id: str | gymnasium.Env | gymnasium.vector.V
     owned = False
     if isinstance(env_or_id, str):
         env_id = resolve_env_id(env_or_id)
-        kwargs = {**env_kwargs, "protocol": protocol}
-        if int(num_envs) > 1:
-            env: Any = gymnasium.make_vec(env_id, num_envs=int(num_envs), vectorization_mode=vectorization_mode,
-                                          **kwargs)
-        else:
-            env = gymnasium.make(env_id, **kwargs)
+        kwargs: dict[str, Any] | None = {**env_kwargs, "protocol": protocol}
+        env: Any = _make(env_id, num_envs, vectorization_mode, kwargs)  # type: ignore[arg-type]
         owned = True
     else:
         if env_kwargs:
@@ -170,12 +224,14 @@ def evaluate(localizer: Any, env_or_id: str | gymnasium.Env | gymnasium.vector.V
                                  "made environment")
         env = env_or_id
         env_id = getattr(getattr(env, "spec", None), "id", None)
+        kwargs = None
+    recipe = _run_environment(env, env_id, kwargs)
     try:
         if isinstance(env, gymnasium.vector.VectorEnv):
             return _evaluate_vector(localizer, env, env_id, env_kwargs, protocol, episodes, seed, progress,
-                                    localizer_name)
+                                    localizer_name, recipe)
         return _evaluate_single(localizer, env, env_id, env_kwargs, protocol, episodes, seed, progress,
-                                localizer_name)
+                                localizer_name, recipe)
     finally:
         if owned:
             env.close()
@@ -190,9 +246,14 @@ def _core(env: gymnasium.Env) -> PlaceRecognitionEnv:
 
 def _metadata(*, env_id: str | None, env_kwargs: Mapping[str, Any], dataset: Mapping[str, Any], protocol: str,
               episodes: int, episode_length: int, seed: int, num_envs: int, localizer: Mapping[str, Any],
-              build_s: float, latencies: Sequence[float], wall_s: float) -> dict[str, Any]:
+              build_s: float, latencies: Sequence[float], wall_s: float,
+              incomplete: Mapping[str, Any] | None = None) -> dict[str, Any]:
     total = float(np.sum(latencies)) if latencies else 0.0
+    completeness: dict[str, Any] = {"complete": incomplete is None}
+    if incomplete is not None:
+        completeness["incomplete"] = dict(incomplete)
     return {
+        **completeness,
         "env": {"id": env_id, "kwargs": _json_safe({**env_kwargs, "protocol": protocol})},
         "dataset": _json_safe(dict(dataset)),
         "localizer": dict(localizer),
@@ -217,8 +278,97 @@ def _reset(localizer: Any) -> None:
         reset()
 
 
+class _Fault(Exception):
+    """Internal: a localizer method raised; which method (``phase``), on which vector stream, and what."""
+
+    def __init__(self, phase: str, stream: int | None, error: BaseException) -> None:
+        super().__init__(phase)
+        self.phase, self.stream, self.error = phase, stream, error
+
+
+class _Guarded:
+    """Delegates ``bind_environment``/``build``/``reset``/``localize`` to a localizer and tags whatever they
+    raise (``SystemExit`` included: a plugin calling ``sys.exit`` is a localizer error, not an exit) with the
+    method, so a stopped run can say where it stopped. ``KeyboardInterrupt`` passes through untouched."""
+
+    __slots__ = ("inner", "stream")
+
+    def __init__(self, inner: Any, stream: int | None = None) -> None:
+        self.inner, self.stream = inner, stream
+
+    def _call(self, phase: str, method: Callable[..., Any], *args: Any) -> Any:
+        try:
+            return method(*args)
+        except (Exception, SystemExit) as exc:
+            raise _Fault(phase, self.stream, exc) from exc
+
+    def bind_environment(self, recipe: RunEnvironment | None) -> bool:
+        hook = getattr(self.inner, "bind_environment", None)
+        if recipe is None or not callable(hook):
+            return False
+        self._call("bind_environment", hook, recipe)
+        return True
+
+    def build(self, database: Any) -> None:
+        self._call("build", self.inner.build, database)
+
+    def reset(self) -> None:
+        reset = getattr(self.inner, "reset", None)
+        if callable(reset):
+            self._call("reset", reset)
+
+    def localize(self, observation: Mapping[str, np.ndarray]) -> Any:
+        return self._call("localize", self.inner.localize, observation)
+
+
+def _describe_error(error: BaseException) -> str:
+    if isinstance(error, SystemExit):
+        return f"sys.exit({error.code!r})"
+    return str(error) or "(no message)"
+
+
+def _stopped(exc: BaseException, *, name: str, episode: int | None, frame: int | None, n_scored: int,
+             finish: Callable[[Mapping[str, Any]], Report]) -> BaseException:
+    """The typed error for a run that ``exc`` stopped at (``episode``, ``frame``), carrying the partial report
+    of the ``n_scored`` frames scored before (built by ``finish``; ``None`` when there are none)."""
+    if isinstance(exc, KeyboardInterrupt):
+        phase, error = "interrupted", exc
+    elif isinstance(exc, _Fault):
+        phase, error = exc.phase, exc.error
+    else:
+        phase = "answer" if isinstance(exc, (InvalidActionError, LocalizerError)) else "env"
+        error = exc
+    kind, text = type(error).__name__, _describe_error(error)
+    if episode is not None:
+        at = f"at episode {episode}, frame {frame}"
+    else:
+        at = "before the first frame" if not n_scored else f"after {n_scored} scored frames"
+    message = {
+        "interrupted": f"interrupted (Ctrl-C) {at}",
+        "bind_environment": f"{name} raised {kind} in bind_environment(): {text}",
+        "build": f"{name} raised {kind} in build(): {text}",
+        "reset": f"{name} raised {kind} in reset() at the start of episode {episode}: {text}",
+        "localize": f"{name} raised {kind} {at}: {text}",
+        "answer": f"{name}'s answer {at} was refused ({kind}): {text}",
+        "env": f"the environment raised {kind} {at}: {text}",
+    }[phase]
+    partial = None
+    if n_scored:
+        incomplete = {"reason": "interrupted" if phase == "interrupted" else "error", "phase": phase,
+                      "error": f"{kind}: {text}" if phase != "interrupted" else kind, "episode": episode,
+                      "frame": frame, "frames_scored": n_scored}
+        try:
+            partial = finish(incomplete)
+        except Exception:  # never mask the error that stopped the run
+            partial = None
+    cls = EvaluationCancelled if phase == "interrupted" else EvaluationInterrupted
+    return cls(message, partial_report=partial, localizer=name, phase=phase, episode=episode, frame=frame,
+               cause=error)
+
+
 def _evaluate_single(localizer: Any, env: gymnasium.Env, env_id: str | None, env_kwargs: Mapping[str, Any],
-                     protocol: str, episodes: int, seed: int, progress: bool, name: str | None) -> Report:
+                     protocol: str, episodes: int, seed: int, progress: bool, name: str | None,
+                     recipe: RunEnvironment | None = None) -> Report:
     from tqdm.auto import tqdm
 
     core = _core(env)
@@ -227,13 +377,27 @@ def _evaluate_single(localizer: Any, env: gymnasium.Env, env_id: str | None, env
                              f"{protocol!r}; make the env with protocol={protocol!r}")
     wall0 = time.perf_counter()
     obs, info = env.reset(seed=int(seed))
-    build_s = _build(localizer, info["database"])
+    raw, localizer = localizer, _Guarded(localizer)
+    build_s = math.nan
+    bound = False
     classes = core.scene_classes
     records: list[dict[str, Any]] = []
     latencies: list[float] = []
-    bar = tqdm(total=episodes * core.episode_length, desc=f"{name or getattr(localizer, 'name', 'localizer')}",
-               unit="frame", disable=not progress, leave=False)
+
+    def finish(incomplete: Mapping[str, Any] | None = None) -> Report:
+        dataset = core.dataset_info
+        md = _metadata(env_id=env_id, env_kwargs=env_kwargs, dataset=dataset, protocol=protocol, episodes=episodes,
+                       episode_length=core.episode_length, seed=int(seed), num_envs=1,
+                       localizer=_localizer_meta(raw, name, bound), build_s=build_s, latencies=latencies,
+                       wall_s=time.perf_counter() - wall0, incomplete=incomplete)
+        return Report.from_records(records, n_db=core.n_db, metadata=md, tolerance=dataset["tolerance"])
+
+    label = name or getattr(raw, "name", None) or type(raw).__name__
+    episode: int | None = None
+    bar = tqdm(total=episodes * core.episode_length, desc=label, unit="frame", disable=not progress, leave=False)
     try:
+        bound = localizer.bind_environment(recipe)
+        build_s = _build(localizer, info["database"])
         for episode in range(episodes):
             if episode:
                 obs, info = env.reset()
@@ -247,14 +411,13 @@ def _evaluate_single(localizer: Any, env: gymnasium.Env, env_id: str | None, env
                 bar.update(1)
                 if terminated or truncated:
                     break
+    except (Exception, SystemExit, KeyboardInterrupt) as exc:
+        frame = None if episode is None else sum(1 for r in records if r["episode"] == episode)
+        raise _stopped(exc, name=label, episode=episode, frame=frame, n_scored=len(records),
+                       finish=finish) from getattr(exc, "error", exc)
     finally:
         bar.close()
-    dataset = core.dataset_info
-    md = _metadata(env_id=env_id, env_kwargs=env_kwargs, dataset=dataset, protocol=protocol, episodes=episodes,
-                   episode_length=core.episode_length, seed=int(seed), num_envs=1,
-                   localizer=_localizer_meta(localizer, name), build_s=build_s, latencies=latencies,
-                   wall_s=time.perf_counter() - wall0)
-    return Report.from_records(records, n_db=core.n_db, metadata=md, tolerance=dataset["tolerance"])
+    return finish()
 
 
 def _sub_info(infos: Mapping[str, Any], k: int) -> dict[str, Any]:
@@ -265,7 +428,7 @@ def _sub_info(infos: Mapping[str, Any], k: int) -> dict[str, Any]:
 
 def _evaluate_vector(localizer: Any, venv: gymnasium.vector.VectorEnv, env_id: str | None,
                      env_kwargs: Mapping[str, Any], protocol: str, episodes: int, seed: int, progress: bool,
-                     name: str | None) -> Report:
+                     name: str | None, recipe: RunEnvironment | None = None) -> Report:
     from gymnasium.vector import AutoresetMode
     from tqdm.auto import tqdm
 
@@ -289,22 +452,35 @@ def _evaluate_vector(localizer: Any, venv: gymnasium.vector.VectorEnv, env_id: s
 
     wall0 = time.perf_counter()
     obs, infos = venv.reset(seed=int(seed))
-    build_s = _build(localizer, infos["database"][0])
-    locs = [localizer] + [copy.deepcopy(localizer) for _ in range(n - 1)]
-    next_episode = 0
-    episode_of: list[int | None] = []
-    for k in range(n):
-        episode_of.append(next_episode if next_episode < episodes else None)
-        next_episode += 1
-        if episode_of[k] is not None:
-            _reset(locs[k])
-    autoreset = [False] * n
+    raw = localizer
+    build_s = math.nan
+    bound = False
     records: list[dict[str, Any]] = []
     latencies: list[float] = []
-    abstain = {"match": -1}
-    bar = tqdm(total=episodes * length, desc=f"{name or getattr(localizer, 'name', 'localizer')} x{n}",
-               unit="frame", disable=not progress, leave=False)
+
+    def finish(incomplete: Mapping[str, Any] | None = None) -> Report:
+        md = _metadata(env_id=env_id, env_kwargs=env_kwargs, dataset=dataset, protocol=protocol, episodes=episodes,
+                       episode_length=length, seed=int(seed), num_envs=n, localizer=_localizer_meta(raw, name, bound),
+                       build_s=build_s, latencies=latencies, wall_s=time.perf_counter() - wall0,
+                       incomplete=incomplete)
+        return Report.from_records(records, n_db=n_db, metadata=md, tolerance=dataset["tolerance"])
+
+    label = name or getattr(raw, "name", None) or type(raw).__name__
+    episode_of: list[int | None] = []
+    actions: list[Any] = []
+    bar = tqdm(total=episodes * length, desc=f"{label} x{n}", unit="frame", disable=not progress, leave=False)
     try:
+        bound = _Guarded(raw).bind_environment(recipe)
+        build_s = _build(_Guarded(raw), infos["database"][0])
+        locs = [_Guarded(loc, k) for k, loc in enumerate([raw] + [copy.deepcopy(raw) for _ in range(n - 1)])]
+        next_episode = 0
+        for k in range(n):
+            episode_of.append(next_episode if next_episode < episodes else None)
+            next_episode += 1
+            if episode_of[k] is not None:
+                _reset(locs[k])
+        autoreset = [False] * n
+        abstain = {"match": -1}
         while any(e is not None for e in episode_of) or any(autoreset):
             actions, lat = [], [math.nan] * n
             for k in range(n):
@@ -340,9 +516,35 @@ def _evaluate_vector(localizer: Any, venv: gymnasium.vector.VectorEnv, env_id: s
                     episode_of[k] = None
             if all(e is None for e in episode_of) and next_episode >= episodes:
                 break
+    except (Exception, SystemExit, KeyboardInterrupt) as exc:
+        stream = _stream_at_fault(exc, actions, n, n_db=n_db, ranking_k=ranking_k, n_classes=len(classes))
+        if stream is None or stream >= len(episode_of):  # not one stream's fault: the first active stream
+            stream = next((k for k, e in enumerate(episode_of) if e is not None), None)
+        episode = episode_of[stream] if stream is not None else None
+        frame = None if episode is None else sum(1 for r in records if r["episode"] == episode)
+        raise _stopped(exc, name=label, episode=episode, frame=frame, n_scored=len(records),
+                       finish=finish) from getattr(exc, "error", exc)
     finally:
         bar.close()
-    md = _metadata(env_id=env_id, env_kwargs=env_kwargs, dataset=dataset, protocol=protocol, episodes=episodes,
-                   episode_length=length, seed=int(seed), num_envs=n, localizer=_localizer_meta(localizer, name),
-                   build_s=build_s, latencies=latencies, wall_s=time.perf_counter() - wall0)
-    return Report.from_records(records, n_db=n_db, metadata=md, tolerance=dataset["tolerance"])
+    return finish()
+
+
+def _stream_at_fault(exc: BaseException, actions: Sequence[Any], n: int, *, n_db: int, ranking_k: int,
+                     n_classes: int) -> int | None:
+    """The vector sub-env whose turn it was when ``exc`` stopped the run (``None``: not one sub-env's).
+
+    A localizer method tags its stream; otherwise the step's ``actions`` are gathered stream by stream, so
+    a short list means stream ``len(actions)`` was being answered; a full list means the batched step
+    failed, and the first action the environment would refuse names the culprit."""
+    if isinstance(exc, _Fault):
+        return exc.stream
+    if len(actions) < n:
+        return len(actions)
+    if isinstance(exc, KeyboardInterrupt):
+        return None
+    for k, action in enumerate(actions):
+        try:
+            parse_action(action, n_db=n_db, ranking_k=ranking_k, n_classes=n_classes)
+        except PlacebenchError:
+            return k
+    return None

@@ -4,7 +4,8 @@ Two runs are *comparable* when they share the dataset name, dataset fingerprint,
 ``tolerance=3``) and evaluation protocol. Rows are grouped by that key (column ``group``), sorted and ranked
 within their group (column ``rank``), and every row whose dataset also appears under another key carries a
 ``note`` saying what differs, so numbers scored against different ground truth are never ranked in one
-column silently.
+column silently. A partial report (a run that stopped early, :attr:`Report.complete` false) is refused
+unless ``include_incomplete=True`` (``--include-incomplete``): its metrics cover only the frames scored.
 """
 
 from __future__ import annotations
@@ -111,9 +112,26 @@ def _identity(report: Report) -> dict[str, Any]:
     }
 
 
+def _incomplete_note(report: Report) -> str:
+    info = report.metadata.get("incomplete") or {}
+    where = (f" at episode {info['episode']}, frame {info['frame']}" if info.get("episode") is not None else "")
+    return f"incomplete: {len(report)} frames, stopped{where} ({info.get('error') or info.get('reason', '?')})"
+
+
+def check_complete(runs: Sequence[tuple[Path | str, Report]]) -> None:
+    """Raise :class:`ReportError` naming every partial report among ``runs`` (see :attr:`Report.complete`)."""
+    partial = [f"{path} ({_incomplete_note(report)})" for path, report in runs if not report.complete]
+    if partial:
+        raise ReportError(f"{len(partial)} run(s) are incomplete and are not ranked: {'; '.join(partial)}; rerun "
+                          "them, or pass --include-incomplete (include_incomplete=True) to rank them anyway")
+
+
 def build_table(runs: Sequence[tuple[Path | str, Report]], *, metrics: Sequence[str] | None = None,
-                sort: str = DEFAULT_SORT, ascending: bool | None = None) -> pd.DataFrame:
+                sort: str = DEFAULT_SORT, ascending: bool | None = None,
+                include_incomplete: bool = False) -> pd.DataFrame:
     """The leaderboard table from already-loaded ``(directory, Report)`` pairs (see :func:`leaderboard`)."""
+    if not include_incomplete:
+        check_complete(runs)
     explicit = metrics is not None
     names = list(metrics) if explicit else list(DEFAULT_METRICS)
     M.check_metric_names(names)
@@ -148,6 +166,8 @@ def build_table(runs: Sequence[tuple[Path | str, Report]], *, metrics: Sequence[
         dup = (keys == key) & (table["localizer"] == table.at[i, "localizer"])
         if dup.sum() > 1:
             parts.append(f"{int(dup.sum())} runs of this localizer on this ground truth")
+        if not runs[i][1].complete:
+            parts.append(_incomplete_note(runs[i][1]))
         notes.append("; ".join(parts))
     table["note"] = notes
     if sort not in table.columns:
@@ -161,7 +181,8 @@ def build_table(runs: Sequence[tuple[Path | str, Report]], *, metrics: Sequence[
 
 
 def leaderboard(paths: Iterable[str | os.PathLike[str]], *, metrics: Sequence[str] | None = None,
-                sort: str = DEFAULT_SORT, ascending: bool | None = None) -> pd.DataFrame:
+                sort: str = DEFAULT_SORT, ascending: bool | None = None,
+                include_incomplete: bool = False) -> pd.DataFrame:
     """One row per saved run (localizer x dataset x ground truth), ranked within comparable groups.
 
     Args:
@@ -171,6 +192,8 @@ def leaderboard(paths: Iterable[str | os.PathLike[str]], *, metrics: Sequence[st
             :class:`placebench.errors.UnknownNameError` listing the known ones.
         sort: the column to rank by within each group (default ``max_f1``).
         ascending: sort direction; default: best first by the metric's direction.
+        include_incomplete: rank partial reports too (runs that stopped early; their ``note`` says so);
+            by default one raises :class:`placebench.errors.ReportError` naming them.
 
     Columns: ``group`` (rows with the same group share dataset, fingerprint, ground-truth rule and
     protocol; only they are ranked against each other), ``rank`` (within the group), ``localizer``,
@@ -178,7 +201,8 @@ def leaderboard(paths: Iterable[str | os.PathLike[str]], *, metrics: Sequence[st
     ``n_queries``, ``step_ms_p50`` (median per-step latency, when recorded), ``run`` (directory) and
     ``note`` (what differs from the dataset's other groups; duplicate runs).
     """
-    return build_table(load_runs(paths), metrics=metrics, sort=sort, ascending=ascending)
+    return build_table(load_runs(paths), metrics=metrics, sort=sort, ascending=ascending,
+                       include_incomplete=include_incomplete)
 
 
 def to_markdown(table: pd.DataFrame, *, floatfmt: str = ".3f") -> str:
@@ -210,4 +234,5 @@ class _CallableModule(types.ModuleType):
 
 sys.modules[__name__].__class__ = _CallableModule
 
-__all__ = ["DEFAULT_METRICS", "DEFAULT_SORT", "build_table", "find_runs", "leaderboard", "load_runs", "to_markdown"]
+__all__ = ["DEFAULT_METRICS", "DEFAULT_SORT", "build_table", "check_complete", "find_runs", "leaderboard",
+           "load_runs", "to_markdown"]

@@ -9,6 +9,12 @@ frames of the past and the present::
     answer = localizer.localize(obs)   # obs = {"image": uint8 H x W x 3}; returns an Answer
 
 Register a localizer under the entry-point group ``placebench.localizers`` (see the README).
+
+One optional hook, for test localizers that must know the environment a run uses (the sanity ``oracle``
+reads its ground truth; a real method never needs this): a localizer that defines
+``bind_environment(environment: RunEnvironment) -> None`` is called once by ``placebench.evaluate``,
+before ``build``, with the run's environment id and keyword arguments (only when the run's environment
+has a registered id). Reports record that it was called (``metadata["localizer"]["bound_environment"]``).
 """
 
 from __future__ import annotations
@@ -21,6 +27,21 @@ from typing import Any, ClassVar
 import numpy as np
 
 from placebench.traverse import Traverse
+
+
+@dataclass(frozen=True)
+class RunEnvironment:
+    """How the environment of a run is made: ``gymnasium.make(id, **kwargs)`` gives the same environment.
+
+    Handed to a localizer's optional ``bind_environment`` hook (see the module docstring).
+
+    Attributes:
+        id: the registered environment id.
+        kwargs: its keyword arguments, ``protocol`` included (a JSON-safe copy).
+    """
+
+    id: str
+    kwargs: Mapping[str, Any]
 
 
 @dataclass(frozen=True)

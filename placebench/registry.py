@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
 from typing import Any
 
-from placebench.errors import LocalizerError, UnknownNameError
+from placebench.errors import LocalizerError, PlacebenchError, UnknownNameError
 
 GROUP = "placebench.localizers"
 
@@ -74,7 +74,9 @@ def create_localizer(name: str, **kwargs: Any) -> Any:
     """A new localizer: ``localizer_factory(name)(**kwargs)``.
 
     Raises :class:`UnknownNameError` for an unregistered name and :class:`LocalizerError` when the
-    factory rejects the keyword arguments (the message names them and the localizer).
+    factory rejects the keyword arguments (the message names them and the localizer): a signature that
+    does not take them, or any non-placebench exception the factory raises (``ValueError``,
+    ``SystemExit``...), kept as ``__cause__``; a :class:`PlacebenchError` of the factory passes unchanged.
     """
     import inspect
 
@@ -90,4 +92,11 @@ def create_localizer(name: str, **kwargs: Any) -> Any:
             params = [p for p in signature.parameters if p not in ("self", "args", "kwargs")]
             raise LocalizerError(f"localizer {name!r} does not accept the arguments {sorted(kwargs)}: {exc}; "
                                  f"its parameters: {', '.join(params) or '(none)'}") from exc
-    return factory(**kwargs)
+    try:
+        return factory(**kwargs)
+    except PlacebenchError:
+        raise
+    except (Exception, SystemExit) as exc:  # a plugin's own error: one line naming it and its arguments
+        detail = f"sys.exit({exc.code!r})" if isinstance(exc, SystemExit) else str(exc) or "(no message)"
+        raise LocalizerError(f"localizer {name!r} rejected its arguments {kwargs}: "
+                             f"{type(exc).__name__}: {detail}") from exc

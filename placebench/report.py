@@ -24,7 +24,10 @@ Metadata keys the leaderboard reads (the runner fills them; all optional, all JS
      "timings": {"build_s": 1.2, "step_latency_ms": {"p50": ..., "p90": ..., "p99": ..., "mean": ...},
                  "images_per_s": 830.0},
      "machine": {...},                                              # filled by :func:`machine_info` if missing
-     "scene_classes": ["road", ...]}                                # maps scene names <-> indices
+     "scene_classes": ["road", ...],                                # maps scene names <-> indices
+     "complete": true}                  # false: a partial report of a run that stopped early, and then
+                                        # "incomplete": {"reason": "error"|"interrupted", "phase", "error",
+                                        #                "episode", "frame", "frames_scored"}; absent: true
 """
 
 from __future__ import annotations
@@ -158,6 +161,7 @@ class Report:
         self.tolerance = None if tolerance is None else int(tolerance)
         self.queries = self._normalise(queries)
         md = _jsonable(dict(metadata or {}), "metadata")
+        _check_completeness(md, "metadata")
         md.setdefault("placebench_version", _version())
         gt = md.setdefault("ground_truth", {})
         if self.tolerance is not None:
@@ -330,6 +334,12 @@ class Report:
 
     # --- convenience ------------------------------------------------------------------------------------
     @property
+    def complete(self) -> bool:
+        """``False`` for the partial report of a run that stopped early (``metadata["complete"] is False``;
+        ``metadata["incomplete"]`` then says why and where); reports without the field are complete."""
+        return self.metadata.get("complete", True) is not False
+
+    @property
     def localizer(self) -> str:
         return str((self.metadata.get("localizer") or {}).get("name", "?"))
 
@@ -455,6 +465,7 @@ class Report:
             raise ReportError(f"{d / METADATA_FILE}: not valid JSON ({exc})") from None
         if not isinstance(metadata, dict):
             raise ReportError(f"{d / METADATA_FILE}: expected a JSON object at the top level")
+        _check_completeness(metadata, d / METADATA_FILE)
         table = _read_queries(d / QUERIES_FILE)
         if len(table) != n_rows:
             raise ReportError(f"{d / SUMMARY_FILE}: field n_rows = {n_rows} but {d / QUERIES_FILE} has "
@@ -476,6 +487,17 @@ class Report:
 
 
 # --- module helpers -------------------------------------------------------------------------------------
+def _check_completeness(md: Mapping[str, Any], where: Any) -> None:
+    """``complete``, when present, is a boolean; a ``false`` one comes with an ``incomplete`` object."""
+    if "complete" not in md:
+        return
+    if not isinstance(md["complete"], bool):
+        raise ReportError(f"{where}: field 'complete' = {md['complete']!r}; expected true or false")
+    if md["complete"] is False and not isinstance(md.get("incomplete"), dict):
+        raise ReportError(f"{where}: field 'complete' is false but field 'incomplete' = "
+                          f"{md.get('incomplete')!r}; expected an object saying why the run stopped")
+
+
 def _version() -> str:
     from placebench import __version__
 

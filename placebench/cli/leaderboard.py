@@ -27,6 +27,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--recall", choices=("standard", "paper"), default="standard",
                    help="recall on the PR curves' x axis (default: standard)")
     p.add_argument("--output", "-o", default=None, metavar="FILE", help="write the table here instead of stdout")
+    p.add_argument("--include-incomplete", action="store_true",
+                   help="rank partial reports too (runs that stopped early); by default they are an error")
     p.set_defaults(func=run)
     return p
 
@@ -41,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
         runs = load_runs(args.runs)
     for w in caught:
         print(f"placebench leaderboard: {w.message}", file=sys.stderr)
-    table = build_table(runs, metrics=metrics, sort=args.sort)
+    table = build_table(runs, metrics=metrics, sort=args.sort, include_incomplete=args.include_incomplete)
     text = to_markdown(table) if args.format == "markdown" else table.to_csv(index=False, lineterminator="\n")
     if args.output:
         from placebench.atomic import atomic_write

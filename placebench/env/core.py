@@ -198,6 +198,11 @@ class PlaceRecognitionEnv(gymnasium.Env):
         decides (``full``: start 0; ``random-starts``: a random start). The start is never revealed before
         the episode ends. ``info`` holds the database and the episode's public facts.
         """
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+            raise EnvConfigError(f"reset seed must be None or an integer >= 0, got {seed!r}")
+        if options is not None and not isinstance(options, Mapping):
+            raise EnvConfigError(f"reset options must be a dict such as {{'start': 0, 'length': 10}}, "
+                                 f"got {type(options).__name__} {options!r}")
         super().reset(seed=seed)
         options = dict(options or {})
         unknown = sorted(set(options) - {"start", "length"})

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gymnasium
 import numpy as np
 import pytest
 
@@ -80,8 +81,30 @@ def test_oracle_built_for_another_environment_refuses():
     oracle = OracleLocalizer(episode_data=aligned_episode(30))
     with pytest.raises(LocalizerError, match="database of 30"):
         evaluate(oracle, make_env(aligned_episode(20)), progress=False)
-    with pytest.raises(ValueError, match="exactly one"):
-        OracleLocalizer()
+    with pytest.raises(ValueError, match="at most one"):
+        OracleLocalizer(env="placebench/Synthetic-v0", episode_data=aligned_episode(20))
+    with pytest.raises(LocalizerError, match="does not know the environment"):  # unbound: a made env, no id
+        evaluate(OracleLocalizer(), make_env(aligned_episode(20)), progress=False)
+
+
+def test_oracle_is_told_the_environment_of_the_run():
+    """Issue 14: the runner binds the run's env id and kwargs (the oracle's bind_environment hook)."""
+    report = evaluate(OracleLocalizer(), "placebench/Synthetic-v0", protocol="random-starts", episodes=2,
+                      progress=False, episode_length=6, **SYNTH)
+    assert report.summary["precision"] == 1.0 and report.summary["recall"] == 1.0 and len(report) == 12
+    assert report.metadata["localizer"]["bound_environment"] is True
+    assert report.metadata["localizer"]["config"]["env"] == "placebench/Synthetic-v0"
+    made = gymnasium.make("placebench/Synthetic-v0", **SYNTH)  # a made env with a spec is bound too
+    assert evaluate(OracleLocalizer(), made, progress=False).summary["auprc"] == 1.0
+    explicit = evaluate(OracleLocalizer(episode_data=aligned_episode(20)), make_env(aligned_episode(20)),
+                        progress=False)
+    assert "bound_environment" not in explicit.metadata["localizer"]  # nothing to bind without an id
+
+
+def test_pixel_nn_checks_its_arguments_at_construction():
+    for kwargs in ({"size": [0, 0]}, {"size": 16}, {"size": [32, 64, 3]}, {"patch": 0}, {"ranking_k": True}):
+        with pytest.raises(ValueError, match="must be"):
+            PixelNNLocalizer(**kwargs)
 
 
 def test_random_is_at_chance():

@@ -85,12 +85,26 @@ def test_bad_arguments_are_clear_errors(tmp_path, capsys):
     assert "--protocol" in capsys.readouterr().err
 
 
-def test_values_are_json_literals_where_possible():
+def test_values_are_json_literals_or_bare_words():
     assert parse_value("3") == 3 and parse_value("0.5") == 0.5 and parse_value("true") is True
     assert parse_value("null") is None and parse_value("[64, 64]") == [64, 64] and parse_value('{"a": 1}') == {"a": 1}
-    assert parse_value("day_left") == "day_left" and parse_value('"7"') == "7" and parse_value("") == ""
-    assert parse_pairs(["a=1", "b=x=y"], "--arg") == {"a": 1, "b": "x=y"}
+    assert parse_value("day_left") == "day_left" and parse_value('"7"') == "7" and parse_value('""') == ""
+    for word in ("placebench/Synthetic-v0", "/data/gardens_point", "~/runs/x.pt", "./data", "conv3", "a:b+c@d"):
+        assert parse_value(word) == word
+    assert parse_pairs(["a=1", 'b="x=y"'], "--arg") == {"a": 1, "b": "x=y"}
     with pytest.raises(EnvConfigError, match="twice"):
         parse_pairs(["a=1", "a=2"], "--arg")
     with pytest.raises(EnvConfigError, match="KEY=VALUE"):
         parse_pairs(["=1"], "--arg")
+
+
+@pytest.mark.parametrize(("value", "needle"), [
+    ("[32, 64", "neither JSON"), ("1,2", "neither JSON"), (".5", "neither JSON"), ("x=y", "neither JSON"),
+    ("a b", "neither JSON"), ("", "empty value"), ("True", "JSON spells it true"), ("None", "JSON spells it null"),
+    ("NaN", "no NaN"), ("-Infinity", "no NaN"), ("inf", "no NaN"),
+])
+def test_values_that_are_neither_json_nor_a_bare_word_are_refused_naming_the_key(value, needle):
+    """Issue 14 (6): these used to become strings silently ('size=[32, 64' then failed deep inside)."""
+    with pytest.raises(EnvConfigError, match=needle) as err:
+        parse_pairs([f"size={value}"], "--arg")
+    assert str(err.value).startswith("--arg size: ")

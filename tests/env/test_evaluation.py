@@ -8,9 +8,8 @@ import gymnasium
 import numpy as np
 import pytest
 
-import placebench
 from placebench import Answer, Localizer, evaluate, make_env
-from placebench.errors import EnvConfigError, LocalizerError, UnknownNameError
+from placebench.errors import EnvConfigError, EvaluationInterrupted, LocalizerError, UnknownNameError
 
 
 class StepCounter(Localizer):
@@ -146,9 +145,11 @@ class BadAnswers(Localizer):
     (Answer(1, 1.0, ranking=[0.5]), "LocalizerError", "ranking"),
 ])
 def test_bad_answers_fail_loudly(episode, answer, error, needle):
-    with pytest.raises(placebench.PlacebenchError, match=needle) as err:
+    with pytest.raises(EvaluationInterrupted, match=needle) as err:
         evaluate(BadAnswers(answer), make_env(episode), progress=False)
-    assert type(err.value).__name__ == error
+    assert type(err.value.cause).__name__ == error and err.value.cause is err.value.__cause__
+    assert str(err.value).startswith(f"bad's answer at episode 0, frame 0 was refused ({error}): ")
+    assert err.value.phase == "answer" and err.value.partial_report is None  # nothing scored before frame 0
 
 
 def test_scene_guesses_by_name_are_scored(episode):
