@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 
 from placebench import Answer, Localizer, evaluate, make_env
-from placebench.errors import EnvConfigError, EvaluationInterrupted, LocalizerError, UnknownNameError
+from placebench.errors import (
+    EnvConfigError,
+    EvaluationCancelled,
+    EvaluationInterrupted,
+    LocalizerError,
+    UnknownNameError,
+)
 
 
 class StepCounter(Localizer):
@@ -233,3 +239,94 @@ def test_bad_localizer_objects(episode):
         evaluate(NoLocalize(), make_env(episode), progress=False)
     with pytest.raises(LocalizerError, match="Answer"):
         evaluate(BadAnswers("nowhere"), make_env(episode), progress=False)
+
+
+# --- issue 14: a run that stops early keeps its frames; bad input fails in plain words ----------------------
+class FailsAt(StepCounter):
+    """A step counter that raises ``error`` at frame ``at`` of episode ``episode``."""
+
+    name = "fails-at"
+
+    def __init__(self, episode, at, error):
+        self.episode, self.at, self.error, self.k = episode, at, error, -1
+
+    def reset(self):
+        super().reset()
+        self.k += 1
+
+    def localize(self, observation):
+        if (self.k, self.t) == (self.episode, self.at):
+            raise self.error
+        return super().localize(observation)
+
+
+@pytest.mark.parametrize(("num_envs", "stopped", "scored"), [
+    (1, 1, {0: 4, 1: 2}),  # the localizer's second episode is episode 1
+    (2, 2, {0: 4, 1: 4, 2: 2}),  # stream 0 runs episodes 0 and 2 (its second), stream 1 episode 1
+])
+def test_a_localizer_error_keeps_the_frames_scored(episode_factory, num_envs, stopped, scored):
+    data = episode_factory(24)
+    env_id = _register_tiny(data)
+    try:
+        with pytest.raises(EvaluationInterrupted) as err:
+            evaluate(FailsAt(1, 2, ValueError("boom")), env_id, protocol="random-starts", episode_length=4,
+                     episodes=3, num_envs=num_envs, progress=False)
+    finally:
+        del gymnasium.registry[env_id]
+    exc = err.value
+    assert str(exc) == f"fails-at raised ValueError at episode {stopped}, frame 2: boom"
+    assert isinstance(exc.cause, ValueError) and exc.__cause__ is exc.cause
+    assert (exc.phase, exc.episode, exc.frame, exc.localizer) == ("localize", stopped, 2, "fails-at")
+    partial = exc.partial_report
+    assert not partial.complete and partial.metadata["complete"] is False
+    assert partial.metadata["incomplete"]["frame"] == 2 and partial.metadata["incomplete"]["episode"] == stopped
+    assert partial.queries.groupby("episode").size().to_dict() == scored
+
+
+def test_sys_exit_and_ctrl_c_inside_localize(episode):
+    with pytest.raises(EvaluationInterrupted, match=r"raised SystemExit at episode 0, frame 3: sys.exit\(2\)"):
+        evaluate(FailsAt(0, 3, SystemExit(2)), make_env(episode), progress=False)
+    with pytest.raises(EvaluationCancelled) as err:
+        evaluate(FailsAt(0, 3, KeyboardInterrupt()), make_env(episode), progress=False)
+    assert isinstance(err.value, KeyboardInterrupt) and not isinstance(err.value, Exception)
+    assert str(err.value) == "interrupted (Ctrl-C) at episode 0, frame 3" and len(err.value.partial_report) == 3
+
+
+def test_a_complete_report_says_so(episode):
+    report = evaluate(StepCounter(), make_env(episode), progress=False)
+    assert report.complete and report.metadata["complete"] is True and "incomplete" not in report.metadata
+
+
+def test_bad_seed_and_num_envs_are_config_errors(episode):
+    with pytest.raises(EnvConfigError, match="seed must be an integer >= 0, got -1"):
+        evaluate(StepCounter(), make_env(episode), seed=-1, progress=False)
+    with pytest.raises(EnvConfigError, match="num_envs must be an integer >= 1, got 0"):
+        evaluate(StepCounter(), "placebench/Synthetic-v0", num_envs=0, progress=False)
+
+
+def test_environment_constructor_errors_name_the_env_and_kwargs():
+    with pytest.raises(EnvConfigError, match=r"environment 'placebench/Synthetic-v0' could not be made with kwargs "
+                                             r"\{'image_size': 16, 'protocol': 'full'\}: TypeError: "):
+        evaluate(StepCounter(), "placebench/Synthetic-v0", image_size=16, progress=False)
+    with pytest.raises(EnvConfigError, match=r"CartPole-v1.*is it a placebench environment"):
+        evaluate(StepCounter(), "CartPole-v1", progress=False)
+
+
+def test_bad_reset_options_and_seed_are_config_errors(episode):
+    env = make_env(episode)
+    with pytest.raises(EnvConfigError, match="reset options must be a dict"):
+        env.reset(options=[1, 2])
+    with pytest.raises(EnvConfigError, match="reset seed must be None or an integer >= 0"):
+        env.reset(seed=-1)
+
+
+def test_tqdm_disable_silences_the_progress_bar(episode, capsys, monkeypatch):
+    """Issue 14 (10): tqdm ignores TQDM_DISABLE when disable= is passed explicitly (and before 4.66)."""
+    evaluate(StepCounter(), make_env(episode), progress=True)
+    assert "frame" in capsys.readouterr().err  # the bar is drawn on stderr
+    monkeypatch.setenv("TQDM_DISABLE", "1")
+    evaluate(StepCounter(), make_env(episode), progress=True)
+    assert capsys.readouterr().err == ""
+    monkeypatch.setenv("TQDM_DISABLE", "0")
+    evaluate(StepCounter(), make_env(episode), progress=True)
+    assert "frame" in capsys.readouterr().err
