@@ -296,6 +296,11 @@ class _Guarded:
     def __init__(self, inner: Any, stream: int | None = None) -> None:
         self.inner, self.stream = inner, stream
 
+    def __getattr__(self, name: str) -> Any:  # anything else (name, config, ...) is the localizer's own
+        if name in _Guarded.__slots__:
+            raise AttributeError(name)
+        return getattr(self.inner, name)
+
     def _call(self, phase: str, method: Callable[..., Any], *args: Any) -> Any:
         try:
             return method(*args)
@@ -413,8 +418,8 @@ def _evaluate_single(localizer: Any, env: gymnasium.Env, env_id: str | None, env
                     break
     except (Exception, SystemExit, KeyboardInterrupt) as exc:
         frame = None if episode is None else sum(1 for r in records if r["episode"] == episode)
-        raise _stopped(exc, name=label, episode=episode, frame=frame, n_scored=len(records),
-                       finish=finish) from getattr(exc, "error", exc)
+        stopped = _stopped(exc, name=label, episode=episode, frame=frame, n_scored=len(records), finish=finish)
+        raise stopped from stopped.cause  # type: ignore[attr-defined]
     finally:
         bar.close()
     return finish()
@@ -522,8 +527,8 @@ def _evaluate_vector(localizer: Any, venv: gymnasium.vector.VectorEnv, env_id: s
             stream = next((k for k, e in enumerate(episode_of) if e is not None), None)
         episode = episode_of[stream] if stream is not None else None
         frame = None if episode is None else sum(1 for r in records if r["episode"] == episode)
-        raise _stopped(exc, name=label, episode=episode, frame=frame, n_scored=len(records),
-                       finish=finish) from getattr(exc, "error", exc)
+        stopped = _stopped(exc, name=label, episode=episode, frame=frame, n_scored=len(records), finish=finish)
+        raise stopped from stopped.cause  # type: ignore[attr-defined]
     finally:
         bar.close()
     return finish()
