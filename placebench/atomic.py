@@ -115,36 +115,44 @@ def atomic_write(path: str | os.PathLike[str], data: bytes | str) -> Path:
     return Path(path)
 
 
-def check_writable_target(path: str | os.PathLike[str], *, directory: bool = False) -> Path:
+def check_writable_target(path: str | os.PathLike[str], *, directory: bool = False,
+                          what: str | None = None) -> Path:
     """Check up front that ``path`` can be written, so a long run does not end in ``PermissionError``.
 
-    ``directory=False``: ``path`` is a file to be (re)placed: it must not be a folder. ``directory=True``:
-    ``path`` is a folder to write into: it must not be a file. Either way the nearest existing folder
-    (``path`` itself for an existing folder, else its closest existing parent, which missing parents would
-    be created in) must be a folder in which a file can really be created: a probe file is created and
-    removed there, as ``pip`` does, because permission bits lie (root, read-only mounts, ``/proc``).
-    Nothing else is created. Returns ``path`` as a :class:`~pathlib.Path`; raises
-    :class:`~placebench.errors.UnwritablePathError` naming the path and the reason.
+    ``directory=False``: ``path`` is a file to be (re)placed, so it must not be a folder. ``directory=True``:
+    ``path`` is a folder to write files into, so it must not be a file. Either way the nearest existing
+    folder (``path`` itself for an existing folder, else its closest existing ancestor, in which missing
+    folders would be created) must really accept a new file: a probe file is created and removed there, as
+    ``pip`` does, because permission bits do not tell the whole story (root, read-only mounts, ``/proc``).
+    Nothing is left behind. Returns ``Path(path)``; raises :class:`~placebench.errors.UnwritablePathError`
+    naming ``what`` (default "output file" / "output folder"), the path and the reason.
     """
-    target = Path(path)
-    if str(path) == "":
-        raise UnwritablePathError("output path is empty; expected a file or folder name")
-    if target.exists() or target.is_symlink():
-        if directory and not target.is_dir():
-            raise UnwritablePathError(f"{target}: exists and is not a folder; expected a folder to write into")
-        if not directory and target.is_dir():
-            raise UnwritablePathError(f"{target}: is a folder; expected a file name")
-    probe_in = target if directory and target.is_dir() else target.parent
-    while not probe_in.exists() and probe_in != probe_in.parent:
-        probe_in = probe_in.parent
-    if not probe_in.is_dir():
-        raise UnwritablePathError(f"{target}: cannot be created: {probe_in} is a file, not a folder")
+    kind = "folder" if directory else "file"
+    name = what or f"output {kind}"
+    text = os.fspath(path)
+    if not str(text).strip():
+        raise UnwritablePathError(f"{name}: an empty path; expected a {kind} name")
+    target = Path(text)
+    if not directory and target.is_dir():
+        raise UnwritablePathError(f"{name} {str(target)!r} is a folder; expected a file name")
+    probe = target if directory else target.parent
+    while not probe.exists():
+        if probe.is_symlink():
+            raise UnwritablePathError(f"{name} {str(target)!r}: {str(probe)!r} is a dangling symbolic link")
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        where = "is a file; expected a folder" if probe == target else \
+            f"lies under {str(probe)!r}, which is a file, not a folder"
+        raise UnwritablePathError(f"{name} {str(target)!r} {where}")
     try:
-        fd, probe = tempfile.mkstemp(prefix=".placebench-write-test-", dir=probe_in)
+        fd, tmp = tempfile.mkstemp(prefix=".placebench-write-test-", dir=probe)
     except OSError as exc:
-        raise UnwritablePathError(f"{target}: cannot write in {probe_in} ({exc.strerror or exc})") from None
+        reason = exc.strerror or type(exc).__name__
+        raise UnwritablePathError(f"{name} {str(target)!r}: cannot write in {str(probe)!r} ({reason})") from None
     os.close(fd)
-    os.unlink(probe)
+    os.unlink(tmp)
     return target
 
 

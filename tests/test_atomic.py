@@ -62,17 +62,17 @@ def test_check_writable_target(tmp_path):
     assert check_writable_target(tmp_path / "runs" / "x", directory=True)
     assert check_writable_target(tmp_path, directory=True)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file.txt"]  # nothing created, no probe left
-    with pytest.raises(UnwritablePathError, match=r"file\.txt is a file, not a folder"):
+    with pytest.raises(UnwritablePathError, match=r"lies under '.*file\.txt', which is a file"):
         check_writable_target(tmp_path / "file.txt" / "plot.png")
     with pytest.raises(UnwritablePathError, match="is a folder; expected a file name"):
         check_writable_target(tmp_path)
-    with pytest.raises(UnwritablePathError, match="exists and is not a folder"):
+    with pytest.raises(UnwritablePathError, match="is a file; expected a folder"):
         check_writable_target(tmp_path / "file.txt", directory=True)
     with pytest.raises(UnwritablePathError, match="empty"):
         check_writable_target("")
     assert isinstance(UnwritablePathError("x"), OSError)
     if os.path.isdir("/proc/self"):  # permission bits say root may write there; creating a file says no
-        with pytest.raises(UnwritablePathError, match=r"/proc/placebench\.png: cannot write in /proc"):
+        with pytest.raises(UnwritablePathError, match=r"'/proc/placebench\.png': cannot write in '/proc'"):
             check_writable_target("/proc/placebench.png")
-        with pytest.raises(UnwritablePathError, match="cannot write in /proc"):
+        with pytest.raises(UnwritablePathError, match="cannot write in '/proc'"):
             check_writable_target("/proc/placebench-runs/x", directory=True)

@@ -232,7 +232,8 @@ def test_plot_or_output_to_an_unwritable_path_fails_before_printing_anything(two
     for option in ("--plot", "--output"):
         assert main(["leaderboard", str(root), option, str(bad)]) == 2
         out, errors = capsys.readouterr()
-        assert out == "" and errors.startswith(f"placebench leaderboard: error: {bad}") and errors.count("\n") == 1
+        assert out == "" and errors.count("\n") == 1
+        assert errors.startswith(f"placebench leaderboard: error: {option} {str(bad)!r}")
     assert main(["leaderboard", str(root), "--plot", str(tmp_path / "lb.png"), "--plot-metric", "nope"]) == 2
     assert capsys.readouterr().out == ""
     assert not (tmp_path / "lb.png").exists()

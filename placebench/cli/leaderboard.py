@@ -34,6 +34,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--skip-invalid", action="store_true",
                    help="rank the runs that load and list the others on stderr, one line each with the reason "
                         "(default: one invalid run fails the command, naming it)")
+    p.add_argument("--include-incomplete", action="store_true",
+                   help="rank partial reports too (runs that stopped early); by default they are an error")
     p.set_defaults(func=run)
     return p
 
@@ -45,9 +47,9 @@ def run(args: argparse.Namespace) -> int:
     from placebench.metrics import get_metric
 
     metrics = [m.strip() for m in args.metrics.split(",") if m.strip()] if args.metrics else None
-    for path in (args.output, args.plot):  # before any work: a bad path must not cost the output
+    for option, path in (("--output", args.output), ("--plot", args.plot)):  # before any work is lost
         if path is not None:
-            check_writable_target(path)
+            check_writable_target(path, what=option)
     if args.plot:
         from placebench.plots import leaderboard_figure
 
@@ -61,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
         finally:
             for w in caught:
                 print(f"placebench leaderboard: {w.message}", file=sys.stderr)
-    table = build_table(runs, metrics=metrics, sort=args.sort)
+    table = build_table(runs, metrics=metrics, sort=args.sort, include_incomplete=args.include_incomplete)
     text = to_markdown(table) if args.format == "markdown" else table.to_csv(index=False, lineterminator="\n")
     if args.output:
         from placebench.atomic import atomic_write
