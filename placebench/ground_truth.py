@@ -13,11 +13,123 @@ database image ``j`` is a positive of query ``i``.
 
 from __future__ import annotations
 
+import math
+import numbers
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
 from placebench.errors import GroundTruthError
+
+#: the largest position or radius magnitude accepted, in metres (a million km: far beyond any UTM or local
+#: metric frame, and far below where squared distances overflow float64)
+MAX_METRES = 1e9
+
+
+# --- validation, one function per kind of input (importers reuse them with ``what`` naming the file) -----
+def check_radius(value: Any, what: str = "radius") -> float:
+    """``value`` as a radius in metres: a real number (not a bool, not a string), finite, ``> 0`` and at most
+    :data:`MAX_METRES`; else :class:`GroundTruthError` naming ``what`` and the value."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise GroundTruthError(f"{what} must be a number of metres > 0, got {type(value).__name__} {value!r}")
+    r = float(value)
+    if not math.isfinite(r) or not 0 < r <= MAX_METRES:
+        raise GroundTruthError(f"{what} must be > 0 and finite (metres, at most {MAX_METRES:g}), got {value!r}")
+    return r
+
+
+def check_positions(value: Any, what: str = "positions") -> np.ndarray:
+    """``value`` as a non-empty ``[N, D]`` float64 array of finite metres with ``|x| <= MAX_METRES``."""
+    arr = np.asarray(value) if not isinstance(value, (str, bytes)) else np.asarray([value])
+    if arr.dtype.kind == "b" or arr.dtype.kind not in "iuf":
+        try:
+            if arr.dtype.kind in "bUSV":
+                raise TypeError(arr.dtype)
+            arr = arr.astype(np.float64)
+        except (TypeError, ValueError) as exc:
+            raise GroundTruthError(f"{what} must be numbers (metres), got dtype {arr.dtype}") from exc
+    arr = arr.astype(np.float64, copy=False)
+    if arr.ndim != 2 or arr.shape[0] == 0 or arr.shape[1] == 0:
+        raise GroundTruthError(f"{what} must be a non-empty [N, D] array, got shape {arr.shape}")
+    bad = np.flatnonzero(~np.isfinite(arr).all(axis=1))
+    if bad.size:
+        raise GroundTruthError(f"{what} contain NaN or inf (first at row {int(bad[0])}: {arr[bad[0]].tolist()}); "
+                               f"expected finite metres")
+    big = np.flatnonzero((np.abs(arr) > MAX_METRES).any(axis=1))
+    if big.size:
+        raise GroundTruthError(f"{what}: row {int(big[0])} is {arr[big[0]].tolist()}, beyond +-{MAX_METRES:g} m; "
+                               f"expected metres in a UTM or local metric frame")
+    return arr
+
+
+def check_indicator_matrix(value: Any, what: str = "ground-truth matrix",
+                           shape: tuple[int, int] | None = None) -> np.ndarray:
+    """``value`` as a boolean ``[n_db, n_queries]`` matrix: booleans, or numbers that are exactly 0 or 1.
+
+    NaN, 0.5, 2 or -1 are refused (naming the first such entry) rather than read as "true", which would make
+    every database image a positive.
+    """
+    arr = np.asarray(value)
+    if arr.ndim != 2:
+        raise GroundTruthError(f"{what} must be 2-D [n_db, n_queries], got shape {arr.shape}")
+    if shape is not None and arr.shape != tuple(shape):
+        raise GroundTruthError(f"{what} has shape {arr.shape}, expected {tuple(shape)}")
+    if arr.dtype.kind == "b":
+        return arr
+    if arr.dtype.kind not in "iuf":
+        raise GroundTruthError(f"{what} must hold booleans or 0/1, got dtype {arr.dtype}")
+    bad = np.argwhere(~((arr == 0) | (arr == 1)))
+    if bad.size:
+        j, i = (int(v) for v in bad[0])
+        raise GroundTruthError(f"{what}[{j}, {i}] (database {j}, query {i}) is {arr[j, i]!r}; expected 0 or 1 "
+                               f"({len(bad)} such entr{'y' if len(bad) == 1 else 'ies'})")
+    return arr.astype(bool)
+
+
+def check_index(value: Any, what: str, n: int) -> int:
+    """``value`` as one index in ``[0, n)``: an integer, or an integer-valued float; never a bool or a string."""
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value.item()
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise GroundTruthError(f"{what} must be an integer index in [0, {n}), got {type(value).__name__} {value!r}")
+    f = float(value)
+    if not math.isfinite(f) or f != round(f) or not 0 <= f < n:
+        raise GroundTruthError(f"{what} {value!r} is outside [0, {n}) or not an integer")
+    return int(f)
+
+
+def _holds_bool(value: Any) -> bool:
+    """Whether a list / tuple holds a bool (numpy would silently turn ``[1, True]`` into ``[1, 1]``)."""
+    return isinstance(value, (list, tuple)) and any(isinstance(v, (bool, np.bool_)) for v in value)
+
+
+def check_indices(value: Any, what: str, n: int) -> np.ndarray:
+    """``value`` (one index, or a flat list / array of them, possibly empty) as int64 indices in ``[0, n)``."""
+    if value is None or isinstance(value, (str, bytes, dict)):
+        raise GroundTruthError(f"{what} must be an index or a list of indices in [0, {n}), got "
+                               f"{type(value).__name__} {value!r}")
+    if _holds_bool(value):
+        raise GroundTruthError(f"{what} must be integer indices in [0, {n}), got a bool in {value!r:.60}")
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError) as exc:
+        raise GroundTruthError(f"{what} must be a flat list of indices in [0, {n}), got {value!r}") from exc
+    if arr.ndim > 1 and arr.size > 0:
+        raise GroundTruthError(f"{what} must be a flat list of indices, got an array of shape {arr.shape}")
+    flat = arr.ravel()
+    if flat.dtype.kind == "O":
+        return np.array([check_index(v, f"{what} entry {k}", n) for k, v in enumerate(flat)], dtype=np.int64)
+    if flat.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    if flat.dtype.kind not in "iuf":
+        raise GroundTruthError(f"{what} must be integer indices in [0, {n}), got {flat[:5].tolist()} "
+                               f"(dtype {flat.dtype})")
+    f = flat.astype(np.float64)
+    bad = np.flatnonzero(~np.isfinite(f) | (f != np.round(f)) | (f < 0) | (f >= n))
+    if bad.size:
+        raise GroundTruthError(f"{what} {flat[bad[0]].item()!r} is outside [0, {n}) or not an integer")
+    return f.astype(np.int64)
 
 
 def _to_csr(lists: Sequence[Sequence[int] | np.ndarray], n_db: int, what: str) -> tuple[np.ndarray, np.ndarray]:
@@ -27,13 +139,26 @@ def _to_csr(lists: Sequence[Sequence[int] | np.ndarray], n_db: int, what: str) -
     queries cost well under a second.
     """
     n = len(lists)
-    arrays = [np.asarray(item if item is not None else [], ).ravel() for item in lists]
+    arrays = []
+    for i, item in enumerate(lists):
+        try:
+            if _holds_bool(item):
+                raise TypeError("bool entries")
+            a = np.asarray(item if item is not None else [])
+        except (TypeError, ValueError) as exc:
+            raise GroundTruthError(f"{what} positives of query {i} must be a flat list of integer indices, got "
+                                   f"{item!r}") from exc
+        if a.size and a.dtype.kind in "bUSV":
+            raise GroundTruthError(f"{what} positives of query {i} must be integer indices, got "
+                                   f"{a.ravel()[:5].tolist()} (dtype {a.dtype})")
+        arrays.append(a.ravel())
     lengths = np.fromiter((a.size for a in arrays), dtype=np.int64, count=n)
     flat = np.concatenate(arrays) if n and lengths.sum() else np.zeros(0, dtype=np.int64)
     rows = np.repeat(np.arange(n, dtype=np.int64), lengths)
     if flat.dtype.kind not in "iu":
         try:
-            f = flat.astype(np.float64)
+            f = np.array([float(v) if not isinstance(v, (bool, np.bool_, str, bytes)) else np.nan for v in flat],
+                         dtype=np.float64) if flat.dtype.kind == "O" else flat.astype(np.float64)
         except (TypeError, ValueError) as exc:
             raise GroundTruthError(f"{what} positives must be integer indices, got dtype {flat.dtype}") from exc
         bad = np.flatnonzero(~np.isfinite(f) | (f != np.round(f)))
@@ -127,6 +252,10 @@ class GroundTruth:
         ``m_i = mapping[i]`` (``-1`` = no match), or ``m_i = i`` for frame-aligned traverses, which then
         need ``n_queries == n_db``... unless a mapping is given.
         """
+        for name, value in (("tolerance", tolerance), ("soft_tolerance", soft_tolerance)):
+            if value is not None and (isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral)):
+                raise GroundTruthError(f"{name} must be an integer number of frames, got {type(value).__name__} "
+                                       f"{value!r}")
         if tolerance < 0 or (soft_tolerance is not None and soft_tolerance < tolerance):
             raise GroundTruthError(f"tolerance must be >= 0 and soft_tolerance >= tolerance, got "
                                    f"{tolerance} and {soft_tolerance}")
@@ -136,7 +265,13 @@ class GroundTruth:
                                        f"got {n_queries} and {n_db}; pass an explicit mapping")
             centres = np.arange(n_queries, dtype=np.int64)
         else:
-            raw = np.asarray(mapping).ravel()
+            try:
+                raw = np.asarray(mapping).ravel()
+            except (TypeError, ValueError) as exc:
+                raise GroundTruthError(f"mapping must be a flat list of database indices, got {mapping!r}") from exc
+            if raw.size and raw.dtype.kind not in "iuf":
+                raise GroundTruthError(f"mapping must hold integer database indices (-1 = no match), got "
+                                       f"{raw[:5].tolist()} (dtype {raw.dtype})")
             if raw.dtype.kind not in "iu":
                 as_float = raw.astype(np.float64)
                 if not np.all(np.isfinite(as_float) & (as_float == np.round(as_float))):
@@ -167,15 +302,16 @@ class GroundTruth:
         """
         from scipy.spatial import cKDTree
 
-        q = np.asarray(query_positions, dtype=np.float64)
-        d = np.asarray(db_positions, dtype=np.float64)
-        for what, arr in (("query", q), ("database", d)):
-            if arr.ndim != 2 or arr.shape[0] == 0:
-                raise GroundTruthError(f"{what} positions must be a non-empty [N, D] array, got {arr.shape}")
-            if not np.all(np.isfinite(arr)):
-                raise GroundTruthError(f"{what} positions contain NaN or inf; expected finite metres")
-        if radius <= 0 or (soft_radius is not None and soft_radius < radius):
-            raise GroundTruthError(f"radius must be > 0 and soft_radius >= radius, got {radius}, {soft_radius}")
+        q = check_positions(query_positions, "query positions")
+        d = check_positions(db_positions, "database positions")
+        if q.shape[1] != d.shape[1]:
+            raise GroundTruthError(f"query positions have {q.shape[1]} coordinates, database positions "
+                                   f"{d.shape[1]}; expected the same frame")
+        radius = check_radius(radius, "radius")
+        if soft_radius is not None:
+            soft_radius = check_radius(soft_radius, "soft_radius")
+            if soft_radius < radius:
+                raise GroundTruthError(f"radius must be > 0 and soft_radius >= radius, got {radius}, {soft_radius}")
         tree = cKDTree(d)
         hard = tree.query_ball_point(q, r=radius)
         soft = tree.query_ball_point(q, r=soft_radius) if soft_radius is not None else None
@@ -184,14 +320,12 @@ class GroundTruth:
     @classmethod
     def from_matrix(cls, hard: np.ndarray, soft: np.ndarray | None = None) -> GroundTruth:
         """From dense boolean ``[n_db, n_queries]`` matrices (VPR_Tutorial's ``GThard`` / ``GTsoft``)."""
-        hard = np.asarray(hard)
-        if hard.ndim != 2:
-            raise GroundTruthError(f"ground-truth matrix must be 2-D [n_db, n_queries], got shape {hard.shape}")
+        hard = check_indicator_matrix(hard, "ground-truth matrix")
         if soft is not None:
             soft = np.asarray(soft)
             if soft.shape != hard.shape:
                 raise GroundTruthError(f"GTsoft shape {soft.shape} differs from GThard shape {hard.shape}")
-            soft = soft.astype(bool) | hard.astype(bool)  # soft includes hard by definition
+            soft = check_indicator_matrix(soft, "soft ground-truth matrix") | hard  # soft includes hard
         h = [np.flatnonzero(hard[:, i]) for i in range(hard.shape[1])]
         s = [np.flatnonzero(soft[:, i]) for i in range(soft.shape[1])] if soft is not None else None
         return cls(h, hard.shape[0], s, rule="matrix")

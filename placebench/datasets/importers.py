@@ -12,14 +12,23 @@ shapes and index ranges, finite positions); images are still decoded only when a
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 
 import numpy as np
 
+from placebench.datasets.gt_files import read_npy, read_npz
 from placebench.datasets.netvlad_mat import read_dbstruct
 from placebench.episode_data import EpisodeData
 from placebench.errors import DatasetNotFoundError, EmptyDatasetError, GroundTruthError, MetadataError
-from placebench.ground_truth import GroundTruth
+from placebench.ground_truth import (
+    MAX_METRES,
+    GroundTruth,
+    check_index,
+    check_indicator_matrix,
+    check_indices,
+    check_radius,
+)
 from placebench.traverse import IMAGE_SUFFIXES, Traverse, list_images
 
 PathLike = str | os.PathLike[str]
@@ -40,59 +49,103 @@ def from_vprbench(root: PathLike, *, image_size: ImageSize = None, sequential: b
     Example tree::
 
         ROOT/
-          query/  0.jpg 1.jpg ... 199.jpg
+          query/  0.jpg 1.jpg ... 199.jpg          (or zero-padded: 0000000.jpg ...)
           ref/    0.jpg 1.jpg ... 199.jpg
           ground_truth_new.npy
 
-    Images are ordered by natural name order (``2.jpg`` before ``10.jpg``), which for VPR-Bench's numbered
-    names is the index order. ``ground_truth_new.npy`` is an object array with one row per query,
-    ``[query_index, positives]`` where ``positives`` is a ref index or a list/array of ref indices (possibly
-    empty). It is loaded with ``allow_pickle=True``: only open files you trust.
+    An image's index is the number in its name, as VPR-Bench reads it (``0000055.jpg`` is ref image 55),
+    never its position in the folder: a folder whose numbers have a gap is refused, naming the missing file,
+    since every later image would otherwise silently answer for its neighbour. ``ground_truth_new.npy`` is
+    an array with one row per query, ``[query_index, positives]`` where ``positives`` is a ref index or a
+    list/array of ref indices (possibly empty). It is loaded with ``allow_pickle=True``: only open files
+    you trust.
 
-    Raises ``DatasetNotFoundError`` (no root / folder / ``.npy``), ``EmptyDatasetError`` (a folder without
-    images) and ``GroundTruthError`` (rows not one per query, query indices not ``0..n_q-1``, a ref index out
-    of range).
+    Raises ``DatasetNotFoundError`` (no root / folder / ``.npy``, a gap in the numbering),
+    ``EmptyDatasetError`` (a folder without images), ``MetadataError`` (an image name without exactly one
+    number, two images with one number) and ``GroundTruthError`` (an unreadable ``.npy``, rows not one
+    ``[query_index, positives]`` pair per query, an index that is not an integer in range).
     """
     base = _root(root)
-    q = Traverse.from_folder(base / "query", name="query", image_size=image_size)
-    db = Traverse.from_folder(base / "ref", name="ref", image_size=image_size)
+    q_files, db_files = numbered_images(base / "query"), numbered_images(base / "ref")
+    q = Traverse.from_paths(q_files, name="query", image_size=image_size, check_exists=False, root=base / "query")
+    db = Traverse.from_paths(db_files, name="ref", image_size=image_size, check_exists=False, root=base / "ref")
     gt_path = base / "ground_truth_new.npy"
-    if not gt_path.is_file():
-        raise DatasetNotFoundError(f"VPR-Bench ground truth {str(gt_path)!r} does not exist")
-    try:
-        raw = np.load(gt_path, allow_pickle=True)
-    except (OSError, ValueError) as exc:
-        raise GroundTruthError(f"cannot read {str(gt_path)!r} as a .npy array: {exc}") from exc
-    rows = list(raw) if raw.ndim >= 1 else []
+    where = repr(str(gt_path))
+    raw = read_npy(gt_path, allow_pickle=True, what="VPR-Bench ground truth")
+    if not isinstance(raw, np.ndarray) or raw.ndim == 0:
+        raise GroundTruthError(f"{where} holds {type(raw).__name__} {raw!r:.60}; expected an array of rows "
+                               f"[query_index, positives], one per query")
+    rows = list(raw)
     if len(rows) != len(q):
-        raise GroundTruthError(f"{str(gt_path)!r} has {len(rows)} rows but query/ holds {len(q)} images; "
+        raise GroundTruthError(f"{where} has {len(rows)} rows but query/ holds {len(q)} images; "
                                f"expected one row [query_index, positives] per query")
+    hint = f" (ref/ holds images 0..{len(db) - 1}; is {_expected_name(db_files, len(db))!r} missing?)"
     positives: list[np.ndarray | None] = [None] * len(q)
     for r, row in enumerate(rows):
-        try:
-            qi_raw, pos = row[0], row[1]
-        except (IndexError, TypeError, KeyError) as exc:
-            raise GroundTruthError(f"{str(gt_path)!r} row {r}: expected [query_index, positives], got {row!r}") \
-                from exc
-        qi = int(qi_raw)
-        if not 0 <= qi < len(q) or qi != qi_raw:
-            raise GroundTruthError(f"{str(gt_path)!r} row {r}: query index {qi_raw!r} outside [0, {len(q)})")
+        if isinstance(row, (str, bytes, dict)) or not hasattr(row, "__len__") or len(row) != 2:
+            size = f"{len(row)} entries" if hasattr(row, "__len__") and not isinstance(row, (str, bytes)) else \
+                f"{type(row).__name__} {row!r:.40}"
+            raise GroundTruthError(f"{where} row {r}: expected 2 entries [query_index, positives], got {size}")
+        qi = check_index(row[0], f"{where} row {r}: query index", len(q))
         if positives[qi] is not None:
-            raise GroundTruthError(f"{str(gt_path)!r} row {r}: query {qi} appears twice")
-        arr = np.atleast_1d(np.asarray(pos, dtype=np.float64)).ravel()
-        bad = arr[(arr < 0) | (arr >= len(db)) | (arr != np.round(arr))]
-        if bad.size:
-            raise GroundTruthError(f"{str(gt_path)!r} row {r} (query {qi}): ref index {bad[0]:g} outside "
-                                   f"[0, {len(db)}) or not an integer")
-        positives[qi] = arr.astype(np.int64)
+            raise GroundTruthError(f"{where} row {r}: query {qi} appears twice")
+        try:
+            positives[qi] = check_indices(row[1], f"{where} row {r} (query {qi}): ref index", len(db))
+        except GroundTruthError as exc:
+            raise GroundTruthError(f"{exc}{hint}") from None
     gt = GroundTruth.from_lists(positives, len(db))  # type: ignore[arg-type]
     return EpisodeData(query=q, database=db, ground_truth=gt, sequential=sequential,
                        name=name or f"vprbench:{base.name}", info={"format": "vpr-bench", "root": str(base)})
 
 
-def _sorted_images(folder: Path) -> list[Path]:
+_NUMBER = re.compile(r"\D*?(\d+)\D*")
+
+
+def _number(path: Path) -> int | None:
+    m = _NUMBER.fullmatch(path.stem)
+    return None if m is None else int(m.group(1))
+
+
+def _expected_name(files: list[Path], index: int) -> str:
+    """The name (``folder/name``) image ``index`` would have in a folder numbered like ``files``: same prefix
+    and suffix as the first numbered file, zero-padded when the folder's numbers are."""
+    numbered = [(p, m) for p in files if (m := _NUMBER.fullmatch(p.stem)) is not None]
+    if not numbered:
+        return f"{files[0].parent.name}/<image {index}>"
+    ref, m = numbered[0]
+    widths = {len(mm.group(1)) for _, mm in numbered}
+    padded = len(widths) == 1 and any(len(mm.group(1)) > 1 and mm.group(1).startswith("0") for _, mm in numbered)
+    num = str(index).zfill(widths.pop()) if padded else str(index)
+    return f"{ref.parent.name}/{ref.stem[:m.start(1)]}{num}{ref.stem[m.end(1):]}{ref.suffix}"
+
+
+def numbered_images(folder: Path) -> list[Path]:
+    """The images of ``folder`` in index order, the index of an image being the one number in its name.
+
+    VPR-Bench refers to images by that number, so the numbers must be exactly ``0 .. n-1``: a gap (a missing
+    image) raises :class:`DatasetNotFoundError` naming the file expected there, a name without exactly one
+    number or two names with the same number raise :class:`MetadataError`.
+    """
     files = list_images(folder)  # existence and emptiness errors
-    return sorted(files, key=lambda p: p.name)
+    by_index: dict[int, Path] = {}
+    for p in files:
+        k = _number(p)
+        if k is None:
+            count = "no number" if re.search(r"\d", p.stem) is None else "several numbers"
+            raise MetadataError(f"image {str(p)!r}: VPR-Bench image names carry their index as the one number in "
+                                f"the name (e.g. 0000055.jpg); {p.name!r} has {count}")
+        if k in by_index:
+            raise MetadataError(f"images {str(by_index[k])!r} and {str(p)!r} both carry index {k}")
+        by_index[k] = p
+    missing = sorted(set(range(max(by_index) + 1)) - set(by_index))
+    if missing:
+        ordered = [by_index[k] for k in sorted(by_index)]
+        names = ", ".join(repr(_expected_name(ordered, k)) for k in missing[:5])
+        more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
+        raise DatasetNotFoundError(f"{str(folder)!r}: images are numbered 0..{max(by_index)} but {len(missing)} "
+                                   f"number(s) are absent: {names}{more} missing; the ground truth refers to images "
+                                   f"by these numbers, so every later image would answer for its neighbour")
+    return [by_index[k] for k in range(len(by_index))]
 
 
 def from_vpr_tutorial(root: PathLike, database: str, query: str, *, gt: str = "GT.npz", image_size: ImageSize = None,
@@ -107,36 +160,49 @@ def from_vpr_tutorial(root: PathLike, database: str, query: str, *, gt: str = "G
           GT.npz                    GThard, GTsoft: bool [n_db, n_queries]
 
     Images are ordered by file name (plain string order, as VPR_Tutorial's ``sorted(glob(...))``), because
-    the matrices index them in that order. ``GThard[j, i]`` is true when database image j is a positive of
-    query i; ``GTsoft`` (optional) is the wider set and is made to include ``GThard``.
+    the matrices index them in that order (the format names no file, so a missing image is caught by the
+    matrix shape, and the error then names the gap in a numbered folder). ``GThard[j, i]`` is true when
+    database image j is a positive of query i; ``GTsoft`` (optional) is the wider set and is made to include
+    ``GThard``. Entries must be booleans or exactly 0/1 (NaN, 0.5 or 2 are refused, naming the entry).
 
-    Raises ``DatasetNotFoundError``, ``EmptyDatasetError`` and ``GroundTruthError`` (no ``GThard``, shapes
-    not ``[n_db, n_queries]``, for example a transposed matrix).
+    Raises ``DatasetNotFoundError``, ``EmptyDatasetError`` and ``GroundTruthError`` (an unreadable or empty
+    ``.npz``, no ``GThard``, shapes not ``[n_db, n_queries]``, for example a transposed matrix, entries that
+    are not 0/1).
     """
     base = _root(root)
-    db_files, q_files = _sorted_images(base / database), _sorted_images(base / query)
+    db_files = sorted(list_images(base / database), key=lambda p: p.name)  # existence and emptiness errors
+    q_files = sorted(list_images(base / query), key=lambda p: p.name)
     gt_path = base / gt
-    if not gt_path.is_file():
-        raise DatasetNotFoundError(f"VPR_Tutorial ground truth {str(gt_path)!r} does not exist")
-    try:
-        with np.load(gt_path, allow_pickle=False) as z:
-            if "GThard" not in z.files:
-                raise GroundTruthError(f"{str(gt_path)!r} has no array 'GThard' (arrays: {z.files})")
-            hard = np.asarray(z["GThard"]).astype(bool)
-            soft = np.asarray(z["GTsoft"]).astype(bool) if "GTsoft" in z.files else None
-    except (OSError, ValueError) as exc:
-        raise GroundTruthError(f"cannot read {str(gt_path)!r} as .npz: {exc}") from exc
+    arrays = read_npz(gt_path, ("GThard",), ("GTsoft",), what="VPR_Tutorial ground truth")
     expected = (len(db_files), len(q_files))
-    for what, m in (("GThard", hard), ("GTsoft", soft)):
-        if m is not None and m.shape != expected:
+    checked: dict[str, np.ndarray] = {}
+    for what, m in arrays.items():
+        if m.shape != expected:
             swapped = " (it looks transposed)" if m.shape == expected[::-1] else ""
+            hint = "".join(_count_hint(files, n, folder) for files, n, folder in
+                           ((db_files, m.shape[0] if m.ndim == 2 else -1, database),
+                            (q_files, m.shape[1] if m.ndim == 2 else -1, query)))
             raise GroundTruthError(f"{str(gt_path)!r}: {what} has shape {m.shape}, expected [n_db, n_queries] = "
-                                   f"{list(expected)} from {database}/ and {query}/{swapped}")
+                                   f"{list(expected)} from {database}/ and {query}/{swapped}{hint}")
+        checked[what] = check_indicator_matrix(m, f"{str(gt_path)!r}: {what}")
+    hard, soft = checked["GThard"], checked.get("GTsoft")
     gt_obj = GroundTruth.from_matrix(hard, soft)
     q = Traverse.from_paths(q_files, name=query, image_size=image_size, check_exists=False, root=base)
     db = Traverse.from_paths(db_files, name=database, image_size=image_size, check_exists=False, root=base)
     return EpisodeData(query=q, database=db, ground_truth=gt_obj, sequential=sequential,
                        name=name or f"vpr_tutorial:{base.name}", info={"format": "vpr-tutorial", "root": str(base)})
+
+
+def _count_hint(files: list[Path], rows: int, folder: str) -> str:
+    """``'; folder/ lacks Image055.jpg'`` when a numbered folder has fewer images than the matrix and a gap."""
+    if rows <= len(files) or any(_number(p) is None for p in files):
+        return ""
+    numbers = sorted(_number(p) for p in files)  # type: ignore[type-var]
+    gaps = sorted(set(range(numbers[0], numbers[-1] + 1)) - set(numbers))
+    if not gaps:
+        return f"; {folder}/ has {len(files)} images, {rows - len(files)} fewer than the matrix"
+    named = ", ".join(repr(_expected_name(files, k)) for k in gaps[:5])
+    return f"; {folder}/ has {len(files)} images, {rows - len(files)} fewer than the matrix: {named} missing"
 
 
 def parse_utm_name(name: str) -> tuple[float, float]:
@@ -147,8 +213,9 @@ def parse_utm_name(name: str) -> tuple[float, float]:
     except (IndexError, ValueError) as exc:
         raise MetadataError(f"image name {name!r} does not follow '@utm_east@utm_north@...@.jpg' "
                             f"(fields 1 and 2 between '@' must be numbers)") from exc
-    if not (np.isfinite(east) and np.isfinite(north)):
-        raise MetadataError(f"image name {name!r}: UTM position ({east}, {north}) must be finite metres")
+    if not (np.isfinite(east) and np.isfinite(north)) or max(abs(east), abs(north)) > MAX_METRES:
+        raise MetadataError(f"image name {name!r}: UTM position ({east}, {north}) must be finite metres within "
+                            f"+-{MAX_METRES:g}")
     return east, north
 
 
@@ -212,9 +279,12 @@ def from_netvlad_mat(mat_path: PathLike, root: PathLike, *, query_dir: str = "qu
     """
     base = _root(root)
     s = read_dbstruct(mat_path)
-    r = radius if radius is not None else s.pos_dist_thr
-    if r is None:
+    if radius is not None:
+        r = check_radius(radius, "radius")
+    elif s.pos_dist_thr is None:
         raise GroundTruthError(f"{os.fspath(mat_path)!r} has no posDistThr; pass radius= in metres")
+    else:
+        r = check_radius(s.pos_dist_thr, f"{os.fspath(mat_path)!r}: dbStruct.posDistThr")
     qbase, dbase = base / query_dir, base / database_dir
     db = Traverse.from_paths([dbase / n for n in s.db_images], name="database", image_size=image_size, root=base,
                              east=s.utm_db[:, 0], north=s.utm_db[:, 1], timestamp=s.db_timestamps)

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from placebench.errors import DatasetNotFoundError, GroundTruthError, MetadataError
+from placebench.ground_truth import MAX_METRES
 
 
 @dataclass(frozen=True)
@@ -66,13 +67,22 @@ def _utm(value: object, n: int, field: str, path: str) -> np.ndarray:
     bad = np.flatnonzero(~np.isfinite(arr).all(axis=1))
     if bad.size:
         raise MetadataError(f"{path}: dbStruct.{field} has NaN/inf at image {int(bad[0])}; expected finite metres")
+    big = np.flatnonzero((np.abs(arr) > MAX_METRES).any(axis=1))
+    if big.size:
+        raise MetadataError(f"{path}: dbStruct.{field} is {arr[big[0]].tolist()} at image {int(big[0])}; expected "
+                            f"metres within +-{MAX_METRES:g}")
     return np.ascontiguousarray(arr)
 
 
-def _scalar(d: dict, field: str) -> float | None:
+def _scalar(d: dict, field: str, path: str) -> float | None:
     if field not in d:
         return None
-    v = np.asarray(d[field], dtype=np.float64).ravel()
+    try:
+        v = np.asarray(d[field], dtype=np.float64).ravel()
+    except (TypeError, ValueError) as exc:
+        raise MetadataError(f"{path}: dbStruct.{field} must be a number, got {d[field]!r:.60}") from exc
+    if v.size > 1:
+        raise MetadataError(f"{path}: dbStruct.{field} must be one number, got {v.size} values")
     return float(v[0]) if v.size else None
 
 
@@ -105,22 +115,25 @@ def read_dbstruct(path: str | os.PathLike[str]) -> DbStruct:
     db = _names(d["dbImageFns"], "dbImageFns", where)
     q = _names(d["qImageFns"], "qImageFns", where)
     for field, names in (("numImages", db), ("numQueries", q)):
-        n = _scalar(d, field)
-        if n is not None and int(n) != len(names):
+        n = _scalar(d, field, where)
+        if n is not None and (not np.isfinite(n) or int(n) != len(names)):
             raise GroundTruthError(f"{where}: dbStruct.{field} = {int(n)} but the file list has {len(names)} names")
     if not db or not q:
         raise MetadataError(f"{where}: dbStruct lists {len(db)} database and {len(q)} query images; need both")
     ts = {}
     for field, n in (("dbTimeStamp", len(db)), ("qTimeStamp", len(q))):
         if field in d:
-            t = np.asarray(d[field], dtype=np.float64).ravel()
+            try:
+                t = np.asarray(d[field], dtype=np.float64).ravel()
+            except (TypeError, ValueError) as exc:
+                raise MetadataError(f"{where}: dbStruct.{field} must be numeric timestamps") from exc
             if t.size != n:
                 raise MetadataError(f"{where}: dbStruct.{field} has {t.size} values for {n} images")
             ts[field] = t
     return DbStruct(
         which_set=str(d.get("whichSet", "")), db_images=db, utm_db=_utm(d["utmDb"], len(db), "utmDb", where),
-        q_images=q, utm_q=_utm(d["utmQ"], len(q), "utmQ", where), pos_dist_thr=_scalar(d, "posDistThr"),
-        non_triv_pos_dist_sq_thr=_scalar(d, "nonTrivPosDistSqThr"),
+        q_images=q, utm_q=_utm(d["utmQ"], len(q), "utmQ", where), pos_dist_thr=_scalar(d, "posDistThr", where),
+        non_triv_pos_dist_sq_thr=_scalar(d, "nonTrivPosDistSqThr", where),
         db_timestamps=ts.get("dbTimeStamp"), q_timestamps=ts.get("qTimeStamp"))
 
 

@@ -23,12 +23,13 @@ from pathlib import Path
 
 import numpy as np
 
+from placebench.datasets.gt_files import read_npz
 from placebench.datasets.layout import FileGroup, Layout, Problem
 from placebench.datasets.manifest import Manifest, PatchNetVladSpec, SplitSpec
 from placebench.datasets.netvlad_mat import read_dbstruct
 from placebench.episode_data import EpisodeData
 from placebench.errors import DatasetNotFoundError, GroundTruthError, MetadataError, PlacebenchError
-from placebench.ground_truth import GroundTruth
+from placebench.ground_truth import GroundTruth, check_positions
 from placebench.traverse import IMAGE_SUFFIXES, Traverse
 
 
@@ -77,22 +78,18 @@ def read_patchnetvlad(folder: Path, spec: PatchNetVladSpec) -> SplitLists:
     db = _read_list(folder / spec.index_list, spec.strip_prefix)
     q = _read_list(folder / spec.query_list, spec.strip_prefix)
     gt_path = folder / spec.ground_truth
-    if not gt_path.is_file():
-        raise DatasetNotFoundError(f"ground-truth file {str(gt_path)!r} does not exist")
-    try:
-        with np.load(gt_path, allow_pickle=False) as z:
-            utm_db, utm_q = np.asarray(z["utmDb"], np.float64), np.asarray(z["utmQ"], np.float64)
-    except KeyError as exc:
-        raise MetadataError(f"{str(gt_path)!r} lacks array {exc}; expected utmDb and utmQ") from exc
-    except (OSError, ValueError) as exc:
-        raise MetadataError(f"cannot read {str(gt_path)!r} as .npz: {exc}") from exc
-    for what, arr, names in (("utmDb", utm_db, db), ("utmQ", utm_q, q)):
+    arrays = read_npz(gt_path, ("utmDb", "utmQ"), what="ground-truth file", error=MetadataError)
+    checked = []
+    for what, names in (("utmDb", db), ("utmQ", q)):
+        arr = arrays[what]
         if arr.shape != (len(names), 2):
             raise GroundTruthError(f"{str(gt_path)!r}: {what} has shape {arr.shape}, expected ({len(names)}, 2) "
                                    f"to match the image list")
-        if not np.isfinite(arr).all():
-            raise MetadataError(f"{str(gt_path)!r}: {what} has NaN/inf positions; expected finite metres")
-    return SplitLists(db, utm_db, q, utm_q, "patchnetvlad")
+        try:
+            checked.append(check_positions(arr, f"{str(gt_path)!r}: {what} positions"))
+        except GroundTruthError as exc:
+            raise MetadataError(str(exc)) from None
+    return SplitLists(db, checked[0], q, checked[1], "patchnetvlad")
 
 
 def read_mat_lists(root: Path, split: SplitSpec) -> SplitLists:

@@ -56,11 +56,11 @@ def test_vprbench_rows_in_any_order(tmp_path, image_writer):
 
 
 @pytest.mark.parametrize(("rows", "error", "message"), [
-    ([[0, [1]], [1, [15]]] + [[i, []] for i in range(2, 12)], GroundTruthError, r"ref index 15 outside \[0, 15\)"),
-    ([[0, [-1]]] + [[i, []] for i in range(1, 12)], GroundTruthError, "ref index -1 outside"),
+    ([[0, [1]], [1, [15]]] + [[i, []] for i in range(2, 12)], GroundTruthError, r"ref index 15 is outside \[0, 15\).*is 'ref/15.jpg' missing"),
+    ([[0, [-1]]] + [[i, []] for i in range(1, 12)], GroundTruthError, "ref index -1 is outside"),
     ([[i, [i]] for i in range(11)], GroundTruthError, "has 11 rows but query/ holds 12 images"),
     ([[0, [0]], [0, [1]]] + [[i, []] for i in range(2, 12)], GroundTruthError, "query 0 appears twice"),
-    ([[12, [0]]] + [[i, []] for i in range(1, 12)], GroundTruthError, r"query index 12 outside \[0, 12\)"),
+    ([[12, [0]]] + [[i, []] for i in range(1, 12)], GroundTruthError, r"query index 12 is outside \[0, 12\)"),
 ])
 def test_vprbench_bad_ground_truth(tmp_path, image_writer, rows, error, message):
     root = _vprbench(tmp_path / "vb", image_writer, rows=rows)
