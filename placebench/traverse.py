@@ -45,6 +45,10 @@ def decode_image(path: str | os.PathLike[str], size: tuple[int, int] | None = No
             return np.asarray(img, dtype=np.uint8)
     except FileNotFoundError as exc:
         raise DatasetNotFoundError(f"image file {os.fspath(path)!r} does not exist") from exc
+    except Image.DecompressionBombError as exc:
+        raise ImageDecodeError(f"cannot decode image {os.fspath(path)!r}: it declares more pixels than Pillow's "
+                               f"limit (PIL.Image.MAX_IMAGE_PIXELS = {Image.MAX_IMAGE_PIXELS}), as a decompression "
+                               f"bomb would: {exc}") from exc
     except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
         raise ImageDecodeError(f"cannot decode image {os.fspath(path)!r}: {exc}") from exc
 

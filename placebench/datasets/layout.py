@@ -19,10 +19,11 @@ from PIL import Image
 from tqdm import tqdm
 
 from placebench.datasets.manifest import Manifest, get_manifest, resolve_callable
+from placebench.errors import ManifestError, UnknownNameError
 from placebench.traverse import IMAGE_SUFFIXES
 
 #: problem kinds, in the order the CLI prints them
-PROBLEM_KINDS = ("root", "missing", "extra", "count", "undecodable", "labels", "mismatch")
+PROBLEM_KINDS = ("manifest", "root", "missing", "extra", "count", "undecodable", "labels", "mismatch")
 
 
 @dataclass(frozen=True)
@@ -167,27 +168,53 @@ def check_groups(groups: Iterable[FileGroup], *, decode: bool = True, progress: 
     return problems, counts
 
 
+def part_names(manifest: Manifest) -> list[str]:
+    """The names ``verify(..., part=...)`` accepts: traverses, routes, splits and label files of the manifest."""
+    names = [t.name for t in manifest.traverses if t.folder is not None] + [r.name for r in manifest.routes]
+    names += [s.name for s in manifest.splits] + [f.path for f in manifest.label_files]
+    return sorted(dict.fromkeys(names))
+
+
+def _selects(part: str | None, name: str) -> bool:
+    return part is None or name == part or name.startswith((part + "/", part + "_"))
+
+
 def verify(dataset: str | Manifest, root: str | os.PathLike[str], *, part: str | None = None,
            decode: bool = True, progress: bool = True) -> VerifyReport:
     """Check a local copy of ``dataset`` under ``root`` against its manifest.
 
-    ``part`` restricts the check to one traverse / split / route name (a group whose part name equals it
-    or starts with ``part + "/"`` or ``part + "_"``). ``decode=False`` skips decoding images.
+    ``part`` restricts the check to one traverse / split / route / label file (a group whose part name equals
+    it or starts with ``part + "/"`` or ``part + "_"``); a name that selects nothing raises
+    :class:`~placebench.errors.UnknownNameError` listing the valid ones (before anything is read), so a typo
+    never reports a broken copy as usable. ``decode=False`` skips decoding images.
+
+    The manifest's ``loader`` and ``layout`` functions must import: a copy that ``placebench.datasets.load``
+    cannot read is not usable, so a missing loader module is a ``manifest`` problem.
     """
     manifest = get_manifest(dataset) if isinstance(dataset, str) else dataset
     root = Path(root).expanduser()
+    valid = part_names(manifest)
+    if part is not None and part not in valid and not any(_selects(part, n) for n in valid):
+        raise UnknownNameError(f"part of dataset {manifest.name!r}", part, valid)
+    problems: list[Problem] = []
+    for fieldname, spec in (("loader", manifest.loader), ("layout", manifest.layout)):
+        if spec is None:
+            continue
+        try:
+            resolve_callable(spec, what=f"manifest {manifest.name!r} field {fieldname!r}")
+        except ManifestError as exc:
+            problems.append(Problem("manifest", f"{manifest.name}.{fieldname}", str(exc)))
     if not root.is_dir():
-        problem = Problem("root", str(root), "dataset root does not exist or is not a directory")
-        return VerifyReport(manifest.name, root, [problem], {})
-    layout_fn = resolve_callable(manifest.layout or "placebench.datasets.layout:traverse_layout",
-                                 what=f"manifest {manifest.name!r} field 'layout'")
+        problems.append(Problem("root", str(root), "dataset root does not exist or is not a directory"))
+        return VerifyReport(manifest.name, root, problems, {})
+    try:
+        layout_fn = resolve_callable(manifest.layout or "placebench.datasets.layout:traverse_layout",
+                                     what=f"manifest {manifest.name!r} field 'layout'")
+    except ManifestError:
+        return VerifyReport(manifest.name, root, problems, {})  # named above; no file list to check against
     layout: Layout = layout_fn(manifest, root)
-
-    def selected(name: str) -> bool:
-        return part is None or name == part or name.startswith((part + "/", part + "_"))
-
-    groups = [g for g in layout.groups if selected(g.part)]
-    pre = [p for p in layout.problems if selected(p.part) or not p.part]
-    problems, counts = check_groups(groups, decode=decode, progress=progress)
-    notes = [n for n in layout.notes if selected(n.part) or not n.part]
-    return VerifyReport(manifest.name, root, pre + problems, counts, notes)
+    groups = [g for g in layout.groups if _selects(part, g.part)]
+    pre = [p for p in layout.problems if _selects(part, p.part) or not p.part]
+    found, counts = check_groups(groups, decode=decode, progress=progress)
+    notes = [n for n in layout.notes if _selects(part, n.part) or not n.part]
+    return VerifyReport(manifest.name, root, problems + pre + found, counts, notes)

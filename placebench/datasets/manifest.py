@@ -419,8 +419,8 @@ def read_manifest(path: str | os.PathLike[str]) -> Manifest:
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ManifestError(f"manifest {str(path)!r} cannot be read: {exc}") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ManifestError(f"manifest {str(path)!r} cannot be read as UTF-8 text: {exc}") from exc
     manifest = parse_manifest(text, repr(str(path)))
     if path.stem != manifest.name:
         raise ManifestError(f"manifest {str(path)!r}: file name must be {manifest.name}.json (its 'name' field)")

@@ -27,6 +27,7 @@ from placebench.datasets.gt_files import read_npz
 from placebench.datasets.layout import FileGroup, Layout, Problem
 from placebench.datasets.manifest import Manifest, PatchNetVladSpec, SplitSpec
 from placebench.datasets.netvlad_mat import read_dbstruct
+from placebench.datasets.text_files import read_utf8
 from placebench.episode_data import EpisodeData
 from placebench.errors import DatasetNotFoundError, GroundTruthError, MetadataError, PlacebenchError
 from placebench.ground_truth import GroundTruth, check_positions
@@ -61,7 +62,7 @@ def _read_list(path: Path, strip_prefix: str) -> list[str]:
     if not path.is_file():
         raise DatasetNotFoundError(f"image list {str(path)!r} does not exist")
     names = []
-    for line_no, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+    for line_no, line in enumerate(read_utf8(path, what="image list").splitlines(), 1):
         line = line.strip()
         if not line:
             continue

@@ -45,6 +45,7 @@ import numpy as np
 
 from placebench.datasets.layout import FileGroup, Layout, Problem
 from placebench.datasets.manifest import Manifest, RouteSpec
+from placebench.datasets.text_files import read_utf8
 from placebench.episode_data import EpisodeData
 from placebench.errors import DatasetNotFoundError, MetadataError, PlacebenchError
 from placebench.ground_truth import GroundTruth
@@ -66,7 +67,7 @@ def scene_name(name: str) -> str:
 def read_vocabulary(path: Path) -> tuple[str, ...]:
     """The Places365 class list ``categories_places365.txt`` (``/a/airfield 0`` per line), by class id."""
     entries: dict[int, str] = {}
-    for line_no, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+    for line_no, line in enumerate(read_utf8(path, what="class list").splitlines(), 1):
         if not line.strip():
             continue
         parts = line.split()
@@ -94,7 +95,7 @@ def read_labels(path: Path) -> RouteLabels:
     if not path.is_file():
         raise DatasetNotFoundError(f"label file {str(path)!r} does not exist (format {LABEL_FORMAT}, see "
                                    f"placebench.datasets.west_lake)")
-    text = path.read_text(encoding="utf-8-sig")
+    text = read_utf8(path, what="label file", bom=True)
     reader = csv.reader(io.StringIO(text))
     header = next(reader, None)
     if header is None or tuple(h.strip() for h in header) != LABEL_HEADER:
