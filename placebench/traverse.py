@@ -264,6 +264,19 @@ class Traverse(Sequence[np.ndarray]):
         return Traverse(meta, name=name or self.name, image_size=self.image_size, frame_function=fn,
                         fingerprint_source=src, root=self.root)
 
+    def public_view(self, *, image_size: tuple[int, int] | None = None, name: str | None = None) -> Traverse:
+        """A traverse of the same frames, metadata and fingerprint source, and nothing else.
+
+        This is what the environment hands a localizer as its database: a fresh object (its metadata a copy,
+        so a localizer that mutates it cannot change the episode), with none of the attributes tools hang on
+        the original (a synthetic traverse's ``frame_source``). ``image_size`` (default: this traverse's)
+        resizes the frames as :meth:`__getitem__` does.
+        """
+        return Traverse(self.metadata.copy(), name=name or self.name,
+                        image_size=self.image_size if image_size is None else image_size,
+                        frame_function=self._frame_function, fingerprint_source=self._fingerprint_source,
+                        root=self.root)
+
     def fingerprint(self) -> str:
         """A stable hex digest of what the traverse yields.
 

@@ -4,7 +4,7 @@
 
     placebench run LOCALIZER --env ID [--env-arg KEY=VALUE]... [--arg KEY=VALUE]... --out DIR
                    [--protocol full|random-starts] [--episodes N] [--seed S]
-                   [--num-envs N] [--vectorization-mode sync|async] [--no-progress]
+                   [--num-envs N] [--vectorization-mode sync|async] [--no-progress] [--sealed]
 
 ``--env-arg`` values go to the environment (``gymnasium.make(ID, **kwargs)``), ``--arg`` values to the
 localizer's constructor. Each VALUE is parsed as a JSON literal when it is one (``3``, ``0.5``, ``true``,
@@ -68,6 +68,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     parser.add_argument("--vectorization-mode", choices=("sync", "async"), default="sync",
                         help="vector env mode when --num-envs > 1 (default sync)")
     parser.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
+    parser.add_argument("--sealed", action="store_true",
+                        help="leaderboard run: the synthetic route's seed is drawn from OS entropy and recorded in "
+                             "the report only after the run (passes sealed=true to the environment)")
     parser.set_defaults(func=run)
     return parser
 
@@ -77,6 +80,8 @@ def run(args: argparse.Namespace) -> int:
     from placebench.registry import create_localizer
 
     env_kwargs = parse_pairs(args.env_args, "--env-arg")
+    if args.sealed:
+        env_kwargs["sealed"] = True
     loc_kwargs = parse_pairs(args.args, "--arg")
     resolve_env_id(args.env)  # fail fast, before a slow localizer is built
     if "protocol" in env_kwargs:

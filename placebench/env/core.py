@@ -99,7 +99,9 @@ class PlaceRecognitionEnv(gymnasium.Env):
         render_mode: ``None`` or ``"rgb_array"``.
 
     Attributes:
-        database: the database traverse handed to localizers (also ``info["database"]`` at reset).
+        database: the database traverse handed to localizers (also ``info["database"]`` at reset): a
+            :meth:`~placebench.traverse.Traverse.public_view` of the episode's database, holding its
+            frames, public metadata and fingerprint and nothing that regenerates the query route.
         episode_data: the full episode data, ground truth included: for scoring tools and the oracle;
             a localizer is never given the environment.
         query: the query traverse at the observation size.
@@ -134,7 +136,8 @@ class PlaceRecognitionEnv(gymnasium.Env):
         size = self._resolve_image_size(image_size)
         self.image_size: tuple[int, int] = size
         self.query = _sized_view(episode_data.query, size, episode_data.query.name)
-        self.database = _sized_view(episode_data.database, size, episode_data.database.name)
+        # the localizer's database: frames, public metadata and fingerprint, nothing that rebuilds the route
+        self.database = episode_data.database.public_view(image_size=size, name=episode_data.database.name)
 
         if episode_length is None:
             self.episode_length = default_episode_length(self.n_queries, protocol)

@@ -10,14 +10,21 @@ keyword goes to the dataset: ``placebench.datasets.synthetic(...)`` for the synt
 ``seed``, ``num_frames``, ...), ``placebench.datasets.load(name, root=..., ...)`` for a named dataset
 (``traverses``, ``route``, ``split``, ``tolerance``... as its manifest allows), and
 ``placebench.datasets.from_vprbench(root, ...)`` for a VPR-Bench folder.
+
+``sealed=True`` (``placebench/Synthetic-v0`` only; ``placebench run --sealed``) draws the route seed from
+OS entropy for leaderboard runs: see :func:`synthetic_env`.
 """
 
 from __future__ import annotations
 
 import os
+import secrets
 from typing import TYPE_CHECKING, Any
 
 import gymnasium
+import numpy as np
+
+from placebench.errors import EnvConfigError
 
 if TYPE_CHECKING:
     from placebench.env.core import PlaceRecognitionEnv
@@ -38,10 +45,25 @@ def _split(kwargs: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
     return env, data
 
 
-def synthetic_env(**kwargs: Any) -> PlaceRecognitionEnv:
+#: bits of OS entropy in a sealed route seed (fits an int64, far beyond trying every seed)
+SEALED_SEED_BITS = 63
+
+
+def _sealed(value: Any) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise EnvConfigError(f"sealed must be true or false, got {type(value).__name__} {value!r}")
+    return bool(value)
+
+
+def synthetic_env(*, sealed: bool = False, **kwargs: Any) -> PlaceRecognitionEnv:
     """``placebench/Synthetic-v0``: the built-in synthetic route (no download, deterministic per ``seed``).
 
     ``image_size`` is handed to the generator too, so frames are rendered at that size, not resized.
+
+    ``sealed=True`` (leaderboard runs, ``placebench run --sealed``): the route seed is drawn from OS entropy
+    (:data:`SEALED_SEED_BITS` bits from :mod:`secrets`), so no localizer can find it by trying seeds, and it
+    is known only to the episode data, which the runner reads for the report after the run
+    (``metadata["dataset"]["info"]["seed"]``, with ``"sealed": true``). A ``seed`` cannot be given with it.
     """
     from placebench.datasets import synthetic
     from placebench.env.core import PlaceRecognitionEnv
@@ -49,23 +71,38 @@ def synthetic_env(**kwargs: Any) -> PlaceRecognitionEnv:
     env_kwargs, data_kwargs = _split(kwargs)
     if env_kwargs.get("image_size") is not None:
         data_kwargs["image_size"] = tuple(env_kwargs["image_size"])
-    return PlaceRecognitionEnv(synthetic(**data_kwargs), **env_kwargs)
+    if _sealed(sealed):
+        if "seed" in data_kwargs:
+            raise EnvConfigError("sealed=True draws the route seed from OS entropy; do not pass seed= with it")
+        data_kwargs["seed"] = secrets.randbits(SEALED_SEED_BITS)
+    episode = synthetic(**data_kwargs)
+    episode.info["sealed"] = bool(sealed)
+    return PlaceRecognitionEnv(episode, **env_kwargs)
 
 
-def dataset_env(*, dataset: str, root: str | os.PathLike[str] | None = None, **kwargs: Any) -> PlaceRecognitionEnv:
+def _refuse_sealed(sealed: Any, what: str) -> None:
+    if _sealed(sealed):
+        raise EnvConfigError(f"sealed=True applies to generated routes (placebench/Synthetic-v0): the queries of "
+                             f"{what} are files a localizer can read")
+
+
+def dataset_env(*, dataset: str, root: str | os.PathLike[str] | None = None, sealed: bool = False,
+                **kwargs: Any) -> PlaceRecognitionEnv:
     """A named dataset (``placebench.datasets.load(dataset, root=root, **options)``) as an environment."""
     from placebench.datasets import load
     from placebench.env.core import PlaceRecognitionEnv
 
+    _refuse_sealed(sealed, f"dataset {dataset!r}")
     env_kwargs, options = _split(kwargs)
     return PlaceRecognitionEnv(load(dataset, root=root, **options), **env_kwargs)
 
 
-def vprbench_env(*, root: str | os.PathLike[str], **kwargs: Any) -> PlaceRecognitionEnv:
+def vprbench_env(*, root: str | os.PathLike[str], sealed: bool = False, **kwargs: Any) -> PlaceRecognitionEnv:
     """A VPR-Bench / VPR_Tutorial dataset folder (``placebench.datasets.from_vprbench(root, **options)``)."""
     from placebench.datasets import from_vprbench
     from placebench.env.core import PlaceRecognitionEnv
 
+    _refuse_sealed(sealed, "a VPR-Bench folder")
     env_kwargs, options = _split(kwargs)
     return PlaceRecognitionEnv(from_vprbench(root, **options), **env_kwargs)
 

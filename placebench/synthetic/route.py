@@ -30,6 +30,7 @@ from placebench.synthetic.conditions import Lighting, Pedestrians, finish
 from placebench.synthetic.presets import resolve
 from placebench.synthetic.render import CorridorRenderer, Pose
 from placebench.synthetic.speed import speed_ratios
+from placebench.synthetic.streams import frame_rng, frame_states
 from placebench.synthetic.textures import SEASONS
 from placebench.synthetic.world import Corridor, World
 from placebench.traverse import Traverse
@@ -117,12 +118,22 @@ def plan_traverse(world: World, corridor: Corridor, p: dict[str, Any], cond: dic
 
 
 class FrameSource:
-    """Renders the frames of one planned traverse on demand (``source(i) -> uint8 [H, W, 3]``)."""
+    """Renders the frames of one planned traverse on demand (``source(i) -> uint8 [H, W, 3]``).
+
+    It holds what rendering this traverse needs and nothing that rebuilds another one: its own plan and
+    conditions, a world of the segments its corridor walks (the database never sees the detours' segments),
+    and each frame's noise-generator state (:func:`~placebench.synthetic.streams.frame_states`, a one-way
+    hash of the seed), never the route seed itself. A localizer handed the database therefore cannot
+    regenerate the hidden query route from it (issue 13 item 9).
+    """
 
     def __init__(self, world: World, plan: TraversePlan, p: dict[str, Any], cond: dict[str, Any], seed: int,
                  traverse_id: int) -> None:
-        self.plan, self.cond, self.seed, self.traverse_id = plan, cond, int(seed), int(traverse_id)
-        rng = np.random.default_rng([self.seed, traverse_id, 2 ** 31])  # condition stream (clouds, people)
+        self.plan, self.cond, self.traverse_id = plan, cond, int(traverse_id)
+        if not (plan.corridor.detour >= 0).any():
+            world = world.without_detours()
+        self._states = frame_states(int(seed), self.traverse_id, len(plan))
+        rng = np.random.default_rng([int(seed), traverse_id, 2 ** 31])  # condition stream (clouds, people)
         self.lighting = Lighting(time_of_day=cond["time_of_day"], sun_azimuth_deg=cond["sun_azimuth_deg"],
                                  cloudiness=cond["cloudiness"], haze_distance=cond["haze_distance"], rng=rng)
         self.renderer = CorridorRenderer(world, plan.corridor, image_size=p["image_size"], fov_deg=p["fov_deg"],
@@ -145,7 +156,7 @@ class FrameSource:
         self.pedestrians.draw(img, depth, t=float(pl.timestamp[i]), c=pose.c, x0=pose.x0, h=pose.h, yaw=pose.yaw,
                               pitch=pose.pitch, f=self.renderer.f, light=self._person_light,
                               fog_colour=self.lighting.fog_colour, fog_distance=float(self.lighting.fog_distance))
-        rng = np.random.default_rng([self.seed, self.traverse_id, int(i)])
+        rng = frame_rng(self._states[int(i)])  # == np.random.default_rng([seed, traverse_id, i])
         return finish(img, rng, exposure=cond["exposure"], gamma=cond["gamma"], tint=cond["tint"],
                       blur_h=int(pl.blur_h[i]), blur_v=int(pl.blur_v[i]), noise_sigma=cond["noise_sigma"],
                       jpeg_quality=cond["jpeg_quality"])

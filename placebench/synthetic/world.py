@@ -17,6 +17,7 @@ geometry, texture seed), so two stretches of the route look alike but are differ
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -203,6 +204,18 @@ class World:
             width_right=np.asarray(cols[4], dtype=np.float64), height=np.asarray(cols[5], dtype=np.float64),
             roof=np.asarray(cols[6], dtype=bool), alias_of=np.asarray(alias, dtype=np.int64),
             class_names=self.class_names)
+
+    def without_detours(self) -> World:
+        """A copy holding only the main route (its segments, geometry and nothing of the detours): what
+        rendering the database needs, and all that a localizer handed the database can reach."""
+        out = copy.copy(self)
+        seg, n = self.segments, self.n_main
+        out.segments = Segments(length=seg.length[:n].copy(), cls=seg.cls[:n].copy(), tex_seed=seg.tex_seed[:n].copy(),
+                                width_left=seg.width_left[:n].copy(), width_right=seg.width_right[:n].copy(),
+                                height=seg.height[:n].copy(), roof=seg.roof[:n].copy(),
+                                alias_of=seg.alias_of[:n].copy(), class_names=seg.class_names)
+        out.detour_junction, out.detour_side, out.detour_ids = [], [], []
+        return out
 
     # --- corridors ----------------------------------------------------------------------------------
     def corridor(self, *, with_detours: bool) -> Corridor:

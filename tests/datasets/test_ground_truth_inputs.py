@@ -193,9 +193,9 @@ def test_radius_must_be_a_positive_finite_number(radius, message):
 def test_utm_folder_bad_radius_and_overflowing_position(tmp_path, image_writer):
     image_writer(tmp_path / "db" / "@584000.00@4476000.00@17@T@.jpg", 0)
     image_writer(tmp_path / "q" / "@584001.00@4476000.00@17@T@.jpg", 1)
-    with pytest.raises(GroundTruthError, match="radius must be a number.*'25'"):
+    with pytest.raises(GroundTruthError, match=r"radius must be a number.*'25'"):
         from_utm_folder(tmp_path / "db", tmp_path / "q", radius="25")
-    with pytest.raises(GroundTruthError, match="radius must be > 0 and finite.*nan"):
+    with pytest.raises(GroundTruthError, match=r"radius must be > 0 and finite.*nan"):
         from_utm_folder(tmp_path / "db", tmp_path / "q", radius=float("nan"))
     image_writer(tmp_path / "q2" / "@1e308@4476000.00@17@T@.jpg", 1)
     with pytest.raises(MetadataError, match=r"@1e308@4476000\.00@17@T@\.jpg.*within"):
@@ -203,9 +203,9 @@ def test_utm_folder_bad_radius_and_overflowing_position(tmp_path, image_writer):
 
 
 def test_positions_that_would_overflow_are_refused():
-    with pytest.raises(GroundTruthError, match="query positions: row 0.*beyond"):
+    with pytest.raises(GroundTruthError, match=r"query positions: row 0.*beyond"):
         GroundTruth.from_radius(np.array([[1e308, 0.0]]), np.zeros((2, 2)), 25.0)
-    with pytest.raises(GroundTruthError, match="database positions.*numbers"):
+    with pytest.raises(GroundTruthError, match=r"database positions.*numbers"):
         GroundTruth.from_radius(np.zeros((1, 2)), np.array([["a", "b"]]), 25.0)
 
 
@@ -230,7 +230,7 @@ def test_lists_of_non_indices_are_typed_errors(hard):
 
 
 def test_tolerance_and_mapping_types():
-    with pytest.raises(GroundTruthError, match="tolerance must be an integer.*str"):
+    with pytest.raises(GroundTruthError, match=r"tolerance must be an integer.*str"):
         GroundTruth.from_tolerance(3, 3, "2")  # type: ignore[arg-type]
     with pytest.raises(GroundTruthError, match="mapping must hold integer"):
         GroundTruth.from_tolerance(2, 3, 1, mapping=[True, False])

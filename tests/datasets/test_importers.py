@@ -56,7 +56,8 @@ def test_vprbench_rows_in_any_order(tmp_path, image_writer):
 
 
 @pytest.mark.parametrize(("rows", "error", "message"), [
-    ([[0, [1]], [1, [15]]] + [[i, []] for i in range(2, 12)], GroundTruthError, r"ref index 15 is outside \[0, 15\).*is 'ref/15.jpg' missing"),
+    ([[0, [1]], [1, [15]]] + [[i, []] for i in range(2, 12)], GroundTruthError,
+     r"ref index 15 is outside \[0, 15\).*is 'ref/15.jpg' missing"),
     ([[0, [-1]]] + [[i, []] for i in range(1, 12)], GroundTruthError, "ref index -1 is outside"),
     ([[i, [i]] for i in range(11)], GroundTruthError, "has 11 rows but query/ holds 12 images"),
     ([[0, [0]], [0, [1]]] + [[i, []] for i in range(2, 12)], GroundTruthError, "query 0 appears twice"),

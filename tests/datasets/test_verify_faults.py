@@ -33,7 +33,7 @@ def test_unknown_part_is_an_error_listing_the_valid_ones(gardens_point_tree, cap
 def test_route_and_label_file_parts_are_valid(west_lake_tree):
     assert verify("west_lake", west_lake_tree, part="red", decode=False, progress=False).ok
     assert verify("west_lake", west_lake_tree, part="red/labels.csv", decode=False, progress=False).ok
-    with pytest.raises(UnknownNameError, match="known: .*blue.*red.*red/labels.csv"):
+    with pytest.raises(UnknownNameError, match=r"known: .*blue.*red.*red/labels.csv"):
         verify("west_lake", west_lake_tree, part="green", progress=False)
 
 
