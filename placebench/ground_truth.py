@@ -41,8 +41,11 @@ def check_radius(value: Any, what: str = "radius") -> float:
 
 def check_positions(value: Any, what: str = "positions") -> np.ndarray:
     """``value`` as a non-empty ``[N, D]`` float64 array of finite metres with ``|x| <= MAX_METRES``."""
-    arr = np.asarray(value) if not isinstance(value, (str, bytes)) else np.asarray([value])
-    if arr.dtype.kind == "b" or arr.dtype.kind not in "iuf":
+    try:
+        arr = np.asarray(value) if not isinstance(value, (str, bytes)) else np.asarray([value])
+    except (TypeError, ValueError) as exc:  # ragged nesting
+        raise GroundTruthError(f"{what} must be a non-empty [N, D] array of metres, got {value!r:.60}") from exc
+    if arr.dtype.kind not in "iuf":
         try:
             if arr.dtype.kind in "bUSV":
                 raise TypeError(arr.dtype)
@@ -166,7 +169,15 @@ def _to_csr(lists: Sequence[Sequence[int] | np.ndarray], n_db: int, what: str) -
             i = int(rows[bad[0]])
             raise GroundTruthError(f"{what} positives of query {i} must be integer indices, got "
                                    f"{f[rows == i][:5]}")
+        bad = np.flatnonzero((f < 0) | (f >= n_db))  # before the cast, which would wrap huge values
+        if bad.size:
+            raise GroundTruthError(f"{what} positive {f[bad[0]]:g} of query {int(rows[bad[0]])} is outside the "
+                                   f"database index range [0, {n_db})")
         flat = f.astype(np.int64)
+    elif flat.dtype.kind == "u" and flat.size and int(flat.max()) >= n_db:
+        j = int(np.argmax(flat >= n_db))
+        raise GroundTruthError(f"{what} positive {int(flat[j])} of query {int(rows[j])} is outside the database "
+                               f"index range [0, {n_db})")
     else:
         flat = flat.astype(np.int64, copy=False)
     bad = np.flatnonzero((flat < 0) | (flat >= n_db))

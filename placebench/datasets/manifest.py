@@ -104,7 +104,7 @@ class TraverseSpec(_Strict):
             return v
         try:
             a, b = v.format(index=0), v.format(index=1)
-        except (KeyError, IndexError, ValueError) as exc:
+        except (KeyError, IndexError, ValueError, AttributeError, TypeError) as exc:  # "{index.x}", "{index[0]}"
             raise ValueError(f"pattern {v!r} must be a str.format template using only {{index}}") from exc
         if a == b or "/" in a:
             raise ValueError(f"pattern {v!r} must contain {{index}} and name a file (no '/')")
@@ -366,6 +366,9 @@ def resolve_callable(spec: str, *, what: str) -> Callable[..., Any]:
         module = importlib.import_module(module_name)
     except ModuleNotFoundError as exc:
         raise ManifestError(f"{what} {spec!r}: module {module_name!r} cannot be imported ({exc})") from exc
+    except Exception as exc:  # the module exists but fails while importing (SyntaxError, ImportError, ...)
+        raise ManifestError(f"{what} {spec!r}: module {module_name!r} fails to import ({type(exc).__name__}: "
+                            f"{exc})") from exc
     fn = getattr(module, attr, None)
     if not callable(fn):
         raise ManifestError(f"{what} {spec!r}: module {module_name!r} has no function {attr!r}")
@@ -399,7 +402,7 @@ def parse_manifest(text: str, source: str = "<string>") -> Manifest:
     """Validate manifest JSON text; raises :class:`ManifestError` listing each bad field."""
     try:
         data = json.loads(text)
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, RecursionError) as exc:
         raise ManifestError(f"manifest {source}: not valid JSON ({exc})") from exc
     if isinstance(data, dict) and data.get("schema_version") not in (SCHEMA_VERSION, None):
         raise ManifestError(f"manifest {source}: schema_version {data.get('schema_version')!r} is not supported; "
