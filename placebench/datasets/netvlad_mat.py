@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from placebench.errors import DatasetNotFoundError, GroundTruthError, MetadataError
-from placebench.ground_truth import MAX_METRES
+from placebench.ground_truth import check_positions
 
 
 @dataclass(frozen=True)
@@ -64,14 +64,10 @@ def _utm(value: object, n: int, field: str, path: str) -> np.ndarray:
     if arr.ndim != 2 or arr.shape != (n, 2):
         raise GroundTruthError(f"{path}: dbStruct.{field} has shape {arr.shape}, expected 2 x {n} (one UTM "
                                f"position per image of the matching file list)")
-    bad = np.flatnonzero(~np.isfinite(arr).all(axis=1))
-    if bad.size:
-        raise MetadataError(f"{path}: dbStruct.{field} has NaN/inf at image {int(bad[0])}; expected finite metres")
-    big = np.flatnonzero((np.abs(arr) > MAX_METRES).any(axis=1))
-    if big.size:
-        raise MetadataError(f"{path}: dbStruct.{field} is {arr[big[0]].tolist()} at image {int(big[0])}; expected "
-                            f"metres within +-{MAX_METRES:g}")
-    return np.ascontiguousarray(arr)
+    try:
+        return np.ascontiguousarray(check_positions(arr, f"{path}: dbStruct.{field} (one row per image)"))
+    except GroundTruthError as exc:
+        raise MetadataError(str(exc)) from None
 
 
 def _scalar(d: dict, field: str, path: str) -> float | None:

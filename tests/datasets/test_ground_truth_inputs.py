@@ -215,7 +215,7 @@ def test_netvlad_mat_overflowing_utm_and_bad_threshold(tmp_path, image_writer):
     mat = tmp_path / "s.mat"
     write_dbstruct(mat, which_set="test", db_images=["0.jpg"], utm_db=np.array([[1e308, 0.0]]),
                    q_images=["q.jpg"], utm_q=np.zeros((1, 2)))
-    with pytest.raises(MetadataError, match=r"s\.mat.*utmDb is \[1e\+308, 0\.0\] at image 0"):
+    with pytest.raises(MetadataError, match=r"s\.mat: dbStruct\.utmDb .*row 0 is \[1e\+308, 0\.0\], beyond"):
         from_netvlad_mat(mat, tmp_path)
     write_dbstruct(mat, which_set="test", db_images=["0.jpg"], utm_db=np.zeros((1, 2)), q_images=["q.jpg"],
                    utm_q=np.zeros((1, 2)), pos_dist_thr=float("nan"))

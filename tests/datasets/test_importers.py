@@ -300,7 +300,7 @@ def _savemat(path, **fields):
     ({"numImages": 3}, GroundTruthError, "numImages = 3 but the file list has 2 names"),
     ({"numQueries": 2}, GroundTruthError, "numQueries = 2 but the file list has 1 names"),
     ({"utmDb": np.zeros((2, 3))}, GroundTruthError, "utmDb has shape"),
-    ({"utmQ": np.array([[np.nan], [1.0]])}, MetadataError, "utmQ has NaN/inf at image 0"),
+    ({"utmQ": np.array([[np.nan], [1.0]])}, MetadataError, r"utmQ \(one row per image\) contain NaN or inf"),
 ])
 def test_netvlad_mat_bad_struct(tmp_path, fields, error, message):
     path = _savemat(tmp_path / "bad.mat", **fields)
