@@ -61,9 +61,12 @@ def synthetic_env(*, sealed: bool = False, **kwargs: Any) -> PlaceRecognitionEnv
     ``image_size`` is handed to the generator too, so frames are rendered at that size, not resized.
 
     ``sealed=True`` (leaderboard runs, ``placebench run --sealed``): the route seed is drawn from OS entropy
-    (:data:`SEALED_SEED_BITS` bits from :mod:`secrets`), so no localizer can find it by trying seeds, and it
-    is known only to the episode data, which the runner reads for the report after the run
-    (``metadata["dataset"]["info"]["seed"]``, with ``"sealed": true``). A ``seed`` cannot be given with it.
+    (:data:`SEALED_SEED_BITS` bits from :mod:`secrets`), so no localizer can find it by trying seeds, and the
+    route is generated sealed (``synthetic(seed, sealed=True)``: world, database and query from separate
+    SHA-256 keys of the seed, so the database leads to nothing of the query). The seed is known only to the
+    episode data, which the runner reads for the report after the run (``metadata["dataset"]["info"]["seed"]``,
+    with ``"sealed": true``; ``synthetic(seed, sealed=True)`` regenerates the route). A ``seed`` cannot be
+    given with it.
     """
     from placebench.datasets import synthetic
     from placebench.env.core import PlaceRecognitionEnv
@@ -75,9 +78,7 @@ def synthetic_env(*, sealed: bool = False, **kwargs: Any) -> PlaceRecognitionEnv
         if "seed" in data_kwargs:
             raise EnvConfigError("sealed=True draws the route seed from OS entropy; do not pass seed= with it")
         data_kwargs["seed"] = secrets.randbits(SEALED_SEED_BITS)
-    episode = synthetic(**data_kwargs)
-    episode.info["sealed"] = bool(sealed)
-    return PlaceRecognitionEnv(episode, **env_kwargs)
+    return PlaceRecognitionEnv(synthetic(sealed=bool(sealed), **data_kwargs), **env_kwargs)
 
 
 def _refuse_sealed(sealed: Any, what: str) -> None:

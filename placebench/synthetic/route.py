@@ -3,7 +3,10 @@
 Everything is decided by ``(parameters, seed)`` through numpy ``Generator`` streams: the world (stream
 ``[seed, 0]``), the database traverse's plan (``[seed, 1]``) and the query's (``[seed, 2]``); each frame's
 sensor noise comes from its own stream ``[seed, traverse, frame]``, so frames can be rendered lazily, in any
-order, and come out byte-identical. Only per-frame scalars (poses, positions, labels) are computed up front;
+order, and come out byte-identical. A **sealed** route (``sealed=True``) seeds each of its three parts
+(world, database, query) with its own SHA-256 of the seed instead (:func:`stream_seed`), so nothing the
+database's frames are made from, not even by inverting numpy's seeding, leads to the query's stream.
+Only per-frame scalars (poses, positions, labels) are computed up front;
 images are rendered when a traverse is indexed, with the textures of at most ``cache_segments`` segments
 cached per traverse, so a 100,000-frame route costs a few MB until its frames are read.
 
@@ -35,7 +38,7 @@ from placebench.synthetic.textures import SEASONS
 from placebench.synthetic.world import Corridor, World
 from placebench.traverse import Traverse
 
-__all__ = ["GENERATOR_VERSION", "TraversePlan", "synthetic", "synthetic_world"]
+__all__ = ["GENERATOR_VERSION", "TraversePlan", "stream_seed", "synthetic", "synthetic_world"]
 
 #: bump when the same (parameters, seed) would render different frames
 GENERATOR_VERSION = "placebench.synthetic/3"  # bump whenever the rendered pixels or the ground truth change
@@ -122,9 +125,11 @@ class FrameSource:
 
     It holds what rendering this traverse needs and nothing that rebuilds another one: its own plan and
     conditions, a world of the segments its corridor walks (the database never sees the detours' segments),
-    and each frame's noise-generator state (:func:`~placebench.synthetic.streams.frame_states`, a one-way
-    hash of the seed), never the route seed itself. A localizer handed the database therefore cannot
-    regenerate the hidden query route from it (issue 13 item 9).
+    and each frame's noise-generator state (:func:`~placebench.synthetic.streams.frame_states`), never the
+    seed it was given. Those states come from numpy's invertible seeding, so for an unsealed route a
+    determined reader could work the seed back out of them (as trying small seeds finds it anyway); for a
+    sealed route the seed given here is the database's own key (:func:`stream_seed`), which leads to nothing
+    of the query (issue 13 item 9).
     """
 
     def __init__(self, world: World, plan: TraversePlan, p: dict[str, Any], cond: dict[str, Any], seed: int,
@@ -162,6 +167,21 @@ class FrameSource:
                       jpeg_quality=cond["jpeg_quality"])
 
 
+def stream_seed(seed: int, part: str, *, sealed: bool = False) -> int:
+    """The seed of one part of the route (``"world"``, ``"database"`` or ``"query"``).
+
+    Unsealed: ``seed`` itself (the streams ``[seed, 0]``, ``[seed, 1]``, ``[seed, 2]``). numpy's seeding
+    (``SeedSequence``) is a mixing function, not a one-way one, so anything drawn from a stream tells a
+    determined reader its seed; sealed routes therefore give each part the 256-bit
+    ``SHA-256("placebench.synthetic.sealed|<seed>|<part>")``: recovering the database's key reveals neither the
+    seed nor the query's key.
+    """
+    if not sealed:
+        return int(seed)
+    digest = hashlib.sha256(f"placebench.synthetic.sealed|{int(seed)}|{part}".encode()).digest()
+    return int.from_bytes(digest, "little")
+
+
 def synthetic_world(params: dict[str, Any], seed: int) -> World:
     """The world of a resolved parameter set (deterministic from ``seed``)."""
     p = params
@@ -195,7 +215,7 @@ def _json_ready(value: Any) -> Any:
 
 
 def synthetic(preset: str = "hard", seed: int = 0, num_frames: int | None = None,
-              image_size: tuple[int, int] | None = None, **overrides: Any) -> EpisodeData:
+              image_size: tuple[int, int] | None = None, *, sealed: bool = False, **overrides: Any) -> EpisodeData:
     """The synthetic route: a database and a query traverse of a procedural world, with ground truth.
 
     Args:
@@ -203,6 +223,9 @@ def synthetic(preset: str = "hard", seed: int = 0, num_frames: int | None = None
         seed: decides the world and both traverses (same seed -> byte-identical frames and ground truth).
         num_frames: database frames (the query's count follows from its speed profile and detours).
         image_size: ``(H, W)`` of the rendered frames.
+        sealed: seed the world, the database and the query from separate SHA-256 keys of ``seed``
+            (:func:`stream_seed`): a different route than the unsealed one of the same seed, whose database
+            leads to nothing of the query. The environment's ``sealed=True`` draws ``seed`` from OS entropy.
         **overrides: any parameter of :func:`placebench.synthetic.presets.resolve` (``alias_prob=0.5``,
             ``query={"season": "winter"}``, ``query__noise_sigma=0``). Unknown names raise
             :class:`~placebench.errors.UnknownNameError` listing the valid ones.
@@ -214,32 +237,39 @@ def synthetic(preset: str = "hard", seed: int = 0, num_frames: int | None = None
         ``timestamp``, ``scenes`` (classes within ``blend_distance`` ahead), ``route_s`` (main-route metres,
         NaN on detours), ``detour`` (-1 or the detour id) and ``speed_ratio``.
     """
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        from placebench.errors import SyntheticConfigError
+    from placebench.errors import SyntheticConfigError
 
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise SyntheticConfigError(f"synthetic: seed must be a non-negative integer, got {seed!r}")
+    if not isinstance(sealed, (bool, np.bool_)):
+        raise SyntheticConfigError(f"synthetic: sealed must be true or false, got {sealed!r}")
+    sealed = bool(sealed)
+    keys = {part: stream_seed(int(seed), part, sealed=sealed) for part in ("world", "database", "query")}
     if num_frames is not None:
         overrides["num_frames"] = num_frames
     if image_size is not None:
         overrides["image_size"] = image_size
     p = resolve(preset, **overrides)
-    world = synthetic_world(p, int(seed))
+    world = synthetic_world(p, keys["world"])
     db_end = p["database"]["start_offset"] + (p["num_frames"] - 1) * p["spacing"]
     db_plan = plan_traverse(world, world.corridor(with_detours=False), p, p["database"],
-                            np.random.default_rng([int(seed), TRAVERSE_IDS["database"]]), name="database", end_s=db_end)
+                            np.random.default_rng([keys["database"], TRAVERSE_IDS["database"]]), name="database",
+                            end_s=db_end)
     # the database walks at constant speed: exactly num_frames frames
     if len(db_plan) != p["num_frames"]:
         raise AssertionError(f"database plan has {len(db_plan)} frames, expected {p['num_frames']}")
     q_plan = plan_traverse(world, world.corridor(with_detours=True), p, p["query"],
-                           np.random.default_rng([int(seed), TRAVERSE_IDS["query"]]), name="query", end_s=db_end)
+                           np.random.default_rng([keys["query"], TRAVERSE_IDS["query"]]), name="query", end_s=db_end)
     params_json = json.dumps(_json_ready(p), sort_keys=True)
-    fp = hashlib.sha256(f"{GENERATOR_VERSION}|seed={int(seed)}|{params_json}".encode()).hexdigest()
+    mode = "|sealed" if sealed else ""  # unsealed fingerprints are unchanged
+    fp = hashlib.sha256(f"{GENERATOR_VERSION}|seed={int(seed)}{mode}|{params_json}".encode()).hexdigest()
     name = f"synthetic-{preset}"
-    database = _traverse(world, db_plan, p, "database", int(seed), fp, name)
-    query = _traverse(world, q_plan, p, "query", int(seed), fp, name)
+    database = _traverse(world, db_plan, p, "database", keys["database"], fp, name)
+    query = _traverse(world, q_plan, p, "query", keys["query"], fp, name)
     ground_truth = _ground_truth(q_plan, db_plan, p)
     info = {
-        "generator": GENERATOR_VERSION, "preset": preset, "seed": int(seed), "params": _json_ready(p),
+        "generator": GENERATOR_VERSION, "preset": preset, "seed": int(seed), "sealed": sealed,
+        "params": _json_ready(p),
         "radius_m": p["radius"], "soft_radius_m": p["soft_radius"],
         "tolerance_frames": round(p["radius"] / p["spacing"]),
         "detour_frames": int(np.sum(q_plan.detour >= 0)),

@@ -1,10 +1,14 @@
 """Per-frame random streams of the synthetic route that do not carry the route seed.
 
 Frame ``i`` of traverse ``t`` draws its sensor noise from ``numpy.random.default_rng([seed, t, i])``. Building
-that generator at render time needs the route seed, and any object that holds the seed lets whoever can
-reach it regenerate the hidden query route (issue 13 item 9). So the generators' initial states are computed
-once, when the route is built, and a frame source keeps only those states: 4 ``uint64`` words per frame,
-the output of a one-way hash of ``[seed, t, i]``.
+that generator at render time needs the seed, and an object that holds the route seed lets whoever can reach
+it regenerate the hidden query route (issue 13 item 9). So the generators' initial states are computed once,
+when the route is built, and a frame source keeps only those states: 4 ``uint64`` words per frame.
+
+They are not a one-way function of the seed: ``SeedSequence`` mixes its input invertibly, so a determined
+reader could compute ``[seed, t, i]`` back from a row. That is why a sealed route hands each traverse its own
+SHA-256 key (:func:`placebench.synthetic.route.stream_seed`) as ``seed``: what the database's states give away
+is the database's key, never the route seed nor the query's key.
 
 :func:`frame_states` is numpy's ``SeedSequence`` hash (O'Neill's ``seed_seq`` construction, the algorithm of
 ``numpy/random/bit_generator.pyx``) vectorised over the frame index, so 100,000 frames cost milliseconds;

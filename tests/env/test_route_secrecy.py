@@ -162,6 +162,61 @@ def test_small_seeds_are_found_by_trying_them_but_a_sealed_seed_is_not():
     assert info["sealed"] is True and isinstance(info["seed"], int) and 0 <= info["seed"] < 2 ** 63
 
 
+_M = 2 ** 32
+
+
+def _xs(v: int) -> int:  # x ^ (x >> 16) on 32 bits is its own inverse
+    return v ^ (v >> 16)
+
+
+def _unseed(state: np.ndarray) -> list[int]:
+    """Invert numpy's ``SeedSequence`` (pool of 4, no more than 4 entropy words): the entropy words behind
+    one PCG64 seeding row. The attack a determined localizer could run on a frame source's states."""
+    hc, calls = 0x43B0D7E5, []
+    for _ in range(16):  # the hashmix multipliers, before and after each call
+        nxt = (hc * 0x931E8875) % _M
+        calls.append((hc, nxt))
+        hc = nxt
+    out32 = [(int(w) >> (32 * h)) & (_M - 1) for w in state for h in (0, 1)]
+    hb = [0x8B51F9DD]
+    for _ in range(4):
+        hb.append((hb[-1] * 0x58F38DED) % _M)
+    pool = [((_xs(out32[k]) * pow(hb[k + 1], -1, _M)) % _M) ^ hb[k] for k in range(4)]
+
+    def hashmix(v: int, call: int) -> int:
+        before, after = calls[call]
+        return _xs(((v ^ before) * after) % _M)
+
+    steps = [(src, dst) for src in range(4) for dst in range(4) if src != dst]
+    for n, (src, dst) in reversed(list(enumerate(steps))):
+        y = hashmix(pool[src], 4 + n)
+        pool[dst] = ((_xs(pool[dst]) + 0x4973F715 * y) * pow(0xCA01F9DD, -1, _M)) % _M
+    return [(_xs(pool[k]) * pow(calls[k][1], -1, _M) % _M) ^ calls[k][0] for k in range(4)]
+
+
+def test_unsealed_states_give_the_seed_back_but_sealed_ones_lead_nowhere():
+    """Why leaderboard runs must be sealed: numpy's seeding is invertible, so an unsealed database's frame
+    states reveal the seed to a determined reader; a sealed one's reveal at most the database's own key."""
+    env = gymnasium.make(ENV_ID, seed=SEED, **ROUTE)
+    states = env.unwrapped.database._frame_function._states
+    assert _unseed(states[5]) == [SEED, 1, 5, 0]  # [seed, traverse, frame] + padding: the documented limit
+    sealed = gymnasium.make(ENV_ID, sealed=True, **ROUTE)
+    core = sealed.unwrapped
+    words = _unseed(core.database._frame_function._states[5])
+    seed = core.episode_data.info["seed"]
+    assert words[2:] != [1, 5] and words[:2] != [seed % _M, seed // _M]  # not a [seed, 1, 5] layout
+    guess = words[0] + _M * words[1]
+    for candidate in (guess, words[0]):
+        for flag in (False, True):
+            again = synthetic(seed=candidate, sealed=flag, **ROUTE)
+            assert not np.array_equal(again.database.positions, core.database.positions)
+    # and the route is reproducible from the seed recorded after the run
+    np.testing.assert_array_equal(synthetic(seed=seed, sealed=True, **ROUTE).query.positions,
+                                  core.episode_data.query.positions)
+    env.close()
+    sealed.close()
+
+
 def test_two_sealed_runs_differ_and_record_their_seed_after_the_run(tmp_path):
     seeds, prints = [], []
     for k in range(2):
