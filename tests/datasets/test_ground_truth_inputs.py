@@ -234,3 +234,24 @@ def test_tolerance_and_mapping_types():
         GroundTruth.from_tolerance(3, 3, "2")  # type: ignore[arg-type]
     with pytest.raises(GroundTruthError, match="mapping must hold integer"):
         GroundTruth.from_tolerance(2, 3, 1, mapping=[True, False])
+
+
+# --- 13.6 audit: the loaders that name their files refuse a missing one instead of shifting -----------------
+def test_west_lake_missing_database_image_is_named(west_lake_tree):
+    import placebench.datasets as ds
+
+    (west_lake_tree / "red" / "database" / "db010.jpg").unlink()
+    with pytest.raises(DatasetNotFoundError, match=r"red/database/db010\.jpg"):
+        ds.load("west_lake", root=west_lake_tree, route="red")
+
+
+def test_netvlad_mat_missing_image_is_named(tmp_path, image_writer):
+    db = [f"000/{j:06d}.jpg" for j in range(4)]
+    for j, n in enumerate(db):
+        image_writer(tmp_path / n, j)
+    image_writer(tmp_path / "queries_real" / "q.jpg", 9)
+    write_dbstruct(tmp_path / "s.mat", which_set="test", db_images=db, utm_db=np.arange(8.0).reshape(4, 2),
+                   q_images=["q.jpg"], utm_q=np.zeros((1, 2)))
+    (tmp_path / db[1]).unlink()
+    with pytest.raises(DatasetNotFoundError, match=r"000/000001\.jpg"):
+        from_netvlad_mat(tmp_path / "s.mat", tmp_path)
