@@ -45,6 +45,10 @@ def decode_image(path: str | os.PathLike[str], size: tuple[int, int] | None = No
             return np.asarray(img, dtype=np.uint8)
     except FileNotFoundError as exc:
         raise DatasetNotFoundError(f"image file {os.fspath(path)!r} does not exist") from exc
+    except Image.DecompressionBombError as exc:
+        raise ImageDecodeError(f"cannot decode image {os.fspath(path)!r}: it declares more pixels than Pillow's "
+                               f"limit (PIL.Image.MAX_IMAGE_PIXELS = {Image.MAX_IMAGE_PIXELS}), as a decompression "
+                               f"bomb would: {exc}") from exc
     except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
         raise ImageDecodeError(f"cannot decode image {os.fspath(path)!r}: {exc}") from exc
 
@@ -259,6 +263,19 @@ class Traverse(Sequence[np.ndarray]):
             src = self._fingerprint_source + "|subset:" + hashlib.sha256(idx.tobytes()).hexdigest()
         return Traverse(meta, name=name or self.name, image_size=self.image_size, frame_function=fn,
                         fingerprint_source=src, root=self.root)
+
+    def public_view(self, *, image_size: tuple[int, int] | None = None, name: str | None = None) -> Traverse:
+        """A traverse of the same frames, metadata and fingerprint source, and nothing else.
+
+        This is what the environment hands a localizer as its database: a fresh object (its metadata a copy,
+        so a localizer that mutates it cannot change the episode), with none of the attributes tools hang on
+        the original (a synthetic traverse's ``frame_source``). ``image_size`` (default: this traverse's)
+        resizes the frames as :meth:`__getitem__` does.
+        """
+        return Traverse(self.metadata.copy(), name=name or self.name,
+                        image_size=self.image_size if image_size is None else image_size,
+                        frame_function=self._frame_function, fingerprint_source=self._fingerprint_source,
+                        root=self.root)
 
     def fingerprint(self) -> str:
         """A stable hex digest of what the traverse yields.

@@ -4,7 +4,7 @@
 
     placebench run LOCALIZER --env ID [--env-arg KEY=VALUE]... [--arg KEY=VALUE]... --out DIR [--overwrite]
                    [--protocol full|random-starts] [--episodes N] [--seed S]
-                   [--num-envs N] [--vectorization-mode sync|async] [--no-progress] [--debug]
+                   [--num-envs N] [--vectorization-mode sync|async] [--no-progress] [--sealed] [--debug]
 
 ``--env-arg`` values go to the environment (``gymnasium.make(ID, **kwargs)``), ``--arg`` values to the
 localizer's constructor. Each VALUE is a JSON literal (``3``, ``0.5``, ``true``, ``null``, ``[64, 64]``,
@@ -135,6 +135,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                         help="vector env mode when --num-envs > 1 (default sync)")
     parser.add_argument("--no-progress", action="store_true", help="do not show the progress bar "
                                                                     "(TQDM_DISABLE=1 also hides it)")
+    parser.add_argument("--sealed", action="store_true",
+                        help="leaderboard run: the synthetic route's seed is drawn from OS entropy and recorded in "
+                             "the report only after the run (passes sealed=true to the environment)")
     parser.set_defaults(func=run)
     return parser
 
@@ -187,6 +190,8 @@ def run(args: argparse.Namespace) -> int:
     from placebench.registry import create_localizer
 
     env_kwargs = parse_pairs(args.env_args, "--env-arg")
+    if args.sealed:
+        env_kwargs["sealed"] = True
     loc_kwargs = parse_pairs(args.args, "--arg")
     if "protocol" in env_kwargs:
         raise EnvConfigError("give the protocol with --protocol, not --env-arg protocol=...")
