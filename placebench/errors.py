@@ -71,6 +71,11 @@ class LocalizerError(PlacebenchError, RuntimeError):
     """A localizer broke the localizer protocol (found by ``placebench.testing.check_localizer``)."""
 
 
+class MissingDependencyError(PlacebenchError, ModuleNotFoundError):
+    """A plugin (a localizer or a command) needs a package that is not installed, e.g. torch for the torch
+    localizers of a lean install; the message says what to ``pip install``."""
+
+
 class WeightsNotFoundError(PlacebenchError, FileNotFoundError):
     """Pretrained weights or a checkpoint are not on this machine; the message says how to get them."""
 

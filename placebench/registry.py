@@ -6,7 +6,11 @@ A package registers a localizer by naming its class (or any factory returning a 
     [project.entry-points."placebench.localizers"]
     pixel-nn = "baselines.sanity:PixelNNLocalizer"
 
-Nothing is imported until a localizer is asked for by name, so listing the names never loads torch.
+Nothing is imported until a localizer is asked for by name, so listing the names never loads torch. An entry
+point may name the extras it needs (``unified = "baselines.unified.localizer:UnifiedLocalizer [torch]"``):
+:meth:`LocalizerEntry.missing` reads them from the metadata, and a localizer whose import fails on a missing
+module raises :class:`~placebench.errors.MissingDependencyError` saying what to install
+(``localizer 'unified' needs torch: pip install 'placebench[torch]'``), never a bare ``ModuleNotFoundError``.
 """
 
 from __future__ import annotations
@@ -15,7 +19,8 @@ from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
 from typing import Any
 
-from placebench.errors import LocalizerError, UnknownNameError
+from placebench.errors import LocalizerError, MissingDependencyError, UnknownNameError
+from placebench.extras import install_hint, missing_module_error, missing_requirements
 
 GROUP = "placebench.localizers"
 
@@ -32,8 +37,17 @@ class LocalizerEntry:
     distribution: str | None
 
     def load(self) -> Any:
-        """Import and return the factory (usually the localizer class)."""
-        return _entry_points()[self.name].load()
+        """Import and return the factory (usually the localizer class); :class:`MissingDependencyError` when
+        its module needs a package that is not installed, :class:`LocalizerError` when it fails otherwise."""
+        return _load(self.name, _entry_points()[self.name])
+
+    def missing(self) -> list[str]:
+        """The requirements of the extras this entry point declares that are not installed (imports nothing)."""
+        return missing_requirements(_entry_points()[self.name])
+
+    def install_hint(self) -> str:
+        """``pip install 'dist[extra]'`` for the extras it declares, ``""`` when none."""
+        return install_hint(_entry_points()[self.name])
 
     def summary(self) -> str:
         """The first line of the factory's docstring (imports its module)."""
@@ -48,12 +62,29 @@ def _entry_points() -> dict[str, EntryPoint]:
     return eps
 
 
+def _load(name: str, ep: EntryPoint) -> Any:
+    try:
+        return ep.load()
+    except ModuleNotFoundError as exc:
+        if isinstance(exc, MissingDependencyError):
+            raise
+        raise missing_module_error(f"localizer {name!r}", ep, exc) from exc
+    except Exception as exc:  # a plugin's import-time bug: one line naming it, the cause chained
+        raise LocalizerError(f"localizer {name!r} (entry point {ep.value!r}) failed to import: "
+                             f"{type(exc).__name__}: {exc}") from exc
+
+
+def _target(ep: EntryPoint) -> str:
+    """``module:attr`` without the ``[extras]`` suffix."""
+    return f"{ep.module}:{ep.attr}" if ep.attr else ep.module
+
+
 def localizer_entries() -> list[LocalizerEntry]:
     """Every registered localizer, sorted by name (nothing is imported)."""
     out = []
     for name, ep in sorted(_entry_points().items()):
         dist = getattr(getattr(ep, "dist", None), "name", None)
-        out.append(LocalizerEntry(name=name, target=ep.value, distribution=dist))
+        out.append(LocalizerEntry(name=name, target=_target(ep), distribution=dist))
     return out
 
 
@@ -63,18 +94,20 @@ def available_localizers() -> list[str]:
 
 
 def localizer_factory(name: str) -> Any:
-    """The class or factory registered under ``name``; :class:`UnknownNameError` lists the known names."""
+    """The class or factory registered under ``name``; :class:`UnknownNameError` lists the known names,
+    :class:`MissingDependencyError` says what to install when its module needs a package that is not here."""
     eps = _entry_points()
     if name not in eps:
         raise UnknownNameError("localizer", name, sorted(eps))
-    return eps[name].load()
+    return _load(name, eps[name])
 
 
 def create_localizer(name: str, **kwargs: Any) -> Any:
     """A new localizer: ``localizer_factory(name)(**kwargs)``.
 
-    Raises :class:`UnknownNameError` for an unregistered name and :class:`LocalizerError` when the
-    factory rejects the keyword arguments (the message names them and the localizer).
+    Raises :class:`UnknownNameError` for an unregistered name, :class:`MissingDependencyError` when it needs
+    a package that is not installed (``pip install 'placebench[torch]'``) and :class:`LocalizerError` when
+    the factory rejects the keyword arguments (the message names them and the localizer).
     """
     import inspect
 

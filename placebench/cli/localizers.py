@@ -12,8 +12,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     sub = parser.add_subparsers(dest="localizers_command", metavar="SUBCOMMAND")
     sub.required = True
     lst = sub.add_parser("list", help="list the registered localizer names",
-                         description="List the registered localizers: name, entry point and distribution. "
-                                     "Nothing is imported unless --describe is given.")
+                         description="List the registered localizers: name, entry point, distribution and "
+                                     "whether what it needs is installed (read from the extras its entry point "
+                                     "declares, e.g. torch). Nothing is imported unless --describe is given.")
     lst.add_argument("--describe", action="store_true",
                      help="also import each localizer and print the first line of its docstring")
     lst.set_defaults(func=run_list)
@@ -27,11 +28,15 @@ def run_list(args: argparse.Namespace) -> int:
     if not entries:
         print("no localizers are registered (group 'placebench.localizers')")
         return 0
-    headers = ["name", "entry point", "distribution"] + (["summary"] if args.describe else [])
+    headers = ["name", "entry point", "distribution", "available"] + (["summary"] if args.describe else [])
     rows = []
     for e in entries:
-        row = [e.name, e.target, e.distribution or "?"]
-        if args.describe:
+        missing = e.missing()
+        row = [e.name, e.target, e.distribution or "?",
+               f"no: needs {', '.join(missing)} ({e.install_hint()})" if missing else "yes"]
+        if args.describe and missing:
+            row.append("-")  # not importable here: the 'available' column says what to install
+        elif args.describe:
             try:
                 row.append(e.summary())
             except Exception as exc:  # a broken plugin must not hide the others

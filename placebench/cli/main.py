@@ -13,10 +13,11 @@ import argparse
 import importlib
 import sys
 import warnings
-from collections.abc import Sequence
-from importlib.metadata import entry_points
+from collections.abc import Callable, Sequence
+from importlib.metadata import EntryPoint, entry_points
 
-from placebench.errors import PlacebenchError
+from placebench.errors import MissingDependencyError, PlacebenchError
+from placebench.extras import missing_module_error
 
 CORE_COMMANDS: dict[str, str] = {
     "data": "placebench.cli.data",
@@ -48,14 +49,54 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     for name, mod in _command_modules().items():
         if hasattr(mod, "load"):  # an entry point: load it only now
+            ep = mod
             try:
-                mod = mod.load()
+                mod = ep.load()
+            except ModuleNotFoundError as exc:  # needs a package not installed here: listed, says what to install
+                _add_unavailable(sub, name, missing_module_error(f"command {name!r}", ep, exc))
+                continue
             except Exception as exc:  # a broken plugin must not take the whole command line down
-                warnings.warn(f"placebench: command {name!r} from entry point {mod.value!r} failed to load "
+                warnings.warn(f"placebench: command {name!r} from entry point {ep.value!r} failed to load "
                               f"({type(exc).__name__}: {exc}); it is left out", RuntimeWarning, stacklevel=2)
                 continue
+            added = mod.add_parser(sub)  # type: ignore[attr-defined]
+            added = added if isinstance(added, argparse.ArgumentParser) else sub.choices.get(name)
+            if added is not None:
+                _guard_missing_modules(added, name, ep)
+            continue
         mod.add_parser(sub)  # type: ignore[attr-defined]
     return parser
+
+
+def _add_unavailable(sub: argparse._SubParsersAction, name: str, error: MissingDependencyError) -> None:
+    """List command ``name`` although its module cannot be imported here; using it raises ``error``."""
+    p = sub.add_parser(name, help=f"(unavailable: {error})", description=str(error))
+    p.add_argument("args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+
+    def unavailable(args: argparse.Namespace) -> int:
+        raise error
+
+    p.set_defaults(func=unavailable)
+
+
+def _guard_missing_modules(parser: argparse.ArgumentParser, name: str, ep: EntryPoint) -> None:
+    """Wrap every ``func`` default of a plugin command's parser tree so that a module it imports lazily and
+    that is not installed (torch for ``train``) fails as one :class:`MissingDependencyError` line."""
+    func = parser._defaults.get("func")
+    if func is not None:
+        def guarded(args: argparse.Namespace, _func: Callable[[argparse.Namespace], int] = func) -> int:
+            try:
+                return _func(args)
+            except ModuleNotFoundError as exc:
+                if isinstance(exc, PlacebenchError):
+                    raise
+                raise missing_module_error(f"command {name!r}", ep, exc) from exc
+
+        parser.set_defaults(func=guarded)
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for child in dict.fromkeys(action.choices.values()):  # aliases map to the same parser
+                _guard_missing_modules(child, name, ep)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
