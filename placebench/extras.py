@@ -18,7 +18,8 @@ from packaging.utils import canonicalize_name
 
 from placebench.errors import MissingDependencyError
 
-__all__ = ["entry_point_extras", "install_hint", "missing_module_error", "missing_requirements"]
+__all__ = ["entry_point_extras", "install_hint", "is_missing_dependency", "missing_module_error",
+           "missing_requirements"]
 
 
 def entry_point_extras(ep: EntryPoint) -> list[str]:
@@ -83,6 +84,12 @@ def missing_requirements(ep: EntryPoint) -> list[str]:
             elif req.specifier and not req.specifier.contains(found, prereleases=True):
                 missing.append(f"{req.name}{req.specifier} (found {found})")
     return list(dict.fromkeys(missing))
+
+
+def is_missing_dependency(ep: EntryPoint, exc: ModuleNotFoundError) -> bool:
+    """Whether ``exc`` is a dependency of ``ep`` missing (``torch``), not ``ep``'s own module (a broken plugin)."""
+    own = ep.module
+    return bool(exc.name) and not (own == exc.name or own.startswith(f"{exc.name}."))
 
 
 def missing_module_error(what: str, ep: EntryPoint, exc: ModuleNotFoundError) -> MissingDependencyError:

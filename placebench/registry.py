@@ -20,7 +20,7 @@ from importlib.metadata import EntryPoint, entry_points
 from typing import Any
 
 from placebench.errors import LocalizerError, MissingDependencyError, UnknownNameError
-from placebench.extras import install_hint, missing_module_error, missing_requirements
+from placebench.extras import install_hint, is_missing_dependency, missing_module_error, missing_requirements
 
 GROUP = "placebench.localizers"
 
@@ -65,9 +65,12 @@ def _entry_points() -> dict[str, EntryPoint]:
 def _load(name: str, ep: EntryPoint) -> Any:
     try:
         return ep.load()
+    except MissingDependencyError:
+        raise
     except ModuleNotFoundError as exc:
-        if isinstance(exc, MissingDependencyError):
-            raise
+        if not is_missing_dependency(ep, exc):  # its own module is not there: a broken install
+            raise LocalizerError(f"localizer {name!r}: its entry point {ep.value!r} names a module that is not "
+                                 f"installed ({exc})") from exc
         raise missing_module_error(f"localizer {name!r}", ep, exc) from exc
     except Exception as exc:  # a plugin's import-time bug: one line naming it, the cause chained
         raise LocalizerError(f"localizer {name!r} (entry point {ep.value!r}) failed to import: "

@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -120,6 +121,11 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
     if held_out & (set(cfg.train_seeds) | set(cfg.scene_seeds)) or set(cfg.val_seeds) & set(cfg.test_seeds):
         raise TrainingDataError(f"seeds overlap: training {cfg.train_seeds} / scene {cfg.scene_seeds}, validation "
                                 f"{cfg.val_seeds}, test {cfg.test_seeds} must be disjoint")
+    if cfg.init == "imagenet":  # the weights are looked up before any route is rendered or trained on
+        from baselines.unified.weights import find_weights_file
+
+        find_weights_file("mobilenet_v2-b0353104.pth", who="the demo's --init imagenet (torchvision's ImageNet "
+                          "MobileNetV2)", otherwise=", or run it with --init random")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
@@ -255,7 +261,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m baselines.training.demo", description=__doc__.splitlines()[0])
     p.add_argument("--out", required=True)
     for f, v in vars(DemoConfig()).items():
         if f == "extra":
@@ -268,7 +274,13 @@ def main(argv: list[str] | None = None) -> int:
             p.add_argument(f"--{f.replace('_', '-')}", type=type(v), default=v)
     args = vars(p.parse_args(argv))
     out = args.pop("out")
-    figs = run_demo(out, DemoConfig(**args))
+    from placebench.errors import PlacebenchError
+
+    try:
+        figs = run_demo(out, DemoConfig(**args))
+    except PlacebenchError as exc:  # bad settings, missing weights: one line, no traceback (like placebench)
+        print(f"{p.prog}: error: {exc}", file=sys.stderr)
+        return 2
     summary = {k: figs[k] for k in ("clusters", "netvlad", "localizer") if k in figs}
     for k in summary.values():
         if isinstance(k, dict):

@@ -21,6 +21,7 @@ _EXPORTS: dict[str, str] = {
     "UnifiedOutput": "baselines.unified.net",
     "load_cached_state_dict": "baselines.unified.weights",
     "cached_weights_path": "baselines.unified.weights",
+    "find_torchvision_weights": "baselines.unified.weights",
     "save_checkpoint": "baselines.unified.checkpoint",
     "load_checkpoint": "baselines.unified.checkpoint",
     "model_fingerprint": "baselines.unified.checkpoint",

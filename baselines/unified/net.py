@@ -154,7 +154,8 @@ class UnifiedNet(nn.Module):
             starts unfitted (see :class:`PCAWhitening`).
         num_classes, class_names: the scene vocabulary (365 Places classes by default; names optional).
         weights: ``None`` or ``"random"`` = random initialisation (torchvision's convention), or a torchvision
-            weight name such as ``"IMAGENET1K_V1"`` read from the local torch hub cache (never downloaded);
+            weight name such as ``"IMAGENET1K_V1"`` read from the local torch hub cache or the offline wheel
+            (:func:`~baselines.unified.weights.find_torchvision_weights`; never downloaded);
             both branches start from the same backbone weights, the scene classifier is re-initialised when
             the class count differs from ImageNet's 1000.
         whitening: ``"code"`` or ``"standard"`` (ALGORITHMS 4), the variant a PCA fit is turned into.

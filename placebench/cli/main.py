@@ -17,7 +17,7 @@ from collections.abc import Callable, Sequence
 from importlib.metadata import EntryPoint, entry_points
 
 from placebench.errors import MissingDependencyError, PlacebenchError
-from placebench.extras import missing_module_error
+from placebench.extras import is_missing_dependency, missing_module_error
 
 CORE_COMMANDS: dict[str, str] = {
     "data": "placebench.cli.data",
@@ -52,10 +52,11 @@ def build_parser() -> argparse.ArgumentParser:
             ep = mod
             try:
                 mod = ep.load()
-            except ModuleNotFoundError as exc:  # needs a package not installed here: listed, says what to install
-                _add_unavailable(sub, name, missing_module_error(f"command {name!r}", ep, exc))
-                continue
             except Exception as exc:  # a broken plugin must not take the whole command line down
+                if isinstance(exc, ModuleNotFoundError) and is_missing_dependency(ep, exc):
+                    # it needs a package not installed here (torch): listed, and says what to install when used
+                    _add_unavailable(sub, name, missing_module_error(f"command {name!r}", ep, exc))
+                    continue
                 warnings.warn(f"placebench: command {name!r} from entry point {ep.value!r} failed to load "
                               f"({type(exc).__name__}: {exc}); it is left out", RuntimeWarning, stacklevel=2)
                 continue

@@ -14,10 +14,13 @@ pytestmark = [pytest.mark.slow, pytest.mark.weights]
 @pytest.fixture(scope="module")
 def figures(tmp_path_factory):
     from baselines.training.demo import DemoConfig, run_demo
-    from baselines.unified.weights import cached_weights_path
+    from baselines.unified.weights import find_torchvision_weights
+    from placebench.errors import WeightsNotFoundError
 
-    if not cached_weights_path("mobilenet_v2").is_file():
-        pytest.skip("torchvision MobileNetV2 ImageNet weights are not in the local torch hub cache (see README)")
+    try:
+        find_torchvision_weights("mobilenet_v2")
+    except WeightsNotFoundError as exc:
+        pytest.skip(f"no torchvision MobileNetV2 ImageNet weights here: {exc}")
     cfg = DemoConfig(progress=False, device="cpu")  # the demo's defaults: the configuration of the note
     return run_demo(tmp_path_factory.mktemp("demo"), cfg)
 
