@@ -25,6 +25,8 @@ def test_manifests_found_from_source_tree():
 @pytest.mark.skipif(importlib.util.find_spec("hatchling") is None, reason="hatchling (the build backend, in the "
                     "[dev] extra) is not installed, and tests never download it")
 def test_wheel_contains_manifests(tmp_path):
+    from packaging.requirements import Requirement
+
     out = tmp_path / "wheel"
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--no-index", "-q",
                     "-w", str(out), str(ROOT)], check=True, capture_output=True, timeout=300)
@@ -38,4 +40,100 @@ def test_wheel_contains_manifests(tmp_path):
             assert json.loads(zf.read(member))["name"] == n
         assert "placebench/datasets/manifest.py" in names
         entry_points = next(n for n in names if n.endswith(".dist-info/entry_points.txt"))
-        assert "placebench = placebench.cli.main:main" in zf.read(entry_points).decode()
+        eps = zf.read(entry_points).decode()
+        assert "placebench = placebench.cli.main:main" in eps
+        # the torch plugins declare the extra they need (read by `placebench localizers list`), the numpy ones none
+        assert "unified = baselines.unified.localizer:UnifiedLocalizer [torch]" in eps
+        assert "train = baselines.training.cli [torch]" in eps
+        assert "pixel-nn = baselines.sanity:PixelNNLocalizer\n" in eps
+        metadata = zf.read(next(n for n in names if n.endswith(".dist-info/METADATA"))).decode()
+        requires = [Requirement(line.split(":", 1)[1]) for line in metadata.splitlines()
+                    if line.startswith("Requires-Dist:")]
+        assert not {r.name for r in requires if r.marker is None} & set(HEAVY)
+        assert any(r.name == "torch" and r.marker.evaluate({"extra": "torch"}) for r in requires if r.marker)
+
+
+# --- the lean core (issue 14, item 11) ----------------------------------------------------------------------
+HEAVY = ("torch", "torchvision", "faiss-cpu", "timm")
+NUMPY_LOCALIZERS = ("baselines/sanity.py", "baselines/seqslam.py")  # pixel-nn, random, oracle; seqslam
+
+
+def _pyproject() -> dict:
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+
+    return tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+
+
+def _req_name(req: str) -> str:
+    from packaging.requirements import Requirement
+    from packaging.utils import canonicalize_name
+
+    return canonicalize_name(Requirement(req).name)
+
+
+def test_core_dependencies_leave_torch_to_the_torch_extra() -> None:
+    from packaging.requirements import Requirement
+
+    project = _pyproject()["project"]
+    core = {_req_name(r) for r in project["dependencies"]}
+    assert not core & set(HEAVY), f"the core pulls {sorted(core & set(HEAVY))}"
+    torch_extra = {Requirement(r).name: Requirement(r).specifier for r in project["optional-dependencies"]["torch"]}
+    assert set(torch_extra) == {"torch", "torchvision", "faiss-cpu"}
+    assert torch_extra["torch"].contains("2.14.1") and not torch_extra["torch"].contains("2.14.2")
+    assert torch_extra["torchvision"].contains("0.29.1") and not torch_extra["torchvision"].contains("0.29.2")
+    for extra in ("dev", "lite0"):  # the test suite and the quick start get torch through dev
+        assert "placebench[torch]" in project["optional-dependencies"][extra]
+
+
+def _imports(path: Path) -> set[str]:
+    """Top-level names of every absolute import in ``path``, lazy ones inside functions included."""
+    import ast
+
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            out.add(node.module)
+    return out
+
+
+def _third_party(modules: set[str]) -> set[str]:
+    return {m.split(".")[0] for m in modules} - set(sys.stdlib_module_names) - {"placebench", "baselines"}
+
+
+def _declared_core_modules() -> dict[str, str]:
+    """Top-level module -> the core dependency (distribution) that provides it, from installed metadata."""
+    from importlib.metadata import packages_distributions
+
+    from packaging.utils import canonicalize_name
+
+    core = {_req_name(r) for r in _pyproject()["project"]["dependencies"]}
+    return {mod: canonicalize_name(d) for mod, dists in packages_distributions().items() for d in dists
+            if canonicalize_name(d) in core}
+
+
+def test_every_core_import_is_a_core_dependency() -> None:
+    declared = _declared_core_modules()
+    used = {m: str(f.relative_to(ROOT)) for f in sorted((ROOT / "placebench").rglob("*.py"))
+            for m in _third_party(_imports(f))}
+    undeclared = {m: f for m, f in used.items() if m not in declared}
+    assert not undeclared, f"placebench/ imports modules no core dependency provides: {undeclared}"
+
+
+def test_numpy_localizers_import_only_the_core() -> None:
+    """pixel-nn and seqslam (and every baselines module they import) run on a lean install: the lean-core CI
+    check (.ci/lean_core_check.sh) runs them from the built wheel; this is the quick static half."""
+    declared = _declared_core_modules()
+    todo, seen, used = [ROOT / p for p in NUMPY_LOCALIZERS], set(), {}
+    while todo:
+        f = todo.pop()
+        if f in seen:
+            continue
+        seen.add(f)
+        mods = _imports(f)
+        used.update({m: str(f.relative_to(ROOT)) for m in _third_party(mods)})
+        for m in mods:
+            if m.startswith("baselines."):
+                target = ROOT / (m.replace(".", "/") + ".py")
+                todo.append(target if target.is_file() else ROOT / m.replace(".", "/") / "__init__.py")
+    assert not {m: f for m, f in used.items() if m not in declared}
