@@ -198,11 +198,17 @@ class PlaceRecognitionEnv(gymnasium.Env):
         decides (``full``: start 0; ``random-starts``: a random start). The start is never revealed before
         the episode ends. ``info`` holds the database and the episode's public facts.
         """
-        super().reset(seed=seed)
+        if seed is not None and (isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer))
+                                 or seed < 0):
+            raise EnvConfigError(f"reset seed must be None or an integer >= 0, got {type(seed).__name__} {seed!r}")
+        if options is not None and not isinstance(options, Mapping):
+            raise EnvConfigError(f"reset options must be a dict with the keys 'start' and/or 'length', got "
+                                 f"{type(options).__name__} {options!r}")
+        super().reset(seed=None if seed is None else int(seed))
         options = dict(options or {})
-        unknown = sorted(set(options) - {"start", "length"})
+        unknown = sorted(repr(k) for k in options if k not in ("start", "length"))
         if unknown:
-            raise EnvConfigError(f"unknown reset option(s) {unknown}; known: 'start', 'length'")
+            raise EnvConfigError(f"unknown reset option(s) {', '.join(unknown)}; known: 'start', 'length'")
         length = self._option_int(options, "length", self.episode_length, 1, self.n_queries)
         if "start" in options:
             start = self._option_int(options, "start", 0, 0, self.n_queries - 1)
@@ -401,8 +407,17 @@ def _action_int(value: Any, what: str) -> int:
     return int(value)
 
 
+def _as_array(value: Any) -> np.ndarray | None:
+    """``np.asarray(value)``, or ``None`` for what numpy cannot turn into an array (ragged nesting, undecodable
+    bytes, ints past every dtype): each caller then raises its own :class:`InvalidActionError`."""
+    try:
+        return np.asarray(value)
+    except (ValueError, TypeError, OverflowError):
+        return None
+
+
 def _action_confidence(value: Any) -> float:
-    arr = np.asarray(value) if not isinstance(value, (str, bytes)) else None
+    arr = _as_array(value) if not isinstance(value, (str, bytes)) else None
     if (arr is None or arr.size != 1 or arr.dtype == bool
             or not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer))):
         raise InvalidActionError(f"action['confidence'] must be one real number, got "
@@ -417,17 +432,20 @@ def _action_indices(value: Any, key: str, length: int, n: int) -> np.ndarray:
     if isinstance(value, (str, bytes, Mapping)):
         raise InvalidActionError(f"action[{key!r}] must be a sequence of integer indices, got "
                                  f"{type(value).__name__}")
-    arr = np.asarray(value)
+    arr = _as_array(value)
+    if arr is None:
+        raise InvalidActionError(f"action[{key!r}] must be a 1-D sequence of integers, got "
+                                 f"{type(value).__name__} {value!r}")
     if arr.ndim != 1 or arr.dtype == bool or not (arr.size == 0 or np.issubdtype(arr.dtype, np.integer)):
         raise InvalidActionError(f"action[{key!r}] must be a 1-D sequence of integers, got shape {arr.shape} "
                                  f"dtype {arr.dtype}")
     if arr.size > length:
         raise InvalidActionError(f"action[{key!r}] has {arr.size} entries; at most {length} are allowed")
-    arr = arr.astype(np.int64)
-    bad = np.flatnonzero((arr < -1) | (arr >= n))
+    bad = np.flatnonzero((arr < -1) | (arr >= n))  # in the given dtype: uint64 2**64-1 must not wrap to -1
     if bad.size:
         raise InvalidActionError(f"action[{key!r}][{int(bad[0])}] = {int(arr[bad[0]])} is out of range: "
                                  f"expected indices in [0, {n}) with -1 as padding")
+    arr = arr.astype(np.int64)
     out = np.full(length, -1, dtype=np.int64)
     out[:arr.size] = arr
     return out
