@@ -117,6 +117,10 @@ class PlaceRecognitionEnv(gymnasium.Env):
             raise EnvConfigError(f"unknown protocol {protocol!r}; known: {', '.join(PROTOCOLS)}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise EnvConfigError(f"render_mode {render_mode!r} is not supported; use None or 'rgb_array'")
+        if (isinstance(false_positive_penalty, (bool, np.bool_))
+                or not isinstance(false_positive_penalty, (int, float, np.integer, np.floating))):
+            raise EnvConfigError(f"false_positive_penalty must be a finite number >= 0, got "
+                                 f"{type(false_positive_penalty).__name__} {false_positive_penalty!r}")
         penalty = float(false_positive_penalty)
         if not np.isfinite(penalty) or penalty < 0:
             raise EnvConfigError(f"false_positive_penalty must be a finite number >= 0, got {false_positive_penalty}")
@@ -181,13 +185,7 @@ class PlaceRecognitionEnv(gymnasium.Env):
                 raise EnvConfigError(f"query frame 0 of {self.episode_data.name!r} has shape {first.shape}; "
                                      "expected H x W x 3 RGB")
             return int(first.shape[0]), int(first.shape[1])
-        try:
-            h, w = (int(v) for v in image_size)
-        except (TypeError, ValueError) as exc:
-            raise EnvConfigError(f"image_size must be (H, W), got {image_size!r}") from exc
-        if h <= 0 or w <= 0:
-            raise EnvConfigError(f"image_size must be positive (H, W), got {image_size!r}")
-        return h, w
+        return parse_image_size(image_size)
 
     # --- gymnasium API ------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None,
@@ -449,6 +447,19 @@ def _action_indices(value: Any, key: str, length: int, n: int) -> np.ndarray:
     out = np.full(length, -1, dtype=np.int64)
     out[:arr.size] = arr
     return out
+
+
+def parse_image_size(value: Any) -> tuple[int, int]:
+    """``image_size`` as ``(H, W)``: two integers >= 1 (a list, tuple or array); anything else, floats and
+    strings included (``16.7`` is not silently truncated), raises :class:`EnvConfigError`."""
+    items = list(value) if isinstance(value, (list, tuple, np.ndarray)) else None
+    if (items is None or len(items) != 2
+            or any(isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) for v in items)):
+        raise EnvConfigError(f"image_size must be (H, W), two integers, got {type(value).__name__} {value!r}")
+    h, w = (int(v) for v in items)
+    if h <= 0 or w <= 0:
+        raise EnvConfigError(f"image_size must be positive (H, W), got {value!r}")
+    return h, w
 
 
 def make_env(episode_data: EpisodeData, **kwargs: Any) -> PlaceRecognitionEnv:

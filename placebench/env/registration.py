@@ -44,11 +44,11 @@ def synthetic_env(**kwargs: Any) -> PlaceRecognitionEnv:
     ``image_size`` is handed to the generator too, so frames are rendered at that size, not resized.
     """
     from placebench.datasets import synthetic
-    from placebench.env.core import PlaceRecognitionEnv
+    from placebench.env.core import PlaceRecognitionEnv, parse_image_size
 
     env_kwargs, data_kwargs = _split(kwargs)
     if env_kwargs.get("image_size") is not None:
-        data_kwargs["image_size"] = tuple(env_kwargs["image_size"])
+        data_kwargs["image_size"] = parse_image_size(env_kwargs["image_size"])
     return PlaceRecognitionEnv(synthetic(**data_kwargs), **env_kwargs)
 
 
