@@ -33,7 +33,7 @@ COUNTER = itertools.count()
 WIDEN_WHEN_FIXED = {
     "run --arg KEY=VALUE (any value)": "item 6 (test_run_localizer_arguments_are_errors_not_crashes, xfail)",
     "run oracle without --arg env=...": "item 7",
-    "run --env <a non-placebench id> / VPRBench-v0 without root": "item 6",
+    "run --env <a non-placebench id> / VPRBench-v0 without root / an unknown --env-arg key / root=1": "item 6",
     "run --out <existing file> / <unwritable> / ''": "items 1 and 6",
     "leaderboard --output / --plot <unwritable>": "item 9",
     "leaderboard --plot with a metric named twice in --metrics": "item 9",
@@ -91,7 +91,7 @@ json_texts = st.sampled_from(["1", "0", "-1", "2.5", "true", "null", "[16, 16]",
                               '"s"', "abc", "", "1e400", "[]", "NaN"])
 values = st.one_of(json_texts, st.text(max_size=4))
 env_keys = st.sampled_from(["image_size", "ranking_k", "false_positive_penalty", "episode_length", "render_mode",
-                            "bogus", "root", "1x", ""])
+                            "1x", ""])  # an unknown key, root=<not a path>: KNOWN_FAILURES
 
 
 @st.composite
@@ -220,6 +220,10 @@ def _vpr(world: dict, *extra: str) -> list[str]:
 KNOWN_FAILURES = {
     # name: (issue item, argv builder); today each raises a non-Placebench exception or exits 0 on bad input
     "vprbench-without-root": ("item 6", lambda w: ["run", "pixel-nn", "--env", VPR_ID, "--out", fresh(w)]),  # TypeError
+    "dataset-root-not-a-path": ("item 6", lambda w: ["run", "pixel-nn", "--env", "placebench/GardensPoint-v0",
+                                                     "--env-arg", "root=1", "--out", fresh(w)]),  # TypeError
+    "vprbench-unknown-option": ("item 6", lambda w: ["run", "pixel-nn", *_vpr(w, "--env-arg", "bogus=1",
+                                                                             "--out", fresh(w))]),  # TypeError
     "arg-size-minus-1": ("item 6", lambda w: ["run", "pixel-nn", *_vpr(w, "--arg", "size=-1", "--out", fresh(w))]),
     "arg-not-json": ("item 6", lambda w: ["run", "pixel-nn", *_vpr(w, "--arg", "size=[32, 64", "--out", fresh(w))]),
     "env-cartpole": ("item 6", lambda w: ["run", "random", "--env", "CartPole-v1", "--out", fresh(w)]),  # TypeError
