@@ -218,36 +218,47 @@ def _vpr(world: dict, *extra: str) -> list[str]:
 
 
 KNOWN_FAILURES = {
-    # name: (issue item, argv builder); today each raises a non-Placebench exception or exits 0 on bad input
-    "vprbench-without-root": ("item 6", lambda w: ["run", "pixel-nn", "--env", VPR_ID, "--out", fresh(w)]),  # TypeError
-    "dataset-root-not-a-path": ("item 6", lambda w: ["run", "pixel-nn", "--env", "placebench/GardensPoint-v0",
-                                                     "--env-arg", "root=1", "--out", fresh(w)]),  # TypeError
-    "vprbench-unknown-option": ("item 6", lambda w: ["run", "pixel-nn", *_vpr(w, "--env-arg", "bogus=1",
-                                                                             "--out", fresh(w))]),  # TypeError
-    "arg-size-minus-1": ("item 6", lambda w: ["run", "pixel-nn", *_vpr(w, "--arg", "size=-1", "--out", fresh(w))]),
-    "arg-not-json": ("item 6", lambda w: ["run", "pixel-nn", *_vpr(w, "--arg", "size=[32, 64", "--out", fresh(w))]),
-    "env-cartpole": ("item 6", lambda w: ["run", "random", "--env", "CartPole-v1", "--out", fresh(w)]),  # TypeError
-    "oracle-env-not-an-id": ("item 6", lambda w: ["run", "oracle", *_vpr(w, "--arg", "env=[16, 16]",
-                                                                          "--out", fresh(w))]),  # TypeError
-    "num-envs-0": ("item 6", lambda w: ["run", "random", *_vpr(w, "--num-envs", "0", "--out", fresh(w))]),  # exit 0
-    "oracle-without-env-arg": ("item 7", lambda w: ["run", "oracle", *_vpr(w, "--out", fresh(w))]),  # ValueError
-    "out-is-a-file": ("item 1", lambda w: ["run", "random", *_vpr(w, "--out", str(w["base"] / "afile"))]),
-    "out-unwritable": ("item 1", lambda w: ["run", "random", *_vpr(w, "--out", "/proc/placebench-x")]),
-    "leaderboard-output-unwritable": ("item 9", lambda w: ["leaderboard", str(w["base"] / "runs"),
-                                                           "--output", "/proc/placebench-x.md"]),
-    "leaderboard-plot-under-a-file": ("item 9", lambda w: ["leaderboard", str(w["base"] / "runs"),
-                                                           "--plot", str(w["base"] / "afile" / "pr.png")]),
-    # ValueError in placebench/plots.py: the table's duplicated column reaches float()
-    "leaderboard-plot-duplicate-metrics": ("item 9", lambda w: ["leaderboard", str(w["base"] / "runs"), "--metrics",
-                                                                "max_f1,max_f1", "--plot", fresh(w) + ".png"]),
+    # name: (issue item, what happens today, argv builder); each is bad input, so exit status 2 is expected
+    "vprbench-without-root": ("item 6", "TypeError from gymnasium's env creator",
+                              lambda w: ["run", "pixel-nn", "--env", VPR_ID, "--out", fresh(w)]),
+    "dataset-root-not-a-path": ("item 6", "TypeError (root=1 reaches os.fspath)",
+                                lambda w: ["run", "pixel-nn", "--env", "placebench/GardensPoint-v0", "--env-arg",
+                                           "root=1", "--out", fresh(w)]),
+    "vprbench-unknown-option": ("item 6", "TypeError: from_vprbench() got an unexpected keyword argument",
+                                lambda w: ["run", "pixel-nn", *_vpr(w, "--env-arg", "bogus=1", "--out", fresh(w))]),
+    "arg-size-minus-1": ("item 6", "TypeError in baselines/sanity.py",
+                         lambda w: ["run", "pixel-nn", *_vpr(w, "--arg", "size=-1", "--out", fresh(w))]),
+    "arg-not-json": ("item 6", "ValueError: the non-JSON value became a string",
+                     lambda w: ["run", "pixel-nn", *_vpr(w, "--arg", "size=[32, 64", "--out", fresh(w))]),
+    "env-cartpole": ("item 6", "TypeError: CartPoleEnv got an unexpected keyword argument 'protocol'",
+                     lambda w: ["run", "random", "--env", "CartPole-v1", "--out", fresh(w)]),
+    "oracle-env-not-an-id": ("item 6", "TypeError in baselines/sanity.py",
+                             lambda w: ["run", "oracle", *_vpr(w, "--arg", "env=[16, 16]", "--out", fresh(w))]),
+    "num-envs-0": ("item 6", "exit status 0",
+                   lambda w: ["run", "random", *_vpr(w, "--num-envs", "0", "--out", fresh(w))]),
+    "oracle-without-env-arg": ("item 7", "ValueError: oracle: pass exactly one of env=... or episode_data=...",
+                               lambda w: ["run", "oracle", *_vpr(w, "--out", fresh(w))]),
+    "out-is-a-file": ("item 1", "FileExistsError after the evaluation",
+                      lambda w: ["run", "random", *_vpr(w, "--out", str(w["base"] / "afile"))]),
+    "out-unwritable": ("item 1", "FileNotFoundError after the evaluation",
+                       lambda w: ["run", "random", *_vpr(w, "--out", "/proc/placebench-x")]),
+    "leaderboard-output-unwritable": ("item 9", "FileNotFoundError in placebench/atomic.py",
+                                      lambda w: ["leaderboard", str(w["base"] / "runs"), "--output",
+                                                 "/proc/placebench-x.md"]),
+    "leaderboard-plot-under-a-file": ("item 9", "FileExistsError in placebench/atomic.py",
+                                      lambda w: ["leaderboard", str(w["base"] / "runs"), "--plot",
+                                                 str(w["base"] / "afile" / "pr.png")]),
+    "leaderboard-plot-duplicate-metrics": ("item 9", "ValueError in placebench/plots.py (a duplicated column)",
+                                           lambda w: ["leaderboard", str(w["base"] / "runs"), "--metrics",
+                                                      "max_f1,max_f1", "--plot", fresh(w) + ".png"]),
 }
 
 
 @pytest.mark.parametrize("case", [
-    pytest.param(name, marks=pytest.mark.xfail(strict=False, reason=f"issue 14 {item}: fixed on another branch"))
-    for name, (item, _) in KNOWN_FAILURES.items()])
+    pytest.param(name, marks=pytest.mark.xfail(strict=False, reason=f"issue 14 {item} (another branch): {today}"))
+    for name, (item, today, _) in KNOWN_FAILURES.items()])
 def test_known_bad_inputs_fail_in_plain_words(world: dict, case: str) -> None:
-    assert outcome(KNOWN_FAILURES[case][1](world)) == 2
+    assert outcome(KNOWN_FAILURES[case][2](world)) == 2
 
 
 @pytest.mark.xfail(strict=False, reason="issue 14 item 6 (run): --out '' writes the report into the working folder")
