@@ -119,6 +119,10 @@ class PlaceRecognitionEnv(gymnasium.Env):
             raise EnvConfigError(f"unknown protocol {protocol!r}; known: {', '.join(PROTOCOLS)}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise EnvConfigError(f"render_mode {render_mode!r} is not supported; use None or 'rgb_array'")
+        if (isinstance(false_positive_penalty, (bool, np.bool_))
+                or not isinstance(false_positive_penalty, (int, float, np.integer, np.floating))):
+            raise EnvConfigError(f"false_positive_penalty must be a finite number >= 0, got "
+                                 f"{type(false_positive_penalty).__name__} {false_positive_penalty!r}")
         penalty = float(false_positive_penalty)
         if not np.isfinite(penalty) or penalty < 0:
             raise EnvConfigError(f"false_positive_penalty must be a finite number >= 0, got {false_positive_penalty}")
@@ -184,13 +188,7 @@ class PlaceRecognitionEnv(gymnasium.Env):
                 raise EnvConfigError(f"query frame 0 of {self.episode_data.name!r} has shape {first.shape}; "
                                      "expected H x W x 3 RGB")
             return int(first.shape[0]), int(first.shape[1])
-        try:
-            h, w = (int(v) for v in image_size)
-        except (TypeError, ValueError) as exc:
-            raise EnvConfigError(f"image_size must be (H, W), got {image_size!r}") from exc
-        if h <= 0 or w <= 0:
-            raise EnvConfigError(f"image_size must be positive (H, W), got {image_size!r}")
-        return h, w
+        return parse_image_size(image_size)
 
     # --- gymnasium API ------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None,
@@ -201,16 +199,17 @@ class PlaceRecognitionEnv(gymnasium.Env):
         decides (``full``: start 0; ``random-starts``: a random start). The start is never revealed before
         the episode ends. ``info`` holds the database and the episode's public facts.
         """
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
-            raise EnvConfigError(f"reset seed must be None or an integer >= 0, got {seed!r}")
+        if seed is not None and (isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer))
+                                 or seed < 0):
+            raise EnvConfigError(f"reset seed must be None or an integer >= 0, got {type(seed).__name__} {seed!r}")
         if options is not None and not isinstance(options, Mapping):
-            raise EnvConfigError(f"reset options must be a dict such as {{'start': 0, 'length': 10}}, "
-                                 f"got {type(options).__name__} {options!r}")
-        super().reset(seed=seed)
+            raise EnvConfigError(f"reset options must be a dict with the keys 'start' and/or 'length', got "
+                                 f"{type(options).__name__} {options!r}")
+        super().reset(seed=None if seed is None else int(seed))
         options = dict(options or {})
-        unknown = sorted(set(options) - {"start", "length"})
+        unknown = sorted(repr(k) for k in options if k not in ("start", "length"))
         if unknown:
-            raise EnvConfigError(f"unknown reset option(s) {unknown}; known: 'start', 'length'")
+            raise EnvConfigError(f"unknown reset option(s) {', '.join(unknown)}; known: 'start', 'length'")
         length = self._option_int(options, "length", self.episode_length, 1, self.n_queries)
         if "start" in options:
             start = self._option_int(options, "start", 0, 0, self.n_queries - 1)
@@ -409,8 +408,17 @@ def _action_int(value: Any, what: str) -> int:
     return int(value)
 
 
+def _as_array(value: Any) -> np.ndarray | None:
+    """``np.asarray(value)``, or ``None`` for what numpy cannot turn into an array (ragged nesting, undecodable
+    bytes, ints past every dtype): each caller then raises its own :class:`InvalidActionError`."""
+    try:
+        return np.asarray(value)
+    except (ValueError, TypeError, OverflowError):
+        return None
+
+
 def _action_confidence(value: Any) -> float:
-    arr = np.asarray(value) if not isinstance(value, (str, bytes)) else None
+    arr = _as_array(value) if not isinstance(value, (str, bytes)) else None
     if (arr is None or arr.size != 1 or arr.dtype == bool
             or not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer))):
         raise InvalidActionError(f"action['confidence'] must be one real number, got "
@@ -425,20 +433,36 @@ def _action_indices(value: Any, key: str, length: int, n: int) -> np.ndarray:
     if isinstance(value, (str, bytes, Mapping)):
         raise InvalidActionError(f"action[{key!r}] must be a sequence of integer indices, got "
                                  f"{type(value).__name__}")
-    arr = np.asarray(value)
+    arr = _as_array(value)
+    if arr is None:
+        raise InvalidActionError(f"action[{key!r}] must be a 1-D sequence of integers, got "
+                                 f"{type(value).__name__} {value!r}")
     if arr.ndim != 1 or arr.dtype == bool or not (arr.size == 0 or np.issubdtype(arr.dtype, np.integer)):
         raise InvalidActionError(f"action[{key!r}] must be a 1-D sequence of integers, got shape {arr.shape} "
                                  f"dtype {arr.dtype}")
     if arr.size > length:
         raise InvalidActionError(f"action[{key!r}] has {arr.size} entries; at most {length} are allowed")
-    arr = arr.astype(np.int64)
-    bad = np.flatnonzero((arr < -1) | (arr >= n))
+    bad = np.flatnonzero((arr < -1) | (arr >= n))  # in the given dtype: uint64 2**64-1 must not wrap to -1
     if bad.size:
         raise InvalidActionError(f"action[{key!r}][{int(bad[0])}] = {int(arr[bad[0]])} is out of range: "
                                  f"expected indices in [0, {n}) with -1 as padding")
+    arr = arr.astype(np.int64)
     out = np.full(length, -1, dtype=np.int64)
     out[:arr.size] = arr
     return out
+
+
+def parse_image_size(value: Any) -> tuple[int, int]:
+    """``image_size`` as ``(H, W)``: two integers >= 1 (a list, tuple or array); anything else, floats and
+    strings included (``16.7`` is not silently truncated), raises :class:`EnvConfigError`."""
+    items = list(value) if isinstance(value, (list, tuple, np.ndarray)) else None
+    if (items is None or len(items) != 2
+            or any(isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) for v in items)):
+        raise EnvConfigError(f"image_size must be (H, W), two integers, got {type(value).__name__} {value!r}")
+    h, w = (int(v) for v in items)
+    if h <= 0 or w <= 0:
+        raise EnvConfigError(f"image_size must be positive (H, W), got {value!r}")
+    return h, w
 
 
 def make_env(episode_data: EpisodeData, **kwargs: Any) -> PlaceRecognitionEnv:

@@ -69,11 +69,11 @@ def synthetic_env(*, sealed: bool = False, **kwargs: Any) -> PlaceRecognitionEnv
     given with it.
     """
     from placebench.datasets import synthetic
-    from placebench.env.core import PlaceRecognitionEnv
+    from placebench.env.core import PlaceRecognitionEnv, parse_image_size
 
     env_kwargs, data_kwargs = _split(kwargs)
     if env_kwargs.get("image_size") is not None:
-        data_kwargs["image_size"] = tuple(env_kwargs["image_size"])
+        data_kwargs["image_size"] = parse_image_size(env_kwargs["image_size"])
     if _sealed(sealed):
         if "seed" in data_kwargs:
             raise EnvConfigError("sealed=True draws the route seed from OS entropy; do not pass seed= with it")

@@ -204,7 +204,7 @@ def test_the_leaderboard_refuses_incomplete_runs_unless_asked(tmp_path, capsys, 
      "localizer 'pixel-nn' rejected its arguments {'size': [0, 0]}: ValueError: size must be 2 positive integers"),
     (["pixel-nn", *SYNTH, "--arg", "size=[32, 64"], "--arg size: '[32, 64' is neither JSON"),
     (["random", "--env", "placebench/Synthetic-v0", "--env-arg", "image_size=16"],
-     "environment 'placebench/Synthetic-v0' could not be made with kwargs {'image_size': 16, 'protocol': 'full'}"),
+     "image_size must be (H, W), two integers, got int 16"),
     (["random", "--env", "CartPole-v1"], "is it a placebench environment?"),
 ])
 def test_constructor_errors_are_one_line(tmp_path, capsys, argv, needle):

@@ -305,10 +305,10 @@ def test_bad_seed_and_num_envs_are_config_errors(episode):
 
 
 def test_environment_constructor_errors_name_the_env_and_kwargs():
-    with pytest.raises(EnvConfigError, match=r"environment 'placebench/Synthetic-v0' could not be made with kwargs "
-                                             r"\{'image_size': 16, 'protocol': 'full'\}: TypeError: "):
+    with pytest.raises(EnvConfigError, match=r"image_size must be \(H, W\), two integers, got int 16"):
         evaluate(StepCounter(), "placebench/Synthetic-v0", image_size=16, progress=False)
-    with pytest.raises(EnvConfigError, match=r"CartPole-v1.*is it a placebench environment"):
+    with pytest.raises(EnvConfigError, match=r"environment 'CartPole-v1' could not be made with kwargs .*TypeError: "
+                                             r".*is it a placebench environment"):
         evaluate(StepCounter(), "CartPole-v1", progress=False)
 
 
