@@ -23,6 +23,8 @@ CORE_COMMANDS: dict[str, str] = {
     "localizers": "placebench.cli.localizers",
     "run": "placebench.cli.run",
     "leaderboard": "placebench.cli.leaderboard",
+    "sweep": "placebench.cli.sweep",
+    "extract": "placebench.cli.extract",
 }
 
 

@@ -1,0 +1,183 @@
+"""One cell of a sweep: one ``placebench run`` (localizer + args, env + env args, protocol, episodes, seed).
+
+A cell's id is stable from its content: a readable prefix (localizer, env, seed) and the first 12 hex digits
+of the SHA-256 of its canonical JSON (keys sorted, no whitespace, every default filled in), so the same run
+gets the same directory in every sweep that contains it, whichever spec or axis order produced it.
+
+:func:`run_cell` is what a worker executes: build the localizer (:func:`make_localizer`), call
+:func:`placebench.evaluation.evaluate`, record the cell in the metadata (``metadata["sweep"]``) and write
+the report with :meth:`Report.save` (atomic). :func:`cell_is_done` is the resume test.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import inspect
+import json
+import re
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from placebench.errors import LocalizerError, PlacebenchError, ReportError
+
+__all__ = ["Cell", "cell_is_done", "check_localizer_args", "localizer_factory_for", "make_localizer", "run_cell"]
+
+_UNSAFE = re.compile(r"[^A-Za-z0-9._-]+")
+
+
+def _canonical(value: Any) -> str:
+    return json.dumps(value, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One run of a sweep (every field filled in; see :mod:`placebench.sweep.spec` for the defaults)."""
+
+    localizer: str
+    args: dict[str, Any] = field(default_factory=dict)
+    env: str = "placebench/Synthetic-v0"
+    env_args: dict[str, Any] = field(default_factory=dict)
+    protocol: str = "full"
+    episodes: int = 1
+    seed: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        """The cell as JSON data (what is hashed, recorded in ``sweep.json`` and in the report's metadata)."""
+        return json.loads(_canonical({"localizer": self.localizer, "args": self.args, "env": self.env,
+                                      "env_args": self.env_args, "protocol": self.protocol,
+                                      "episodes": self.episodes, "seed": self.seed}))
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Cell:
+        return cls(**data)
+
+    @property
+    def digest(self) -> str:
+        """SHA-256 of the canonical JSON of :meth:`to_dict`."""
+        return hashlib.sha256(_canonical(self.to_dict()).encode("ascii")).hexdigest()
+
+    @property
+    def id(self) -> str:
+        """``<localizer>_<env>_s<seed>_<sha12>``, filesystem-safe: the cell's directory name."""
+        loc = self.localizer.rsplit(":", 1)[-1]
+        env = self.env.rsplit("/", 1)[-1]
+        prefix = _UNSAFE.sub("-", f"{loc}_{env}_s{self.seed}").strip("-")[:60]
+        return f"{prefix}_{self.digest[:12]}"
+
+    def database_key(self) -> str:
+        """What decides the database descriptors: the localizer configuration and the environment's data
+        (cells that share it can share one extraction; the protocol, episodes and seed do not enter)."""
+        return hashlib.sha256(_canonical({"localizer": self.localizer, "args": self.args, "env": self.env,
+                                          "env_args": self.env_args}).encode("ascii")).hexdigest()[:16]
+
+
+def localizer_factory_for(spec: str) -> Any:
+    """The factory a cell's ``localizer`` names: a registered name (entry point ``placebench.localizers``), or
+    ``package.module:attribute`` for a factory that is not registered (a plugin under development, a test
+    localizer). Raises :class:`placebench.errors.UnknownNameError` / :class:`LocalizerError`."""
+    if ":" not in spec:
+        from placebench.registry import localizer_factory
+
+        return localizer_factory(spec)
+    module, _, attr = spec.partition(":")
+    try:
+        obj: Any = importlib.import_module(module)
+        for part in attr.split("."):
+            obj = getattr(obj, part)
+    except (ImportError, AttributeError) as exc:
+        raise LocalizerError(f"localizer {spec!r}: cannot import {attr!r} from module {module!r} ({exc})") from exc
+    if not callable(obj):
+        raise LocalizerError(f"localizer {spec!r} is a {type(obj).__name__}, not a class or factory")
+    return obj
+
+
+def check_localizer_args(spec: str, args: dict[str, Any]) -> None:
+    """The localizer exists and its signature accepts ``args`` (imports its module, builds nothing)."""
+    if ":" not in spec:
+        from placebench.registry import available_localizers
+        from placebench.errors import UnknownNameError
+
+        known = available_localizers()
+        if spec not in known:
+            raise UnknownNameError("localizer", spec, known)
+    factory = localizer_factory_for(spec)
+    try:
+        signature = inspect.signature(factory)
+    except (TypeError, ValueError):
+        return
+    try:
+        signature.bind(**args)
+    except TypeError as exc:
+        params = [p for p in signature.parameters if p not in ("self", "args", "kwargs")]
+        raise LocalizerError(f"localizer {spec!r} does not accept the arguments {sorted(args)}: {exc}; its "
+                             f"parameters: {', '.join(params) or '(none)'}") from None
+
+
+def make_localizer(spec: str, args: dict[str, Any]) -> Any:
+    """A new localizer for a cell (registered names go through :func:`placebench.registry.create_localizer`)."""
+    if ":" not in spec:
+        from placebench.registry import create_localizer
+
+        return create_localizer(spec, **args)
+    check_localizer_args(spec, args)
+    return localizer_factory_for(spec)(**args)
+
+
+def cell_is_done(cell: Cell, directory: str | Path) -> tuple[bool, str]:
+    """Whether ``directory`` holds this cell's finished report, and why not.
+
+    Done means: :meth:`Report.load` succeeds (all three files present, SHA-256s match, metrics recompute),
+    the metadata does not say ``"complete": false``, and ``metadata["sweep"]["cell"]`` is this cell's id.
+    """
+    from placebench.report import SUMMARY_FILE, Report
+
+    d = Path(directory)
+    if not (d / SUMMARY_FILE).is_file():
+        return False, "no report"
+    try:
+        report = Report.load(d)
+    except (ReportError, OSError) as exc:
+        return False, f"report does not load: {exc}"
+    if report.metadata.get("complete") is False:
+        return False, "report metadata says complete = false"
+    recorded = (report.metadata.get("sweep") or {}).get("cell")
+    if recorded != cell.id:
+        return False, f"report belongs to cell {recorded!r}, not {cell.id!r}"
+    return True, "done"
+
+
+def run_cell(cell: Cell, directory: str | Path, *, threads: int | None = None) -> dict[str, Any]:
+    """Run one cell and save its report to ``directory`` (atomically, :meth:`Report.save`).
+
+    ``threads``: the CPU threads this cell may use (its Ray ``num_cpus``); set with
+    :func:`placebench.sweep.threads.configure_threads` before the localizer is built. Returns the cell's
+    timings and headline metrics for ``sweep.json``. Errors propagate (the engine records them).
+    """
+    from placebench.evaluation import evaluate
+
+    t0 = time.perf_counter()
+    if threads is not None:
+        from placebench.sweep.threads import configure_threads
+
+        configure_threads(threads)
+    localizer = make_localizer(cell.localizer, cell.args)
+    built = time.perf_counter()
+    report = evaluate(localizer, cell.env, protocol=cell.protocol, episodes=cell.episodes, seed=cell.seed,
+                      progress=False, localizer_name=cell.localizer, **cell.env_args)
+    report.metadata["localizer"]["args"] = json.loads(_canonical(cell.args))
+    report.metadata["sweep"] = {"cell": cell.id, "spec": cell.to_dict()}
+    evaluated = time.perf_counter()
+    try:
+        report.save(directory)
+    except PlacebenchError:
+        raise
+    except OSError as exc:
+        raise ReportError(f"{directory}: cannot write the report ({exc})") from exc
+    done = time.perf_counter()
+    summary = {k: report.summary.get(k) for k in ("precision", "recall", "max_f1", "auprc")}
+    return {"timings": {"construct_s": built - t0, "evaluate_s": evaluated - built, "save_s": done - evaluated,
+                        "total_s": done - t0},
+            "metrics": summary, "frames": len(report)}

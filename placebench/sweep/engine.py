@@ -1,0 +1,158 @@
+"""The Ray engine: a sweep's cells as Ray tasks, on a local instance (default) or an existing cluster.
+
+Ray is imported only here, lazily (:func:`ray_module`): without it ``placebench sweep`` says in one line how
+to install it. :func:`start_engine` connects (``address=None``: a new local instance sized by ``num_cpus``;
+``"auto"`` or ``"ray://host:port"``: an existing cluster; a Ray already initialised in this process is used
+as it is). :func:`run_cells` submits the cells, at most ``max_parallel`` at a time, each as a task asking
+for ``cpus_per_cell`` CPUs whose worker limits its thread pools to that count
+(:func:`placebench.sweep.threads.configure_threads`). Ray retries a task whose worker process dies (killed,
+out of memory, node lost) up to ``max_retries`` times; an exception raised by the cell's own code is not
+retried (it would fail again) and marks the cell failed.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from placebench.errors import PlacebenchError
+from placebench.sweep.cells import Cell
+
+__all__ = ["INSTALL_HINT", "EngineConfig", "RayNotInstalledError", "SweepEngineError", "ray_module", "run_cells",
+           "start_engine"]
+
+INSTALL_HINT = "placebench sweep needs Ray, which is not installed: pip install 'placebench[ray]'"
+
+
+class RayNotInstalledError(PlacebenchError, ImportError):
+    """Ray is not installed (the message says how to install it)."""
+
+
+class SweepEngineError(PlacebenchError, RuntimeError):
+    """The engine cannot start or be reached (bad address, resources the cluster does not have)."""
+
+
+def ray_module() -> Any:
+    """``import ray``, or :class:`RayNotInstalledError` with the install command."""
+    try:
+        import ray
+    except ImportError:
+        raise RayNotInstalledError(INSTALL_HINT) from None
+    return ray
+
+
+@dataclass(frozen=True)
+class EngineConfig:
+    """How cells are run.
+
+    Attributes:
+        address: ``None`` starts a local Ray instance in this process; ``"auto"`` or ``"ray://host:port"``
+            (or ``host:port``) joins an existing cluster.
+        num_cpus: CPUs of the local instance (default: all of this machine's); not used with ``address``.
+        cpus_per_cell: Ray ``num_cpus`` of each cell's task, and the thread count its worker gets.
+        max_parallel: cells submitted at once (default: the cluster's CPUs // ``cpus_per_cell``).
+        max_retries: retries of a cell whose worker died before it is marked failed.
+    """
+
+    address: str | None = None
+    num_cpus: int | None = None
+    cpus_per_cell: int = 1
+    max_parallel: int | None = None
+    max_retries: int = 2
+
+    def __post_init__(self) -> None:
+        for name in ("num_cpus", "max_parallel"):
+            v = getattr(self, name)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
+                raise SweepEngineError(f"{name} must be an integer >= 1, got {v!r}")
+        if isinstance(self.cpus_per_cell, bool) or not isinstance(self.cpus_per_cell, int) or self.cpus_per_cell < 1:
+            raise SweepEngineError(f"cpus_per_cell must be an integer >= 1, got {self.cpus_per_cell!r}")
+        if isinstance(self.max_retries, bool) or not isinstance(self.max_retries, int) or self.max_retries < 0:
+            raise SweepEngineError(f"max_retries must be an integer >= 0, got {self.max_retries!r}")
+        if self.address is not None and self.num_cpus is not None:
+            raise SweepEngineError("num_cpus sizes a local Ray instance; it cannot be given with an address")
+
+
+def start_engine(config: EngineConfig) -> dict[str, Any]:
+    """Connect to Ray as ``config`` says; return the engine record for ``sweep.json``."""
+    ray = ray_module()
+    if not ray.is_initialized():
+        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
+                                  "logging_level": logging.WARNING}
+        if config.address is None:
+            kwargs.update(address="local", num_cpus=config.num_cpus)
+        else:
+            kwargs.update(address=config.address)
+        try:
+            ray.init(**kwargs)
+        except (ConnectionError, ValueError, RuntimeError) as exc:
+            where = config.address or "a local instance"
+            raise SweepEngineError(f"cannot start Ray on {where}: {exc}") from exc
+        address = config.address or "local"
+    else:
+        address = "existing"
+    context = ray.get_runtime_context()
+    resources = {k: v for k, v in ray.cluster_resources().items() if not k.startswith("node:")}
+    cpus = float(resources.get("CPU", 0.0))
+    if cpus < config.cpus_per_cell:
+        raise SweepEngineError(f"each cell asks for {config.cpus_per_cell} CPU(s) but the Ray cluster has {cpus:g}")
+    parallel = config.max_parallel or max(1, math.floor(cpus / config.cpus_per_cell))
+    return {"name": "ray", "ray_version": ray.__version__, "address": address,
+            "gcs_address": getattr(context, "gcs_address", None), "resources": resources,
+            "nodes": len([n for n in ray.nodes() if n.get("Alive")]), "cpus_per_cell": config.cpus_per_cell,
+            "max_parallel": parallel, "max_retries": config.max_retries}
+
+
+def _cell_task(cell: dict[str, Any], directory: str, threads: int) -> dict[str, Any]:
+    """What a worker runs for one cell (module level, so Ray pickles it by reference)."""
+    from placebench.sweep.cells import run_cell
+
+    return run_cell(Cell.from_dict(cell), directory, threads=threads)
+
+
+def describe_failure(exc: BaseException, max_retries: int) -> str:
+    """One line for ``sweep.json``: the cell's own exception, or how its worker died."""
+    ray = ray_module()
+    if isinstance(exc, ray.exceptions.RayTaskError):
+        cause = exc.cause if getattr(exc, "cause", None) is not None else exc
+        return f"{type(cause).__name__}: {cause}".splitlines()[0] if str(cause) else type(cause).__name__
+    if isinstance(exc, (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError,
+                        ray.exceptions.OutOfMemoryError)):
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        return f"{type(exc).__name__}: the worker died on each of {max_retries + 1} attempt(s). {first}"
+    return f"{type(exc).__name__}: {str(exc).strip().splitlines()[0] if str(exc).strip() else ''}"
+
+
+def run_cells(cells: Sequence[Cell], out: Path, engine: dict[str, Any], *,
+              on_start: Callable[[Cell], None], on_done: Callable[[Cell, dict[str, Any]], None],
+              on_fail: Callable[[Cell, str], None]) -> None:
+    """Run ``cells`` as Ray tasks, at most ``engine["max_parallel"]`` in flight; report each transition
+    through the callbacks (called in the driver, in completion order)."""
+    ray = ray_module()
+    threads = int(engine["cpus_per_cell"])
+    task = ray.remote(_cell_task).options(num_cpus=threads, max_retries=int(engine["max_retries"]),
+                                          retry_exceptions=False, name="placebench-cell")
+    queue = list(cells)
+    flight: dict[Any, Cell] = {}
+    try:
+        while queue or flight:
+            while queue and len(flight) < int(engine["max_parallel"]):
+                cell = queue.pop(0)
+                on_start(cell)
+                flight[task.remote(cell.to_dict(), str(out / cell.id), threads)] = cell
+            ready, _ = ray.wait(list(flight), num_returns=1)
+            for ref in ready:
+                cell = flight.pop(ref)
+                try:
+                    result = ray.get(ref)
+                except ray.exceptions.RayError as exc:
+                    on_fail(cell, describe_failure(exc, int(engine["max_retries"])))
+                else:
+                    on_done(cell, result)
+    finally:
+        for ref in flight:  # interrupted (Ctrl-C): do not leave cells running for nobody
+            ray.cancel(ref, force=True)

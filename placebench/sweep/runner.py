@@ -1,0 +1,129 @@
+""":func:`run_sweep`: check the spec, skip the finished cells, run the others on Ray, write the summary.
+
+Order of work (each step's output is durable before the next starts):
+
+1. every cell is checked (:func:`placebench.sweep.spec.check_cells`): a bad spec fails before Ray starts;
+2. each cell whose report in ``DIR/<cell id>/`` loads, validates and is not marked ``complete: false`` is
+   done already (``resumed``) unless ``overwrite``; the others are to run;
+3. ``DIR/sweep.json`` lists every cell; with ``shards``, databases are extracted first as sharded Ray tasks
+   (:func:`placebench.sweep.extraction.extract_sharded`, one per distinct localizer x database);
+4. cells run as Ray tasks (:func:`placebench.sweep.engine.run_cells`); ``sweep.json`` is rewritten as each
+   one starts and ends, a tqdm bar counts them;
+5. ``DIR/leaderboard.md`` and ``DIR/leaderboard.png`` (PR curves per comparable group and a bar chart) are
+   written from the done cells' reports (:mod:`placebench.leaderboard`, :mod:`placebench.plots`).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from placebench.sweep.cells import Cell, cell_is_done
+from placebench.sweep.engine import EngineConfig, run_cells, start_engine
+from placebench.sweep.spec import SweepSpec, check_cells
+from placebench.sweep.state import SweepState
+
+__all__ = ["SweepResult", "run_sweep", "write_leaderboard"]
+
+LEADERBOARD_FILE, PLOT_FILE = "leaderboard.md", "leaderboard.png"
+
+
+@dataclass
+class SweepResult:
+    """What a sweep did: the cells run now, those resumed, those that failed (id -> error)."""
+
+    state: SweepState
+    ran: list[str] = field(default_factory=list)
+    resumed: list[str] = field(default_factory=list)
+    failed: dict[str, str] = field(default_factory=dict)
+    extraction: list[dict[str, Any]] = field(default_factory=list)
+    leaderboard: Path | None = None
+    plot: Path | None = None
+
+    @property
+    def ok(self) -> bool:
+        return not self.failed
+
+
+def write_leaderboard(out: Path, cells: list[Cell]) -> tuple[Path | None, Path | None]:
+    """``leaderboard.md`` and ``leaderboard.png`` of the given (done) cells' reports; ``(None, None)`` when
+    there is none."""
+    from placebench.atomic import atomic_write
+    from placebench.leaderboard import build_table, load_runs, to_markdown
+    from placebench.plots import leaderboard_figure
+
+    if not cells:
+        return None, None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        runs = load_runs([out / c.id for c in cells])
+    table = build_table(runs)
+    md = atomic_write(out / LEADERBOARD_FILE, to_markdown(table))
+    png = leaderboard_figure(runs, table, out / PLOT_FILE)
+    return md, png
+
+
+def run_sweep(spec: SweepSpec, out: str | Path, config: EngineConfig, *, overwrite: bool = False,
+              shards: int | None = None, progress: bool = True) -> SweepResult:
+    """Run the sweep of ``spec`` into ``out`` (see the module docstring); returns what happened.
+
+    Failed cells do not raise: they are in :attr:`SweepResult.failed` and ``sweep.json``.
+    """
+    from tqdm.auto import tqdm
+
+    out = Path(out)
+    cells = list(spec.cells)
+    check_cells(cells, source=spec.path)
+    out.mkdir(parents=True, exist_ok=True)
+    todo, resumed = [], []
+    for cell in cells:
+        done, _ = (False, "overwrite") if overwrite else cell_is_done(cell, out / cell.id)
+        (resumed if done else todo).append(cell)
+    engine = start_engine(config)
+    state = SweepState.new(out, cells, spec=spec.path, engine=engine)
+    for cell in resumed:
+        state.cell(cell.id).update(state="done", resumed=True)
+    state.save()
+    result = SweepResult(state=state, resumed=[c.id for c in resumed])
+    if shards and todo:
+        from placebench.sweep.extraction import extract_for_cells
+
+        result.extraction = extract_for_cells(todo, shards=shards, engine=engine, progress=progress)
+    bar = tqdm(total=len(cells), initial=len(resumed), desc="sweep", unit="cell", disable=not progress,
+               file=sys.stderr)
+    t0: dict[str, float] = {}
+
+    def on_start(cell: Cell) -> None:
+        t0[cell.id] = time.perf_counter()
+        state.update(cell.id, state="running", error=None)
+
+    def on_done(cell: Cell, info: dict[str, Any]) -> None:
+        timings = {**info.get("timings", {}), "wall_s": time.perf_counter() - t0[cell.id]}
+        state.update(cell.id, state="done", resumed=False, timings=timings, metrics=info.get("metrics"))
+        result.ran.append(cell.id)
+        bar.update(1)
+
+    def on_fail(cell: Cell, error: str) -> None:
+        state.update(cell.id, state="failed", error=error, timings={"wall_s": time.perf_counter() - t0[cell.id]})
+        result.failed[cell.id] = error
+        bar.update(1)
+        bar.write(f"placebench sweep: cell {cell.id} failed: {error}", file=sys.stderr)
+
+    try:
+        run_cells(todo, out, engine, on_start=on_start, on_done=on_done, on_fail=on_fail)
+    except BaseException:
+        for entry in state.data["cells"]:  # interrupted: what was in flight did not finish
+            if entry["state"] == "running":
+                entry["state"] = "pending"
+        state.save()
+        raise
+    finally:
+        bar.close()
+    done = [c for c in cells if state.cell(c.id)["state"] == "done"]
+    result.leaderboard, result.plot = write_leaderboard(out, done)
+    state.save(finished=True)
+    return result
