@@ -110,6 +110,11 @@ class GlobalDescriptorLocalizer(Localizer):
         sequence: use online cone sequence matching instead of single-image NN.
         top_k, n_q, v_min, v_max, window, mu: sequence-matching parameters (ALGORITHMS.md sections 5-7);
             ``mu=None`` always answers (the PR sweep thresholds the ratio).
+        cache: keep the database descriptors on disk (off by default), keyed by the class, the
+            preprocessing, a digest of the network's weights and the database (fingerprint + sample images),
+            so a second build on the same database runs the network on no image; concurrent builds on one
+            machine extract once (:mod:`baselines.descriptor_cache`). Needed by :meth:`store_descriptors`.
+        cache_dir: where (default ``$PLACEBENCH_CACHE/global``, else ``~/.cache/placebench/global``).
     """
 
     mean: Sequence[float] = IMAGENET_MEAN
@@ -119,7 +124,7 @@ class GlobalDescriptorLocalizer(Localizer):
                  crop: int | None = 224, ranking_k: int = 20, index: str | None = None,
                  index_params: Mapping[str, Any] | None = None, sequence: bool = False, top_k: int = 5,
                  n_q: int = 10, v_min: float = 0.4, v_max: float = 2.5, window: int = 10,
-                 mu: float | None = None) -> None:
+                 mu: float | None = None, cache: bool = False, cache_dir: str | os.PathLike[str] | None = None) -> None:
         if batch_size < 1 or ranking_k < 1 or top_k < 1:
             raise ValueError(f"{self.name}: batch_size, ranking_k and top_k must be >= 1")
         self.batch_size, self.device = int(batch_size), str(device)
@@ -144,6 +149,10 @@ class GlobalDescriptorLocalizer(Localizer):
         self._db: np.ndarray | None = None
         self._index: Any = None
         self._matcher: Any = None
+        self.cache = bool(cache)
+        root = os.environ.get("PLACEBENCH_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "placebench")
+        self.cache_dir = Path(cache_dir) if cache_dir is not None else Path(root) / "global"
+        self.extracted = 0  # images run through the network by the last build()
 
     # --- to implement -------------------------------------------------------------------------------
     @abc.abstractmethod
@@ -164,14 +173,21 @@ class GlobalDescriptorLocalizer(Localizer):
         return desc.cpu().numpy().astype(np.float32, copy=False)
 
     def build(self, database: Traverse) -> None:
-        from tqdm.auto import tqdm
 
         n = len(database)
-        chunks = []
-        for start in tqdm(range(0, n, self.batch_size), desc=f"{self.name}: database", leave=False,
-                          disable=n < 4 * self.batch_size):
-            chunks.append(self.descriptors([database[i] for i in range(start, min(n, start + self.batch_size))]))
-        self._db = np.concatenate(chunks)
+        self.extracted = 0
+        path = self._descriptor_path(database) if self.cache else None
+        if path is None:
+            self._db = self._extract_rows(database, range(n), progress=True)
+        else:
+            from baselines.descriptor_cache import load_or_compute
+
+            def compute() -> np.ndarray:
+                self._store(path, self._extract_rows(database, range(n), progress=True))
+                return np.load(path)
+
+            # concurrent workers on one machine: the first extracts, the others wait and read its entry
+            self._db = load_or_compute(path, lambda: self._cached(path, n), compute)
         if self.index is not None:
             from baselines.retrieval import make_index
 
@@ -180,6 +196,78 @@ class GlobalDescriptorLocalizer(Localizer):
             from baselines.sequence import ConeMatcher
 
             self._matcher = ConeMatcher(n, n_q=self.n_q, v_min=self.v_min, v_max=self.v_max, window=self.window)
+
+    # --- descriptor cache and sharded extraction (placebench.sweep.extraction) -----------------------
+    def _extract_rows(self, database: Traverse, indices: Sequence[int], *, progress: bool = False) -> np.ndarray:
+        from tqdm.auto import tqdm
+
+        idx = [int(i) for i in indices]
+        if any(not 0 <= i < len(database) for i in idx):
+            raise LocalizerError(f"{self.name}: descriptor indices must lie in [0, {len(database)})")
+        chunks = []
+        for start in tqdm(range(0, len(idx), self.batch_size), desc=f"{self.name}: database", leave=False,
+                          disable=not progress or len(idx) < 4 * self.batch_size):
+            chunks.append(self.descriptors([database[i] for i in idx[start:start + self.batch_size]]))
+            self.extracted += len(idx[start:start + self.batch_size])
+        return np.concatenate(chunks) if chunks else np.zeros((0, 0), dtype=np.float32)
+
+    def _descriptor_path(self, database: Traverse) -> Path | None:
+        """The cache entry of this network + preprocessing on ``database`` (``None``: no database fingerprint)."""
+        import hashlib
+        import json
+
+        from baselines.descriptor_cache import database_key, module_digest
+
+        db_key = database_key(database)
+        if db_key is None:
+            return None
+        net = getattr(self, "net", None)
+        weights = module_digest(net) if isinstance(net, torch.nn.Module) else None
+        key = json.dumps({"v": 1, "class": f"{type(self).__module__}.{type(self).__qualname__}",
+                          "version": getattr(self, "version", ""), "network": self.network_config(),
+                          "resize": self.resize, "crop": self.crop, "mean": list(self.mean), "std": list(self.std),
+                          "weights": weights, "database": db_key}, sort_keys=True, default=str)
+        return self.cache_dir / f"{self.name}-{hashlib.sha256(key.encode()).hexdigest()[:24]}.npy"
+
+    @staticmethod
+    def _cached(path: Path, n: int) -> np.ndarray | None:
+        if not path.is_file():
+            return None
+        try:
+            arr = np.load(path, allow_pickle=False)
+        except (OSError, ValueError):  # a damaged cache entry is recomputed, never trusted
+            return None
+        ok = arr.ndim == 2 and arr.shape[0] == n and arr.dtype == np.float32 and bool(np.isfinite(arr).all())
+        return arr if ok else None
+
+    @staticmethod
+    def _store(path: Path, descriptors: np.ndarray) -> None:
+        from placebench.atomic import atomic_path
+
+        with atomic_path(path, suffix=".npy") as tmp:
+            np.save(tmp, np.ascontiguousarray(descriptors, dtype=np.float32), allow_pickle=False)
+
+    def extract(self, database: Traverse, indices: Sequence[int]) -> np.ndarray:
+        """The L2-normalised descriptors :meth:`build` computes for ``database[indices]``, float32
+        ``[len(indices), D]`` (``indices=[]``: nothing to prepare, a ``(0, 0)`` array)."""
+        return self._extract_rows(database, indices)
+
+    def store_descriptors(self, database: Traverse, descriptors: np.ndarray) -> Path:
+        """Write the full ``[len(database), D]`` matrix into the cache entry :meth:`build` reads (needs
+        ``cache=True``)."""
+        from baselines.descriptor_cache import cache_lock
+
+        path = self._descriptor_path(database) if self.cache else None
+        if path is None:
+            raise LocalizerError(f"{self.name}: store_descriptors() needs cache=True and a database with a "
+                                 "fingerprint")
+        arr = np.asarray(descriptors)
+        if arr.ndim != 2 or arr.shape[0] != len(database) or arr.dtype != np.float32 or not np.isfinite(arr).all():
+            raise LocalizerError(f"{self.name}: store_descriptors() needs finite float32 descriptors with "
+                                 f"{len(database)} rows, got {arr.shape} {arr.dtype}")
+        with cache_lock(path):
+            self._store(path, arr)
+        return path
 
     def reset(self) -> None:
         if self._matcher is not None:

@@ -51,6 +51,7 @@ from torchvision.transforms import InterpolationMode
 from torchvision.transforms import functional as TF
 from tqdm.auto import tqdm
 
+from baselines.descriptor_cache import cache_lock, load_or_compute
 from baselines.retrieval import (
     ApproximateIndex,
     ExactIndex,
@@ -243,16 +244,54 @@ class UnifiedLocalizer(Localizer):
             raise LocalizerError("unified: the database traverse is empty")
         self.extracted = 0
         self.cache_hits = []
+        db_fp = self._prepare(database)
+        descriptors = self._database_descriptors(database, db_fp)
+        self._index = make_index(descriptors, self.index, self.index_params)
+        self._matcher = ConeMatcher(n, **self.matcher_params)
+        self._scene_mask = self._make_scene_mask(database)
+
+    def _prepare(self, database: Traverse) -> str | None:
+        """The database's cache key; an untrained network is fitted on the database first (cached)."""
         db_fp = database.fingerprint() if callable(getattr(database, "fingerprint", None)) else None
         if db_fp is not None:
             db_fp = f"{db_fp}|{_sample_digest(database)}"
         if not self._trained:
             self._fit_on_database(database, db_fp)
         self._fingerprint = self._model_fingerprint()
-        descriptors = self._database_descriptors(database, db_fp)
-        self._index = make_index(descriptors, self.index, self.index_params)
-        self._matcher = ConeMatcher(n, **self.matcher_params)
-        self._scene_mask = self._make_scene_mask(database)
+        return db_fp
+
+    # --- sharded extraction (placebench.sweep.extraction) -------------------------------------------
+    def extract(self, database: Traverse, indices: Sequence[int]) -> np.ndarray:
+        """The descriptors ``build(database)`` computes for ``database[indices]``, float32 ``[len(indices), D]``
+        (an untrained network is fitted on the whole database first, through the cache; ``indices=[]`` does
+        only that). Batches start at ``indices[0]``: shards cut at multiples of ``batch_size`` run the very
+        batches of an unsharded build."""
+        self._prepare(database)
+        idx = [int(i) for i in indices]
+        if any(not 0 <= i < len(database) for i in idx):
+            raise LocalizerError(f"unified: extract() indices must lie in [0, {len(database)})")
+        with torch.inference_mode():
+            rows = [self.net(x, scenes=False).descriptor.float().cpu().numpy()
+                    for x in self._batches(database, idx, "unified: descriptors")]
+        if not rows:
+            return np.zeros((0, self.net.descriptor_dim), dtype=np.float32)
+        return np.ascontiguousarray(np.concatenate(rows, axis=0), dtype=np.float32)
+
+    def store_descriptors(self, database: Traverse, descriptors: np.ndarray) -> Path:
+        """Write the full ``[len(database), D]`` descriptor matrix into the cache entry :meth:`build` reads."""
+        db_fp = self._prepare(database)
+        if not self.cache or db_fp is None:
+            raise LocalizerError("unified: store_descriptors() needs the descriptor cache (cache=True) and a "
+                                 "database with a fingerprint")
+        arr = np.asarray(descriptors)
+        n, dim = len(database), self.net.descriptor_dim
+        if arr.shape != (n, dim) or arr.dtype != np.float32 or not np.isfinite(arr).all():
+            raise LocalizerError(f"unified: store_descriptors() needs finite float32 descriptors of shape "
+                                 f"({n}, {dim}), got {arr.shape} {arr.dtype}")
+        path = self._descriptor_path(db_fp)
+        with cache_lock(path):
+            self._write_descriptors(path, database, db_fp, [arr])
+        return path
 
     def reset(self) -> None:
         if self._matcher is not None:
@@ -336,11 +375,29 @@ class UnifiedLocalizer(Localizer):
         key = hashlib.sha256("|".join(map(str, (_CACHE_VERSION, kind, *parts))).encode()).hexdigest()[:24]
         return self.cache_dir / f"{kind}-{key}"
 
+    def _descriptor_path(self, db_fp: str) -> Path:
+        return self._cache_path("descriptors", self._fingerprint, db_fp, self.input_size).with_suffix(".npy")
+
+    def _write_descriptors(self, path: Path, database: Traverse, db_fp: str, batches: Any) -> None:
+        n, dim = len(database), self.net.descriptor_dim
+        write_descriptors(path, n, dim, batches, dtype="float32")
+        atomic_write(path.with_suffix(".json"), json.dumps(
+            {"database": db_fp, "model": self._fingerprint, "input_size": self.input_size, "n": n, "dim": dim,
+             "database_name": getattr(database, "name", None)}, indent=1).encode())
+
     def _database_descriptors(self, database: Traverse, db_fp: str | None) -> np.ndarray:
         n, dim = len(database), self.net.descriptor_dim
-        path = None
-        if self.cache and db_fp is not None:
-            path = self._cache_path("descriptors", self._fingerprint, db_fp, self.input_size).with_suffix(".npy")
+
+        def batches() -> Iterator[np.ndarray]:
+            with torch.inference_mode():
+                for x in self._batches(database, range(n), "unified: database descriptors"):
+                    yield self.net(x, scenes=False).descriptor.float().cpu().numpy()
+
+        if not self.cache or db_fp is None:
+            return np.ascontiguousarray(np.concatenate(list(batches()), axis=0), dtype=np.float32)
+        path = self._descriptor_path(db_fp)
+
+        def cached() -> np.ndarray | None:
             if path.is_file():
                 try:
                     arr = load_descriptors(path, mmap=True)
@@ -349,19 +406,14 @@ class UnifiedLocalizer(Localizer):
                         return arr
                 except Exception:  # a damaged cache entry is recomputed, never trusted
                     pass
+            return None
 
-        def batches() -> Iterator[np.ndarray]:
-            with torch.inference_mode():
-                for x in self._batches(database, range(n), "unified: database descriptors"):
-                    yield self.net(x, scenes=False).descriptor.float().cpu().numpy()
+        def compute() -> np.ndarray:
+            self._write_descriptors(path, database, db_fp, batches())
+            return load_descriptors(path, mmap=True)
 
-        if path is None:
-            return np.ascontiguousarray(np.concatenate(list(batches()), axis=0), dtype=np.float32)
-        write_descriptors(path, n, dim, batches(), dtype="float32")
-        atomic_write(path.with_suffix(".json"), json.dumps(
-            {"database": db_fp, "model": self._fingerprint, "input_size": self.input_size, "n": n, "dim": dim,
-             "database_name": getattr(database, "name", None)}, indent=1).encode())
-        return load_descriptors(path, mmap=True)
+        # concurrent workers on one machine: the first extracts, the others wait and read its entry
+        return load_or_compute(path, cached, compute)
 
     def _fit_on_database(self, database: Traverse, db_fp: str | None) -> None:
         """Untrained networks only: BatchNorm statistics (random init) and NetVLAD clusters from the database.
@@ -385,9 +437,16 @@ class UnifiedLocalizer(Localizer):
             path = self._cache_path("clusters", base_fp, db_fp, self.input_size, self.cluster_images,
                                     self.cluster_per_image, self.cluster_iterations, self.init_variant,
                                     self.calibrate_batchnorm, self.seed).with_suffix(".pt")
-            if path.is_file() and self._load_fitted_state(path):
-                self.cache_hits.append("clusters")
-                return
+            with cache_lock(path):  # concurrent workers fit once; the others wait and load the fit
+                if path.is_file() and self._load_fitted_state(path):
+                    self.cache_hits.append("clusters")
+                    return
+                self._fit(database, chosen, path)
+            return
+        self._fit(database, chosen, path)
+
+    def _fit(self, database: Traverse, chosen: list[int], path: Path | None) -> None:
+        """Calibrate BatchNorm (if asked), fit the NetVLAD clusters on ``database[chosen]``, cache to ``path``."""
         if self.calibrate_batchnorm:
             self._calibrate_batchnorm(database, chosen)
         netvlad = self.net.netvlad

@@ -97,8 +97,8 @@ def localizer_factory_for(spec: str) -> Any:
 def check_localizer_args(spec: str, args: dict[str, Any]) -> None:
     """The localizer exists and its signature accepts ``args`` (imports its module, builds nothing)."""
     if ":" not in spec:
-        from placebench.registry import available_localizers
         from placebench.errors import UnknownNameError
+        from placebench.registry import available_localizers
 
         known = available_localizers()
         if spec not in known:

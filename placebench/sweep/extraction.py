@@ -22,6 +22,7 @@ shared filesystem (``PLACEBENCH_CACHE``) for other nodes to see it.
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -46,7 +47,7 @@ def shard_ranges(n: int, shards: int, *, align: int = 1) -> list[tuple[int, int]
     align = max(1, int(align))
     blocks = -(-n // align)
     cuts = [min(n, round(blocks * k / shards) * align) for k in range(shards + 1)]
-    return [(a, b) for a, b in zip(cuts, cuts[1:]) if b > a]
+    return [(a, b) for a, b in itertools.pairwise(cuts) if b > a]
 
 
 def _database(env_id: str, env_args: dict[str, Any]) -> tuple[Any, Any]:

@@ -103,7 +103,7 @@ def _check_value(key: str, value: Any, where: str) -> Any:
     types, expected = KEYS[key]
     if isinstance(value, bool) or not isinstance(value, types):
         raise SweepSpecError(f"{where} = {value!r} ({type(value).__name__}): expected {expected}")
-    if key == "episodes" and value < 1 or key == "seed" and value < 0:
+    if (key == "episodes" and value < 1) or (key == "seed" and value < 0):
         raise SweepSpecError(f"{where} = {value!r}: expected {expected}")
     if key in ("localizer", "env", "protocol") and not value.strip():
         raise SweepSpecError(f"{where} is empty: expected {expected}")
