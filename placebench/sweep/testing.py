@@ -7,8 +7,9 @@ fault has happened or not:
 - :class:`FailingLocalizer` raises at :meth:`build` (an ordinary exception: not retried).
 - :class:`KillOnceLocalizer` kills its own process with SIGKILL at :meth:`build` unless ``marker`` exists
   (it creates the file first), so the first attempt dies like a crashed worker and the retry succeeds.
-- :class:`KillProcessLocalizer` sends SIGKILL to the process whose id is in the file ``pid_file`` (waits up to
-  ``wait_s`` for the file to appear), once: the file is removed first. Used to kill a sweep's driver mid-run.
+- :class:`KillProcessLocalizer` (``kill=True``) sends SIGKILL to the process whose id is in the file ``pid_file``
+  (waits up to ``wait_s`` for the file to appear), once: the file is renamed first. Kills a sweep's driver
+  mid-run.
 - :class:`BusyLocalizer` spends ``work`` units of single-threaded CPU per frame (a CPU-bound cell for the
   parallel-speed benchmark).
 """
@@ -77,13 +78,16 @@ class KillOnceLocalizer(_Guess):
 
 
 class KillProcessLocalizer(_Guess):
-    """SIGKILLs the process named in ``pid_file`` at build (once: the file is removed first)."""
+    """With ``kill=True``, SIGKILLs the process named in ``pid_file`` at build, once: the file is renamed to
+    ``*.done`` first (with ``kill=False`` it is a plain guess)."""
 
-    def __init__(self, pid_file: str, wait_s: float = 60.0, seed: int = 0) -> None:
+    def __init__(self, pid_file: str, kill: bool = True, wait_s: float = 60.0, seed: int = 0) -> None:
         super().__init__(seed)
-        self.pid_file, self.wait_s = str(pid_file), float(wait_s)
+        self.pid_file, self.kill, self.wait_s = str(pid_file), bool(kill), float(wait_s)
 
     def build(self, database: Traverse) -> None:
+        if not self.kill:
+            return super().build(database)
         path = Path(self.pid_file)
         deadline = time.monotonic() + self.wait_s
         while not path.exists() and time.monotonic() < deadline and not path.with_suffix(".done").exists():
