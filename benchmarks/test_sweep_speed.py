@@ -1,0 +1,104 @@
+"""``placebench sweep`` on Ray: per-cell overhead against a plain run, and the speed-up of 2 workers.
+
+Run::
+
+    python -m pytest benchmarks/test_sweep_speed.py --benchmark-only -p no:cacheprovider -s
+
+- ``test_per_cell_overhead``: one tiny cell (``pixel-nn``, 20 frames of 32 x 32) through the sweep path
+  (``run_cells``: a Ray task, ``sweep.json`` written at start and end) against the same cell run plainly in
+  this process (:func:`placebench.sweep.cells.run_cell`: ``evaluate`` + ``Report.save``, what ``placebench
+  run`` does). Ray is started and its workers warmed before timing. Target: overhead <= 1 s.
+- ``test_parallel_speedup``: 8 CPU-bound cells (:class:`placebench.sweep.testing.BusyLocalizer`, single
+  threaded) on a 2-CPU local Ray instance against the same 8 cells one after another in this process (one
+  thread). Target: sweep wall time <= 0.6 x sequential.
+
+Targets are reported in ``extra_info`` with the 1-minute load average, never asserted: a loaded machine
+must not fail the suite.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import pytest
+
+ray = pytest.importorskip("ray")
+
+from placebench.sweep.cells import Cell, run_cell  # noqa: E402
+from placebench.sweep.engine import EngineConfig, run_cells, start_engine  # noqa: E402
+from placebench.sweep.state import SweepState  # noqa: E402
+from placebench.sweep.threads import configure_threads  # noqa: E402
+
+TINY = {"num_frames": 20, "image_size": [32, 32]}
+OVERHEAD_TARGET_S, SPEEDUP_TARGET = 1.0, 0.6
+
+
+@pytest.fixture(scope="module")
+def engine():
+    if ray.is_initialized():
+        ray.shutdown()
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False,
+             object_store_memory=200 * 1024 * 1024)
+    yield start_engine(EngineConfig())
+    ray.shutdown()
+
+
+def sweep_cells(cells: list[Cell], out: Path, engine: dict) -> float:
+    """Wall time of running ``cells`` through the sweep path (Ray tasks + sweep.json updates)."""
+    state = SweepState.new(out, cells, spec="bench", engine=engine)
+    state.save()
+    failed: list[str] = []
+    t0 = time.perf_counter()
+    run_cells(cells, out, engine, on_start=lambda c: state.update(c.id, state="running"),
+              on_done=lambda c, info: state.update(c.id, state="done"),
+              on_fail=lambda c, e: failed.append(e))
+    wall = time.perf_counter() - t0
+    assert not failed, failed
+    return wall
+
+
+def test_per_cell_overhead(benchmark, engine, tmp_path: Path, smoke: bool) -> None:
+    cell = Cell(localizer="pixel-nn", env_args=dict(TINY))
+    configure_threads(1)
+    rounds = 1 if smoke else 5
+    sweep_cells([cell, Cell(localizer="pixel-nn", env_args=dict(TINY), seed=1)], tmp_path / "warm", engine)
+    plain = []
+    for k in range(rounds):
+        t0 = time.perf_counter()
+        run_cell(cell, tmp_path / f"plain{k}")
+        plain.append(time.perf_counter() - t0)
+    counter = iter(range(10 ** 6))
+    walls: list[float] = []
+    benchmark.pedantic(lambda: walls.append(sweep_cells([cell], tmp_path / f"sweep{next(counter)}", engine)),
+                       rounds=rounds, iterations=1)
+    swept = sorted(walls)[len(walls) // 2]
+    overhead = swept - sorted(plain)[len(plain) // 2]
+    benchmark.extra_info.update(plain_median_s=round(sorted(plain)[len(plain) // 2], 3), sweep_median_s=round(swept, 3),
+                                overhead_s=round(overhead, 3), target_s=OVERHEAD_TARGET_S,
+                                goal_met=None if smoke else overhead <= OVERHEAD_TARGET_S,
+                                load_avg_1min=round(os.getloadavg()[0], 2), cpus=os.cpu_count())
+    print(f"\n{benchmark.extra_info}")
+
+
+def test_parallel_speedup(benchmark, engine, tmp_path: Path, smoke: bool) -> None:
+    work = 20 if smoke else 400
+    cells = [Cell(localizer="placebench.sweep.testing:BusyLocalizer", args={"work": work}, env_args=dict(TINY),
+                  seed=s) for s in range(8)]
+    configure_threads(1)
+    load_before = os.getloadavg()[0]
+    sweep_cells(cells[:2], tmp_path / "warm", engine)  # warm both workers (imports) before timing
+    t0 = time.perf_counter()
+    for cell in cells:
+        run_cell(cell, tmp_path / "sequential" / cell.id)
+    sequential = time.perf_counter() - t0
+    walls: list[float] = []
+    benchmark.pedantic(lambda: walls.append(sweep_cells(cells, tmp_path / "sweep", engine)), rounds=1, iterations=1)
+    parallel = walls[0]
+    ratio = parallel / sequential
+    benchmark.extra_info.update(sequential_s=round(sequential, 3), sweep_s=round(parallel, 3), ratio=round(ratio, 3),
+                                target_ratio=SPEEDUP_TARGET, goal_met=None if smoke else ratio <= SPEEDUP_TARGET,
+                                load_avg_1min_before=round(load_before, 2),
+                                load_avg_1min_after=round(os.getloadavg()[0], 2), cpus=os.cpu_count())
+    print(f"\n{benchmark.extra_info}")
