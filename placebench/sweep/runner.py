@@ -49,12 +49,12 @@ class SweepResult:
         return not self.failed
 
 
-def write_leaderboard(out: Path, cells: list[Cell]) -> tuple[Path | None, Path | None]:
-    """``leaderboard.md`` and ``leaderboard.png`` of the given (done) cells' reports; ``(None, None)`` when
-    there is none."""
+def write_leaderboard(out: Path, cells: list[Cell], axes: list[str]) -> tuple[Path | None, Path | None]:
+    """``leaderboard.md`` and ``leaderboard.png`` (:func:`placebench.sweep.plot.sweep_figure`) of the given
+    (done) cells' reports; ``(None, None)`` when there is none."""
     from placebench.atomic import atomic_write
     from placebench.leaderboard import build_table, load_runs, to_markdown
-    from placebench.plots import leaderboard_figure
+    from placebench.sweep.plot import cell_labels, sweep_figure
 
     if not cells:
         return None, None
@@ -63,7 +63,7 @@ def write_leaderboard(out: Path, cells: list[Cell]) -> tuple[Path | None, Path |
         runs = load_runs([out / c.id for c in cells])
     table = build_table(runs)
     md = atomic_write(out / LEADERBOARD_FILE, to_markdown(table))
-    png = leaderboard_figure(runs, table, out / PLOT_FILE)
+    png = sweep_figure(runs, table, cell_labels(cells, axes), out / PLOT_FILE)
     return md, png
 
 
@@ -124,6 +124,6 @@ def run_sweep(spec: SweepSpec, out: str | Path, config: EngineConfig, *, overwri
     finally:
         bar.close()
     done = [c for c in cells if state.cell(c.id)["state"] == "done"]
-    result.leaderboard, result.plot = write_leaderboard(out, done)
+    result.leaderboard, result.plot = write_leaderboard(out, done, list(spec.axes))
     state.save(finished=True)
     return result
