@@ -83,7 +83,7 @@ def test_per_cell_overhead(benchmark, engine, tmp_path: Path, smoke: bool) -> No
 
 
 def test_parallel_speedup(benchmark, engine, tmp_path: Path, smoke: bool) -> None:
-    work = 20 if smoke else 400
+    work = 20 if smoke else 3000
     cells = [Cell(localizer="placebench.sweep.testing:BusyLocalizer", args={"work": work}, env_args=dict(TINY),
                   seed=s) for s in range(8)]
     configure_threads(1)

@@ -148,7 +148,8 @@ def test_a_worker_that_dies_on_every_attempt_is_marked_failed(tmp_path: Path) ->
     assert "WorkerCrashedError" in error and "1 attempt(s)" in error
 
 
-def test_a_driver_killed_mid_sweep_loses_nothing_and_the_rerun_completes(tmp_path: Path) -> None:
+def test_a_driver_killed_mid_sweep_loses_nothing_and_the_rerun_completes(tmp_path: Path,
+                                                                        capsys: pytest.CaptureFixture[str]) -> None:
     pid_file = tmp_path / "driver.pid"
     spec = tmp_path / "killdriver.toml"
     spec.write_text(f'[fixed]\nlocalizer = "{TESTING}:KillProcessLocalizer"\n'
@@ -169,6 +170,8 @@ def test_a_driver_killed_mid_sweep_loses_nothing_and_the_rerun_completes(tmp_pat
     before = {i: files_stat(out / i) for i in survivors}
     for i in survivors:
         Report.load(out / i)
+    main(["sweep", "--status", str(out)])
+    assert "interrupted: the driver (pid" in capsys.readouterr().out
     assert main(["sweep", str(spec), "--out", str(out), "--no-progress"]) == 0
     after = SweepState.load(out)
     assert after.counts()["done"] == 4 and after.data["driver"]["finished"]

@@ -120,3 +120,14 @@ def test_core_sweep_modules_import_neither_ray_nor_torch() -> None:
             "bad = [x for x in ('ray', 'torch') if x in sys.modules]; print(bad); sys.exit(bool(bad))")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_plot_labels_name_the_axis_values_of_each_cell(tmp_path: Path) -> None:
+    from placebench.sweep.plot import cell_labels
+
+    spec = load_spec(write(tmp_path, GRID))
+    labels = cell_labels(spec.cells, list(spec.axes))
+    assert labels[spec.cells[0].id] == "random preset=easy seed=0"
+    assert len(set(labels.values())) == 8
+    same = [Cell(localizer="random", seed=0), Cell(localizer="random", seed=1)]
+    assert cell_labels(same, []) == {c.id: f"random ({c.id})" for c in same}  # no axis tells them apart
