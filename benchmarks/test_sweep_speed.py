@@ -64,41 +64,52 @@ def test_per_cell_overhead(benchmark, engine, tmp_path: Path, smoke: bool) -> No
     configure_threads(1)
     rounds = 1 if smoke else 5
     sweep_cells([cell, Cell(localizer="pixel-nn", env_args=dict(TINY), seed=1)], tmp_path / "warm", engine)
-    plain = []
-    for k in range(rounds):
+    plain: list[float] = []
+    swept: list[float] = []
+
+    def one_pair() -> None:  # a plain run and a one-cell sweep back to back (same load)
+        k = len(plain)
         t0 = time.perf_counter()
         run_cell(cell, tmp_path / f"plain{k}")
         plain.append(time.perf_counter() - t0)
-    counter = iter(range(10 ** 6))
-    walls: list[float] = []
-    benchmark.pedantic(lambda: walls.append(sweep_cells([cell], tmp_path / f"sweep{next(counter)}", engine)),
-                       rounds=rounds, iterations=1)
-    swept = sorted(walls)[len(walls) // 2]
-    overhead = swept - sorted(plain)[len(plain) // 2]
-    benchmark.extra_info.update(plain_median_s=round(sorted(plain)[len(plain) // 2], 3), sweep_median_s=round(swept, 3),
-                                overhead_s=round(overhead, 3), target_s=OVERHEAD_TARGET_S,
+        swept.append(sweep_cells([cell], tmp_path / f"sweep{k}", engine))
+
+    benchmark.pedantic(one_pair, rounds=rounds, iterations=1)
+    overheads = sorted(s - p for s, p in zip(swept, plain))
+    overhead = overheads[len(overheads) // 2]
+    benchmark.extra_info.update(plain_s=[round(v, 3) for v in plain], sweep_s=[round(v, 3) for v in swept],
+                                overhead_median_s=round(overhead, 3), target_s=OVERHEAD_TARGET_S,
                                 goal_met=None if smoke else overhead <= OVERHEAD_TARGET_S,
                                 load_avg_1min=round(os.getloadavg()[0], 2), cpus=os.cpu_count())
     print(f"\n{benchmark.extra_info}")
 
 
 def test_parallel_speedup(benchmark, engine, tmp_path: Path, smoke: bool) -> None:
-    work = 20 if smoke else 3000
+    work, pairs = (20, 1) if smoke else (1500, 2)
     cells = [Cell(localizer="placebench.sweep.testing:BusyLocalizer", args={"work": work}, env_args=dict(TINY),
                   seed=s) for s in range(8)]
     configure_threads(1)
     load_before = os.getloadavg()[0]
     sweep_cells(cells[:2], tmp_path / "warm", engine)  # warm both workers (imports) before timing
-    t0 = time.perf_counter()
-    for cell in cells:
-        run_cell(cell, tmp_path / "sequential" / cell.id)
-    sequential = time.perf_counter() - t0
-    walls: list[float] = []
-    benchmark.pedantic(lambda: walls.append(sweep_cells(cells, tmp_path / "sweep", engine)), rounds=1, iterations=1)
-    parallel = walls[0]
-    ratio = parallel / sequential
-    benchmark.extra_info.update(sequential_s=round(sequential, 3), sweep_s=round(parallel, 3), ratio=round(ratio, 3),
-                                target_ratio=SPEEDUP_TARGET, goal_met=None if smoke else ratio <= SPEEDUP_TARGET,
+    sequential: list[float] = []
+    parallel: list[float] = []
+
+    def one_pair() -> None:
+        # sequential and parallel back to back, so both see the same load from other processes
+        k = len(sequential)
+        t0 = time.perf_counter()
+        for cell in cells:
+            run_cell(cell, tmp_path / f"sequential{k}" / cell.id)
+        sequential.append(time.perf_counter() - t0)
+        parallel.append(sweep_cells(cells, tmp_path / f"sweep{k}", engine))
+
+    benchmark.pedantic(one_pair, rounds=pairs, iterations=1)
+    ratios = sorted(p / q for p, q in zip(parallel, sequential))
+    ratio = ratios[len(ratios) // 2] if len(ratios) % 2 else sum(ratios[len(ratios) // 2 - 1:][:2]) / 2
+    benchmark.extra_info.update(sequential_s=[round(v, 3) for v in sequential],
+                                sweep_s=[round(v, 3) for v in parallel], ratios=[round(r, 3) for r in ratios],
+                                ratio_median=round(ratio, 3), target_ratio=SPEEDUP_TARGET,
+                                goal_met=None if smoke else ratio <= SPEEDUP_TARGET,
                                 load_avg_1min_before=round(load_before, 2),
                                 load_avg_1min_after=round(os.getloadavg()[0], 2), cpus=os.cpu_count())
     print(f"\n{benchmark.extra_info}")

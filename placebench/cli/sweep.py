@@ -6,7 +6,8 @@
                      [--max-parallel N] [--max-retries N] [--extract-shards N] [--overwrite] [--no-progress]
     placebench sweep --status DIR
 
-Exit status: 0 when every cell is done, 1 when some failed (they are listed), 2 for a bad spec or engine.
+Exit status: 0 when every cell is done, 1 when some failed (they are listed), 2 for a bad spec or engine, 130
+when interrupted (Ctrl-C; rerun to resume). ``--status`` exits 1 when a cell failed.
 """
 
 from __future__ import annotations
@@ -66,8 +67,13 @@ def run(args: argparse.Namespace) -> int:
     ray_module()  # say how to install Ray before anything else is done
     config = EngineConfig(address=args.address, num_cpus=args.num_cpus, cpus_per_cell=args.cpus_per_cell,
                           max_parallel=args.max_parallel, max_retries=args.max_retries)
-    result = run_sweep(spec, args.out, config, overwrite=args.overwrite, shards=args.extract_shards,
-                       progress=not args.no_progress)
+    try:
+        result = run_sweep(spec, args.out, config, overwrite=args.overwrite, shards=args.extract_shards,
+                           progress=not args.no_progress)
+    except KeyboardInterrupt:
+        print(f"placebench sweep: interrupted; the reports written so far are kept in {args.out}; rerun the same "
+              "command to resume", file=sys.stderr)
+        return 130
     counts = result.state.counts()
     print(f"placebench sweep: {len(spec.cells)} cells: {len(result.ran)} ran, {len(result.resumed)} already done, "
           f"{counts['failed']} failed; state in {result.state.path}")

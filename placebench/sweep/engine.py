@@ -95,14 +95,17 @@ def start_engine(config: EngineConfig) -> dict[str, Any]:
         address = config.address or "local"
     else:
         address = "existing"
-    context = ray.get_runtime_context()
+    try:
+        gcs_address = ray.get_runtime_context().gcs_address
+    except Exception:  # Ray Client connections do not expose it
+        gcs_address = None
     resources = {k: v for k, v in ray.cluster_resources().items() if not k.startswith("node:")}
     cpus = float(resources.get("CPU", 0.0))
     if cpus < config.cpus_per_cell:
         raise SweepEngineError(f"each cell asks for {config.cpus_per_cell} CPU(s) but the Ray cluster has {cpus:g}")
     parallel = config.max_parallel or max(1, math.floor(cpus / config.cpus_per_cell))
     return {"name": "ray", "ray_version": ray.__version__, "address": address,
-            "gcs_address": getattr(context, "gcs_address", None), "resources": resources,
+            "gcs_address": gcs_address, "resources": resources,
             "nodes": len([n for n in ray.nodes() if n.get("Alive")]), "cpus_per_cell": config.cpus_per_cell,
             "max_parallel": parallel, "max_retries": config.max_retries}
 
