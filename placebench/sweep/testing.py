@@ -7,9 +7,9 @@ fault has happened or not:
 - :class:`FailingLocalizer` raises at :meth:`build` (an ordinary exception: not retried).
 - :class:`KillOnceLocalizer` kills its own process with SIGKILL at :meth:`build` unless ``marker`` exists
   (it creates the file first), so the first attempt dies like a crashed worker and the retry succeeds.
-- :class:`KillProcessLocalizer` (``kill=True``) sends SIGKILL to the process whose id is in the file ``pid_file``
-  (waits up to ``wait_s`` for the file to appear), once: the file is renamed first. Kills a sweep's driver
-  mid-run.
+- :class:`KillProcessLocalizer` (``kill=True``) sends SIGKILL (or ``signal_name``) to the process whose id
+  is in the file ``pid_file`` (waits up to ``wait_s`` for it to appear), once: the file is renamed first.
+  Kills (or Ctrl-Cs) a sweep's driver mid-run.
 - :class:`BusyLocalizer` spends ``work`` units of single-threaded CPU per frame (a CPU-bound cell for the
   parallel-speed benchmark).
 """
@@ -78,12 +78,14 @@ class KillOnceLocalizer(_Guess):
 
 
 class KillProcessLocalizer(_Guess):
-    """With ``kill=True``, SIGKILLs the process named in ``pid_file`` at build, once: the file is renamed to
-    ``*.done`` first (with ``kill=False`` it is a plain guess)."""
+    """With ``kill=True``, sends ``signal_name`` (default SIGKILL; SIGINT is a Ctrl-C) to the process named in
+    ``pid_file`` at build, once: the file is renamed to ``*.done`` first (``kill=False``: a plain guess)."""
 
-    def __init__(self, pid_file: str, kill: bool = True, wait_s: float = 60.0, seed: int = 0) -> None:
+    def __init__(self, pid_file: str, kill: bool = True, signal_name: str = "SIGKILL", wait_s: float = 60.0,
+                 seed: int = 0) -> None:
         super().__init__(seed)
         self.pid_file, self.kill, self.wait_s = str(pid_file), bool(kill), float(wait_s)
+        self.signal = signal.Signals[signal_name]
 
     def build(self, database: Traverse) -> None:
         if not self.kill:
@@ -95,7 +97,7 @@ class KillProcessLocalizer(_Guess):
         if path.exists():
             pid = int(path.read_text())
             path.rename(path.with_suffix(".done"))
-            os.kill(pid, signal.SIGKILL)
+            os.kill(pid, self.signal)
         super().build(database)
 
 

@@ -148,13 +148,14 @@ def test_a_worker_that_dies_on_every_attempt_is_marked_failed(tmp_path: Path) ->
     assert "WorkerCrashedError" in error and "1 attempt(s)" in error
 
 
-def test_a_driver_killed_mid_sweep_loses_nothing_and_the_rerun_completes(tmp_path: Path,
+@pytest.mark.parametrize("signal_name", ["SIGKILL", "SIGINT"])
+def test_a_driver_killed_mid_sweep_loses_nothing_and_the_rerun_completes(tmp_path: Path, signal_name: str,
                                                                         capsys: pytest.CaptureFixture[str]) -> None:
     pid_file = tmp_path / "driver.pid"
     spec = tmp_path / "killdriver.toml"
     spec.write_text(f'[fixed]\nlocalizer = "{TESTING}:KillProcessLocalizer"\n'
                     f'env_args = {{ num_frames = 20, image_size = [32, 32] }}\n'
-                    f'[fixed.args]\npid_file = "{pid_file}"\n'
+                    f'[fixed.args]\npid_file = "{pid_file}"\nsignal_name = "{signal_name}"\n'
                     f'[axes]\n"args.kill" = [false, true]\nseed = [0, 1]\n')
     out = tmp_path / "killdriver"
     cmd = [sys.executable, "-m", "placebench.cli.main", "sweep", str(spec), "--out", str(out), "--num-cpus", "2",
@@ -162,21 +163,28 @@ def test_a_driver_killed_mid_sweep_loses_nothing_and_the_rerun_completes(tmp_pat
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env={**os.environ})
     pid_file.write_text(str(proc.pid))  # the cell with kill = true SIGKILLs this process
     _, err = proc.communicate(timeout=240)
-    assert proc.returncode == -signal.SIGKILL, err.decode()[-2000:]
     state = SweepState.load(out)
     cells = load_spec(spec).cells
+    if signal_name == "SIGKILL":
+        assert proc.returncode == -signal.SIGKILL, err.decode()[-2000:]
+        assert state.cell(cells[2].id)["state"] == "running"  # what was in flight when it died
+        main(["sweep", "--status", str(out)])
+        assert "interrupted: the driver (pid" in capsys.readouterr().out
+    else:  # Ctrl-C: a clean exit that says how to resume, nothing left marked running
+        assert proc.returncode == 130, err.decode()[-2000:]
+        assert "rerun the same command to resume" in err.decode()
+        assert state.counts()["running"] == 0 and state.cell(cells[2].id)["state"] == "pending"
     survivors = [c.id for c in cells[:2]]  # kill = false, run first (grid order, one at a time)
     assert [state.cell(i)["state"] for i in survivors] == ["done", "done"]
     before = {i: files_stat(out / i) for i in survivors}
     for i in survivors:
         Report.load(out / i)
-    main(["sweep", "--status", str(out)])
-    assert "interrupted: the driver (pid" in capsys.readouterr().out
     assert main(["sweep", str(spec), "--out", str(out), "--no-progress"]) == 0
     after = SweepState.load(out)
     assert after.counts()["done"] == 4 and after.data["driver"]["finished"]
     assert {i: files_stat(out / i) for i in survivors} == before
-    assert sorted(c["id"] for c in after.data["cells"] if c["resumed"]) == sorted(survivors)
+    # the reports written before the kill are kept (the killing cell's worker may even have finished its own)
+    assert set(survivors) <= {c["id"] for c in after.data["cells"] if c["resumed"]}
 
 
 def test_workers_get_the_threads_of_their_cpus(tmp_path: Path) -> None:
