@@ -40,10 +40,10 @@ def run(args: argparse.Namespace) -> int:
     from placebench.sweep.extraction import extract_sharded
     from placebench.sweep.spec import check_cells
 
+    ray_module()  # say how to install Ray before anything slow is done
     cell = Cell(localizer=args.localizer, args=parse_pairs(args.args, "--arg"), env=args.env,
                 env_args=parse_pairs(args.env_args, "--env-arg"))
     check_cells([cell], source="placebench extract")
-    ray_module()
     engine = start_engine(EngineConfig(address=args.address, num_cpus=args.num_cpus,
                                        cpus_per_cell=args.cpus_per_shard))
     info = extract_sharded(cell.localizer, cell.args, cell.env, cell.env_args, shards=args.shards, engine=engine)
