@@ -23,7 +23,7 @@ from placebench.errors import PlacebenchError
 from placebench.sweep.cells import Cell
 
 __all__ = ["INSTALL_HINT", "EngineConfig", "RayNotInstalledError", "SweepEngineError", "ray_module", "run_cells",
-           "start_engine"]
+           "start_engine", "stop_engine"]
 
 INSTALL_HINT = "placebench sweep needs Ray, which is not installed: pip install 'placebench[ray]'"
 
@@ -157,5 +157,17 @@ def run_cells(cells: Sequence[Cell], out: Path, engine: dict[str, Any], *,
                 else:
                     on_done(cell, result)
     finally:
-        for ref in flight:  # interrupted (Ctrl-C): do not leave cells running for nobody
-            ray.cancel(ref, force=True)
+        # interrupted (Ctrl-C): do not leave cells running on a cluster for nobody. A local instance is shut
+        # down instead (stop_engine), without cancelling: Ray 2.60 aborts the driver ("Tried to complete task
+        # that was not pending", task_manager.cc) when a cancelled task's reply arrives as it is cancelled.
+        if engine.get("address") not in ("local", "existing"):
+            for ref in flight:
+                ray.cancel(ref)
+
+
+def stop_engine(engine: dict[str, Any]) -> None:
+    """Shut down the local Ray instance :func:`start_engine` started (a cluster, or a Ray initialised by the
+    caller, is left running); after an interrupt this tears the workers down before the process exits."""
+    ray = ray_module()
+    if engine.get("address") not in ("existing", None) and ray.is_initialized():
+        ray.shutdown()

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from placebench.sweep.cells import Cell, cell_is_done
-from placebench.sweep.engine import EngineConfig, run_cells, start_engine
+from placebench.sweep.engine import EngineConfig, run_cells, start_engine, stop_engine
 from placebench.sweep.spec import SweepSpec, check_cells
 from placebench.sweep.state import SweepState
 
@@ -120,6 +120,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, config: EngineConfig, *, overwri
             if entry["state"] == "running":
                 entry["state"] = "pending"
         state.save()
+        stop_engine(engine)
         raise
     finally:
         bar.close()
