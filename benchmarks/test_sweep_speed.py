@@ -9,11 +9,14 @@ Run::
   this process (:func:`placebench.sweep.cells.run_cell`: ``evaluate`` + ``Report.save``, what ``placebench
   run`` does). Ray is started and its workers warmed before timing. Target: overhead <= 1 s.
 - ``test_parallel_speedup``: 8 CPU-bound cells (:class:`placebench.sweep.testing.BusyLocalizer`, single
-  threaded) on a 2-CPU local Ray instance against the same 8 cells one after another in this process (one
-  thread). Target: sweep wall time <= 0.6 x sequential.
+  threaded) on a 2-CPU local Ray instance, two in flight, against the same 8 cells one at a time through the
+  same engine (Ray runs workers at nice 15; the same cells in a nice-0 loop in this process are recorded as
+  ``in_process_s``). Target: sweep wall time <= 0.6 x sequential.
 
 Targets are reported in ``extra_info`` with the 1-minute load average, never asserted: a loaded machine
-must not fail the suite.
+must not fail the suite. On Linux with ``kernel.sched_autogroup_enabled = 1`` and other sessions saturating
+the CPU, this session's processes (driver and Ray workers) share one autogroup's CPU share, so the speed-up
+cannot show until the machine is otherwise idle.
 """
 
 from __future__ import annotations
@@ -94,19 +97,27 @@ def test_parallel_speedup(benchmark, engine, tmp_path: Path, smoke: bool) -> Non
     sequential: list[float] = []
     parallel: list[float] = []
 
+    one_at_a_time = {**engine, "max_parallel": 1}
+    in_process: list[float] = []
+
     def one_pair() -> None:
-        # sequential and parallel back to back, so both see the same load from other processes
+        # sequential and parallel back to back, so both see the same load from other processes. The sequential
+        # run goes through the same engine with one cell in flight: Ray runs its workers at nice 15, so on a
+        # machine loaded by others a nice-0 loop in this process is not a like-for-like baseline (it is
+        # recorded too, as in_process_s)
         k = len(sequential)
         t0 = time.perf_counter()
         for cell in cells:
-            run_cell(cell, tmp_path / f"sequential{k}" / cell.id)
-        sequential.append(time.perf_counter() - t0)
+            run_cell(cell, tmp_path / f"in_process{k}" / cell.id)
+        in_process.append(time.perf_counter() - t0)
+        sequential.append(sweep_cells(cells, tmp_path / f"sequential{k}", one_at_a_time))
         parallel.append(sweep_cells(cells, tmp_path / f"sweep{k}", engine))
 
     benchmark.pedantic(one_pair, rounds=pairs, iterations=1)
     ratios = sorted(p / q for p, q in zip(parallel, sequential))
     ratio = ratios[len(ratios) // 2] if len(ratios) % 2 else sum(ratios[len(ratios) // 2 - 1:][:2]) / 2
-    benchmark.extra_info.update(sequential_s=[round(v, 3) for v in sequential],
+    benchmark.extra_info.update(in_process_s=[round(v, 3) for v in in_process],
+                                sequential_s=[round(v, 3) for v in sequential],
                                 sweep_s=[round(v, 3) for v in parallel], ratios=[round(r, 3) for r in ratios],
                                 ratio_median=round(ratio, 3), target_ratio=SPEEDUP_TARGET,
                                 goal_met=None if smoke else ratio <= SPEEDUP_TARGET,
