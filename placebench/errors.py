@@ -8,6 +8,8 @@ name the offending path, field or value and say what was expected.
 
 from __future__ import annotations
 
+from typing import Any
+
 
 class PlacebenchError(Exception):
     """Base class of every error placebench raises on bad input or bad state."""
@@ -159,6 +161,16 @@ class _StoppedRun:
         self.partial_report, self.localizer, self.phase = partial_report, localizer, phase
         self.episode, self.frame, self.cause = episode, frame, cause
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Picklable (multiprocessing, Ray) although ``__init__`` takes keywords: rebuilt from the same fields."""
+        where = {"partial_report": self.partial_report, "localizer": self.localizer, "phase": self.phase,
+                 "episode": self.episode, "frame": self.frame, "cause": self.cause}
+        return (_rebuild_stopped_run, (type(self), str(self.args[0]) if self.args else "", where))
+
+
+def _rebuild_stopped_run(cls: type, message: str, where: dict[str, Any]) -> BaseException:
+    return cls(message, **where)
+
 
 class EvaluationInterrupted(LocalizerError, _StoppedRun):
     """``placebench.evaluate`` stopped because the localizer (or the environment) raised mid-run.
@@ -172,6 +184,8 @@ class EvaluationInterrupted(LocalizerError, _StoppedRun):
         super().__init__(message)
         self._set(**where)  # type: ignore[arg-type]
 
+    __reduce__ = _StoppedRun.__reduce__  # BaseException's own would come first in the MRO
+
 
 class EvaluationCancelled(KeyboardInterrupt, _StoppedRun):
     """``placebench.evaluate`` was interrupted (Ctrl-C): a ``KeyboardInterrupt`` carrying the partial report.
@@ -183,3 +197,5 @@ class EvaluationCancelled(KeyboardInterrupt, _StoppedRun):
     def __init__(self, message: str, **where: object) -> None:
         super().__init__(message)
         self._set(**where)  # type: ignore[arg-type]
+
+    __reduce__ = _StoppedRun.__reduce__  # BaseException's own would come first in the MRO

@@ -81,7 +81,8 @@ def test_core_dependencies_leave_torch_to_the_torch_extra() -> None:
     assert torch_extra["torch"].contains("2.14.1") and not torch_extra["torch"].contains("2.14.2")
     assert torch_extra["torchvision"].contains("0.29.1") and not torch_extra["torchvision"].contains("0.29.2")
     for extra in ("dev", "lite0"):  # the test suite and the quick start get torch through dev
-        assert "placebench[torch]" in project["optional-dependencies"][extra]
+        assert any(r.startswith("placebench[") and "torch" in r[11:-1].split(",")
+                   for r in project["optional-dependencies"][extra]), extra
 
 
 def _imports(path: Path) -> set[str]:
@@ -101,22 +102,34 @@ def _third_party(modules: set[str]) -> set[str]:
     return {m.split(".")[0] for m in modules} - set(sys.stdlib_module_names) - {"placebench", "baselines"}
 
 
-def _declared_core_modules() -> dict[str, str]:
-    """Top-level module -> the core dependency (distribution) that provides it, from installed metadata."""
+def _declared_core_modules(*extras: str) -> dict[str, str]:
+    """Top-level module -> the core dependency (distribution) that provides it, from installed metadata;
+    with ``extras``, the distributions of those optional-dependency groups count as declared too."""
     from importlib.metadata import packages_distributions
 
     from packaging.utils import canonicalize_name
 
-    core = {_req_name(r) for r in _pyproject()["project"]["dependencies"]}
-    return {mod: canonicalize_name(d) for mod, dists in packages_distributions().items() for d in dists
-            if canonicalize_name(d) in core}
+    project = _pyproject()["project"]
+    core = {_req_name(r) for r in project["dependencies"]}
+    core |= {_req_name(r) for extra in extras for r in project["optional-dependencies"][extra]}
+    found = {mod: canonicalize_name(d) for mod, dists in packages_distributions().items() for d in dists
+             if canonicalize_name(d) in core}
+    # a requirement not installed on this Python (tomli: only on 3.10) provides the module of its own name
+    return {**{name.replace("-", "_"): name for name in core}, **found}
+
+
+#: core subpackages that may import the modules of an extra (lazily: only when that feature is used)
+EXTRA_SUBPACKAGES = {"placebench/sweep": "ray"}
 
 
 def test_every_core_import_is_a_core_dependency() -> None:
     declared = _declared_core_modules()
-    used = {m: str(f.relative_to(ROOT)) for f in sorted((ROOT / "placebench").rglob("*.py"))
-            for m in _third_party(_imports(f))}
-    undeclared = {m: f for m, f in used.items() if m not in declared}
+    undeclared = {}
+    for f in sorted((ROOT / "placebench").rglob("*.py")):
+        rel = str(f.relative_to(ROOT))
+        extras = [e for sub, e in EXTRA_SUBPACKAGES.items() if rel.startswith(sub + "/")]
+        allowed = _declared_core_modules(*extras) if extras else declared
+        undeclared.update({m: rel for m in _third_party(_imports(f)) if m not in allowed})
     assert not undeclared, f"placebench/ imports modules no core dependency provides: {undeclared}"
 
 

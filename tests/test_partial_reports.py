@@ -64,3 +64,18 @@ def test_build_table_refuses_partial_reports_unless_asked():
     table = build_table([("runs/a", complete), ("runs/b", partial)], include_incomplete=True)
     notes = dict(zip(table["localizer"], table["note"]))
     assert notes["a"] == "" and notes["b"].startswith("incomplete: 2 frames")
+
+
+def test_a_stopped_run_pickles_with_its_fields():
+    """Ray and multiprocessing move exceptions by pickle; the keyword-only constructor must not break that."""
+    import pickle
+
+    from placebench.errors import EvaluationCancelled, EvaluationInterrupted
+
+    for cls in (EvaluationInterrupted, EvaluationCancelled):
+        exc = cls("x raised ValueError at episode 0, frame 3: boom", partial_report=None, localizer="x",
+                  phase="localize", episode=0, frame=3, cause=ValueError("boom"))
+        back = pickle.loads(pickle.dumps(exc))
+        assert type(back) is cls and str(back) == str(exc)
+        assert (back.localizer, back.phase, back.episode, back.frame) == ("x", "localize", 0, 3)
+        assert isinstance(back.cause, ValueError) and str(back.cause) == "boom"
