@@ -118,6 +118,7 @@ def build_table(runs: Sequence[tuple[Path | str, Report]], *, metrics: Sequence[
     names = list(metrics) if explicit else list(DEFAULT_METRICS)
     M.check_metric_names(names)
     rows = []
+    undefined: list[list[str]] = []
     for path, report in runs:
         row = _identity(report)
         for name in names:
@@ -127,9 +128,10 @@ def build_table(runs: Sequence[tuple[Path | str, Report]], *, metrics: Sequence[
         row["step_ms_p50"] = math.nan if latency is None else float(latency)
         row["run"] = str(path)
         rows.append(row)
+        undefined.append([n for n in names if n in report.undefined])
     table = pd.DataFrame(rows)
-    if not explicit:  # drop default metrics no run has (e.g. Recall@K without rankings)
-        names = [n for n in names if table[n].notna().any()]
+    if not explicit:  # drop default metrics no run has (e.g. Recall@K without rankings); keep undefined ones
+        names = [n for n in names if any(n in report.summary for _, report in runs)]
     key_cols = ["dataset", "fingerprint", "ground_truth", "protocol"]
     keys = table[key_cols].apply(tuple, axis=1)
     # group ids: dataset name plus a counter when the dataset has several ground truths
@@ -148,6 +150,9 @@ def build_table(runs: Sequence[tuple[Path | str, Report]], *, metrics: Sequence[
         dup = (keys == key) & (table["localizer"] == table.at[i, "localizer"])
         if dup.sum() > 1:
             parts.append(f"{int(dup.sum())} runs of this localizer on this ground truth")
+        shown = [n for n in undefined[i] if n in names]
+        if shown:  # "-" in the table; the reason is in the run's summary.json "undefined"
+            parts.append(f"undefined (reason in summary.json): {', '.join(shown)}")
         notes.append("; ".join(parts))
     table["note"] = notes
     if sort not in table.columns:
@@ -176,7 +181,10 @@ def leaderboard(paths: Iterable[str | os.PathLike[str]], *, metrics: Sequence[st
     protocol; only they are ranked against each other), ``rank`` (within the group), ``localizer``,
     ``dataset``, ``ground_truth``, ``protocol``, ``fingerprint`` (first 12 characters), the metrics,
     ``n_queries``, ``step_ms_p50`` (median per-step latency, when recorded), ``run`` (directory) and
-    ``note`` (what differs from the dataset's other groups; duplicate runs).
+    ``note`` (what differs from the dataset's other groups; duplicate runs; which shown metrics are
+    undefined for the run). An undefined metric (e.g. Recall@10 of a localizer that ranks 5 rows) is NaN
+    here and ``-`` in :func:`to_markdown`, never a stand-in value; its reason is in the report
+    (:attr:`placebench.report.Report.undefined`, ``summary.json`` field ``undefined``).
     """
     return build_table(load_runs(paths), metrics=metrics, sort=sort, ascending=ascending)
 

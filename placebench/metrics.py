@@ -28,13 +28,28 @@ abstentions are misses; it can exceed precision) and the VPR literature's ``reca
 is the number of queries with at least one positive (a wrong answer is a miss too). When every query has a
 positive, ``Q+ = Q >= TP + FP`` so ``recall <= precision``; ``recall_paper`` has no such bound.
 
-Zero denominators: every ratio ``0 / 0`` is defined as ``0.0`` ("no credit without evidence"), so a
-localizer that never answers scores 0 on every summary number. The only exception is the PR curve's anchor
+Rates over empty sets: every ratio ``0 / 0`` is reported as ``0.0``, as sklearn's ``zero_division=0``
+does ("no credit without evidence"): precision with nothing answered, a recall with no query that has a
+positive, F1 when ``P + R = 0``, scene precision with no labelled image. So a localizer that never answers
+scores 0 on every summary number, and a 0 can mean "empty set"; the counts (``n_answered``,
+``n_with_positive``, ``scene_n_labelled``) tell the two apart. The only exception is the PR curve's anchor
 point (recall 0, precision 1), which the curve definition fixes and which is never reported as a summary.
+
+Undefined values: a number the data cannot decide is ``NaN``, never a stand-in. Today that is Recall@K
+when some query's ranking is shorter than ``min(K, n_db)`` and holds none of its positives (see
+:func:`recall_at_k`); :func:`recall_at_k_with_reasons` gives the reason, and reports store it beside the
+value.
+
+Operating points: the PR curve covers only the queries a localizer *answered* (an abstention carries no
+match, so no threshold can turn it into a prediction). To get the whole curve of a thresholded method, run
+it so that it always answers with its best match and its confidence (the unified pipeline with ``mu=0``),
+then read the paper's operating point off the same answers with :func:`operating_point`
+(``threshold=1.2``: exactly what the method would have answered with ``mu=1.2``).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -339,9 +354,12 @@ def pr_curve(*, answers: Any, confidences: Any, positives: Sequence[Any], n_db: 
 
     For every distinct confidence ``t`` among the *answered* queries (in decreasing order), the answered
     queries with ``confidence >= t`` are predictions and all others abstain (queries tied at ``t`` move
-    together; a query the localizer abstained on never becomes a prediction). At each ``t``, with the
-    outcomes of the module docstring: ``P(t) = TP / (TP + FP)``, ``R(t) = TP / Q+`` (``Q+`` = queries with
-    at least one positive) and ``R_paper(t) = TP / (TP + FN)``. The curve starts at the anchor
+    together; a query the localizer abstained on never becomes a prediction: it has no match to predict,
+    so the curve of a localizer that abstains below its own threshold ``mu`` ends at ``mu``; run it with
+    ``mu = 0`` for the whole curve, see :func:`operating_point`). At each ``t``, with the outcomes of the
+    module docstring: ``P(t) = TP / (TP + FP)``, ``R(t) = TP / Q+`` (``Q+`` = queries with at least one
+    positive) and ``R_paper(t) = TP / (TP + FN)``, a rate over an empty set reported as 0 (sklearn's
+    ``zero_division=0``; e.g. ``R(t) = 0`` when no query has a positive). The curve starts at the anchor
     (``R = R_paper = 0``, ``P = 1``; threshold NaN). Both recalls are non-decreasing along the curve.
 
     ``+inf`` confidences form the first (surest) threshold; ``NaN`` / ``-inf`` raise
@@ -378,13 +396,67 @@ def curve_summary(curve: PRCurve) -> dict[str, float]:
     }
 
 
+# --- the single operating point -----------------------------------------------------------------------
+def _point(answered: np.ndarray, correct: np.ndarray, has_pos: np.ndarray) -> dict[str, float | int]:
+    """Precision, both recalls, both F1s and the counts of one set of predictions (``0 / 0 := 0``)."""
+    counts = _counts(answered, correct, has_pos)
+    tp, fp, fn = counts["tp"], counts["fp"], counts["fn"]
+    n_pos = int(has_pos.sum())
+    precision = _ratio(tp, tp + fp)
+    recall = _ratio(tp, n_pos)
+    recall_paper = _ratio(tp, tp + fn)
+    out: dict[str, float | int] = {
+        "precision": precision,
+        "recall": recall,
+        "recall_paper": recall_paper,
+        "f1": _f1(precision, recall),
+        "f1_paper": _f1(precision, recall_paper),
+    }
+    out.update(counts)
+    out.update({"n_queries": int(answered.size), "n_with_positive": n_pos, "n_answered": tp + fp})
+    return out
+
+
+def operating_point(*, answers: Any, confidences: Any, positives: Sequence[Any], threshold: float,
+                    n_db: int | None = None) -> dict[str, float | int]:
+    """The operating point "answer only when ``confidence > threshold``" of one run's answers.
+
+    Query ``i`` is predicted when ``answers[i] >= 0`` and ``confidences[i] > threshold`` (strictly: the
+    paper's rule "output j* if rho > mu"), and abstains otherwise. Then, exactly as in
+    :func:`localization_summary`: ``precision = TP / (TP + FP)``, ``recall = TP / Q+``,
+    ``recall_paper = TP / (TP + FN)``, ``f1`` and ``f1_paper`` the harmonic means, rates over empty sets
+    reported as 0 (sklearn's ``zero_division=0``), plus the counts ``tp, fp, fn, tn, n_queries,
+    n_with_positive, n_answered`` and ``threshold``.
+
+    For a localizer whose answer and confidence do not depend on its own threshold (the cone matcher's best
+    match and uniqueness ratio), this equals the summary of a run with ``mu = threshold``: run once with
+    ``mu = 0`` for the full PR curve and read the ``mu = 1.2`` point from it.
+    """
+    n_db = _check_n_db(n_db)
+    a = _answers(answers, n_db)
+    conf = _confidences(confidences, a.size)
+    pos = _positives(positives, a.size, n_db)
+    try:
+        t = float(threshold)
+    except (TypeError, ValueError):
+        raise MetricInputError(f"threshold must be a number, got {threshold!r}") from None
+    if math.isnan(t):
+        raise MetricInputError("threshold must be a number, got nan")
+    answered = (a >= 0) & (conf > t)
+    kept = np.where(answered, a, ABSTAIN)
+    out = _point(answered, _correct(kept, pos), pos.lengths > 0)
+    out["threshold"] = t
+    return out
+
+
 # --- the summary ----------------------------------------------------------------------------------------
 def localization_summary(*, answers: Any, confidences: Any, positives: Sequence[Any],
                          n_db: int | None = None) -> dict[str, float | int]:
     """Every localization metric of one run, at its operating point and over the confidence sweep.
 
     With TP/FP/FN/TN from :func:`outcomes`, ``Q`` queries and ``Q+`` of them with at least one positive
-    (``0 / 0 := 0`` throughout):
+    (a rate over an empty set, ``0 / 0``, is reported as ``0``: sklearn's ``zero_division=0``; e.g.
+    ``precision = 0`` when nothing is answered, ``recall = 0`` when no query has a positive):
 
     - ``precision = TP / (TP + FP)``;
     - ``recall = TP / Q+`` (VPR literature: a wrong answer is a miss too);
@@ -412,55 +484,77 @@ def localization_summary(*, answers: Any, confidences: Any, positives: Sequence[
     a = _answers(answers, n_db)
     conf = _confidences(confidences, a.size)
     pos = _positives(positives, a.size, n_db)
-    has_pos = pos.lengths > 0
-    counts = _counts(a >= 0, _correct(a, pos), has_pos)
-    tp, fp, fn = counts["tp"], counts["fp"], counts["fn"]
-    n_pos = int(has_pos.sum())
-    precision = _ratio(tp, tp + fp)
-    recall = _ratio(tp, n_pos)
-    recall_paper = _ratio(tp, tp + fn)
-    out: dict[str, float | int] = {
-        "precision": precision,
-        "recall": recall,
-        "recall_paper": recall_paper,
-        "f1": _f1(precision, recall),
-        "f1_paper": _f1(precision, recall_paper),
-    }
+    point = _point(a >= 0, _correct(a, pos), pos.lengths > 0)
+    out = {k: point[k] for k in ("precision", "recall", "recall_paper", "f1", "f1_paper")}
     out.update(curve_summary(_curve(a, conf, pos)))
-    out.update(counts)
-    out.update({"n_queries": int(a.size), "n_with_positive": n_pos, "n_answered": tp + fp})
+    out.update({k: v for k, v in point.items() if k not in out})
     return out
 
 
 # --- Recall@K -------------------------------------------------------------------------------------------
-def recall_at_k(*, rankings: Sequence[Any], positives: Sequence[Any], ks: Iterable[int] = DEFAULT_RECALL_KS,
-                n_db: int | None = None) -> dict[str, float]:
-    """Recall@K from ranked candidates, with both denominators under separate names.
+def recall_at_k_with_reasons(*, rankings: Sequence[Any], positives: Sequence[Any],
+                             ks: Iterable[int] = DEFAULT_RECALL_KS,
+                             n_db: int | None = None) -> tuple[dict[str, float], dict[str, str]]:
+    """:func:`recall_at_k`'s values and, for each one that is undefined (NaN), why: ``(values, reasons)``.
 
-    A query is a hit at K when any of ``rankings[i][:K]`` is in ``positives[i]`` (a ranking shorter than K
-    uses what it has; ``None`` or empty = no candidates). With ``H_K`` hits, ``Q`` queries and ``Q+`` of
-    them with at least one positive (``0 / 0 := 0``):
-
-    - ``recall_at_{K}_with_positive = H_K / Q+`` (NetVLAD's "Recall@N", the VPR standard);
-    - ``recall_at_{K}_all_queries = H_K / Q``.
-
-    Both are non-decreasing in K.
+    ``reasons`` maps a metric name (``recall_at_{K}_with_positive`` / ``recall_at_{K}_all_queries``) to one
+    line naming how many queries have a ranking too short to decide their hit at ``K``.
     """
     n_db = _check_n_db(n_db)
     ks = _ks(ks, "ks")
     pos = _positives(positives, len(positives), n_db)
     ranks = _rankings(rankings, len(pos), n_db)
-    n_pos = int(np.sum(pos.lengths > 0))
+    has_pos = pos.lengths > 0
+    n_pos = int(np.sum(has_pos))
     # rank of the first positive per query (inf if none): a hit at K iff first < K
     hit = _membership(pos, ranks.rows, ranks.values)
     first = np.full(len(pos), np.inf)
     np.minimum.at(first, ranks.rows[hit], ranks.positions[hit].astype(np.float64))
-    out: dict[str, float] = {}
+    lengths = ranks.lengths
+    values: dict[str, float] = {}
+    reasons: dict[str, str] = {}
     for k in ks:
+        depth = k if n_db is None else min(k, n_db)
+        # the hit at K is known when the query has no positive (never a hit), a positive is in its ranking
+        # (hit at K iff it is in the first K rows), or the ranking has at least min(K, n_db) rows
+        unknown = has_pos & ~np.isfinite(first) & (lengths < depth)
+        names = (f"recall_at_{k}_with_positive", f"recall_at_{k}_all_queries")
+        if unknown.any():
+            n_unknown = int(unknown.sum())
+            why = (f"{n_unknown} of {len(pos)} queries rank fewer than min(K, n_db) = {depth} database rows "
+                   f"(shortest: {int(lengths[unknown].min())}) and have no positive among them, so whether a "
+                   f"positive is in their top {k} is unknown; rank at least {depth} rows (ranking_k)")
+            for name in names:
+                values[name] = math.nan
+                reasons[name] = why
+            continue
         hits = int(np.sum(first < k))
-        out[f"recall_at_{k}_with_positive"] = _ratio(hits, n_pos)
-        out[f"recall_at_{k}_all_queries"] = _ratio(hits, len(pos))
-    return out
+        values[names[0]] = _ratio(hits, n_pos)
+        values[names[1]] = _ratio(hits, len(pos))
+    return values, reasons
+
+
+def recall_at_k(*, rankings: Sequence[Any], positives: Sequence[Any], ks: Iterable[int] = DEFAULT_RECALL_KS,
+                n_db: int | None = None) -> dict[str, float]:
+    """Recall@K from ranked candidates, with both denominators under separate names.
+
+    A query is a hit at K when any of ``rankings[i][:K]`` is in ``positives[i]``. With ``H_K`` hits, ``Q``
+    queries and ``Q+`` of them with at least one positive:
+
+    - ``recall_at_{K}_with_positive = H_K / Q+`` (NetVLAD's "Recall@N", the VPR standard);
+    - ``recall_at_{K}_all_queries = H_K / Q``;
+    - a rate over an empty set is ``0.0`` (sklearn's ``zero_division=0``): ``Q+ = 0`` gives
+      ``recall_at_{K}_with_positive = 0``, no query at all gives 0 for both.
+
+    **Undefined (NaN).** A ranking shorter than ``min(K, n_db)`` rows (``K`` when ``n_db`` is not given;
+    ``None`` or empty = zero rows) that holds none of the query's positives cannot say whether a positive
+    would have been in the top K. If any query with a positive is in that case, both numbers at that K are
+    ``NaN``, never the shallower recall copied (a top-5 ranking does not give R@10);
+    :func:`recall_at_k_with_reasons` says why. A query without a positive is always a miss, whatever its
+    ranking. Where defined, both are non-decreasing in K, and once undefined they stay undefined for
+    larger K.
+    """
+    return recall_at_k_with_reasons(rankings=rankings, positives=positives, ks=ks, n_db=n_db)[0]
 
 
 # --- scene recognition ----------------------------------------------------------------------------------
@@ -482,7 +576,8 @@ def scene_precision_at_k(*, guesses: Sequence[Sequence[Any] | None], labels: Seq
 
     Image ``i`` is a hit at K when any of ``guesses[i][:K]`` is in ``labels[i]``. Images whose label set is
     empty or ``None`` are unlabelled and excluded from both counts. With ``H_K`` hits over ``L`` labelled
-    images: ``scene_precision_at_{K} = H_K / L`` (``0 / 0 := 0``); ``scene_n_labelled = L``.
+    images: ``scene_precision_at_{K} = H_K / L``, reported as 0 when ``L = 0`` (a rate over an empty set,
+    sklearn's ``zero_division=0``); ``scene_n_labelled = L`` tells that case apart.
 
     Guesses and labels are both class indices or both class names; mixing the two raises
     :class:`MetricInputError` (they could never match).
@@ -583,6 +678,6 @@ def check_metric_names(names: Iterable[str]) -> list[str]:
 
 __all__ = [
     "ABSTAIN", "DEFAULT_RECALL_KS", "DEFAULT_SCENE_KS", "METRICS", "OUTCOMES", "Metric", "PRCurve",
-    "check_metric_names", "curve_summary", "get_metric", "localization_summary", "outcomes", "pr_curve",
-    "recall_at_k", "scene_precision_at_k",
+    "check_metric_names", "curve_summary", "get_metric", "localization_summary", "operating_point", "outcomes",
+    "pr_curve", "recall_at_k", "recall_at_k_with_reasons", "scene_precision_at_k",
 ]

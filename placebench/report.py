@@ -8,7 +8,9 @@ On disk (``Report.save(dir)`` / ``Report.load(dir)``)::
 
     dir/queries.csv     one row per step; list cells are JSON arrays ("[3, 4, 5]", '["road", "tree"]')
     dir/metadata.json   placebench version, env, dataset, localizer, timings, machine, protocol, ground truth
-    dir/summary.json    format version, n_db, tolerance, the metrics, and the SHA-256 of the two files above
+    dir/summary.json    format version, n_db, tolerance, the metrics, and the SHA-256 of the two files above;
+                        an undefined metric is null under "metrics" and its reason under "undefined"
+                        ({"recall_at_10_with_positive": "37 of 40 queries rank fewer than ..."})
 
 ``summary.json`` is written last and names the exact bytes of the other two, so a load never silently mixes
 two runs: a truncated, hand-edited or inconsistent file raises :class:`ReportError` naming the file and field.
@@ -145,7 +147,9 @@ class Report:
         n_db: database size (positives, answers and rankings lie in ``[0, n_db)``).
         tolerance: the frame tolerance the positives were built with, if tolerance-based.
         metadata: JSON-safe dict (see the module docstring for the keys the leaderboard reads).
-        summary: metric name -> value, from :meth:`metrics`.
+        summary: metric name -> value, from :meth:`metrics`; ``NaN`` where the data cannot decide the value.
+        undefined: metric name -> one-line reason, for every ``NaN`` in ``summary`` (e.g. Recall@K beyond
+            the localizer's ranking depth; see :func:`placebench.metrics.recall_at_k`).
     """
 
     def __init__(self, queries: pd.DataFrame, *, n_db: int, metadata: Mapping[str, Any] | None = None,
@@ -166,7 +170,9 @@ class Report:
         self.metadata: dict[str, Any] = md
         self.queries["outcome"] = M.outcomes(answers=self.queries["answer"].to_numpy(),
                                              positives=self._positives(), n_db=self.n_db)
-        self.summary: dict[str, float | int] = self.metrics()
+        self.summary: dict[str, float | int]
+        self.undefined: dict[str, str]
+        self.summary, self.undefined = self._compute()
 
     # --- construction -----------------------------------------------------------------------------------
     @classmethod
@@ -290,26 +296,49 @@ class Report:
         :class:`placebench.errors.UnknownNameError`), or ``None`` for all that the data supports (Recall@K
         only when some row has a ranking, scene precision only when some row has both guesses and labels).
         ``tolerance``: score against positives rebuilt from the stored centres at this frame tolerance.
+        A value the data cannot decide is ``NaN`` (Recall@K for a ranking shorter than ``min(K, n_db)``
+        without a positive in it); :meth:`undefined_metrics` says why.
         """
         if names is not None:
             M.check_metric_names(names)
-        positives = self._positives(tolerance)
-        answers = self.queries["answer"].to_numpy()
-        out: dict[str, float | int] = dict(M.localization_summary(
-            answers=answers, confidences=self.queries["confidence"].to_numpy(), positives=positives,
-            n_db=self.n_db))
-        if any(len(r) for r in self.queries["ranking"]):
-            out.update(M.recall_at_k(rankings=list(self.queries["ranking"]), positives=positives, ks=recall_ks,
-                                     n_db=self.n_db))
-        scenes = self._scene_inputs()
-        if scenes is not None:
-            out.update(M.scene_precision_at_k(guesses=scenes[0], labels=scenes[1], ks=scene_ks))
+        out = self._compute(tolerance=tolerance, recall_ks=recall_ks, scene_ks=scene_ks)[0]
         if names is None:
             return out
         missing = [n for n in names if n not in out]
         if missing:
             raise ReportError(f"metric(s) {missing} need data this report lacks (rankings or scene labels)")
         return {n: out[n] for n in names}
+
+    def undefined_metrics(self, *, tolerance: int | None = None,
+                          recall_ks: Sequence[int] = M.DEFAULT_RECALL_KS) -> dict[str, str]:
+        """Metric name -> why it is undefined (``NaN`` in :meth:`metrics` with the same arguments)."""
+        return self._compute(tolerance=tolerance, recall_ks=recall_ks)[1]
+
+    def _compute(self, *, tolerance: int | None = None, recall_ks: Sequence[int] = M.DEFAULT_RECALL_KS,
+                 scene_ks: Sequence[int] = M.DEFAULT_SCENE_KS) -> tuple[dict[str, float | int], dict[str, str]]:
+        """Every metric the data supports and the reasons for the undefined ones."""
+        positives = self._positives(tolerance)
+        answers = self.queries["answer"].to_numpy()
+        out: dict[str, float | int] = dict(M.localization_summary(
+            answers=answers, confidences=self.queries["confidence"].to_numpy(), positives=positives,
+            n_db=self.n_db))
+        undefined: dict[str, str] = {}
+        if any(len(r) for r in self.queries["ranking"]):
+            values, undefined = M.recall_at_k_with_reasons(rankings=list(self.queries["ranking"]),
+                                                           positives=positives, ks=recall_ks, n_db=self.n_db)
+            out.update(values)
+        scenes = self._scene_inputs()
+        if scenes is not None:
+            out.update(M.scene_precision_at_k(guesses=scenes[0], labels=scenes[1], ks=scene_ks))
+        return out, undefined
+
+    def operating_point(self, threshold: float, *, tolerance: int | None = None) -> dict[str, float | int]:
+        """Precision, recalls, F1s and counts of this run's answers kept only where ``confidence >
+        threshold`` (:func:`placebench.metrics.operating_point`): e.g. the paper's ``mu = 1.2`` point of a
+        ``unified`` run made with ``mu=0``, whose :meth:`pr_curve` covers every ratio."""
+        return M.operating_point(answers=self.queries["answer"].to_numpy(),
+                                 confidences=self.queries["confidence"].to_numpy(),
+                                 positives=self._positives(tolerance), threshold=threshold, n_db=self.n_db)
 
     def pr_curve(self, *, tolerance: int | None = None) -> M.PRCurve:
         """The PR curve of this run (see :func:`placebench.metrics.pr_curve`)."""
@@ -344,7 +373,9 @@ class Report:
         if not isinstance(other, Report):
             return NotImplemented
         return (self.n_db == other.n_db and self.tolerance == other.tolerance and self.metadata == other.metadata
-                and self.summary == other.summary and _frames_equal(self.queries, other.queries))
+                and self.summary.keys() == other.summary.keys()
+                and all(_same_value(v, other.summary[k]) for k, v in self.summary.items())
+                and _frames_equal(self.queries, other.queries))
 
     __hash__ = None  # type: ignore[assignment]
 
@@ -367,7 +398,8 @@ class Report:
             "format": FORMAT, "format_version": FORMAT_VERSION, "n_db": self.n_db, "tolerance": self.tolerance,
             "n_rows": len(self), "localizer": self.localizer, "dataset": self.dataset,
             "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-            "metrics": self.summary,
+            "metrics": _jsonable(self.summary, "metrics"),  # an undefined (NaN) value is written as null
+            "undefined": dict(self.undefined),
             "files": {QUERIES_FILE: {"sha256": _sha256(queries), "bytes": len(queries)},
                       METADATA_FILE: {"sha256": _sha256(metadata), "bytes": len(metadata)}},
         })
@@ -466,6 +498,12 @@ class Report:
         for key, value in report.summary.items():
             if key not in stored:
                 raise ReportError(f"{d / SUMMARY_FILE}: field metrics.{key} is missing")
+            if isinstance(value, float) and math.isnan(value):
+                if stored[key] is not None:
+                    raise ReportError(f"{d / SUMMARY_FILE}: field metrics.{key} = {stored[key]!r} but it is undefined "
+                                      f"for the per-query data in {QUERIES_FILE}: {report.undefined.get(key, '')} "
+                                      "(hand-edited, or written by a placebench that stated it anyway; rerun)")
+                continue
             if not _same_number(stored[key], value):
                 raise ReportError(f"{d / SUMMARY_FILE}: field metrics.{key} = {stored[key]!r} but the per-query "
                                   f"data in {QUERIES_FILE} give {value!r} (hand-edited?)")
@@ -549,6 +587,13 @@ def _frames_equal(a: pd.DataFrame, b: pd.DataFrame) -> bool:
         elif list(x) != list(y):
             return False
     return True
+
+
+def _same_value(a: Any, b: Any) -> bool:
+    """Equal numbers, NaN equal to NaN (two undefined values agree)."""
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return a == b
 
 
 def _same_number(a: Any, b: Any) -> bool:

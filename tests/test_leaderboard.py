@@ -17,7 +17,7 @@ N = 40
 
 
 def save_run(root, name: str, *, error_rate: float, tolerance: int = 2, fingerprint: str = "fp-1",
-             dataset: str = "toyset", seed: int = 0):
+             dataset: str = "toyset", seed: int = 0, ranking_k: int = 20):
     rng = np.random.default_rng(seed)
     recs = []
     for i in range(N):
@@ -25,7 +25,7 @@ def save_run(root, name: str, *, error_rate: float, tolerance: int = 2, fingerpr
         answer = i if right else int((i + N // 2) % N)
         recs.append({"episode": 0, "query": i, "answer": answer,
                      "confidence": float(rng.random() + (1.0 if right else 0.0)),
-                     "ranking": [answer, (answer + 7) % N],
+                     "ranking": [answer, *((answer + j) % N for j in range(7, 7 + ranking_k - 1))],
                      "positives": list(range(max(0, i - tolerance), min(N, i + tolerance + 1))), "centre": i})
     md = {"localizer": {"name": name, "config": {}, "version": "1"},
           "dataset": {"name": dataset, "fingerprint": fingerprint}, "protocol": {"name": "full"},
@@ -120,6 +120,24 @@ def test_non_report_files_are_skipped(two_runs):
     with pytest.warns(UserWarning, match="not a report directory"):
         runs = LB.find_runs(sorted(root.iterdir()))
     assert len(runs) == 2
+
+
+def test_recall_beyond_a_shallow_ranking_is_a_dash_with_the_reason_not_a_copy(tmp_path):
+    deep_dir, _ = save_run(tmp_path, "deep", error_rate=0.3, seed=3)
+    shallow_dir, shallow = save_run(tmp_path, "shallow", error_rate=0.3, seed=3, ranking_k=5)
+    table = LB.leaderboard([deep_dir, shallow_dir], sort="recall_at_1_with_positive")
+    row = table.set_index("localizer").loc["shallow"]
+    assert row["recall_at_5_with_positive"] == shallow.summary["recall_at_5_with_positive"]
+    assert math.isnan(row["recall_at_10_with_positive"])  # not R@5 copied
+    assert "undefined (reason in summary.json): recall_at_10_with_positive" in row["note"]
+    deep_row = table.set_index("localizer").loc["deep"]
+    assert not math.isnan(deep_row["recall_at_10_with_positive"]) and "undefined" not in deep_row["note"]
+    md = LB.to_markdown(table[["localizer", "recall_at_5_with_positive", "recall_at_10_with_positive"]])
+    line = next(ln for ln in md.splitlines() if ln.startswith("| shallow"))
+    assert line == f"| shallow | {shallow.summary['recall_at_5_with_positive']:.3f} | - |"
+    # a column undefined for every run is still shown (as "-"), not dropped as if no run had it
+    only = LB.leaderboard([shallow_dir])
+    assert "recall_at_10_with_positive" in only.columns and only["recall_at_10_with_positive"].isna().all()
 
 
 def test_to_markdown_formats_and_escapes():

@@ -146,9 +146,10 @@ def test_bad_localization_input(kwargs, match):
 
 
 def test_recall_at_k_by_hand_with_both_denominators():
-    rankings = [[1, 3], [0], [], None, [1], [0, 1, 2]]
+    rankings = [[1, 3], [0], [0, 1, 3], None, [1], [0, 1, 2]]
     r = M.recall_at_k(rankings=rankings, positives=B["positives"], ks=(1, 2, 3))
-    # first positive at rank: q0 -> 1, q1 -> 0, q5 -> 2; q2 has no candidates; q3/q4 have no positive
+    # first positive at rank: q0 -> 1, q1 -> 0, q5 -> 2; q2 ranks 3 rows, none positive; q3/q4 have no
+    # positive (a miss whatever their ranking, even none)
     assert r["recall_at_1_with_positive"] == pytest.approx(1 / 4)
     assert r["recall_at_2_with_positive"] == pytest.approx(2 / 4)
     assert r["recall_at_3_with_positive"] == pytest.approx(3 / 4)
@@ -156,6 +157,56 @@ def test_recall_at_k_by_hand_with_both_denominators():
     assert r["recall_at_3_all_queries"] == pytest.approx(3 / 6)
     assert set(M.recall_at_k(rankings=rankings, positives=B["positives"])) == {
         f"recall_at_{k}_{d}" for k in (1, 5, 10, 20) for d in ("with_positive", "all_queries")}
+
+
+def test_recall_at_k_beyond_a_short_ranking_is_undefined_not_copied():
+    # every query ranks 5 rows; q1's positive is not among them, so its hit at 10 is unknown
+    rankings = [[0, 1, 2, 3, 4], [5, 6, 7, 8, 9], [10, 11, 12, 13, 14]]
+    positives = [[2], [15], []]
+    values, reasons = M.recall_at_k_with_reasons(rankings=rankings, positives=positives, ks=(1, 5, 10, 20),
+                                                 n_db=30)
+    assert values["recall_at_5_with_positive"] == pytest.approx(1 / 2)
+    assert values["recall_at_5_all_queries"] == pytest.approx(1 / 3)
+    for k in (10, 20):
+        for d in ("with_positive", "all_queries"):
+            assert math.isnan(values[f"recall_at_{k}_{d}"])
+            assert "1 of 3 queries" in reasons[f"recall_at_{k}_{d}"]
+            assert f"min(K, n_db) = {k}" in reasons[f"recall_at_{k}_{d}"]
+    assert set(reasons) == {f"recall_at_{k}_{d}" for k in (10, 20) for d in ("with_positive", "all_queries")}
+    assert M.recall_at_k(rankings=rankings, positives=positives, ks=(10,), n_db=30)["recall_at_10_all_queries"] \
+        != M.recall_at_k(rankings=rankings, positives=positives, ks=(5,), n_db=30)["recall_at_5_all_queries"]
+
+
+def test_recall_at_k_is_decided_by_a_found_positive_or_the_whole_database():
+    # q0 has its positive inside a 2-row ranking: a hit at every K >= 2 whatever the depth
+    # q1 ranks all 3 database rows: a known miss at every K even though 3 < 10
+    values, reasons = M.recall_at_k_with_reasons(rankings=[[1, 0], [2, 1, 0]], positives=[[0], []],
+                                                 ks=(1, 2, 10), n_db=3)
+    assert reasons == {}
+    assert values["recall_at_1_with_positive"] == 0.0
+    assert values["recall_at_2_with_positive"] == values["recall_at_10_with_positive"] == 1.0
+    assert values["recall_at_10_all_queries"] == 0.5
+    # without n_db the database size is unknown: a 3-row ranking does not decide K = 10
+    values, reasons = M.recall_at_k_with_reasons(rankings=[[1, 2, 3]], positives=[[0]], ks=(3, 10))
+    assert values["recall_at_3_with_positive"] == 0.0 and math.isnan(values["recall_at_10_with_positive"])
+    # an empty ranking decides nothing for a query with a positive
+    assert math.isnan(M.recall_at_k(rankings=[[]], positives=[[0]], ks=(1,))["recall_at_1_with_positive"])
+
+
+def test_operating_point_thresholds_strictly_and_matches_the_abstaining_run():
+    answers = [0, 1, 2, 3, -1]
+    conf = [1.0, 1.2, 1.5, math.inf, 0.0]
+    positives = [[0], [5], [2], [], [4]]
+    op = M.operating_point(answers=answers, confidences=conf, positives=positives, threshold=1.2, n_db=6)
+    # predicted: q2 (1.5, TP) and q3 (inf, FP: no positive); q0 and q1 (<= 1.2) abstain like q4
+    thresholded = [a if c > 1.2 else -1 for a, c in zip(answers, conf)]
+    direct = M.localization_summary(answers=thresholded, confidences=conf, positives=positives, n_db=6)
+    assert (op["tp"], op["fp"], op["fn"], op["tn"]) == (1, 1, 3, 0)
+    for key in ("precision", "recall", "recall_paper", "f1", "f1_paper", "tp", "fp", "fn", "tn", "n_answered"):
+        assert op[key] == direct[key], key
+    assert op["threshold"] == 1.2
+    with pytest.raises(MetricInputError, match="threshold"):
+        M.operating_point(answers=answers, confidences=conf, positives=positives, threshold=math.nan)
 
 
 def test_recall_at_k_bad_input():

@@ -55,7 +55,7 @@ def test_permuting_queries_changes_nothing(run, rnd):
     assert M.localization_summary(**perm) == pytest.approx(M.localization_summary(**run))
     rankings = [[a] if a >= 0 else [] for a in run["answers"]]
     assert M.recall_at_k(rankings=[rankings[i] for i in order], positives=perm["positives"]) == pytest.approx(
-        M.recall_at_k(rankings=rankings, positives=run["positives"]))
+        M.recall_at_k(rankings=rankings, positives=run["positives"]), nan_ok=True)
 
 
 @SETTINGS
@@ -82,8 +82,17 @@ def test_recall_at_k_non_decreasing_in_k(run, data):
     r = M.recall_at_k(rankings=rankings, positives=run["positives"], ks=ks, n_db=n_db)
     for d in ("with_positive", "all_queries"):
         values = [r[f"recall_at_{k}_{d}"] for k in ks]
-        assert values == sorted(values) and all(0 <= v <= 1 for v in values)
-    assert all(r[f"recall_at_{k}_with_positive"] >= r[f"recall_at_{k}_all_queries"] for k in ks)
+        defined = [v for v in values if not math.isnan(v)]
+        # defined for the smaller Ks, undefined (NaN) from some K on, and non-decreasing where defined
+        assert values[:len(defined)] == defined and defined == sorted(defined)
+        assert all(0 <= v <= 1 for v in defined)
+    assert all(r[f"recall_at_{k}_with_positive"] >= r[f"recall_at_{k}_all_queries"] for k in ks
+               if not math.isnan(r[f"recall_at_{k}_with_positive"]))
+    # undefined exactly when a query with a positive ranks fewer than min(K, n_db) rows, none positive
+    for k in ks:
+        short = any(p and not set(p) & set(rk) and len(rk) < min(k, n_db)
+                    for p, rk in zip(run["positives"], rankings))
+        assert math.isnan(r[f"recall_at_{k}_with_positive"]) == short
 
 
 @SETTINGS

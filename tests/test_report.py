@@ -272,3 +272,41 @@ def test_scene_names_and_indices_are_matched_through_scene_classes(tmp_path):
         Report.from_records(recs, n_db=10)  # without the vocabulary, indices and names cannot be compared
     rep.save(tmp_path / "scenes")
     assert Report.load(tmp_path / "scenes") == rep
+
+
+def test_recall_beyond_a_shallow_ranking_is_undefined_with_its_reason_on_disk(tmp_path):
+    # every query ranks 5 of 30 rows; R@10 and R@20 cannot be read from them
+    recs = [{"episode": 0, "query": i, "answer": i, "confidence": 1.0, "positives": [i],
+             "ranking": [(i + 1) % 30, i, (i + 2) % 30, (i + 3) % 30, (i + 4) % 30] if i % 2 else
+             [(i + j) % 30 for j in range(1, 6)]} for i in range(30)]
+    report = Report.from_records(recs, n_db=30)
+    s = report.summary
+    assert s["recall_at_1_with_positive"] == 0.0 and s["recall_at_5_with_positive"] == 0.5
+    for k in (10, 20):
+        assert math.isnan(s[f"recall_at_{k}_with_positive"]) and math.isnan(s[f"recall_at_{k}_all_queries"])
+    assert set(report.undefined) == {f"recall_at_{k}_{d}" for k in (10, 20) for d in ("with_positive", "all_queries")}
+    assert "15 of 30 queries rank fewer than min(K, n_db) = 10" in report.undefined["recall_at_10_with_positive"]
+    assert report.undefined_metrics() == report.undefined
+    report.save(tmp_path / "run")
+    on_disk = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert on_disk["metrics"]["recall_at_10_with_positive"] is None
+    assert on_disk["metrics"]["recall_at_5_with_positive"] == 0.5
+    assert on_disk["undefined"] == report.undefined
+    loaded = Report.load(tmp_path / "run")
+    assert loaded == report and loaded.undefined == report.undefined
+    # a summary that states the undefined value (as placebench did, copying R@5) is refused with the reason
+    on_disk["metrics"]["recall_at_10_with_positive"] = 0.5
+    (tmp_path / "run" / "summary.json").write_text(json.dumps(on_disk))
+    with pytest.raises(ReportError, match=r"metrics\.recall_at_10_with_positive = 0\.5 but it is undefined.*15 of 30"):
+        Report.load(tmp_path / "run")
+
+
+def test_operating_point_of_an_always_answering_run_equals_the_thresholded_run():
+    recs = make_records(n=12, episodes=1)
+    full = Report.from_records(recs, n_db=N_DB, tolerance=1)
+    cut = Report.from_records([{**r, "answer": r["answer"] if r["confidence"] > 1.5 else -1} for r in recs],
+                              n_db=N_DB, tolerance=1)
+    op = full.operating_point(1.5)
+    for key in ("precision", "recall", "recall_paper", "f1", "f1_paper", "tp", "fp", "fn", "tn"):
+        assert op[key] == cut.summary[key], key
+    assert full.operating_point(1.5, tolerance=3)["tp"] == cut.recompute(tolerance=3).summary["tp"]
