@@ -12,18 +12,25 @@ What each target runs (the numbers it prints beside ours are ALGORITHMS.md secti
 IEEE Access 2020):
 
 - ``gardens-point`` (Table 11): query ``day_left`` vs database ``day_right``, scored at tolerance 5 and
-  re-scored at 3 from the same answers. "Ours" = ``unified`` with the checkpoint (cone sequence matching,
-  mu = 1.2): precision, paper recall ``TP/(TP+FN)`` and paper F1 at that operating point, plus the best F1 of
-  the mu sweep. "Sünderhauf (fc6)" = ``alexnet-fc6`` (needs ``alexnet-owt-7be5be79.pth``): the best F1 over
+  re-scored at 3 from the same answers. "Ours" = ``unified`` with the checkpoint (cone sequence matching)
+  run with ``mu = 0``, so it answers every frame with its best match and the uniqueness ratio as confidence:
+  precision, paper recall ``TP/(TP+FN)`` and paper F1 at the paper's operating point ``mu = 1.2`` (read
+  off those answers by keeping ``ratio > 1.2``: exactly a ``mu = 1.2`` run), plus the best F1 of the sweep
+  over *every* ratio. "Sünderhauf (fc6)" = ``alexnet-fc6`` (needs ``alexnet-owt-7be5be79.pth``): the best F1 over
   the cosine-similarity sweep (ALGORITHMS 9). "Multi-level" is printed from the paper only (not implemented).
 - ``pittsburgh30k`` (Tables 6 and 7): every checkpoint, without sequence matching, on the val and test
-  splits: Recall@1/5/10 over queries with a positive within 25 m (NetVLAD's "Recall@N", the paper's "P@K").
+  splits: Recall@1/5/10 over queries with a positive within 25 m (NetVLAD's "Recall@N", the paper's "P@K"),
+  from rankings of 10 rows (``ranking_k``; a recall the rankings cannot decide is printed as undefined).
   The paper row is chosen from the checkpoint's config: backbone, branch volume, output dimension and
   initialisation (``--imagenet-checkpoint`` or ``meta["init"] == "imagenet"`` = the MbV2* rows).
 - ``west-lake`` (Table 9 and Fig. 9): per route (red, yellow, blue), scene P@1/3/5 of the checkpoint's
   scene branch on the *database* images (ranked over all of the network's classes), and the localization
-  PR curve (tolerance 5; also P/R/F1 at mu = 1.2 at tolerances 5 and 3), drawn as ``fig9_pr_curves.png``;
-  the figure's claims (P > 60 % at R = 60 % on every route; Yellow at P = 1 over the curve) are checked.
+  PR curve over every uniqueness ratio (a ``mu = 0`` run, tolerance 5; also P/R/F1 at the operating point
+  mu = 1.2 at tolerances 5 and 3, marked on the curve), drawn as ``fig9_pr_curves.png``; the figure's
+  claims (P > 60 % at R = 60 % on every route; Yellow at P = 1 over the curve) are checked.
+
+Saved reports of the sequence runs carry the operating point in ``metadata["operating_point"]``
+(``{"mu": 1.2, "rule": ..., "metrics": {...}}``, from :meth:`placebench.report.Report.operating_point`).
 
 Everything is checked before anything runs: the dataset folders (through ``placebench.datasets.load``, one
 ``stat`` per image), the checkpoint files (format and config) and the AlexNet weights. Missing inputs fail
@@ -84,6 +91,12 @@ PAPER_TABLE9: dict[str, tuple[int, int, int, int]] = {
     "red": (44, 31, 38, 39), "yellow": (58, 44, 48, 52), "blue": (54, 35, 42, 44)}
 
 WEST_LAKE_ROUTES = ("red", "yellow", "blue")
+#: the paper's operating point (ALGORITHMS 7): answer j* when the uniqueness ratio exceeds it
+PAPER_MU = 1.2
+#: sequence runs answer every frame (mu = 0) so the PR sweep covers every ratio; PAPER_MU is read off them
+SWEEP_MU = 0.0
+#: Tables 6/7 report Recall@N for these N; the rankings must be at least max(N) rows deep
+PITTSBURGH_KS = (1, 5, 10)
 _BACKBONE_LABEL = {"mobilenet_v2": "MbV2", "shufflenet_v2_x1_0": "ShV2"}
 
 
@@ -165,7 +178,7 @@ def plan_gardens_point(args: argparse.Namespace) -> Plan:
     problems: list[str] = []
     plan = Plan()
     _check_dataset("gardens_point", args.root, problems, tolerance=5)
-    unified_kw = {"sequence": True, "mu": 1.2, "device": args.device, "progress": args.progress}
+    unified_kw = {"sequence": True, "mu": SWEEP_MU, "device": args.device, "progress": args.progress}
     if not args.checkpoint:
         msg = "--checkpoint (the trained unified network) is required for the 'Ours' rows"
         if args.skip_missing:
@@ -175,7 +188,7 @@ def plan_gardens_point(args: argparse.Namespace) -> Plan:
             problems.append(msg)
     else:
         if _checkpoint_info(args.checkpoint[0], problems) is not None:
-            plan.jobs.append({"label": "Ours", "localizer": "unified",
+            plan.jobs.append({"label": "Ours", "localizer": "unified", "operating_point": PAPER_MU,
                               "kwargs": {"checkpoint": args.checkpoint[0], **unified_kw}})
     weights = _alexnet_weights(args)
     if weights is None:
@@ -202,11 +215,17 @@ def rows_gardens_point(results: list[tuple[dict[str, Any], Any]]) -> list[Row]:
     for job, report in results:
         for tol in (3, 5):
             s = report.metrics(tolerance=tol)
-            ours = {"P": s["precision"], "R": s["recall_paper"], "F1": s["f1_paper"], "max F1": s["max_f1_paper"]}
             paper = PAPER_TABLE11[job["label"]].get(tol, {})
-            shown = ("max F1",) if job["label"] == "Sünderhauf (fc6)" else ("P", "R", "F1", "max F1")
-            rows += [Row("Table 11", f"tol={tol}", job["label"], m, paper.get(m), ours[m],
-                         "best F1 of the confidence sweep" if m == "max F1" else "at mu = 1.2") for m in shown]
+            if "operating_point" not in job:  # single-image NN: only the sweep of its confidence
+                rows.append(Row("Table 11", f"tol={tol}", job["label"], "max F1", paper.get("max F1"),
+                                s["max_f1_paper"], "best F1 of the confidence sweep"))
+                continue
+            op = report.operating_point(job["operating_point"], tolerance=tol)
+            at = f"at mu = {job['operating_point']:g} (answers with ratio > {job['operating_point']:g})"
+            rows += [Row("Table 11", f"tol={tol}", job["label"], m, paper.get(m), v, at)
+                     for m, v in (("P", op["precision"]), ("R", op["recall_paper"]), ("F1", op["f1_paper"]))]
+            rows.append(Row("Table 11", f"tol={tol}", job["label"], "max F1", paper.get("max F1"), s["max_f1_paper"],
+                            "best F1 over every uniqueness ratio"))
     return rows
 
 
@@ -248,7 +267,7 @@ def plan_pittsburgh(args: argparse.Namespace) -> Plan:
                               "localizer": localizer, "env": "placebench/Pittsburgh30k-v0",
                               "env_kwargs": {"root": args.root, "split": split},
                               "kwargs": {"checkpoint": path, "sequence": False, "device": args.device,
-                                         "progress": args.progress}})
+                                         "ranking_k": max(PITTSBURGH_KS), "progress": args.progress}})
     return _fail_or_skip(args, problems, plan)
 
 
@@ -258,10 +277,13 @@ def rows_pittsburgh(results: list[tuple[dict[str, Any], Any]]) -> list[Row]:
         s = report.metrics()
         table = "Table 7" if "MbV2 n=11" in job["label"] and "dim=20480" not in job["label"] else "Table 6"
         offset = 0 if job["split"] == "val" else 3
-        for j, k in enumerate((1, 5, 10)):
+        for j, k in enumerate(PITTSBURGH_KS):
             paper = job["paper"][offset + j] / 100 if job["paper"] else None
-            rows.append(Row(table, job["split"], job["label"], f"Recall@{k}", paper,
-                            s[f"recall_at_{k}_with_positive"], "" if job["paper"] else "no paper row"))
+            name = f"recall_at_{k}_with_positive"
+            note = "" if job["paper"] else "no paper row"
+            if name in report.undefined:
+                note = "; ".join(filter(None, (note, f"undefined: {report.undefined[name]}")))
+            rows.append(Row(table, job["split"], job["label"], f"Recall@{k}", paper, s[name], note))
     return rows
 
 
@@ -276,9 +298,9 @@ def plan_west_lake(args: argparse.Namespace) -> Plan:
     elif _checkpoint_info(args.checkpoint[0], problems) is not None:
         for route in WEST_LAKE_ROUTES:
             plan.jobs.append({"label": f"Ours ({route})", "route": route, "localizer": "unified",
-                              "env": "placebench/WestLake-v0",
+                              "env": "placebench/WestLake-v0", "operating_point": PAPER_MU,
                               "env_kwargs": {"root": args.root, "route": route, "tolerance": 5},
-                              "kwargs": {"checkpoint": args.checkpoint[0], "sequence": True, "mu": 1.2,
+                              "kwargs": {"checkpoint": args.checkpoint[0], "sequence": True, "mu": SWEEP_MU,
                                          "device": args.device, "progress": args.progress}})
     return _fail_or_skip(args, problems, plan)
 
@@ -299,7 +321,10 @@ def west_lake_scene_precision(job: dict[str, Any], args: argparse.Namespace) -> 
 
 
 def precision_at_recall(report: Any, recall: float) -> float:
-    """The best precision among PR points whose paper recall is at least ``recall`` (0 if none)."""
+    """The best precision among PR points whose paper recall is at least ``recall`` (0 if none).
+
+    Over the whole curve only when the run answered every frame (``mu = 0``): a run that abstains at
+    ``ratio <= mu`` has no point below ``mu``."""
     curve = report.pr_curve()
     ok = [p for p, r in zip(curve.precision[1:], curve.recall_paper[1:]) if r >= recall]
     return float(max(ok)) if ok else 0.0
@@ -314,23 +339,28 @@ def rows_west_lake(results: list[tuple[dict[str, Any], Any]], args: argparse.Nam
         for k, h in zip((1, 3, 5), hits):
             rows.append(Row("Table 9", route, "Ours", f"scene P@{k}", h / n, scenes[f"scene_precision_at_{k}"],
                             f"paper {h}/{n} database images"))
+        mu = job["operating_point"]
         for tol in (5, 3):
-            s = report.metrics(tolerance=tol)
-            rows += [Row("Fig. 9", f"{route} tol={tol}", "Ours", m, None, v, "at mu = 1.2")
-                     for m, v in (("P", s["precision"]), ("R", s["recall_paper"]), ("F1", s["f1_paper"]))]
+            op = report.operating_point(mu, tolerance=tol)
+            rows += [Row("Fig. 9", f"{route} tol={tol}", "Ours", m, None, v,
+                         f"at mu = {mu:g} (answers with ratio > {mu:g})")
+                     for m, v in (("P", op["precision"]), ("R", op["recall_paper"]), ("F1", op["f1_paper"]))]
         p60 = precision_at_recall(report, 0.6)
         rows.append(Row("Fig. 9", f"{route} tol=5", "Ours", "P at R>=0.6", None, p60,
-                        "paper claims > 0.6 on every route"))
+                        "over every ratio; paper claims > 0.6 on every route"))
+        rows.append(Row("Fig. 9", f"{route} tol=5", "Ours", "max F1", None, report.metrics()["max_f1_paper"],
+                        "best F1 over every uniqueness ratio"))
         if route == "yellow":
             curve = report.pr_curve()
             rows.append(Row("Fig. 9", "yellow tol=5", "Ours", "min P over curve", 1.0,
                             float(min(curve.precision[1:])) if len(curve) > 1 else math.nan,
-                            "paper: Yellow is perfect"))
+                            "over every ratio; paper: Yellow is perfect"))
     return rows
 
 
 def draw_fig9(results: list[tuple[dict[str, Any], Any]], path: Path) -> Path:
-    """Fig. 9: the three routes' PR curves (paper recall) in one figure."""
+    """Fig. 9: the three routes' PR curves (paper recall, every uniqueness ratio) in one figure, each with
+    its ``mu = 1.2`` operating point marked (a filled circle in the route's colour)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -338,9 +368,17 @@ def draw_fig9(results: list[tuple[dict[str, Any], Any]], path: Path) -> Path:
 
     from placebench.plots import draw_pr_curves
 
+    cycle = plt.rcParams["axes.prop_cycle"].by_key().get("color", ["C0", "C1", "C2"])
+    colors = {job["route"]: cycle[i % len(cycle)] for i, (job, _) in enumerate(results)}
     fig, ax = plt.subplots(figsize=(6, 5))
     draw_pr_curves(ax, [(job["route"], rep) for job, rep in results], recall="paper",
-                   title="West Lake, unified + cone matching (tol = 5)")
+                   title="West Lake, unified + cone matching (tol = 5)", colors=colors)
+    for job, rep in results:
+        if "operating_point" in job:
+            op = rep.operating_point(job["operating_point"])
+            ax.plot([op["recall_paper"]], [op["precision"]], "o", color=colors[job["route"]], markersize=7,
+                    markeredgecolor="black", label=f"{job['route']} at mu = {job['operating_point']:g}")
+    ax.legend(loc="lower left", fontsize="small")
     fig.tight_layout()
     try:
         with atomic_path(path, suffix=".png") as tmp:
@@ -374,7 +412,7 @@ TARGETS: dict[str, Target] = {
 def _fmt(v: float | None) -> str:
     if v is None:
         return "—"
-    return "nan" if isinstance(v, float) and math.isnan(v) else f"{v:.3f}"
+    return "undefined" if isinstance(v, float) and math.isnan(v) else f"{v:.3f}"
 
 
 def format_rows(rows: Sequence[Row]) -> str:
@@ -399,6 +437,10 @@ def run_target(args: argparse.Namespace) -> list[Row]:
         report = evaluate(localizer, job["env"], progress=args.progress, localizer_name=job["localizer"],
                           **job["env_kwargs"])
         report.metadata["localizer"]["args"] = {k: v for k, v in job["kwargs"].items()}
+        if "operating_point" in job:  # the paper's point, read off this mu = 0 run (beside its full curve)
+            mu = job["operating_point"]
+            report.metadata["operating_point"] = {"mu": mu, "rule": f"answer when confidence > {mu:g}",
+                                                  "metrics": report.operating_point(mu)}
         report.save(out / _slug(job["label"] + ("-" + job["split"] if "split" in job else "")))
         results.append((job, report))
     rows = target.rows(results, args) + plan.skipped

@@ -3,8 +3,8 @@
 The paper's ablation "MobileNet V2*" trains the description branch (Branch-2 + NetVLAD) on Pittsburgh 30k
 starting from torchvision's ImageNet MobileNetV2 instead of the Places365 scene network (ALGORITHMS.md
 section 3.2, last paragraph; Table 6 rows MbV2*). This localizer is the ``unified`` pipeline of
-:mod:`baselines.unified.localizer` (retrieval top-5, 1/d similarity, online cone matching, windowed
-uniqueness with mu = 1.2) with that network, from one of two sources:
+:mod:`baselines.unified.localizer` (a 20-row ranking, its top 5 for the 1/d similarity, online cone
+matching, windowed uniqueness with mu = 1.2) with that network, from one of two sources:
 
 * ``checkpoint=PATH``: its own trained checkpoint (``placebench train netvlad --init imagenet ...``); the
   checkpoint's recorded provenance is reported in :meth:`config`.

@@ -6,10 +6,18 @@ Per episode (ALGORITHMS.md sections 1.3 and 5-7)::
                       cache the descriptors on disk under a key of (model fingerprint, Traverse.fingerprint(),
                       input size), so a second build on the same database runs the network on no image
     localize(frame):  one forward (BaseNet once: descriptor and scene logits)
-                      top-K (K = 5) exact L2 retrieval -> sparse similarity S[i, x] = 1 / max(d, 1e-12)
+                      exact L2 retrieval of max(ranking_k, K) rows; the top K = 5 give the sparse similarity
+                      S[i, x] = 1 / max(d, 1e-12)
                       cone matching over the last n_q = 10 rows (v_min 0.4, v_max 2.5) -> best j*, ratio
                       answer j* if ratio > mu (1.2), else abstain; confidence = ratio (inf when unique)
-                      ranking = the retrieval top-K; scenes = the top-5 scene classes
+                      ranking = the retrieval top ranking_k (default 20, the deepest Recall@K a report
+                      states; the cone still sees only the top K = 5); scenes = the top-5 scene classes
+
+The PR curve of a run covers only the frames it answered: with ``mu = 1.2`` the frames whose ratio is
+``<= 1.2`` abstain and carry no match, so no lower threshold can count them. For the whole curve (Fig. 9,
+max F1) run with ``mu=0`` (answer the cone's best match on every frame that scores at all, confidence = the
+ratio) and read the paper's operating point from the same answers with
+``Report.operating_point(1.2)``: the matcher never depends on ``mu``, so that equals a ``mu = 1.2`` run.
 
 ``sequence=False`` (non-sequential data such as Pittsburgh): the answer is the retrieval top-1 and the
 confidence its similarity ``1 / d``.
@@ -124,7 +132,9 @@ class UnifiedLocalizer(Localizer):
         net: an already built :class:`UnifiedNet` (overrides checkpoint/weights; used by training code).
         input_size: square crop of the preprocessing (default: the network's, 224).
         batch_size: database extraction batch size.
-        top_k: retrieval depth K (the ranking length and the sparse similarity's support).
+        top_k: the sparse similarity's support K (the paper's 5): how many retrieved rows the cone sees.
+        ranking_k: the length of the ranking in each answer (Recall@K); default 20, the largest K a report
+            states, so R@10 and R@20 are read from real rows (a shorter ranking makes them undefined).
         index, index_params: the retrieval index over the database descriptors
             (:func:`baselines.retrieval.make_index`): ``"float32"`` (exact, default), a compressed first pass
             re-ranked exactly (``"pq"`` with e.g. ``{"candidates": 200}``) or a faiss index-factory string
@@ -151,7 +161,8 @@ class UnifiedLocalizer(Localizer):
     def __init__(self, checkpoint: str | os.PathLike[str] | None = None, *, weights: str = "IMAGENET1K_V1",
                  backbone: str = "mobilenet_v2", volume: int = 11, num_clusters: int = 64,
                  net: UnifiedNet | None = None, input_size: int | None = None, batch_size: int = 16,
-                 top_k: int = 5, index: str = "float32", index_params: Mapping[str, Any] | None = None,
+                 top_k: int = 5, ranking_k: int = 20, index: str = "float32",
+                 index_params: Mapping[str, Any] | None = None,
                  sequence: bool = True, n_q: int = 10, v_min: float = 0.4, v_max: float = 2.5,
                  window: int = 10, mu: float = 1.2, num_scenes: int = 5, report_scenes: bool | None = None,
                  scene_vocabulary: str = "database", cache_dir: str | os.PathLike[str] | None = None,
@@ -159,7 +170,7 @@ class UnifiedLocalizer(Localizer):
                  cluster_iterations: int = 100, init_variant: str = "eq3",
                  calibrate_batchnorm: bool | None = None, device: str = "cpu",
                  progress: bool = True, seed: int = 0) -> None:
-        self._check_options(batch_size=batch_size, top_k=top_k, num_scenes=num_scenes, mu=mu,
+        self._check_options(batch_size=batch_size, top_k=top_k, ranking_k=ranking_k, num_scenes=num_scenes, mu=mu,
                             scene_vocabulary=scene_vocabulary, init_variant=init_variant,
                             cluster_images=cluster_images, cluster_per_image=cluster_per_image,
                             cluster_iterations=cluster_iterations)
@@ -186,6 +197,7 @@ class UnifiedLocalizer(Localizer):
         if self.input_size < 16:
             raise LocalizerError(f"unified: input_size must be >= 16, got {self.input_size}")
         self.batch_size, self.top_k, self.sequence = int(batch_size), int(top_k), bool(sequence)
+        self.ranking_k = int(ranking_k)
         try:
             self.index_params = check_index_spec(index, index_params)
         except PlacebenchError as exc:
@@ -221,7 +233,7 @@ class UnifiedLocalizer(Localizer):
 
     @staticmethod
     def _check_options(**opts: Any) -> None:
-        for key in ("batch_size", "top_k", "num_scenes", "cluster_images", "cluster_per_image",
+        for key in ("batch_size", "top_k", "ranking_k", "num_scenes", "cluster_images", "cluster_per_image",
                     "cluster_iterations"):
             v = opts[key]
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < (0 if key == "num_scenes" else 1):
@@ -267,19 +279,21 @@ class UnifiedLocalizer(Localizer):
         with torch.inference_mode():
             out = self.net(x, scenes=self.report_scenes)
         descriptor = out.descriptor[0].float().cpu().numpy()
-        indices, distances = self._index.search(descriptor, self.top_k)
-        if indices.size and indices[-1] < 0:  # an approximate index found fewer than top_k rows
-            found = indices >= 0
-            indices, distances = indices[found], distances[found]
+        ranking, distances = self._index.search(descriptor, max(self.ranking_k, self.top_k))
+        if ranking.size and ranking[-1] < 0:  # an approximate index found fewer rows than asked for
+            found = ranking >= 0
+            ranking, distances = ranking[found], distances[found]
+        indices, distances = ranking[:self.top_k], distances[:self.top_k]  # the cone sees the top K only
+        ranking = ranking[:self.ranking_k]
         similarity = 1.0 / np.maximum(distances, 1e-12)
         scenes = self._scenes(out.logits[0]) if out.logits is not None else None
         if self.sequence:
             best, ratio = self._matcher.step(indices, similarity)
             match = best if ratio > self.mu else None
-            return Answer(match, float(ratio), ranking=indices, scenes=scenes)
+            return Answer(match, float(ratio), ranking=ranking, scenes=scenes)
         if not indices.size:  # an approximate index found nothing: no answer for this frame
-            return Answer(None, 0.0, ranking=indices, scenes=scenes)
-        return Answer(int(indices[0]), float(similarity[0]), ranking=indices, scenes=scenes)
+            return Answer(None, 0.0, ranking=ranking, scenes=scenes)
+        return Answer(int(indices[0]), float(similarity[0]), ranking=ranking, scenes=scenes)
 
     def config(self) -> dict[str, Any]:
         cfg = self.net.config
@@ -287,7 +301,8 @@ class UnifiedLocalizer(Localizer):
             "source": self.source, "backbone": cfg.backbone, "volume": cfg.volume,
             "num_clusters": cfg.num_clusters, "pca_dim": cfg.pca_dim, "whitening": cfg.whitening,
             "descriptor_dim": cfg.descriptor_dim, "input_size": self.input_size, "batch_size": self.batch_size,
-            "top_k": self.top_k, "index": self.index, "index_params": self.index_params, "similarity": "1/L2",
+            "top_k": self.top_k, "ranking_k": self.ranking_k, "index": self.index,
+            "index_params": self.index_params, "similarity": "1/L2",
             "sequence": self.sequence, **self.matcher_params,
             "mu": self.mu, "num_scenes": self.num_scenes if self.report_scenes else 0,
             "scene_vocabulary": self.scene_vocabulary, "trained_netvlad": self._trained,

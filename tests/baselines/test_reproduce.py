@@ -92,9 +92,45 @@ def test_gardens_point_table11_runs_and_prints_paper_beside_ours(tmp_path, capsy
 
     report = Report.load(out / "gardens-point" / "Ours")
     assert len(report) == 200 and report.tolerance == 5
-    f1 = report.metrics(tolerance=3)["f1_paper"]
-    assert f"| tol=3 | Ours | F1 | 0.870 | {f1:.3f} |" in text  # the printed number is the report's
+    # the run answers every frame (mu = 0): the sweep covers ratios <= 1.2 too, not only those above it
+    q = report.queries
+    assert ((q["answer"] >= 0) & (q["confidence"] <= 1.2)).any()
+    assert report.metadata["localizer"]["config"]["mu"] == 0.0
+    # the paper's operating point is read off the same answers (ratio > 1.2), beside the full-sweep max F1
+    op = report.operating_point(1.2, tolerance=3)
+    assert f"| tol=3 | Ours | F1 | 0.870 | {op['f1_paper']:.3f} | at mu = 1.2" in text
+    assert f"| tol=3 | Ours | P | 0.775 | {op['precision']:.3f} |" in text
+    full = report.metrics(tolerance=3)["max_f1_paper"]
+    assert f"| tol=3 | Ours | max F1 | — | {full:.3f} | best F1 over every uniqueness ratio |" in text
+    assert report.metadata["operating_point"]["mu"] == 1.2
+    assert report.metadata["operating_point"]["metrics"] == report.operating_point(1.2)
     assert (out / "gardens-point" / "comparison.csv").read_text().count("\n") == len(lines) + 1
+
+
+def test_pittsburgh_jobs_rank_as_deep_as_the_tables_need_and_undefined_recall_is_said(tmp_path,
+                                                                                          monkeypatch) -> None:
+    from baselines import reproduce as R
+    from baselines.reproduce import Row, plan_pittsburgh, rows_pittsburgh
+    from placebench.report import Report
+
+    monkeypatch.setattr(R, "_check_dataset", lambda *a, **k: None)
+    monkeypatch.setattr(R, "_checkpoint_info", lambda path, problems: {
+        "config": {"backbone": "mobilenet_v2", "volume": 11, "num_clusters": 64, "pca_dim": None}, "meta": {}})
+    args = build_parser().parse_args(["reproduce", "pittsburgh30k", "--root", str(tmp_path),
+                                      "--checkpoint", str(tmp_path / "c.pt")])
+    plan = plan_pittsburgh(args)
+    assert [job["kwargs"]["ranking_k"] for job in plan.jobs] == [10, 10]  # R@10 needs 10 rows, not 5
+    # a report whose rankings hold 5 rows: Recall@10 is undefined and printed so, with the reason
+    recs = [{"episode": 0, "query": i, "answer": i, "confidence": 1.0, "positives": [(i + 7) % 30],
+             "ranking": [(i + j) % 30 for j in range(5)]} for i in range(30)]
+    report = Report.from_records(recs, n_db=30)
+    job = {"label": "MbV2 n=11 dim=20480 [c.pt]", "split": "val", "paper": PAPER_TABLE6[("MbV2", 11)]}
+    rows = rows_pittsburgh([(job, report)])
+    r10 = next(r for r in rows if r.metric == "Recall@10")
+    assert isinstance(r10, Row) and np.isnan(r10.ours) and "undefined: 30 of 30 queries" in r10.note
+    assert "| Recall@10 | 0.957 | undefined |" in R.format_rows(rows)
+    r5 = next(r for r in rows if r.metric == "Recall@5")
+    assert r5.ours == 0.0 and r5.note == ""
 
 
 def test_paper_rows_are_chosen_from_the_checkpoint_config() -> None:
@@ -141,7 +177,13 @@ def test_west_lake_table9_and_fig9_run_on_a_generated_tree(tmp_path, capsys, mon
     assert "| Table 9 | red | Ours | scene P@1 | 0.705 |" in text  # 31/44
     assert "| Table 9 | blue | Ours | scene P@3 |" in text and "paper 42/54 database images" in text
     assert "| Fig. 9 | yellow tol=5 | Ours | min P over curve | 1.000 |" in text
-    assert "| Fig. 9 | blue tol=3 | Ours | F1 |" in text
+    assert "| Fig. 9 | blue tol=3 | Ours | F1 |" in text and "| Fig. 9 | red tol=5 | Ours | max F1 |" in text
+    from placebench.report import Report
+
+    red = Report.load(out / "west-lake" / "Ours__red")
+    assert red.metadata["localizer"]["config"]["mu"] == 0.0  # every frame answered: the sweep is whole
+    op = red.operating_point(1.2, tolerance=3)
+    assert f"| Fig. 9 | red tol=3 | Ours | P | — | {op['precision']:.3f} | at mu = 1.2" in text
     # 3 classes ranked over the model's 3 classes: every database image is a hit at P@3
     assert "| Table 9 | yellow | Ours | scene P@3 | 0.828 | 1.000 |" in text
     assert (out / "west-lake" / "fig9_pr_curves.png").stat().st_size > 0

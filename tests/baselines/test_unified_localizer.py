@@ -101,9 +101,10 @@ def test_localize_is_retrieval_plus_cone_matching(tmp_path: Path) -> None:
         answer = loc.localize({"image": img})
         with torch.no_grad():
             d = loc.net(preprocess(img, 32)[None], scenes=False).descriptor[0].numpy()
-        idx, dist = index.search(d, 5)
+        idx, dist = index.search(d, 20)  # the ranking: 20 rows (all 15 here); the cone: the top 5
         np.testing.assert_array_equal(answer.ranking, idx)
-        best, ratio = matcher.step(idx, 1.0 / np.maximum(dist, 1e-12))
+        assert len(answer.ranking) == 15
+        best, ratio = matcher.step(idx[:5], 1.0 / np.maximum(dist[:5], 1e-12))
         assert answer.confidence == ratio
         assert answer.match == (best if ratio > 1.2 else None)
         assert answer.scenes is None  # an untrained scene head makes no scene guesses
@@ -112,6 +113,40 @@ def test_localize_is_retrieval_plus_cone_matching(tmp_path: Path) -> None:
     a = single.localize({"image": imgs[7]})
     assert a.match == a.ranking[0] == 7  # a database image retrieves itself
     assert a.confidence > 1e3  # 1 / d with d ~ 0
+
+
+def test_ranking_k_sets_the_ranking_depth_while_the_cone_keeps_the_top_5(tmp_path: Path) -> None:
+    db, imgs = random_traverse(30, 12, "db-rk")
+    deep = UnifiedLocalizer(cache_dir=tmp_path, **SMALL)
+    shallow = UnifiedLocalizer(cache_dir=tmp_path, ranking_k=5, **SMALL)
+    assert deep.config()["ranking_k"] == 20 and deep.config()["top_k"] == 5 and shallow.config()["ranking_k"] == 5
+    for loc in (deep, shallow):
+        loc.build(db)
+        loc.reset()
+    for i in (3, 4, 5, 6, 7):
+        a, b = deep.localize({"image": imgs[i]}), shallow.localize({"image": imgs[i]})
+        assert len(a.ranking) == 20 and len(b.ranking) == 5
+        np.testing.assert_array_equal(a.ranking[:5], b.ranking)
+        assert (a.match, a.confidence) == (b.match, b.confidence)  # the cone saw the same 5 rows
+    with pytest.raises(LocalizerError, match="ranking_k"):
+        UnifiedLocalizer(ranking_k=0, **SMALL)
+
+
+def test_mu_zero_answers_every_frame_and_thresholding_it_is_the_mu_run(tmp_path: Path) -> None:
+    db, imgs = random_traverse(20, 13, "db-mu")
+    rng = np.random.default_rng(0)
+    frames = [np.clip(imgs[i].astype(int) + rng.integers(-40, 40, imgs[i].shape), 0, 255).astype(np.uint8)
+              for i in range(20)]
+    runs = {}
+    for mu in (0.0, 1.2):
+        loc = UnifiedLocalizer(cache_dir=tmp_path, mu=mu, **SMALL)
+        loc.build(db)
+        loc.reset()
+        runs[mu] = [loc.localize({"image": f}) for f in frames]
+    assert all(a.match is not None for a in runs[0.0] if a.confidence > 0)
+    assert [a.confidence for a in runs[0.0]] == [a.confidence for a in runs[1.2]]
+    assert [a.match if a.confidence > 1.2 else None for a in runs[0.0]] == [a.match for a in runs[1.2]]
+    assert any(a.match is None for a in runs[1.2])  # the case that matters: mu = 1.2 abstained somewhere
 
 
 def test_reset_forgets_the_sequence(tmp_path: Path) -> None:
