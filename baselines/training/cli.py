@@ -63,7 +63,12 @@ def _option(text: str) -> tuple[str, Any]:
 
 def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda, cuda:1 ...")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0,
+                   help="seeds everything random, the fresh network included: the same seed and inputs give the "
+                        "same metrics CSV and checkpoint on the CPU")
+    p.add_argument("--deterministic", action="store_true",
+                   help="also make CUDA runs repeatable: torch.use_deterministic_algorithms(True), cuDNN "
+                        "benchmarking off (slower; CPU runs are repeatable without it)")
     p.add_argument("--no-progress", action="store_true", help="hide the tqdm progress bars")
     p.add_argument("--no-plot", action="store_true", help="write the metrics CSV but not the curve PNG")
 
@@ -204,6 +209,22 @@ def _model(args: argparse.Namespace, *, classes: tuple[str, ...] | None = None, 
                    pca_dim=args.pca_dim, classes=classes, init=init, input_size=size)
 
 
+def _seed(args: argparse.Namespace) -> None:
+    """Seed every generator from ``--seed`` before anything random happens (the network's initialisation, a
+    sample of images); with ``--deterministic`` also restrict torch to deterministic kernels."""
+    import os
+
+    from baselines.training.state import seed_everything
+
+    if getattr(args, "deterministic", False):
+        import torch
+
+        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")  # what deterministic cuBLAS needs
+        torch.use_deterministic_algorithms(True)
+        torch.backends.cudnn.benchmark = False
+    seed_everything(args.seed)
+
+
 def _say(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
 
@@ -224,6 +245,7 @@ def run_scene(args: argparse.Namespace) -> int:
     from baselines.training import model as m
     from baselines.training.scene import SceneConfig, chance_top1, train_scene
 
+    _seed(args)
     train, val = scene_sets(args)
     train.require_classes(2)
     net = _model(args, classes=train.classes)
@@ -256,6 +278,7 @@ def run_clusters(args: argparse.Namespace) -> int:
     from baselines.training import model as m
     from baselines.training.clusters import init_clusters
 
+    _seed(args)
     episodes = place_episodes(args)
     images = _db_images(episodes)
     net = _model(args)
@@ -277,6 +300,7 @@ def run_netvlad(args: argparse.Namespace) -> int:
     from baselines.training.data import TripletData
     from baselines.training.netvlad import NetVLADConfig, RetrievalData, train_netvlad
 
+    _seed(args)
     episodes = place_episodes(args)
     train = TripletData.concat([TripletData.from_episode(e, positive_radius=args.positive_radius,
                                                          negative_radius=args.negative_radius, use=args.tuples)
@@ -317,6 +341,7 @@ def run_pca(args: argparse.Namespace) -> int:
     from baselines.training.pca import describe_sample, fit_pca, sample_indices
     from baselines.unified import PCAWhitening
 
+    _seed(args)
     episodes = place_episodes(args)
     images = concat_traverses([t for e in episodes for t in (e.database, e.query)], name="pca-images")
     net = _model(args, need_checkpoint=True)

@@ -106,10 +106,13 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
     from baselines.training.clusters import init_clusters
     from baselines.training.data import TripletData, scenes_from_traverses
     from baselines.training.loaders import plain_transform, resolve_device
+    from baselines.training.metrics_log import split_timing
     from baselines.training.netvlad import NetVLADConfig, RetrievalData, evaluate_retrieval, train_netvlad
     from baselines.training.pca import describe_sample, fit_pca, sample_indices
     from baselines.training.scene import SceneConfig, chance_top1, evaluate_scene, train_scene
+    from baselines.training.state import seed_everything
     from baselines.unified import PCAWhitening
+    from placebench.atomic import atomic_write
     from placebench.errors import TrainingDataError
 
     if cfg.tuples not in ("auto", "positions", "ground_truth"):  # checked before anything is trained
@@ -134,9 +137,16 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
 
     def dump() -> None:  # after every stage, so an interrupted demo keeps the figures so far
         figs["seconds"] = time.perf_counter() - t_start
-        (out / "demo.json").write_text(json.dumps(_clean(figs), indent=1))
+        atomic_write(out / "demo.json", json.dumps(_clean(figs), indent=1))
 
-    torch.manual_seed(cfg.seed)
+    def history(rows: list[dict[str, float]], stage: str) -> list[dict[str, float]]:
+        """The metrics of ``rows``; their wall-clock columns go to ``figs["timing"]`` (the rest depends on the
+        seed and the inputs only, so two seeded runs write the same figures)."""
+        metrics, timing = split_timing(rows)
+        figs.setdefault("timing", {})[stage] = timing
+        return metrics
+
+    seed_everything(cfg.seed)  # before the network is built: its initial weights come from the seed too
     net = m.build(init=cfg.init, classes=classes, pca_dim=None, input_size=cfg.image_size)
 
     # 1. scene branch ------------------------------------------------------------------------------------
@@ -162,7 +172,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
         after = evaluate_scene(scene_net, s_test, **ev)
         figs["scene"] = {"train_images": len(s_train), "test_images": len(s_test), "best_epoch": sres.best_epoch,
                          "chance_top1": chance_top1(s_train, s_test), "test_before": before, "test_after": after,
-                         "history": sres.history}
+                         "history": history(sres.history, "scene")}
         m.sync_place_branch(net)
         dump()
 
@@ -205,11 +215,11 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
     trained = {"joint": evaluate_retrieval(dnet, test, **rcfg),
                "per_route": [evaluate_retrieval(dnet, r, **rcfg) for r in per_route]}
     figs["netvlad"] = {"train_queries": train.n_queries, "dropped": train.dropped, "best_epoch": nres.best_epoch,
-                       "test": trained, "history": nres.history}
+                       "test": trained, "history": history(nres.history, "netvlad")}
     dump()
     from baselines.training.metrics_log import plot_panels
 
-    panels = [{"history": nres.history, "title": f"description branch (triplet loss; best val R@5: epoch "
+    panels = [{"history": figs["netvlad"]["history"], "title": f"description branch (triplet loss; best val R@5: epoch "
                f"{nres.best_epoch})", "left": ["train_loss"], "right": [f"recall_at_{k}" for k in ncfg.ks]}]
     if "scene" in figs:
         panels.insert(0, {"history": figs["scene"]["history"], "title": "scene branch",

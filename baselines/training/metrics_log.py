@@ -14,13 +14,41 @@ import pandas as pd
 
 from placebench.atomic import atomic_path
 
+#: wall-clock columns of a history row: written beside the metrics (:func:`timing_path`), never into them, so
+#: that two runs with the same seed and inputs give byte-identical metrics CSVs
+TIMING_COLUMNS = ("seconds",)
+
+
+def timing_path(path: str | os.PathLike[str]) -> Path:
+    """Where :func:`write_csv` puts the wall-clock columns of ``path``: ``scene_metrics.csv`` ->
+    ``scene_timing.csv`` (any other name: ``<stem>_timing.csv``)."""
+    path = Path(path)
+    stem = path.stem[: -len("_metrics")] if path.stem.endswith("_metrics") else path.stem
+    return path.with_name(f"{stem}_timing.csv")
+
+
+def split_timing(history: Sequence[dict[str, float]]) -> tuple[list[dict[str, float]], list[dict[str, float]]]:
+    """``(metrics, timing)``: each row without the :data:`TIMING_COLUMNS`, and each row's epoch with them."""
+    metrics = [{k: v for k, v in row.items() if k not in TIMING_COLUMNS} for row in history]
+    timing = [{k: v for k, v in row.items() if k in TIMING_COLUMNS or k == "epoch"} for row in history]
+    return metrics, timing
+
 
 def write_csv(history: Sequence[dict[str, float]], path: str | os.PathLike[str]) -> Path:
-    """Write one row per epoch (columns in first-seen order) to ``path`` via a temp file + rename."""
+    """Write one row per epoch (columns in first-seen order) to ``path`` via a temp file + rename.
+
+    The metrics go to ``path`` without the :data:`TIMING_COLUMNS`; those (with the epoch) go to
+    :func:`timing_path`, so the metrics file depends only on the seed and the inputs.
+    """
     path = Path(path)
     frame = pd.DataFrame(list(history))
+    timing = [c for c in TIMING_COLUMNS if c in frame]
     with atomic_path(path) as tmp:
-        frame.to_csv(tmp, index=False, float_format="%.6g")
+        frame.drop(columns=timing).to_csv(tmp, index=False, float_format="%.6g")
+    if timing:
+        keep = (["epoch"] if "epoch" in frame else []) + timing
+        with atomic_path(timing_path(path)) as tmp:
+            frame[keep].to_csv(tmp, index=False, float_format="%.6g")
     return path
 
 

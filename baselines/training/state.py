@@ -55,8 +55,15 @@ def restore_rng(state: dict[str, Any], rng: np.random.Generator) -> None:
 
 
 def seed_everything(seed: int) -> np.random.Generator:
-    """Seed torch and Python's ``random``; return the numpy Generator the loops draw from."""
-    torch.manual_seed(seed)
+    """Seed torch (CPU and every CUDA device), numpy's global generator and Python's ``random``; return the
+    numpy Generator the loops draw from.
+
+    Call it before anything random happens, network construction included (a stage that builds its network
+    first and seeds afterwards starts every run from other weights). DataLoader shuffling and worker seeds
+    come from explicit generators seeded from the returned one, and faiss k-means gets the seed as its own.
+    """
+    torch.manual_seed(seed)  # also seeds every CUDA device
+    np.random.seed(seed % 2**32)  # noqa: NPY002 - the legacy global generator, for code that still uses it
     random.seed(seed)
     return np.random.default_rng(seed)
 
