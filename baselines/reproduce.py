@@ -17,9 +17,12 @@ IEEE Access 2020):
   the mu sweep. "Sünderhauf (fc6)" = ``alexnet-fc6`` (needs ``alexnet-owt-7be5be79.pth``): the best F1 over
   the cosine-similarity sweep (ALGORITHMS 9). "Multi-level" is printed from the paper only (not implemented).
 - ``pittsburgh30k`` (Tables 6 and 7): every checkpoint, without sequence matching, on the val and test
-  splits: Recall@1/5/10 over queries with a positive within 25 m (NetVLAD's "Recall@N", the paper's "P@K").
-  The paper row is chosen from the checkpoint's config: backbone, branch volume, output dimension and
-  initialisation (``--imagenet-checkpoint`` or ``meta["init"] == "imagenet"`` = the MbV2* rows).
+  splits: Recall@1/5/10 over queries with a positive within 25 m (NetVLAD's "Recall@N", the paper's "P@K"),
+  each frame fed whole at the resolution the checkpoint was trained and whitened at (``preprocess="full"``,
+  ALGORITHMS 1.3 / 11.5; the checkpoint's ``meta["resolution"]``), never the 224 centre crop. The paper row
+  is chosen from what the checkpoint records it is (:class:`baselines.unified.checkpoint.Provenance`):
+  backbone, branch volume, init (scene-trained = MbV2, ImageNet = MbV2*, also ``--imagenet-checkpoint``),
+  whether its PCA is fitted (Table 7) or not (Table 6, 20,480-d) and its output dimension.
 - ``west-lake`` (Table 9 and Fig. 9): per route (red, yellow, blue), scene P@1/3/5 of the checkpoint's
   scene branch on the *database* images (ranked over all of the network's classes), and the localization
   PR curve (tolerance 5; also P/R/F1 at mu = 1.2 at tolerances 5 and 3), drawn as ``fig9_pr_curves.png``;
@@ -125,19 +128,19 @@ def _check_dataset(name: str, root: str | None, problems: list[str], **options: 
         problems.append(f"dataset {name} {options or ''}: {exc}")
 
 
-def _checkpoint_info(path: str, problems: list[str]) -> dict[str, Any] | None:
-    """The checkpoint's config and meta (read without building the network), or ``None`` + a problem."""
-    from baselines.unified.checkpoint import read_checkpoint
+def _checkpoint_info(path: str, problems: list[str]) -> Any:
+    """The checkpoint's :class:`~baselines.unified.checkpoint.CheckpointInfo` (config, meta, provenance; read
+    without building the network), or ``None`` + a problem."""
+    from baselines.unified.checkpoint import describe_checkpoint
 
     if not os.path.isfile(path):
         problems.append(f"checkpoint {path!r} does not exist")
         return None
     try:
-        raw = read_checkpoint(path)
+        return describe_checkpoint(path)
     except PlacebenchError as exc:
         problems.append(f"checkpoint {path!r}: {exc}")
         return None
-    return {"config": dict(raw.get("config") or {}), "meta": dict(raw.get("meta") or {})}
 
 
 def _alexnet_weights(args: argparse.Namespace) -> str | None:
@@ -211,22 +214,73 @@ def rows_gardens_point(results: list[tuple[dict[str, Any], Any]]) -> list[Row]:
 
 
 # --- pittsburgh 30k (Tables 6, 7) ---------------------------------------------------------------------------
-def paper_pittsburgh_row(config: dict[str, Any], meta: dict[str, Any], *, imagenet: bool) -> tuple[str, tuple]:
-    """``(label, val/test Recall@1/5/10)`` of the paper row matching a checkpoint's config, or ``(label, ())``."""
+@dataclass(frozen=True)
+class PaperRow:
+    """The paper row a checkpoint is compared with: ``table`` (``Table 6``: the NetVLAD output, ``Table 7``: a
+    PCA-whitened one) and ``values`` (val/test Recall@1/5/10 in %, empty when the paper has no such network);
+    ``note`` says why a row is missing or how the checkpoint was read."""
+
+    label: str
+    table: str
+    values: tuple[float, ...]
+    note: str = ""
+
+
+def paper_pittsburgh_row(info: Any, *, imagenet: bool = False) -> PaperRow:
+    """The paper row of a checkpoint (:class:`~baselines.unified.checkpoint.CheckpointInfo`), from what it
+    *is*: its recorded (or, for old checkpoints, inferred) init and stages, and the dimension it outputs.
+
+    MbV2 = scene-trained init (``places``), MbV2* = ``imagenet`` (or ``imagenet=True``: the
+    ``--imagenet-checkpoint``, which must not contradict the record); the dimension is the fitted PCA's, else
+    K x D. A network that never went through triplet training (no ``netvlad`` stage), or whose init is random
+    or unknown, is labelled so and compared with no paper row.
+    """
+    config, prov = info.config, info.provenance
     net = _BACKBONE_LABEL.get(str(config.get("backbone")), str(config.get("backbone")))
-    init = meta.get("init") or (config.get("extra") or {}).get("init")
-    if net == "MbV2" and (imagenet or init == "imagenet"):
+    init = prov.init
+    if imagenet:
+        if init == "places":
+            raise ReproduceInputError(f"{info.path}: given as --imagenet-checkpoint (MbV2*), but it records the "
+                                      f"scene stage ({prov.describe()}): it is a Places-initialised MbV2")
+        init = "imagenet"
+    if net == "MbV2" and init == "imagenet":
         net = "MbV2*"
     volume = int(config.get("volume", 0))
-    per_channel = {"MbV2": 320, "MbV2*": 320, "ShV2": 464}.get(net, 0)
-    full = int(config.get("num_clusters", 64)) * per_channel
-    dim = int(config.get("pca_dim") or full)
+    dim = info.descriptor_dim
+    table = "Table 7" if prov.whitened else "Table 6"
     label = f"{net} n={volume} dim={dim}"
-    if dim == full and (net, volume) in PAPER_TABLE6:
-        return label, PAPER_TABLE6[(net, volume)]
-    if net == "MbV2" and volume == 11 and dim in PAPER_TABLE7:
-        return label, PAPER_TABLE7[dim]
-    return label, ()
+    if "netvlad" not in prov.stages:
+        return PaperRow(label + " (untrained NetVLAD)", table, (),
+                        f"no paper row: the checkpoint went through no netvlad stage ({prov.describe()})")
+    if init not in ("places", "imagenet"):
+        why = "random" if init == "random" else "unknown"
+        return PaperRow(f"{label} (init {why})", table, (),
+                        f"no paper row: init {why} ({prov.describe()}); the paper's rows start from Places365 "
+                        "(MbV2) or ImageNet (MbV2*)")
+    note = "init and stages inferred: the checkpoint predates the record" if prov.inferred else ""
+    if not prov.whitened and (net, volume) in PAPER_TABLE6:
+        return PaperRow(label, table, PAPER_TABLE6[(net, volume)], note)
+    if prov.whitened and net == "MbV2" and volume == 11 and dim in PAPER_TABLE7:
+        return PaperRow(label, table, PAPER_TABLE7[dim], note)
+    return PaperRow(label, table, (), note or "no paper row for this network")
+
+
+def pittsburgh_resolution(info: Any) -> tuple[list[int] | None, str]:
+    """``(resize, note)``: the frame size the checkpoint's description branch was trained and whitened at
+    (ALGORITHMS 1.3 and 11.5: Pittsburgh runs at full resolution, no crop), read from the place stages'
+    ``meta["resolution"]`` (the ``pca`` stage's for a whitened network, else the ``netvlad`` stage's);
+    ``None`` = the frames as decoded (640 x 480), also the reading for checkpoints without the record."""
+    res = info.meta.get("resolution")
+    stage = "pca" if info.provenance.whitened else "netvlad"
+    if not isinstance(res, dict) or stage not in res:
+        return None, "full resolution (frames as decoded; no resolution recorded in the checkpoint)"
+    value = res[stage]
+    if value in (None, "native"):
+        return None, f"full resolution (frames as decoded, as the {stage} stage saw them)"
+    if not (isinstance(value, (list, tuple)) and len(value) == 2 and all(isinstance(v, int) for v in value)):
+        raise ReproduceInputError(f"{info.path}: meta['resolution'][{stage!r}] must be 'native' or [H, W], "
+                                  f"got {value!r}")
+    return [int(value[0]), int(value[1])], f"frames resized to {value[0]}x{value[1]}, as the {stage} stage saw them"
 
 
 def plan_pittsburgh(args: argparse.Namespace) -> Plan:
@@ -242,13 +296,20 @@ def plan_pittsburgh(args: argparse.Namespace) -> Plan:
         info = _checkpoint_info(path, problems)
         if info is None:
             continue
-        label, paper = paper_pittsburgh_row(info["config"], info["meta"], imagenet=imagenet)
+        try:
+            row = paper_pittsburgh_row(info, imagenet=imagenet)
+            resize, resolution = pittsburgh_resolution(info)
+        except ReproduceInputError as exc:
+            problems.append(str(exc))
+            continue
         for split in ("val", "test"):
-            plan.jobs.append({"label": f"{label} [{Path(path).name}]", "split": split, "paper": paper,
+            plan.jobs.append({"label": f"{row.label} [{Path(path).name}]", "split": split, "paper": row.values,
+                              "table": row.table, "note": "; ".join(n for n in (row.note, resolution) if n),
                               "localizer": localizer, "env": "placebench/Pittsburgh30k-v0",
                               "env_kwargs": {"root": args.root, "split": split},
-                              "kwargs": {"checkpoint": path, "sequence": False, "device": args.device,
-                                         "progress": args.progress}})
+                              # the resolution it was trained and whitened at, not the 224 crop (ALGORITHMS 1.3)
+                              "kwargs": {"checkpoint": path, "sequence": False, "preprocess": "full",
+                                         "resize": resize, "device": args.device, "progress": args.progress}})
     return _fail_or_skip(args, problems, plan)
 
 
@@ -256,12 +317,11 @@ def rows_pittsburgh(results: list[tuple[dict[str, Any], Any]]) -> list[Row]:
     rows = []
     for job, report in results:
         s = report.metrics()
-        table = "Table 7" if "MbV2 n=11" in job["label"] and "dim=20480" not in job["label"] else "Table 6"
         offset = 0 if job["split"] == "val" else 3
         for j, k in enumerate((1, 5, 10)):
             paper = job["paper"][offset + j] / 100 if job["paper"] else None
-            rows.append(Row(table, job["split"], job["label"], f"Recall@{k}", paper,
-                            s[f"recall_at_{k}_with_positive"], "" if job["paper"] else "no paper row"))
+            rows.append(Row(job["table"], job["split"], job["label"], f"Recall@{k}", paper,
+                            s[f"recall_at_{k}_with_positive"], job["note"]))
     return rows
 
 

@@ -8,6 +8,7 @@ from typing import Any
 
 from placebench.errors import GroundTruthError, MetadataError
 from placebench.ground_truth import GroundTruth
+from placebench.scene_names import canonical_scene_names
 from placebench.traverse import Traverse
 
 
@@ -39,7 +40,8 @@ class EpisodeData:
     info: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.scene_classes = tuple(self.scene_classes)
+        self.scene_classes = canonical_scene_names(self.scene_classes,
+                                                   where=f"episode {self.name!r} scene vocabulary")
         if self.ground_truth.n_queries != len(self.query):
             raise GroundTruthError(f"episode {self.name!r}: ground truth covers {self.ground_truth.n_queries} "
                                    f"queries but the query traverse has {len(self.query)} images")

@@ -26,6 +26,7 @@ from placebench.env.registration import DEFAULT_ENV_ID, env_ids
 from placebench.errors import EnvConfigError, LocalizerError, UnknownNameError
 from placebench.localizer import Answer
 from placebench.report import Report
+from placebench.scene_names import SceneNameError, canonical_scene_name
 
 __all__ = ["answer_to_action", "evaluate", "resolve_env_id"]
 
@@ -36,6 +37,13 @@ def resolve_env_id(env_id: str) -> str:
         return env_id
     others = sorted(k for k in gymnasium.registry if k.startswith("placebench/"))
     raise UnknownNameError("environment id", env_id, sorted(set(env_ids()) | set(others)))
+
+
+def _canonical_guess(name: str) -> str:
+    try:
+        return canonical_scene_name(name)
+    except SceneNameError as exc:
+        raise LocalizerError(f"Answer.scenes guess {name!r}: {exc}") from None
 
 
 def answer_to_action(answer: Any, *, n_db: int, ranking_k: int, scene_classes: Sequence[str]) -> dict[str, Any]:
@@ -64,14 +72,15 @@ def answer_to_action(answer: Any, *, n_db: int, ranking_k: int, scene_classes: S
         action["ranking"] = out
     scenes = getattr(answer, "scenes", None)
     if scenes is not None:
-        index = {name: k for k, name in enumerate(scene_classes)}
+        index = {canonical_scene_name(name): k for k, name in enumerate(scene_classes)}
         guesses = []
         for s in list(scenes)[:5]:
             if isinstance(s, str):
-                if s not in index:
+                key = _canonical_guess(s)  # any spelling of a class is that class (placebench.scene_names)
+                if key not in index:
                     raise LocalizerError(f"Answer.scenes guess {s!r} is not a scene class of this environment; "
                                          f"known: {', '.join(scene_classes) or '(none)'}")
-                guesses.append(index[s])
+                guesses.append(index[key])
             elif isinstance(s, (int, np.integer)) and not isinstance(s, (bool, np.bool_)):
                 guesses.append(int(s))
             else:

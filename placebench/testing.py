@@ -24,6 +24,7 @@ import numpy as np
 from placebench.episode_data import EpisodeData
 from placebench.errors import LocalizerError
 from placebench.localizer import Answer
+from placebench.scene_names import SceneNameError, canonical_scene_name
 
 __all__ = ["DEFAULT_CHECK_ENV", "check_answer", "check_localizer"]
 
@@ -94,7 +95,11 @@ def check_answer(answer: Any, *, n_db: int, ranking_k: int | None = None, scene_
         guesses = list(answer.scenes)
         for s in guesses:
             if isinstance(s, str):
-                if s not in scene_classes:
+                try:
+                    known = canonical_scene_name(s) in {canonical_scene_name(c) for c in scene_classes}
+                except SceneNameError as exc:
+                    raise LocalizerError(f"{where}: scene guess {s!r}: {exc}") from None
+                if not known:
                     raise LocalizerError(f"{where}: scene guess {s!r} is not a scene class; known: "
                                          f"{', '.join(scene_classes) or '(none)'}")
             elif isinstance(s, (int, np.integer)) and not isinstance(s, (bool, np.bool_)):

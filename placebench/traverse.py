@@ -25,6 +25,7 @@ import pandas as pd
 from PIL import Image, UnidentifiedImageError
 
 from placebench.errors import DatasetNotFoundError, EmptyDatasetError, ImageDecodeError, MetadataError
+from placebench.scene_names import SceneNameError, canonical_scene_name
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".ppm", ".tif", ".tiff", ".webp")
 POSITION_COLUMNS = ("east", "north")
@@ -98,14 +99,16 @@ def _validate_metadata(meta: pd.DataFrame, name: str) -> pd.DataFrame:
 
 
 def _as_label_set(value: object, name: str, index: int) -> frozenset[str]:
-    if isinstance(value, frozenset):
-        return value
+    """The image's scene labels as a frozenset of canonical class names (:mod:`placebench.scene_names`)."""
     if isinstance(value, str):
-        return frozenset([value])
-    if isinstance(value, (set, list, tuple)):
-        return frozenset(str(v) for v in value)
-    raise MetadataError(f"traverse {name!r}: scene labels of image {index} must be a set of class names, "
-                        f"got {type(value).__name__}")
+        value = [value]
+    if not isinstance(value, (frozenset, set, list, tuple)):
+        raise MetadataError(f"traverse {name!r}: scene labels of image {index} must be a set of class names, "
+                            f"got {type(value).__name__}")
+    try:
+        return frozenset(canonical_scene_name(str(v)) for v in value)
+    except SceneNameError as exc:
+        raise SceneNameError(f"traverse {name!r}: scene labels of image {index}: {exc}") from None
 
 
 class Traverse(Sequence[np.ndarray]):

@@ -101,7 +101,6 @@ def _add_model_source(p: argparse.ArgumentParser, *, allow_init: bool) -> None:
     g.add_argument("--backbone", default=None, help="expected/new backbone (mobilenet_v2, shufflenet_v2_x1_0)")
     g.add_argument("--volume", type=int, default=11)
     g.add_argument("--num-clusters", type=int, default=64)
-    g.add_argument("--pca-dim", type=int, default=2560)
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -205,8 +204,9 @@ def _model(args: argparse.Namespace, *, classes: tuple[str, ...] | None = None, 
         raise TrainingDataError("this stage needs --checkpoint CKPT" + ("" if need_checkpoint else " or --init "
                                                                          "imagenet|random"))
     size = getattr(args, "input_size", 224)
+    # no PCA layer until the pca stage fits one (an unfitted layer would announce a dimension it cannot give)
     return m.build(backbone=args.backbone or "mobilenet_v2", volume=args.volume, num_clusters=args.num_clusters,
-                   pca_dim=args.pca_dim, classes=classes, init=init, input_size=size)
+                   pca_dim=None, classes=classes, init=init, input_size=size)
 
 
 def _seed(args: argparse.Namespace) -> None:
@@ -223,6 +223,16 @@ def _seed(args: argparse.Namespace) -> None:
         torch.use_deterministic_algorithms(True)
         torch.backends.cudnn.benchmark = False
     seed_everything(args.seed)
+
+
+def _resolution(meta: dict[str, Any], stage: str, args: argparse.Namespace) -> dict[str, Any]:
+    """``meta["resolution"]`` after a place stage: per stage the frame size its images were fed at, ``[H, W]``
+    (``--image-size``) or ``"native"`` (as decoded: full-resolution Pittsburgh, ALGORITHMS 1.3). The localizer
+    evaluates a checkpoint at this size (``placebench reproduce pittsburgh30k``)."""
+    prior = meta.get("resolution")
+    out = dict(prior) if isinstance(prior, dict) else {}
+    out[stage] = list(args.image_size) if args.image_size else "native"
+    return out
 
 
 def _say(text: str) -> None:
@@ -248,7 +258,7 @@ def run_scene(args: argparse.Namespace) -> int:
     _seed(args)
     train, val = scene_sets(args)
     train.require_classes(2)
-    net = _model(args, classes=train.classes)
+    net = m.drop_pca(_model(args, classes=train.classes), stage="scene")
     names = net.config.class_names
     if names is not None and tuple(names) != tuple(train.classes):
         train, val = train.remap(names), val.remap(names)
@@ -261,8 +271,8 @@ def run_scene(args: argparse.Namespace) -> int:
 
     def on_best(epoch: int, row: dict[str, float]) -> None:
         m.sync_place_branch(net)  # Branch-2 starts from the scene-trained blocks (§1.3)
-        m.save(net, ckpt, meta={"stage": "scene", "epoch": epoch, **{k: row[k] for k in ("val_top1", "val_top5")},
-                                "data": train.name})
+        m.save(net, ckpt, stage="scene", meta={"epoch": epoch, **{k: row[k] for k in ("val_top1", "val_top5")},
+                                               "data": train.name})
 
     _say(f"scene training: {len(train)} images, {len(set(train.labels.tolist()))} classes; val {len(val)} images "
          f"(chance top-1: {chance_top1(train, val)})")
@@ -281,15 +291,15 @@ def run_clusters(args: argparse.Namespace) -> int:
     _seed(args)
     episodes = place_episodes(args)
     images = _db_images(episodes)
-    net = _model(args)
+    net = m.drop_pca(_model(args), stage="clusters")
     res = init_clusters(m.PlaceEncoder(net), net.netvlad, images, n_images=args.images, per_image=args.per_image,
                         niter=args.niter, variant=args.variant, batch_size=args.batch_size, seed=args.seed,
                         device=args.device, progress=not args.no_progress)
     meta = dict(getattr(net, "checkpoint_meta", {}) or {})
-    meta.update({"stage": "clusters", "clusters": {"images": res.n_images, "features": res.n_features,
-                                                  "alpha": res.alpha, "variant": args.variant,
-                                                  "data": [e.name for e in episodes]}})
-    m.save(net.cpu(), args.out, meta=meta)
+    meta.update({"clusters": {"images": res.n_images, "features": res.n_features, "alpha": res.alpha,
+                              "variant": args.variant, "data": [e.name for e in episodes]},
+                 "resolution": _resolution(meta, "clusters", args)})
+    m.save(net.cpu(), args.out, meta=meta, stage="clusters")
     print(json.dumps({"checkpoint": args.out, "alpha": res.alpha, "features": res.n_features,
                       "images": res.n_images}))
     return 0
@@ -307,8 +317,8 @@ def run_netvlad(args: argparse.Namespace) -> int:
                                 for e in episodes], name="train")
     val_eps = place_episodes(args, validation=True)
     val = RetrievalData.concat([RetrievalData.from_episode(e) for e in val_eps])
-    net = _model(args, need_checkpoint=True)
-    if "clusters" not in (getattr(net, "checkpoint_meta", {}) or {}):
+    net = m.drop_pca(_model(args, need_checkpoint=True), stage="netvlad")
+    if "clusters" not in m.provenance(net).stages:
         _say("warning: the checkpoint records no cluster initialisation; run `placebench train clusters` first")
     net.freeze_base()
     out = Path(args.out)
@@ -316,10 +326,11 @@ def run_netvlad(args: argparse.Namespace) -> int:
     cfg = _config_from(NetVLADConfig, args, progress=not args.no_progress, plot=not args.no_plot,
                        image_size=None)
     base_meta = dict(getattr(net, "checkpoint_meta", {}) or {})
+    base_meta["resolution"] = _resolution(base_meta, "netvlad", args)
 
     def on_best(epoch: int, row: dict[str, float]) -> None:
-        m.save(net, ckpt, meta={**base_meta, "stage": "netvlad", "epoch": epoch,
-                                **{k: v for k, v in row.items() if k.startswith("recall_at_")}})
+        m.save(net, ckpt, stage="netvlad", meta={**base_meta, "epoch": epoch,
+                                                 **{k: v for k, v in row.items() if k.startswith("recall_at_")}})
 
     _say(f"triplet training: {train.n_queries} queries ({train.dropped} dropped without positive/negative), "
          f"{len(train.database)} database images; val {len(val.queries)} queries")
@@ -362,9 +373,10 @@ def run_pca(args: argparse.Namespace) -> int:
     out_net = m.with_pca_dim(net.cpu(), args.dim, args.whitening)
     out_net.pca = PCAWhitening.from_fit(fit, variant=args.whitening)
     meta = dict(getattr(net, "checkpoint_meta", {}) or {})
-    meta.update({"stage": "pca", "pca": {"samples": args.samples, "dim": args.dim, "whitening": args.whitening,
-                                         "sample_seed": args.sample_seed, "images": len(images)}})
-    m.save(out_net, args.out, meta=meta)
+    meta.update({"pca": {"samples": args.samples, "dim": args.dim, "whitening": args.whitening,
+                         "sample_seed": args.sample_seed, "images": len(images)},
+                 "resolution": _resolution(meta, "pca", args)})
+    m.save(out_net, args.out, meta=meta, stage="pca")
     fit.save(Path(args.out).with_suffix(".pca.npz"))
     print(json.dumps({"checkpoint": args.out, "dim": args.dim, "samples": args.samples,
                       "top_singular_values": [float(v) for v in fit.singular_values[:5]]}))

@@ -27,6 +27,7 @@ import pandas as pd
 
 from placebench import EpisodeData, GroundTruth, Traverse
 from placebench.errors import DatasetNotFoundError, EmptyDatasetError, TrainingDataError
+from placebench.scene_names import SceneNameError, canonical_scene_name, canonical_scene_names
 from placebench.traverse import IMAGE_SUFFIXES, natural_key
 
 # --------------------------------------------------------------------------------------------------------
@@ -55,7 +56,8 @@ class SceneData:
 
     def __post_init__(self) -> None:
         self.labels = np.asarray(self.labels, dtype=np.int64)
-        self.classes = tuple(self.classes)
+        # one spelling per class everywhere (Places365's "/a/airfield" is West Lake's "airfield")
+        self.classes = canonical_scene_names(self.classes, where=f"{self.name}: class list")
         if len(self.labels) != len(self.images):
             raise TrainingDataError(f"{self.name}: {len(self.labels)} labels for {len(self.images)} images")
         if len(self.labels) and (self.labels.min() < 0 or self.labels.max() >= len(self.classes)):
@@ -82,8 +84,9 @@ class SceneData:
         return self
 
     def remap(self, classes: Sequence[str]) -> SceneData:
-        """The same images with labels re-indexed into another vocabulary ``classes`` (a superset)."""
-        classes = tuple(classes)
+        """The same images with labels re-indexed into another vocabulary ``classes`` (a superset; names are
+        compared in their canonical spelling)."""
+        classes = canonical_scene_names(classes, where=f"{self.name}: target vocabulary")
         index = {c: i for i, c in enumerate(classes)}
         missing = sorted(set(self.classes) - set(index))
         if missing:
@@ -98,8 +101,9 @@ def image_folder(root: str | os.PathLike[str], *, image_size: tuple[int, int] | 
                  classes: Sequence[str] | None = None) -> SceneData:
     """A class-folder tree: ``root/<class>/**/<image>`` (torchvision's ``ImageFolder`` layout).
 
-    Classes are the sub-folders of ``root`` that hold at least one image (searched recursively), in sorted
-    order (or the given ``classes`` order, which must name every folder). Raises
+    Classes are the sub-folders of ``root`` that hold at least one image (searched recursively), named in their
+    canonical spelling (``Bus Station`` -> ``bus_station``), in sorted order (or the given ``classes`` order,
+    which must name every folder). Raises
     :class:`DatasetNotFoundError` for a missing root, :class:`EmptyDatasetError` when no image is found and
     :class:`TrainingDataError` when fewer than two classes have images.
     """
@@ -111,7 +115,14 @@ def image_folder(root: str | os.PathLike[str], *, image_size: tuple[int, int] | 
         files = sorted((p for p in sub.rglob("*") if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES),
                        key=lambda p: (str(p.parent), natural_key(p)))
         if files:
-            found[sub.name] = files
+            try:
+                name = canonical_scene_name(sub.name)
+            except SceneNameError as exc:
+                raise TrainingDataError(f"image-folder root {str(root)!r}: class folder {sub.name!r}: {exc}") from None
+            if name in found:
+                raise TrainingDataError(f"image-folder root {str(root)!r}: class folders {sub.name!r} and another "
+                                        f"are spellings of one class {name!r}")
+            found[name] = files
     if not found:
         raise EmptyDatasetError(f"image-folder root {str(root)!r} has no class folder with images "
                                 f"({', '.join(IMAGE_SUFFIXES)}); expected root/<class>/<image>")
@@ -119,7 +130,7 @@ def image_folder(root: str | os.PathLike[str], *, image_size: tuple[int, int] | 
         only = next(iter(found))
         raise TrainingDataError(f"image-folder root {str(root)!r} has a single class folder ({only!r}); scene "
                                 "training needs at least two classes (root/<class>/<image>, one folder per class)")
-    names = tuple(sorted(found)) if classes is None else tuple(classes)
+    names = tuple(sorted(found)) if classes is None else canonical_scene_names(classes, where=f"{root}: classes")
     unknown = sorted(set(found) - set(names))
     if unknown:
         raise TrainingDataError(f"image-folder root {str(root)!r}: class folders {unknown[:5]} are not in the "
@@ -132,16 +143,21 @@ def image_folder(root: str | os.PathLike[str], *, image_size: tuple[int, int] | 
 
 
 def read_categories(path: str | os.PathLike[str]) -> tuple[str, ...]:
-    """Places365 ``categories_places365.txt``: ``/a/airfield 0`` per line -> class names by index."""
+    """Places365 ``categories_places365.txt``: ``/a/airfield 0`` per line -> class names by index, in their
+    canonical spelling (``airfield``, :func:`placebench.scene_names.canonical_scene_name`), the spelling
+    datasets' labels, checkpoints and localizers use."""
     rows = _read_pairs(path, "category")
     names: dict[int, str] = {}
     for lineno, name, idx in rows:
         if idx in names:
             raise TrainingDataError(f"{path}:{lineno}: class index {idx} appears twice ({names[idx]!r}, {name!r})")
-        names[idx] = name
+        try:
+            names[idx] = canonical_scene_name(name)
+        except SceneNameError as exc:
+            raise TrainingDataError(f"{path}:{lineno}: {exc}") from None
     if sorted(names) != list(range(len(names))):
         raise TrainingDataError(f"{path}: class indices must be 0..{len(names) - 1} without gaps")
-    return tuple(names[i] for i in range(len(names)))
+    return canonical_scene_names((names[i] for i in range(len(names))), where=str(path))
 
 
 def _read_pairs(path: str | os.PathLike[str], what: str) -> list[tuple[int, str, int]]:
@@ -213,7 +229,7 @@ def scenes_from_traverses(traverses: Sequence[Traverse], classes: Sequence[str],
     class (blends between segments, unlabelled frames) are left out; otherwise the alphabetically first label
     is the target. ``label_sets`` keeps the full sets so evaluation counts a guess of any correct class.
     """
-    classes = tuple(classes)
+    classes = canonical_scene_names(classes, where=f"{name}: scene vocabulary")
     if not classes:
         raise TrainingDataError(f"{name}: no scene vocabulary given (EpisodeData.scene_classes is empty)")
     index = {c: i for i, c in enumerate(classes)}

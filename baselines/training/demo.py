@@ -174,6 +174,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
                          "chance_top1": chance_top1(s_train, s_test), "test_before": before, "test_after": after,
                          "history": history(sres.history, "scene")}
         m.sync_place_branch(net)
+        net.provenance = m.provenance(net).then("scene")
         dump()
 
     # 2. clusters ----------------------------------------------------------------------------------------
@@ -194,8 +195,9 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
                  "per_route": [evaluate_retrieval(dnet, r, **rcfg) for r in per_route]}
     figs["clusters"] = {"alpha": cres.alpha, "features": cres.n_features, "test": clustered}
     dump()
-    m.save(net.cpu(), out / "clusters.pt", meta={"stage": "clusters", "clusters": {"alpha": cres.alpha,
-                                                                              "features": cres.n_features}})
+    m.save(net.cpu(), out / "clusters.pt", stage="clusters",
+           meta={"clusters": {"alpha": cres.alpha, "features": cres.n_features}})
+    net.provenance = m.provenance(net).then("clusters")
 
     # 3. triplet training --------------------------------------------------------------------------------
     train = TripletData.concat([TripletData.from_episode(e, use=cfg.tuples) for e in train_eps], name="train")
@@ -206,7 +208,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
                          bn_mode=cfg.netvlad_bn)
 
     def on_best(epoch: int, row: dict[str, float]) -> None:
-        m.save(net, out / "netvlad.pt", meta={"stage": "netvlad", "epoch": epoch})
+        m.save(net, out / "netvlad.pt", stage="netvlad", meta={"epoch": epoch})
 
     nres = train_netvlad(net.base, descr, train, val, out / "netvlad", ncfg, on_best=on_best)
     net = m.load(out / "netvlad.pt")  # the best epoch by validation Recall@5
@@ -241,7 +243,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
     fit = fit_pca(x, cfg.pca_dim, overwrite=True)
     final = m.with_pca_dim(net.cpu(), cfg.pca_dim)
     final.pca = PCAWhitening.from_fit(fit)
-    ckpt = m.save(final, out / "unified.pt", meta={"stage": "pca", "demo": True})
+    ckpt = m.save(final, out / "unified.pt", stage="pca", meta={"demo": True})
     figs["pca"] = {"dim": cfg.pca_dim, "samples": cfg.pca_samples}
     dump()
 

@@ -68,22 +68,31 @@ class NetVLADVector(nn.Module):
         return self.net(x, scenes=False, whiten=False).descriptor
 
 
-def build(*, backbone: str = "mobilenet_v2", volume: int = 11, num_clusters: int = 64, pca_dim: int | None = 2560,
+def build(*, backbone: str = "mobilenet_v2", volume: int = 11, num_clusters: int = 64, pca_dim: int | None = None,
           classes: Sequence[str] | None = None, num_classes: int | None = None, init: str = "imagenet",
           input_size: int = 224, whitening: str = "code") -> nn.Module:
     """A fresh UnifiedNet: torchvision ImageNet weights from the local cache (``init="imagenet"``, the paper's
-    starting point, §3.1) or random weights (``init="random"``, only when asked for)."""
+    starting point, §3.1) or random weights (``init="random"``, only when asked for).
+
+    No PCA layer by default: the ``pca`` stage adds a fitted one (:func:`with_pca_dim`); an unfitted layer
+    would announce a dimension the network cannot produce. ``net.provenance`` records ``init`` and no stage.
+    """
     from baselines.unified import UnifiedNet
+    from baselines.unified.checkpoint import Provenance
 
     if init not in INITS:
         raise ValueError(f"init must be one of {INITS}, got {init!r}")
     n = num_classes if num_classes is not None else (len(classes) if classes else 365)
-    return UnifiedNet(backbone, volume, num_clusters, pca_dim, n, None if classes is None else tuple(classes),
-                      "IMAGENET1K_V1" if init == "imagenet" else None, whitening=whitening, input_size=input_size)
+    net = UnifiedNet(backbone, volume, num_clusters, pca_dim, n, None if classes is None else tuple(classes),
+                     "IMAGENET1K_V1" if init == "imagenet" else None, whitening=whitening, input_size=input_size)
+    net.provenance = Provenance(init)
+    return net
 
 
 def load(path: str | os.PathLike[str], *, expect_backbone: str | None = None) -> nn.Module:
-    """A UnifiedNet from a checkpoint; :class:`CheckpointError` when ``expect_backbone`` is given and differs."""
+    """A UnifiedNet from a checkpoint (``net.provenance`` read or inferred, see
+    :func:`baselines.unified.checkpoint.checkpoint_provenance`); :class:`CheckpointError` when
+    ``expect_backbone`` is given and differs."""
     from baselines.unified import load_checkpoint
 
     net = load_checkpoint(path)
@@ -93,10 +102,42 @@ def load(path: str | os.PathLike[str], *, expect_backbone: str | None = None) ->
     return net
 
 
-def save(net: nn.Module, path: str | os.PathLike[str], *, meta: dict[str, Any] | None = None) -> Path:
+def provenance(net: nn.Module) -> Any:
+    """The network's :class:`~baselines.unified.checkpoint.Provenance` (unknown weights, no stage, inferred,
+    for a network that came neither from :func:`build` nor from a checkpoint)."""
+    from baselines.unified.checkpoint import Provenance
+
+    return getattr(net, "provenance", None) or Provenance(None, (), inferred=True)
+
+
+def save(net: nn.Module, path: str | os.PathLike[str], *, meta: dict[str, Any] | None = None,
+         stage: str | None = None) -> Path:
+    """Write a unified checkpoint. With ``stage``, the record of what the network went through
+    (:class:`~baselines.unified.checkpoint.Provenance`: weights, stages so far + ``stage``, init) goes into
+    its meta, and ``net.provenance`` is *not* advanced (the caller's stage may save several times)."""
     from baselines.unified import save_checkpoint
 
+    meta = dict(meta or {})
+    if stage is not None:
+        meta.update(provenance(net).then(stage).to_meta())
+        meta["stage"] = stage
     return save_checkpoint(net, path, meta=meta)
+
+
+def drop_pca(net: nn.Module, *, stage: str) -> nn.Module:
+    """``net`` without its PCA-whitening layer, for a stage that changes the NetVLAD vector (the fit would be
+    stale); the same ``net`` when it has none. Says so on stderr when a layer is dropped."""
+    if getattr(net, "pca", None) is None:
+        return net
+    import sys
+
+    print(f"note: the {stage} stage changes the NetVLAD vector; the checkpoint's PCA-whitening layer "
+          f"({net.config.pca_dim}-d) no longer fits it and is dropped (run `placebench train pca` again)",
+          file=sys.stderr, flush=True)
+    out = with_pca_dim(net, None)
+    out.provenance = provenance(net)
+    out.checkpoint_meta = dict(getattr(net, "checkpoint_meta", {}) or {})
+    return out
 
 
 @torch.no_grad()
@@ -108,12 +149,13 @@ def sync_place_branch(net: nn.Module) -> None:
         dst.load_state_dict(src.state_dict())
 
 
-def with_pca_dim(net: nn.Module, dim: int, whitening: str | None = None) -> nn.Module:
-    """The same network with an (unfitted) PCA layer of ``dim`` outputs (all other weights copied)."""
+def with_pca_dim(net: nn.Module, dim: int | None, whitening: str | None = None) -> nn.Module:
+    """The same network with an (unfitted) PCA layer of ``dim`` outputs, or none for ``dim=None`` (all other
+    weights copied; ``provenance`` carried over)."""
     from baselines.unified import UnifiedNet
 
     cfg = net.config.to_dict()
-    cfg["pca_dim"] = int(dim)
+    cfg["pca_dim"] = None if dim is None else int(dim)
     if whitening is not None:
         cfg["whitening"] = whitening
     out = UnifiedNet(**cfg, weights=None)
@@ -122,6 +164,7 @@ def with_pca_dim(net: nn.Module, dim: int, whitening: str | None = None) -> nn.M
     if unexpected or any(not k.startswith("pca.") for k in missing):
         raise CheckpointError(f"cannot carry weights over to pca_dim={dim}: missing {missing[:5]}, "
                               f"unexpected {unexpected[:5]}")
+    out.provenance = provenance(net)
     return out
 
 

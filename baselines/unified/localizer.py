@@ -68,7 +68,8 @@ from placebench.errors import EnvStateError, LocalizerError, PlacebenchError, Tr
 from placebench.localizer import Answer, Localizer
 from placebench.traverse import Traverse
 
-__all__ = ["IMAGENET_MEAN", "IMAGENET_STD", "UnifiedLocalizer", "default_cache_dir", "preprocess"]
+__all__ = ["IMAGENET_MEAN", "IMAGENET_STD", "PREPROCESS_MODES", "UnifiedLocalizer", "default_cache_dir", "preprocess",
+           "preprocess_full"]
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -85,6 +86,25 @@ def preprocess(image: np.ndarray, size: int = 224) -> torch.Tensor:
                              f"dtype {arr.dtype}")
     img = TF.resize(Image.fromarray(arr), int(size), interpolation=InterpolationMode.BILINEAR)
     img = TF.center_crop(img, [int(size), int(size)])
+    return TF.normalize(TF.to_tensor(img), IMAGENET_MEAN, IMAGENET_STD)
+
+
+#: the preprocessings a network may be run with (ALGORITHMS 1.3): ``crop`` = Resize + CenterCrop to
+#: ``input_size`` (West Lake, Gardens Point); ``full`` = the image as given, ToTensor + Normalize only (optionally
+#: an exact resize to ``resize = (H, W)``): Pittsburgh, where training, clusters and PCA see full frames
+PREPROCESS_MODES = ("crop", "full")
+
+
+def preprocess_full(image: np.ndarray, resize: Sequence[int] | None = None) -> torch.Tensor:
+    """ALGORITHMS 1.3 (Pittsburgh): ``ToTensor`` + ImageNet ``Normalize`` of the whole frame, after an exact
+    ``Resize((H, W))`` (PIL bilinear) when ``resize`` is given. ``image``: RGB uint8 ``H x W x 3``."""
+    arr = np.asarray(image)
+    if arr.ndim != 3 or arr.shape[2] != 3 or arr.dtype != np.uint8:
+        raise LocalizerError(f"unified: an image must be an RGB uint8 array H x W x 3, got shape {arr.shape} "
+                             f"dtype {arr.dtype}")
+    img = Image.fromarray(arr)
+    if resize is not None:
+        img = TF.resize(img, [int(resize[0]), int(resize[1])], interpolation=InterpolationMode.BILINEAR)
     return TF.normalize(TF.to_tensor(img), IMAGENET_MEAN, IMAGENET_STD)
 
 
@@ -123,6 +143,10 @@ class UnifiedLocalizer(Localizer):
         backbone, volume, num_clusters: architecture when no checkpoint is given.
         net: an already built :class:`UnifiedNet` (overrides checkpoint/weights; used by training code).
         input_size: square crop of the preprocessing (default: the network's, 224).
+        preprocess: ``"crop"`` (Resize + CenterCrop to ``input_size``, the default: West Lake, Gardens Point) or
+            ``"full"`` (the whole frame, ToTensor + Normalize: the resolution Pittsburgh training, clusters and
+            PCA run at, ALGORITHMS 1.3); ``resize`` = ``(H, W)``: with ``"full"``, an exact resize first (the
+            size the checkpoint was trained at when its images were resized).
         batch_size: database extraction batch size.
         top_k: retrieval depth K (the ranking length and the sparse similarity's support).
         index, index_params: the retrieval index over the database descriptors
@@ -150,7 +174,8 @@ class UnifiedLocalizer(Localizer):
 
     def __init__(self, checkpoint: str | os.PathLike[str] | None = None, *, weights: str = "IMAGENET1K_V1",
                  backbone: str = "mobilenet_v2", volume: int = 11, num_clusters: int = 64,
-                 net: UnifiedNet | None = None, input_size: int | None = None, batch_size: int = 16,
+                 net: UnifiedNet | None = None, input_size: int | None = None, preprocess: str = "crop",
+                 resize: Sequence[int] | None = None, batch_size: int = 16,
                  top_k: int = 5, index: str = "float32", index_params: Mapping[str, Any] | None = None,
                  sequence: bool = True, n_q: int = 10, v_min: float = 0.4, v_max: float = 2.5,
                  window: int = 10, mu: float = 1.2, num_scenes: int = 5, report_scenes: bool | None = None,
@@ -185,6 +210,12 @@ class UnifiedLocalizer(Localizer):
         self.input_size = int(input_size if input_size is not None else self.net.config.input_size)
         if self.input_size < 16:
             raise LocalizerError(f"unified: input_size must be >= 16, got {self.input_size}")
+        self.preprocess_mode, self.resize = self._check_preprocess(preprocess, resize)
+        pca = getattr(self.net, "pca", None)
+        if pca is not None and not pca.is_fitted:  # refused here, not at the first forward of a long run
+            raise LocalizerError(f"unified: the network's PCA-whitening layer ({self.net.config.netvlad_dim} -> "
+                                 f"{self.net.config.pca_dim}) is not fitted; fit it (placebench train pca) or use "
+                                 "a network without one (pca_dim=None: the NetVLAD vector)")
         self.batch_size, self.top_k, self.sequence = int(batch_size), int(top_k), bool(sequence)
         try:
             self.index_params = check_index_spec(index, index_params)
@@ -235,6 +266,43 @@ class UnifiedLocalizer(Localizer):
         if opts["init_variant"] not in INIT_VARIANTS:
             raise LocalizerError(f"unified: init_variant must be one of {INIT_VARIANTS}, got {opts['init_variant']!r}")
 
+    @staticmethod
+    def _check_preprocess(mode: str, resize: Sequence[int] | None) -> tuple[str, tuple[int, int] | None]:
+        if mode not in PREPROCESS_MODES:
+            raise LocalizerError(f"unified: preprocess must be one of {PREPROCESS_MODES}, got {mode!r}")
+        if resize is None:
+            return mode, None
+        if mode != "full":
+            raise LocalizerError(f"unified: resize={resize!r} applies to preprocess='full' only (the crop "
+                                 "is input_size)")
+        try:
+            h, w = (int(v) for v in resize)
+        except (TypeError, ValueError):
+            raise LocalizerError(f"unified: resize must be (H, W), got {resize!r}") from None
+        if min(h, w) < 16:
+            raise LocalizerError(f"unified: resize must be at least 16 x 16, got {resize!r}")
+        return mode, (h, w)
+
+    def _preprocess(self, image: np.ndarray) -> torch.Tensor:
+        """One frame as the network sees it (``preprocess`` / ``resize``, see the class docstring)."""
+        if self.preprocess_mode == "full":
+            return preprocess_full(image, self.resize)
+        return preprocess(image, self.input_size)
+
+    def _stack(self, tensors: list[torch.Tensor]) -> torch.Tensor:
+        shapes = {tuple(t.shape) for t in tensors}
+        if len(shapes) > 1:
+            raise LocalizerError(f"unified: preprocess='full' needs equally sized images, got {sorted(shapes)}; "
+                                 "pass resize=(H, W)")
+        return torch.stack(tensors)
+
+    @property
+    def _resolution_key(self) -> str:
+        """The preprocessing part of the cache keys (descriptors depend on it)."""
+        if self.preprocess_mode == "full":
+            return f"full:{self.resize}"
+        return str(self.input_size)
+
     # --- the protocol -------------------------------------------------------------------------------
     def build(self, database: Traverse) -> None:
         """Extract (or load from the cache) the database descriptors and index them."""
@@ -263,7 +331,7 @@ class UnifiedLocalizer(Localizer):
             raise EnvStateError("unified: localize() before build(database)")
         if "image" not in observation:
             raise LocalizerError(f"unified: the observation has no 'image' (keys: {sorted(observation)})")
-        x = preprocess(observation["image"], self.input_size).unsqueeze(0).to(self.device)
+        x = self._preprocess(observation["image"]).unsqueeze(0).to(self.device)
         with torch.inference_mode():
             out = self.net(x, scenes=self.report_scenes)
         descriptor = out.descriptor[0].float().cpu().numpy()
@@ -286,7 +354,9 @@ class UnifiedLocalizer(Localizer):
         return {
             "source": self.source, "backbone": cfg.backbone, "volume": cfg.volume,
             "num_clusters": cfg.num_clusters, "pca_dim": cfg.pca_dim, "whitening": cfg.whitening,
-            "descriptor_dim": cfg.descriptor_dim, "input_size": self.input_size, "batch_size": self.batch_size,
+            "descriptor_dim": cfg.descriptor_dim, "input_size": self.input_size,
+            "preprocess": self.preprocess_mode, "resize": None if self.resize is None else list(self.resize),
+            "provenance": self._provenance(), "batch_size": self.batch_size,
             "top_k": self.top_k, "index": self.index, "index_params": self.index_params, "similarity": "1/L2",
             "sequence": self.sequence, **self.matcher_params,
             "mu": self.mu, "num_scenes": self.num_scenes if self.report_scenes else 0,
@@ -299,6 +369,11 @@ class UnifiedLocalizer(Localizer):
         }
 
     # --- internals ----------------------------------------------------------------------------------
+    def _provenance(self) -> dict[str, Any] | None:
+        """The checkpoint's record of what the network went through (None for a network built here)."""
+        prov = getattr(self.net, "provenance", None)
+        return None if prov is None else {**prov.to_meta(), "inferred": prov.inferred}
+
     def _model_fingerprint(self) -> str:
         """:func:`model_fingerprint`, memoised on every tensor's storage and in-place version counter
         (hashing a 2560 x 20480 PCA costs ~0.7 s; an optimizer step or ``load_state_dict`` bumps versions)."""
@@ -316,7 +391,7 @@ class UnifiedLocalizer(Localizer):
         chunks = [list(indices[s:s + self.batch_size]) for s in range(0, len(indices), self.batch_size)]
 
         def load(chunk: list[int]) -> torch.Tensor:
-            return torch.stack([preprocess(database[int(i)], self.input_size) for i in chunk])
+            return self._stack([self._preprocess(database[int(i)]) for i in chunk])
 
         bar = tqdm(total=len(indices), desc=desc, unit="img", disable=not self.progress, leave=False)
         pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="unified-prefetch")
@@ -340,7 +415,7 @@ class UnifiedLocalizer(Localizer):
         n, dim = len(database), self.net.descriptor_dim
         path = None
         if self.cache and db_fp is not None:
-            path = self._cache_path("descriptors", self._fingerprint, db_fp, self.input_size).with_suffix(".npy")
+            path = self._cache_path("descriptors", self._fingerprint, db_fp, self._resolution_key).with_suffix(".npy")
             if path.is_file():
                 try:
                     arr = load_descriptors(path, mmap=True)
@@ -359,7 +434,7 @@ class UnifiedLocalizer(Localizer):
             return np.ascontiguousarray(np.concatenate(list(batches()), axis=0), dtype=np.float32)
         write_descriptors(path, n, dim, batches(), dtype="float32")
         atomic_write(path.with_suffix(".json"), json.dumps(
-            {"database": db_fp, "model": self._fingerprint, "input_size": self.input_size, "n": n, "dim": dim,
+            {"database": db_fp, "model": self._fingerprint, "input_size": self._resolution_key, "n": n, "dim": dim,
              "database_name": getattr(database, "name", None)}, indent=1).encode())
         return load_descriptors(path, mmap=True)
 
@@ -382,7 +457,7 @@ class UnifiedLocalizer(Localizer):
         chosen = np.sort(rng.choice(n, size=min(n, self.cluster_images), replace=False)).tolist()
         path = None
         if self.cache and db_fp is not None:
-            path = self._cache_path("clusters", base_fp, db_fp, self.input_size, self.cluster_images,
+            path = self._cache_path("clusters", base_fp, db_fp, self._resolution_key, self.cluster_images,
                                     self.cluster_per_image, self.cluster_iterations, self.init_variant,
                                     self.calibrate_batchnorm, self.seed).with_suffix(".pt")
             if path.is_file() and self._load_fitted_state(path):
@@ -439,7 +514,7 @@ class UnifiedLocalizer(Localizer):
                 bar = tqdm(total=len(indices), desc="unified: batchnorm statistics", unit="img",
                            disable=not self.progress, leave=False)
                 for chunk in chunks:
-                    x = torch.stack([preprocess(database[int(i)], self.input_size) for i in chunk]).to(self.device)
+                    x = self._stack([self._preprocess(database[int(i)]) for i in chunk]).to(self.device)
                     try:
                         self.net(x, scenes=True, whiten=False)
                     except ValueError as exc:

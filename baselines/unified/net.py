@@ -34,6 +34,7 @@ from baselines.unified.netvlad import NetVLAD
 from baselines.unified.pca import WHITENING_VARIANTS, PCAWhitening
 from baselines.unified.weights import load_cached_state_dict
 from placebench.errors import CheckpointError, UnknownNameError
+from placebench.scene_names import canonical_scene_names
 
 __all__ = ["BACKBONES", "BackboneSpec", "UnifiedConfig", "UnifiedNet", "UnifiedOutput"]
 
@@ -102,7 +103,9 @@ class UnifiedConfig:
         if self.whitening not in WHITENING_VARIANTS:
             raise ValueError(f"whitening must be one of {WHITENING_VARIANTS}, got {self.whitening!r}")
         if self.class_names is not None:
-            self.class_names = tuple(str(c) for c in self.class_names)
+            # the canonical spelling (Places365's "/a/airfield" -> "airfield"), the one datasets' labels use;
+            # old checkpoints that stored the raw names load into it too
+            self.class_names = canonical_scene_names(self.class_names, where="UnifiedConfig.class_names")
             if len(self.class_names) != int(self.num_classes):
                 raise ValueError(f"{len(self.class_names)} class names for num_classes={self.num_classes}")
         self.volume, self.num_clusters, self.num_classes = int(self.volume), int(self.num_clusters), \

@@ -18,8 +18,9 @@ Label format ``placebench-west-lake-labels-v1``: a UTF-8 CSV with exactly the he
 - ``file``: the image's file name inside ``<route>/<traverse>/``;
 - ``match``: for a query, the file name of its labelled database image, or empty when the place is not in the
   database; always empty for database rows;
-- ``scenes``: the image's scene classes separated by ``;`` (Places365 names such as ``lake/natural``; a
-  leading ``/x/`` as in ``categories_places365.txt`` is dropped), possibly empty.
+- ``scenes``: the image's scene classes separated by ``;`` (Places365 names such as ``lake/natural``),
+  possibly empty; every name is read in its canonical spelling
+  (:func:`placebench.scene_names.canonical_scene_name`: ``/a/airfield``, ``Airfield`` -> ``airfield``).
 
 Rows of each traverse appear in capture order, which is the order of the traverse. Example::
 
@@ -48,19 +49,11 @@ from placebench.datasets.manifest import Manifest, RouteSpec
 from placebench.episode_data import EpisodeData
 from placebench.errors import DatasetNotFoundError, MetadataError, PlacebenchError
 from placebench.ground_truth import GroundTruth
+from placebench.scene_names import SceneNameError, canonical_scene_name, canonical_scene_names
 from placebench.traverse import Traverse
 
 LABEL_HEADER = ("traverse", "file", "match", "scenes")
 LABEL_FORMAT = "placebench-west-lake-labels-v1"
-
-
-def scene_name(name: str) -> str:
-    """Canonical scene class name: ``/a/airfield`` -> ``airfield``, ``/b/bus_station/indoor`` ->
-    ``bus_station/indoor``; other names are kept (stripped of white space)."""
-    name = name.strip()
-    if name.startswith("/") and len(name) > 3 and name[2] == "/":
-        return name[3:]
-    return name
 
 
 def read_vocabulary(path: Path) -> tuple[str, ...]:
@@ -72,10 +65,13 @@ def read_vocabulary(path: Path) -> tuple[str, ...]:
         parts = line.split()
         if len(parts) != 2 or not parts[1].isdigit():
             raise MetadataError(f"{path}:{line_no}: expected '<class name> <class id>', got {line!r}")
-        entries[int(parts[1])] = scene_name(parts[0])
+        try:
+            entries[int(parts[1])] = canonical_scene_name(parts[0])
+        except SceneNameError as exc:
+            raise SceneNameError(f"{path}:{line_no}: {exc}") from None
     if sorted(entries) != list(range(len(entries))):
         raise MetadataError(f"{path}: class ids must be 0..{len(entries) - 1} without gaps")
-    return tuple(entries[i] for i in range(len(entries)))
+    return canonical_scene_names((entries[i] for i in range(len(entries))), where=str(path))
 
 
 @dataclass(frozen=True)
@@ -112,7 +108,10 @@ def read_labels(path: Path) -> RouteLabels:
             raise MetadataError(f"{path}:{line_no}: file must be a plain file name, got {file!r}")
         if trav == "database" and match:
             raise MetadataError(f"{path}:{line_no}: database rows have an empty match column, got {match!r}")
-        labels = frozenset(scene_name(s) for s in scenes.split(";") if s.strip())
+        try:
+            labels = frozenset(canonical_scene_name(s) for s in scenes.split(";") if s.strip())
+        except SceneNameError as exc:
+            raise SceneNameError(f"{path}:{line_no}: scenes: {exc}") from None
         rows[trav].append((line_no, file, match, labels))
     db_names = [r[1] for r in rows["database"]]
     q_names = [r[1] for r in rows["query"]]

@@ -98,14 +98,25 @@ def test_gardens_point_table11_runs_and_prints_paper_beside_ours(tmp_path, capsy
 
 
 def test_paper_rows_are_chosen_from_the_checkpoint_config() -> None:
+    from baselines.unified.checkpoint import CheckpointInfo, Provenance
+
+    def row(config, prov, fitted=False, **kw):
+        return paper_pittsburgh_row(CheckpointInfo("x.pt", config, {}, prov, fitted), **kw)
+
+    places = Provenance("imagenet", ("scene", "clusters", "netvlad"))
+    star = Provenance("imagenet", ("clusters", "netvlad"))
     mbv2 = {"backbone": "mobilenet_v2", "volume": 11, "num_clusters": 64, "pca_dim": None}
-    assert paper_pittsburgh_row(mbv2, {}, imagenet=False) == ("MbV2 n=11 dim=20480", PAPER_TABLE6[("MbV2", 11)])
-    assert paper_pittsburgh_row({**mbv2, "pca_dim": 2560}, {}, imagenet=False)[1] == PAPER_TABLE7[2560]
-    assert paper_pittsburgh_row(mbv2, {"init": "imagenet"}, imagenet=False)[1] == PAPER_TABLE6[("MbV2*", 11)]
-    assert paper_pittsburgh_row({**mbv2, "volume": 7}, {}, imagenet=True)[1] == PAPER_TABLE6[("MbV2*", 7)]
+    assert (row(mbv2, places).label, row(mbv2, places).values) == ("MbV2 n=11 dim=20480", PAPER_TABLE6[("MbV2", 11)])
+    assert row({**mbv2, "pca_dim": 2560}, places.then("pca"), True).values == PAPER_TABLE7[2560]
+    assert row(mbv2, star).values == PAPER_TABLE6[("MbV2*", 11)]
+    assert row({**mbv2, "volume": 7}, Provenance(None, ("clusters", "netvlad")), imagenet=True).values == \
+        PAPER_TABLE6[("MbV2*", 7)]
     shuffle = {"backbone": "shufflenet_v2_x1_0", "volume": 5, "num_clusters": 64, "pca_dim": None}
-    assert paper_pittsburgh_row(shuffle, {}, imagenet=False) == ("ShV2 n=5 dim=29696", PAPER_TABLE6[("ShV2", 5)])
-    assert paper_pittsburgh_row({**mbv2, "volume": 3}, {}, imagenet=False)[1] == ()
+    assert (row(shuffle, places).label, row(shuffle, places).values) == ("ShV2 n=5 dim=29696",
+                                                                          PAPER_TABLE6[("ShV2", 5)])
+    assert row({**mbv2, "volume": 3}, places).values == ()
+    with pytest.raises(ReproduceInputError, match="Places-initialised"):
+        row(mbv2, places, imagenet=True)
 
 
 def _west_lake(root: Path) -> Path:

@@ -26,7 +26,7 @@ def test_train_chain_to_unified_localizer(tmp_path, capsys):
 
     s, c, n, u = tmp_path / "scene", tmp_path / "clusters.pt", tmp_path / "nv", tmp_path / "unified.pt"
     assert main(["train", "scene", *DATA, "--val-seeds", "100", "--init", "random", "--input-size", "64",
-                 "--pca-dim", "32", "--epochs", "1", "--batch-size", "16", "--out", str(s)]) == 0
+                 "--epochs", "1", "--batch-size", "16", "--out", str(s)]) == 0
     assert json.loads(capsys.readouterr().out)["best_epoch"] == 1
     assert (s / "scene.pt").is_file() and (s / "scene_metrics.csv").is_file()
     assert main(["train", "clusters", "--checkpoint", str(s / "scene.pt"), *DATA, "--images", "16",

@@ -55,7 +55,7 @@ def test_two_seeded_clusters_netvlad_pca_runs_identical(tmp_path, capsys):
     for run in ("a", "b"):
         d = tmp_path / run
         # clusters from a fresh network: the network is built from the seed too
-        assert main(["train", "clusters", "--init", "random", "--input-size", "64", "--pca-dim", "8", *DATA,
+        assert main(["train", "clusters", "--init", "random", "--input-size", "64", *DATA,
                      "--images", "16", "--niter", "5", "--seed", "5", "--out", str(d / "clusters.pt")]) == 0
         assert main(["train", "netvlad", "--checkpoint", str(d / "clusters.pt"), *DATA, *RADII, "--val-seeds",
                      "100", "--epochs", "2", "--n-neg", "2", "--n-sample", "20", "--seed", "5",

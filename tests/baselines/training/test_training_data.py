@@ -56,7 +56,8 @@ def test_places365_list_and_categories(tmp_path):
     (tmp_path / "cats.txt").write_text("/a/airfield 0\n/b/bar 1\n")
     (tmp_path / "train.txt").write_text("/a/airfield/1.jpg 0\n\n/b/bar/1.jpg 1\n")
     data = places365_list(tmp_path / "train.txt", tmp_path / "root", categories=tmp_path / "cats.txt")
-    assert data.classes == ("/a/airfield", "/b/bar") and data.labels.tolist() == [0, 1]
+    # the canonical spelling (placebench.scene_names), what West Lake's labels and the localizers use
+    assert data.classes == ("airfield", "bar") and data.labels.tolist() == [0, 1]
     assert read_categories(tmp_path / "cats.txt") == data.classes
 
 
