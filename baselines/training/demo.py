@@ -90,7 +90,7 @@ def _localizer_figures(localizer: Any, episodes: list[Any]) -> dict[str, float]:
     from placebench.evaluation import evaluate
 
     keys = ("precision", "recall", "recall_paper", "f1", "max_f1", "auprc", "recall_at_1_with_positive",
-            "recall_at_5_with_positive", "scene_p_at_1")
+            "recall_at_5_with_positive", "scene_precision_at_1")
     rows = []
     for ep in episodes:
         rep = evaluate(localizer, PlaceRecognitionEnv(ep), progress=False)
