@@ -81,7 +81,7 @@ def test_two_seeded_demo_runs_identical(tmp_path):
                localizer_eval=False, seed=2, device="cpu", progress=False)
     figs = [run_demo(tmp_path / run, DemoConfig(**cfg)) for run in ("a", "b")]
     for f in figs:
-        f.pop("seconds"), f.pop("timing")
+        f.pop("seconds"), f.pop("timing", None)
     assert json.dumps(figs[0], sort_keys=True) == json.dumps(figs[1], sort_keys=True)
     for name in ("scene/scene_metrics.csv", "netvlad/netvlad_metrics.csv"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
