@@ -239,9 +239,9 @@ def paper_pittsburgh_row(info: Any, *, imagenet: bool = False) -> PaperRow:
     net = _BACKBONE_LABEL.get(str(config.get("backbone")), str(config.get("backbone")))
     init = prov.init
     if imagenet:
-        if init == "places":
-            raise ReproduceInputError(f"{info.path}: given as --imagenet-checkpoint (MbV2*), but it records the "
-                                      f"scene stage ({prov.describe()}): it is a Places-initialised MbV2")
+        if init not in (None, "imagenet"):
+            raise ReproduceInputError(f"{info.path}: given as --imagenet-checkpoint (MbV2*), but it records init "
+                                      f"{init!r} ({prov.describe()}), not ImageNet weights")
         init = "imagenet"
     if net == "MbV2" and init == "imagenet":
         net = "MbV2*"

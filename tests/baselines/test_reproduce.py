@@ -115,8 +115,10 @@ def test_paper_rows_are_chosen_from_the_checkpoint_config() -> None:
     assert (row(shuffle, places).label, row(shuffle, places).values) == ("ShV2 n=5 dim=29696",
                                                                           PAPER_TABLE6[("ShV2", 5)])
     assert row({**mbv2, "volume": 3}, places).values == ()
-    with pytest.raises(ReproduceInputError, match="Places-initialised"):
+    with pytest.raises(ReproduceInputError, match="records init 'places'"):
         row(mbv2, places, imagenet=True)
+    with pytest.raises(ReproduceInputError, match="records init 'random'"):
+        row(mbv2, Provenance("random", ("clusters", "netvlad")), imagenet=True)
 
 
 def _west_lake(root: Path) -> Path:
