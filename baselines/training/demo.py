@@ -91,7 +91,7 @@ def _localizer_figures(localizer: Any, episodes: list[Any]) -> dict[str, float]:
     from placebench.evaluation import evaluate
 
     keys = ("precision", "recall", "recall_paper", "f1", "max_f1", "auprc", "recall_at_1_with_positive",
-            "recall_at_5_with_positive", "scene_p_at_1")
+            "recall_at_5_with_positive", "scene_precision_at_1")
     rows = []
     for ep in episodes:
         rep = evaluate(localizer, PlaceRecognitionEnv(ep), progress=False)
@@ -107,10 +107,13 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
     from baselines.training.clusters import init_clusters
     from baselines.training.data import TripletData, scenes_from_traverses
     from baselines.training.loaders import plain_transform, resolve_device
+    from baselines.training.metrics_log import split_timing
     from baselines.training.netvlad import NetVLADConfig, RetrievalData, evaluate_retrieval, train_netvlad
     from baselines.training.pca import describe_sample, fit_pca, sample_indices
     from baselines.training.scene import SceneConfig, chance_top1, evaluate_scene, train_scene
+    from baselines.training.state import seed_everything
     from baselines.unified import PCAWhitening
+    from placebench.atomic import atomic_write
     from placebench.errors import TrainingDataError
 
     if cfg.tuples not in ("auto", "positions", "ground_truth"):  # checked before anything is trained
@@ -140,9 +143,16 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
 
     def dump() -> None:  # after every stage, so an interrupted demo keeps the figures so far
         figs["seconds"] = time.perf_counter() - t_start
-        (out / "demo.json").write_text(json.dumps(_clean(figs), indent=1))
+        atomic_write(out / "demo.json", json.dumps(_clean(figs), indent=1))
 
-    torch.manual_seed(cfg.seed)
+    def history(rows: list[dict[str, float]], stage: str) -> list[dict[str, float]]:
+        """The metrics of ``rows``; their wall-clock columns go to ``figs["timing"]`` (the rest depends on the
+        seed and the inputs only, so two seeded runs write the same figures)."""
+        metrics, timing = split_timing(rows)
+        figs.setdefault("timing", {})[stage] = timing
+        return metrics
+
+    seed_everything(cfg.seed)  # before the network is built: its initial weights come from the seed too
     net = m.build(init=cfg.init, classes=classes, pca_dim=None, input_size=cfg.image_size)
 
     # 1. scene branch ------------------------------------------------------------------------------------
@@ -168,8 +178,9 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
         after = evaluate_scene(scene_net, s_test, **ev)
         figs["scene"] = {"train_images": len(s_train), "test_images": len(s_test), "best_epoch": sres.best_epoch,
                          "chance_top1": chance_top1(s_train, s_test), "test_before": before, "test_after": after,
-                         "history": sres.history}
+                         "history": history(sres.history, "scene")}
         m.sync_place_branch(net)
+        net.provenance = m.provenance(net).then("scene")
         dump()
 
     # 2. clusters ----------------------------------------------------------------------------------------
@@ -190,8 +201,9 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
                  "per_route": [evaluate_retrieval(dnet, r, **rcfg) for r in per_route]}
     figs["clusters"] = {"alpha": cres.alpha, "features": cres.n_features, "test": clustered}
     dump()
-    m.save(net.cpu(), out / "clusters.pt", meta={"stage": "clusters", "clusters": {"alpha": cres.alpha,
-                                                                              "features": cres.n_features}})
+    m.save(net.cpu(), out / "clusters.pt", stage="clusters",
+           meta={"clusters": {"alpha": cres.alpha, "features": cres.n_features}})
+    net.provenance = m.provenance(net).then("clusters")
 
     # 3. triplet training --------------------------------------------------------------------------------
     train = TripletData.concat([TripletData.from_episode(e, use=cfg.tuples) for e in train_eps], name="train")
@@ -202,7 +214,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
                          bn_mode=cfg.netvlad_bn)
 
     def on_best(epoch: int, row: dict[str, float]) -> None:
-        m.save(net, out / "netvlad.pt", meta={"stage": "netvlad", "epoch": epoch})
+        m.save(net, out / "netvlad.pt", stage="netvlad", meta={"epoch": epoch})
 
     nres = train_netvlad(net.base, descr, train, val, out / "netvlad", ncfg, on_best=on_best)
     net = m.load(out / "netvlad.pt")  # the best epoch by validation Recall@5
@@ -211,11 +223,11 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
     trained = {"joint": evaluate_retrieval(dnet, test, **rcfg),
                "per_route": [evaluate_retrieval(dnet, r, **rcfg) for r in per_route]}
     figs["netvlad"] = {"train_queries": train.n_queries, "dropped": train.dropped, "best_epoch": nres.best_epoch,
-                       "test": trained, "history": nres.history}
+                       "test": trained, "history": history(nres.history, "netvlad")}
     dump()
     from baselines.training.metrics_log import plot_panels
 
-    panels = [{"history": nres.history, "title": f"description branch (triplet loss; best val R@5: epoch "
+    panels = [{"history": figs["netvlad"]["history"], "title": f"description branch (triplet loss; best val R@5: epoch "
                f"{nres.best_epoch})", "left": ["train_loss"], "right": [f"recall_at_{k}" for k in ncfg.ks]}]
     if "scene" in figs:
         panels.insert(0, {"history": figs["scene"]["history"], "title": "scene branch",
@@ -237,7 +249,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
     fit = fit_pca(x, cfg.pca_dim, overwrite=True)
     final = m.with_pca_dim(net.cpu(), cfg.pca_dim)
     final.pca = PCAWhitening.from_fit(fit)
-    ckpt = m.save(final, out / "unified.pt", meta={"stage": "pca", "demo": True})
+    ckpt = m.save(final, out / "unified.pt", stage="pca", meta={"demo": True})
     figs["pca"] = {"dim": cfg.pca_dim, "samples": cfg.pca_samples}
     dump()
 

@@ -114,8 +114,12 @@ def test_pittsburgh_jobs_rank_as_deep_as_the_tables_need_and_undefined_recall_is
     from placebench.report import Report
 
     monkeypatch.setattr(R, "_check_dataset", lambda *a, **k: None)
-    monkeypatch.setattr(R, "_checkpoint_info", lambda path, problems: {
-        "config": {"backbone": "mobilenet_v2", "volume": 11, "num_clusters": 64, "pca_dim": None}, "meta": {}})
+    from baselines.unified.checkpoint import CheckpointInfo, Provenance
+
+    config = {"backbone": "mobilenet_v2", "volume": 11, "num_clusters": 64, "pca_dim": None}
+    provenance = Provenance("imagenet", ("scene", "clusters", "netvlad"))
+    monkeypatch.setattr(R, "_checkpoint_info",
+                        lambda path, problems: CheckpointInfo(path, config, {}, provenance, False))
     args = build_parser().parse_args(["reproduce", "pittsburgh30k", "--root", str(tmp_path),
                                       "--checkpoint", str(tmp_path / "c.pt")])
     plan = plan_pittsburgh(args)
@@ -124,7 +128,8 @@ def test_pittsburgh_jobs_rank_as_deep_as_the_tables_need_and_undefined_recall_is
     recs = [{"episode": 0, "query": i, "answer": i, "confidence": 1.0, "positives": [(i + 7) % 30],
              "ranking": [(i + j) % 30 for j in range(5)]} for i in range(30)]
     report = Report.from_records(recs, n_db=30)
-    job = {"label": "MbV2 n=11 dim=20480 [c.pt]", "split": "val", "paper": PAPER_TABLE6[("MbV2", 11)]}
+    job = {"label": "MbV2 n=11 dim=20480 [c.pt]", "split": "val", "paper": PAPER_TABLE6[("MbV2", 11)],
+           "table": "Table 6", "note": ""}
     rows = rows_pittsburgh([(job, report)])
     r10 = next(r for r in rows if r.metric == "Recall@10")
     assert isinstance(r10, Row) and np.isnan(r10.ours) and "undefined: 30 of 30 queries" in r10.note
@@ -134,14 +139,27 @@ def test_pittsburgh_jobs_rank_as_deep_as_the_tables_need_and_undefined_recall_is
 
 
 def test_paper_rows_are_chosen_from_the_checkpoint_config() -> None:
+    from baselines.unified.checkpoint import CheckpointInfo, Provenance
+
+    def row(config, prov, fitted=False, **kw):
+        return paper_pittsburgh_row(CheckpointInfo("x.pt", config, {}, prov, fitted), **kw)
+
+    places = Provenance("imagenet", ("scene", "clusters", "netvlad"))
+    star = Provenance("imagenet", ("clusters", "netvlad"))
     mbv2 = {"backbone": "mobilenet_v2", "volume": 11, "num_clusters": 64, "pca_dim": None}
-    assert paper_pittsburgh_row(mbv2, {}, imagenet=False) == ("MbV2 n=11 dim=20480", PAPER_TABLE6[("MbV2", 11)])
-    assert paper_pittsburgh_row({**mbv2, "pca_dim": 2560}, {}, imagenet=False)[1] == PAPER_TABLE7[2560]
-    assert paper_pittsburgh_row(mbv2, {"init": "imagenet"}, imagenet=False)[1] == PAPER_TABLE6[("MbV2*", 11)]
-    assert paper_pittsburgh_row({**mbv2, "volume": 7}, {}, imagenet=True)[1] == PAPER_TABLE6[("MbV2*", 7)]
+    assert (row(mbv2, places).label, row(mbv2, places).values) == ("MbV2 n=11 dim=20480", PAPER_TABLE6[("MbV2", 11)])
+    assert row({**mbv2, "pca_dim": 2560}, places.then("pca"), True).values == PAPER_TABLE7[2560]
+    assert row(mbv2, star).values == PAPER_TABLE6[("MbV2*", 11)]
+    assert row({**mbv2, "volume": 7}, Provenance(None, ("clusters", "netvlad")), imagenet=True).values == \
+        PAPER_TABLE6[("MbV2*", 7)]
     shuffle = {"backbone": "shufflenet_v2_x1_0", "volume": 5, "num_clusters": 64, "pca_dim": None}
-    assert paper_pittsburgh_row(shuffle, {}, imagenet=False) == ("ShV2 n=5 dim=29696", PAPER_TABLE6[("ShV2", 5)])
-    assert paper_pittsburgh_row({**mbv2, "volume": 3}, {}, imagenet=False)[1] == ()
+    assert (row(shuffle, places).label, row(shuffle, places).values) == ("ShV2 n=5 dim=29696",
+                                                                          PAPER_TABLE6[("ShV2", 5)])
+    assert row({**mbv2, "volume": 3}, places).values == ()
+    with pytest.raises(ReproduceInputError, match="records init 'places'"):
+        row(mbv2, places, imagenet=True)
+    with pytest.raises(ReproduceInputError, match="records init 'random'"):
+        row(mbv2, Provenance("random", ("clusters", "netvlad")), imagenet=True)
 
 
 def _west_lake(root: Path) -> Path:
