@@ -22,7 +22,7 @@ import numpy as np
 from PIL import Image
 
 from placebench import Answer, EpisodeData, Localizer, Traverse
-from placebench.errors import LocalizerError
+from placebench.errors import LocalizerArgumentError, LocalizerError, PlacebenchError
 
 __all__ = ["OracleLocalizer", "PixelNNLocalizer", "RandomLocalizer", "pixel_descriptor", "pixel_descriptors"]
 
@@ -218,14 +218,39 @@ class OracleLocalizer(Localizer):
 
     def __init__(self, env: str | None = None, env_kwargs: Mapping[str, Any] | None = None, *,
                  episode_data: EpisodeData | None = None, ranking_k: int = 20) -> None:
-        if env is not None and episode_data is not None:
-            raise ValueError("oracle: pass at most one of env=<env id> or episode_data=<EpisodeData>")
+        self._check_arguments(env, env_kwargs, episode_data)
         self.env_id = env
         self.env_kwargs = dict(env_kwargs or {})
         self.episode_data = episode_data
-        self.ranking_k = int(ranking_k)
+        try:
+            self.ranking_k = _positive_ints("ranking_k", [ranking_k], 1)[0]
+        except ValueError as exc:
+            raise LocalizerArgumentError(f"oracle: {exc}") from None
         self._table: dict[bytes, tuple[np.ndarray, list[int]]] | None = None
         self._n_db = 0
+
+    @staticmethod
+    def _check_arguments(env: Any, env_kwargs: Any, episode_data: Any) -> None:
+        """:class:`LocalizerArgumentError` (or :class:`~placebench.errors.UnknownNameError` for an id that
+        is not registered) unless ``env`` is a registered id or None, ``env_kwargs`` a mapping of keyword
+        names or None, ``episode_data`` an :class:`EpisodeData` or None, and not both of ``env`` and
+        ``episode_data`` are given: checked here, so a bad argument fails before the run starts."""
+        from placebench.evaluation import resolve_env_id
+
+        if env is not None and episode_data is not None:
+            raise LocalizerArgumentError("oracle: pass at most one of env=<env id> or episode_data=<EpisodeData>")
+        if env is not None:
+            if not isinstance(env, str):
+                raise LocalizerArgumentError(f"oracle: env must be a registered environment id (a string such as "
+                                             f"'placebench/Synthetic-v0'), got {type(env).__name__} {env!r}")
+            resolve_env_id(env)
+        if env_kwargs is not None and not (isinstance(env_kwargs, Mapping)
+                                           and all(isinstance(k, str) and k.isidentifier() for k in env_kwargs)):
+            raise LocalizerArgumentError(f"oracle: env_kwargs must be a mapping of keyword names to values, got "
+                                         f"{type(env_kwargs).__name__} {env_kwargs!r}")
+        if episode_data is not None and not isinstance(episode_data, EpisodeData):
+            raise LocalizerArgumentError(f"oracle: episode_data must be a placebench.EpisodeData, got "
+                                         f"{type(episode_data).__name__}")
 
     def bind_environment(self, environment: Any) -> None:
         """The run's environment (``placebench.RunEnvironment``: ``id``, ``kwargs``), unless one was given."""
@@ -235,16 +260,25 @@ class OracleLocalizer(Localizer):
     def build(self, database: Traverse) -> None:
         import gymnasium
 
-        from placebench import make_env
+        from placebench import PlaceRecognitionEnv, make_env
 
         if self.env_id is None and self.episode_data is None:
             raise LocalizerError("oracle: it does not know the environment (the ground truth it reads): run it "
                                  "through placebench.evaluate on a registered env id, or construct it with "
                                  "env=<env id> or episode_data=<EpisodeData>")
-        env = (gymnasium.make(self.env_id, **self.env_kwargs) if self.env_id is not None
-               else make_env(self.episode_data, **self.env_kwargs))
+        try:
+            env = (gymnasium.make(self.env_id, **self.env_kwargs) if self.env_id is not None
+                   else make_env(self.episode_data, **self.env_kwargs))
+        except PlacebenchError:
+            raise
+        except Exception as exc:  # gymnasium's or a foreign env's own error: name what the oracle was given
+            raise LocalizerArgumentError(f"oracle: cannot make its environment {self.env_id or 'make_env(...)'} with "
+                                         f"env_kwargs={self.env_kwargs}: {type(exc).__name__}: {exc}") from exc
         try:
             core = env.unwrapped
+            if not isinstance(core, PlaceRecognitionEnv):
+                raise LocalizerArgumentError(f"oracle: {self.env_id} is not a placebench environment "
+                                             f"({type(core).__name__}); it reads a PlaceRecognitionEnv's ground truth")
             data, query = core.episode_data, core.query
             if len(core.database) != len(database):
                 raise LocalizerError(f"oracle: built for a database of {len(core.database)} images but given "

@@ -63,12 +63,21 @@ class MetricInputError(PlacebenchError, ValueError):
     """Inputs to a metric are inconsistent (lengths, NaN confidences, positives out of range)."""
 
 
+class MetricSelectionError(PlacebenchError, ValueError):
+    """A list of metric names to show (the leaderboard's ``metrics``, ``--metrics``) names a metric twice."""
+
+
 class ReportError(PlacebenchError, ValueError):
     """A saved report is missing, truncated or inconsistent."""
 
 
 class LocalizerError(PlacebenchError, RuntimeError):
     """A localizer broke the localizer protocol (found by ``placebench.testing.check_localizer``)."""
+
+
+class LocalizerArgumentError(LocalizerError, ValueError):
+    """A localizer's constructor was given an argument of the wrong type or out of range; raised at
+    construction, before anything is built, and naming the localizer, the argument and what it expects."""
 
 
 class MissingDependencyError(PlacebenchError, ModuleNotFoundError):

@@ -23,7 +23,7 @@ from typing import Any
 import pandas as pd
 
 from placebench import metrics as M
-from placebench.errors import InvalidRunError, PlacebenchError, ReportError, UnknownNameError
+from placebench.errors import InvalidRunError, MetricSelectionError, PlacebenchError, ReportError, UnknownNameError
 from placebench.report import SUMMARY_FILE, Report
 
 #: metric columns shown by default (those no report has are dropped)
@@ -153,6 +153,18 @@ def check_complete(runs: Sequence[tuple[Path | str, Report]]) -> None:
                           "them, or pass --include-incomplete (include_incomplete=True) to rank them anyway")
 
 
+def check_metric_selection(metrics: Iterable[str]) -> list[str]:
+    """``metrics`` as a list, each a registered metric named once: an unknown name raises
+    :class:`UnknownNameError` listing the known ones, a name given twice :class:`MetricSelectionError` naming
+    it (a table with two columns of one name cannot be sorted or plotted by that name)."""
+    names = M.check_metric_names(metrics)
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise MetricSelectionError(f"metrics {names}: {', '.join(map(repr, twice))} given more than once; "
+                                   "name each metric once")
+    return names
+
+
 def build_table(runs: Sequence[tuple[Path | str, Report]], *, metrics: Sequence[str] | None = None,
                 sort: str = DEFAULT_SORT, ascending: bool | None = None,
                 include_incomplete: bool = False) -> pd.DataFrame:
@@ -160,8 +172,7 @@ def build_table(runs: Sequence[tuple[Path | str, Report]], *, metrics: Sequence[
     if not include_incomplete:
         check_complete(runs)
     explicit = metrics is not None
-    names = list(metrics) if explicit else list(DEFAULT_METRICS)
-    M.check_metric_names(names)
+    names = check_metric_selection(metrics) if explicit else list(DEFAULT_METRICS)
     rows = []
     for path, report in runs:
         row = _identity(report)
@@ -204,7 +215,8 @@ def build_table(runs: Sequence[tuple[Path | str, Report]], *, metrics: Sequence[
         ascending = not M.METRICS[sort].higher_is_better if sort in M.METRICS else sort in lower_first
     table = table.sort_values(["group", sort], ascending=[True, ascending], na_position="last", kind="stable")
     table["rank"] = table.groupby("group", sort=False).cumcount() + 1
-    return table[[*ID_COLUMNS, *names, *TAIL_COLUMNS]].reset_index(drop=True)
+    tail = [c for c in TAIL_COLUMNS if c not in names]  # n_queries asked for as a metric: shown there, once
+    return table[[*ID_COLUMNS, *names, *tail]].reset_index(drop=True)
 
 
 def leaderboard(paths: Iterable[str | os.PathLike[str]], *, metrics: Sequence[str] | None = None,
@@ -216,7 +228,8 @@ def leaderboard(paths: Iterable[str | os.PathLike[str]], *, metrics: Sequence[st
         paths: report directories, or folders holding them (see :func:`find_runs`).
         metrics: registered metric names to show (:data:`placebench.metrics.METRICS`); default
             :data:`DEFAULT_METRICS` minus those no run has. Unknown names raise
-            :class:`placebench.errors.UnknownNameError` listing the known ones.
+            :class:`placebench.errors.UnknownNameError` listing the known ones, a name given twice
+            :class:`placebench.errors.MetricSelectionError`.
         sort: the column to rank by within each group (default ``max_f1``).
         ascending: sort direction; default: best first by the metric's direction.
         skip_invalid: rank the runs that load and leave out the others, each with a
@@ -264,6 +277,7 @@ class _CallableModule(types.ModuleType):
 
 sys.modules[__name__].__class__ = _CallableModule
 
-__all__ = ["DEFAULT_METRICS", "DEFAULT_SORT", "SkippedRunWarning", "build_table", "check_complete", "find_runs",
+__all__ = ["DEFAULT_METRICS", "DEFAULT_SORT", "SkippedRunWarning", "build_table", "check_complete",
+           "check_metric_selection", "find_runs",
            "leaderboard",
            "load_runs", "to_markdown"]

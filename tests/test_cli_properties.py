@@ -1,13 +1,16 @@
 """Property tests (hypothesis) over the command line: ``placebench.cli.main.main(argv)`` with generated argv.
 
-Every input either succeeds or fails as a PlacebenchError, which ``main`` turns into one
-``placebench CMD: error: ...`` line and exit status 2; argparse's own usage errors (``SystemExit(2)``) are
-fine too. No other exception type may escape (issue 14, item 12). The runs use a six-image VPR-Bench tree,
-so an example costs a fifth of a second.
+Every input either succeeds or fails as a PlacebenchError (issue 14, item 12). ``main`` turns any exception
+into one ``placebench CMD: error: ...`` line, so "no other exception type escapes" is checked on what it
+reports (:func:`outcome`): the command's own status (0, or 1 where ``data verify`` finds problems) with
+nothing reported; argparse's usage errors (``SystemExit(2)``); status 2 for a
+:class:`PlacebenchError`; status 1 only for :class:`EvaluationInterrupted` (a run that stopped) whose cause is
+itself a PlacebenchError. A built-in localizer or environment that stops a run with a bare ``TypeError``
+(status 1, "unexpected TypeError", or "oracle raised TypeError in build()") fails the test. The runs use a
+six-image VPR-Bench tree, so an example costs a fifth of a second.
 
-Inputs that fail today and are fixed by other items of issue 14 are kept out of the property generators and
-listed one by one in :data:`KNOWN_FAILURES` (``xfail(strict=False)`` naming the item), so they can be
-un-xfailed, and the generators widened (see ``WIDEN_WHEN_FIXED``), once those fixes are merged.
+``PLACEBENCH_CLI_EXAMPLES=K`` multiplies every test's ``max_examples`` by K (a longer search, run by hand:
+``PLACEBENCH_CLI_EXAMPLES=20 python -m pytest tests/test_cli_properties.py``).
 """
 
 from __future__ import annotations
@@ -16,28 +19,29 @@ import contextlib
 import io
 import itertools
 import json
+import os
 import shutil
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 import pytest
-from hypothesis import Phase, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
 
+import placebench.cli.main as cli_main
 from placebench.cli.main import main
+from placebench.errors import EvaluationInterrupted, PlacebenchError
 
 VPR_ID = "placebench/VPRBench-v0"
 COUNTER = itertools.count()
-# What the generators leave out until the named item is merged (then add them to the strategies below):
-WIDEN_WHEN_FIXED = {
-    "run --arg KEY=VALUE (any value)": "item 6 (test_run_localizer_arguments_are_errors_not_crashes, xfail)",
-    "run oracle without --arg env=...": "item 7",
-    "run --env <a non-placebench id> / VPRBench-v0 without root / an unknown --env-arg key / root=1": "item 6",
-    "run --out <existing file> / <unwritable> / ''": "items 1 and 6",
-    "leaderboard --output / --plot <unwritable>": "item 9",
-    "leaderboard --plot with a metric named twice in --metrics": "item 9",
-}
+SCALE = int(os.environ.get("PLACEBENCH_CLI_EXAMPLES", "1"))
+UNWRITABLE = "/proc/placebench-x"
+
+
+def examples(n: int) -> settings:
+    return settings(max_examples=n * SCALE, deadline=None)
 
 
 def _vprbench_tree(root: Path, n: int = 6) -> Path:
@@ -56,14 +60,34 @@ def _vprbench_tree(root: Path, n: int = 6) -> Path:
 
 
 def outcome(argv: list[str]) -> int:
-    """``main(argv)``'s exit status (argparse's ``SystemExit`` included); any other exception propagates."""
-    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+    """``main(argv)``'s exit status (argparse's ``SystemExit`` included), asserting that whatever error
+    ``main`` reported is placebench's own (see the module docstring)."""
+    reported: list[BaseException] = []
+    real_report = cli_main.report_error
+
+    def record(command: str, exc: BaseException, **kwargs: object) -> None:
+        reported.append(exc)
+        real_report(command, exc, **kwargs)  # type: ignore[arg-type]
+
+    stderr = io.StringIO()
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(stderr), \
+            mock.patch.object(cli_main, "report_error", record):
         try:
             rc = main(argv)
         except SystemExit as exc:  # argparse: usage error (2) or --help/--version (0)
             assert exc.code in (0, 2), (argv, exc.code)
             return int(exc.code)
     assert isinstance(rc, int), (argv, rc)
+    if not reported:  # the command's own status: 0, or 1 for "problems found" (data verify)
+        assert rc in (0, 1), (argv, rc)
+        return rc
+    assert len(reported) == 1, (argv, rc, reported)
+    exc = reported[0]
+    assert isinstance(exc, PlacebenchError), (argv, stderr.getvalue())
+    if isinstance(exc, EvaluationInterrupted):
+        assert rc == 1 and isinstance(exc.cause, PlacebenchError), (argv, stderr.getvalue())
+    else:
+        assert rc == 2, (argv, rc, stderr.getvalue())
     return rc
 
 
@@ -88,22 +112,30 @@ def fresh(world: dict) -> str:
 
 # --- run ---------------------------------------------------------------------------------------------------
 json_texts = st.sampled_from(["1", "0", "-1", "2.5", "true", "null", "[16, 16]", "[0, 0]", "[32, 64", '{"a": 1}',
-                              '"s"', "abc", "", "1e400", "[]", "NaN"])
+                              '"s"', "abc", "", "1e400", "[]", "NaN", '"placebench/VPRBench-v0"',
+                              "placebench/No-such-v0", "CartPole-v1", '{"image_size": 16}'])
 values = st.one_of(json_texts, st.text(max_size=4))
 env_keys = st.sampled_from(["image_size", "ranking_k", "false_positive_penalty", "episode_length", "render_mode",
-                            "1x", ""])  # an unknown key, root=<not a path>: KNOWN_FAILURES
+                            "root", "bogus", "1x", ""])
+localizer_keys = st.sampled_from(["size", "patch", "ranking_k", "sequence", "ds", "vmin", "seed", "abstain_rate",
+                                  "env", "env_kwargs", "episode_data", "bogus"])
 
 
 @st.composite
 def run_argv(draw: st.DrawFn, world: dict) -> list[str]:
-    argv = ["run", draw(st.sampled_from(["pixel-nn", "seqslam", "random", "no-such-localizer", ""]))]
-    env = draw(st.sampled_from([VPR_ID, VPR_ID, VPR_ID, "placebench/No-such-v0", "placebench/GardensPoint-v0"]))
+    argv = ["run", draw(st.sampled_from(["pixel-nn", "seqslam", "random", "oracle", "no-such-localizer", ""]))]
+    env = draw(st.sampled_from([VPR_ID, VPR_ID, VPR_ID, "placebench/No-such-v0", "placebench/GardensPoint-v0",
+                                "CartPole-v1"]))
     argv += ["--env", env]
-    if env == VPR_ID:
+    if env == VPR_ID and draw(st.integers(0, 5)):  # VPR-Bench without its root now and then
         argv += ["--env-arg", world["root_arg"]]
     for key, value in draw(st.lists(st.tuples(env_keys, values), max_size=2)):
         argv += ["--env-arg", f"{key}={value}"]
-    argv += ["--out", draw(st.sampled_from([fresh(world), str(world["base"] / "empty")]))]
+    for key, value in draw(st.lists(st.tuples(localizer_keys, values), max_size=2)):
+        argv += ["--arg", f"{key}={value}"]
+    base = world["base"]
+    argv += ["--out", draw(st.sampled_from([fresh(world), fresh(world), str(base / "empty"), str(base / "afile"),
+                                            str(base / "afile" / "sub"), UNWRITABLE, ""]))]
     if draw(st.booleans()):
         argv += ["--protocol", draw(st.sampled_from(["full", "random-starts", "bogus"]))]
     if draw(st.booleans()):
@@ -117,26 +149,15 @@ def run_argv(draw: st.DrawFn, world: dict) -> list[str]:
     return [*argv, "--no-progress"]
 
 
-@settings(max_examples=40, deadline=None)
+@examples(50)
 @given(data=st.data())
 def test_run_arguments_succeed_or_fail_in_plain_words(world: dict, data: st.DataObject) -> None:
     outcome(data.draw(run_argv(world)))
 
 
-@pytest.mark.xfail(strict=False, reason="issue 14 item 6 (run): --arg values that are not JSON become strings and "
-                                        "localizer constructors raise TypeError/ValueError (--arg size=-1)")
-@settings(max_examples=15, deadline=None, database=None, phases=[Phase.generate])  # xfail: no shrinking
-@given(data=st.data())
-def test_run_localizer_arguments_are_errors_not_crashes(world: dict, data: st.DataObject) -> None:
-    argv = data.draw(run_argv(world))
-    keys = st.sampled_from(["size", "sequence", "ds", "vmin", "seed", "bogus"])
-    for key, value in data.draw(st.lists(st.tuples(keys, values), min_size=1, max_size=2)):
-        argv[2:2] = ["--arg", f"{key}={value}"]
-    outcome(argv)
-
-
 # --- leaderboard -------------------------------------------------------------------------------------------
-columns = st.sampled_from(["max_f1", "precision", "auprc", "recall_at_1_with_positive", "localizer", "bogus", ""])
+columns = st.sampled_from(["max_f1", "precision", "auprc", "recall_at_1_with_positive", "n_queries", "localizer",
+                           "bogus", ""])
 
 
 @st.composite
@@ -149,25 +170,30 @@ def leaderboard_argv(draw: st.DrawFn, world: dict, plot: bool = False) -> list[s
     if draw(st.booleans()):
         argv += ["--sort", draw(columns | st.text(max_size=3))]
     if draw(st.booleans()):
-        argv += ["--metrics", ",".join(draw(st.lists(columns, max_size=3, unique=plot)))]  # see KNOWN_FAILURES
+        argv += ["--metrics", ",".join(draw(st.lists(columns, max_size=3)))]
     if plot:  # a plot costs about a second: a test of its own with few examples
-        argv += ["--plot", str(base / "plots" / f"{next(COUNTER)}.png")]
+        argv += ["--plot", draw(st.sampled_from([str(base / "plots" / f"{next(COUNTER)}.png"),
+                                                 str(base / "afile" / "pr.png"), UNWRITABLE + ".png"]))]
     if draw(st.booleans()):
         argv += ["--plot-metric", draw(columns)]
     if draw(st.booleans()):
         argv += ["--recall", draw(st.sampled_from(["standard", "paper", "x"]))]
     if draw(st.booleans()):
-        argv += ["--output", str(base / "tables" / f"{next(COUNTER)}.md")]
+        argv += ["--output", draw(st.sampled_from([str(base / "tables" / f"{next(COUNTER)}.md"),
+                                                   str(base / "afile" / "t.md"), UNWRITABLE + ".md",
+                                                   str(base / "empty")]))]
+    if draw(st.booleans()):
+        argv.append(draw(st.sampled_from(["--skip-invalid", "--include-incomplete"])))
     return argv
 
 
-@settings(max_examples=25, deadline=None)
+@examples(30)
 @given(data=st.data())
 def test_leaderboard_arguments_succeed_or_fail_in_plain_words(world: dict, data: st.DataObject) -> None:
     outcome(data.draw(leaderboard_argv(world)))
 
 
-@settings(max_examples=4, deadline=None)
+@examples(5)
 @given(data=st.data())
 def test_leaderboard_plot_arguments_succeed_or_fail_in_plain_words(world: dict, data: st.DataObject) -> None:
     outcome(data.draw(leaderboard_argv(world, plot=True)))
@@ -199,70 +225,79 @@ def data_argv(draw: st.DrawFn, world: dict) -> list[str]:
     return argv
 
 
-@settings(max_examples=40, deadline=None)
+@examples(40)
 @given(data=st.data())
 def test_data_arguments_succeed_or_fail_in_plain_words(world: dict, data: st.DataObject) -> None:
     outcome(data.draw(data_argv(world)))
 
 
-@settings(max_examples=10, deadline=None)
+@examples(10)
 @given(rest=st.lists(st.sampled_from(["list", "x", "--bogus", "-h"]), max_size=3))
 def test_localizers_arguments_succeed_or_fail_in_plain_words(rest: list[str]) -> None:
     # (--describe imports every localizer, torch and timm included: seconds, and tested in baselines/test_plugins)
     outcome(["localizers", *rest])
 
 
-# --- the inputs found failing today, each owned by another item of issue 14 --------------------------------
+# --- inputs that once escaped (issue 14 items 1, 6, 7, 9), kept as examples ---------------------------------
 def _vpr(world: dict, *extra: str) -> list[str]:
     return ["--env", VPR_ID, "--env-arg", world["root_arg"], "--no-progress", *extra]
 
 
-KNOWN_FAILURES = {
-    # name: (issue item, what happens today, argv builder); each is bad input, so exit status 2 is expected
-    "vprbench-without-root": ("item 6", "TypeError from gymnasium's env creator",
+BAD_INPUTS = {
+    # name: (what escaped before, argv builder); each is bad input: exit status 2
+    "vprbench-without-root": ("TypeError from gymnasium's env creator",
                               lambda w: ["run", "pixel-nn", "--env", VPR_ID, "--out", fresh(w)]),
-    "dataset-root-not-a-path": ("item 6", "TypeError (root=1 reaches os.fspath)",
+    "dataset-root-not-a-path": ("TypeError (root=1 reaches os.fspath)",
                                 lambda w: ["run", "pixel-nn", "--env", "placebench/GardensPoint-v0", "--env-arg",
                                            "root=1", "--out", fresh(w)]),
-    "vprbench-unknown-option": ("item 6", "TypeError: from_vprbench() got an unexpected keyword argument",
+    "vprbench-unknown-option": ("TypeError: from_vprbench() got an unexpected keyword argument",
                                 lambda w: ["run", "pixel-nn", *_vpr(w, "--env-arg", "bogus=1", "--out", fresh(w))]),
-    "arg-size-minus-1": ("item 6", "TypeError in baselines/sanity.py",
+    "arg-size-minus-1": ("TypeError in baselines/sanity.py",
                          lambda w: ["run", "pixel-nn", *_vpr(w, "--arg", "size=-1", "--out", fresh(w))]),
-    "arg-not-json": ("item 6", "ValueError: the non-JSON value became a string",
+    "arg-not-json": ("ValueError: the non-JSON value became a string",
                      lambda w: ["run", "pixel-nn", *_vpr(w, "--arg", "size=[32, 64", "--out", fresh(w))]),
-    "env-cartpole": ("item 6", "TypeError: CartPoleEnv got an unexpected keyword argument 'protocol'",
+    "env-cartpole": ("TypeError: CartPoleEnv got an unexpected keyword argument 'protocol'",
                      lambda w: ["run", "random", "--env", "CartPole-v1", "--out", fresh(w)]),
-    "oracle-env-not-an-id": ("item 6", "TypeError in baselines/sanity.py",
+    "oracle-env-not-an-id": ("TypeError in build() (exit status 1)",
                              lambda w: ["run", "oracle", *_vpr(w, "--arg", "env=[16, 16]", "--out", fresh(w))]),
-    "num-envs-0": ("item 6", "exit status 0",
+    "oracle-env-unknown-id": ("gymnasium NameNotFound in build() (exit status 1)",
+                              lambda w: ["run", "oracle", *_vpr(w, "--arg", "env=placebench/No-such-v0",
+                                                                "--out", fresh(w))]),
+    "num-envs-0": ("exit status 0",
                    lambda w: ["run", "random", *_vpr(w, "--num-envs", "0", "--out", fresh(w))]),
-    "oracle-without-env-arg": ("item 7", "ValueError: oracle: pass exactly one of env=... or episode_data=...",
-                               lambda w: ["run", "oracle", *_vpr(w, "--out", fresh(w))]),
-    "out-is-a-file": ("item 1", "FileExistsError after the evaluation",
+    "out-is-a-file": ("FileExistsError after the evaluation",
                       lambda w: ["run", "random", *_vpr(w, "--out", str(w["base"] / "afile"))]),
-    "out-unwritable": ("item 1", "FileNotFoundError after the evaluation",
-                       lambda w: ["run", "random", *_vpr(w, "--out", "/proc/placebench-x")]),
-    "leaderboard-output-unwritable": ("item 9", "FileNotFoundError in placebench/atomic.py",
+    "out-unwritable": ("FileNotFoundError after the evaluation",
+                       lambda w: ["run", "random", *_vpr(w, "--out", UNWRITABLE)]),
+    "leaderboard-output-unwritable": ("FileNotFoundError in placebench/atomic.py",
                                       lambda w: ["leaderboard", str(w["base"] / "runs"), "--output",
-                                                 "/proc/placebench-x.md"]),
-    "leaderboard-plot-under-a-file": ("item 9", "FileExistsError in placebench/atomic.py",
+                                                 UNWRITABLE + ".md"]),
+    "leaderboard-plot-under-a-file": ("FileExistsError in placebench/atomic.py",
                                       lambda w: ["leaderboard", str(w["base"] / "runs"), "--plot",
                                                  str(w["base"] / "afile" / "pr.png")]),
-    "leaderboard-plot-duplicate-metrics": ("item 9", "ValueError in placebench/plots.py (a duplicated column)",
+    "leaderboard-plot-duplicate-metrics": ("ValueError in placebench/plots.py (a duplicated column)",
                                            lambda w: ["leaderboard", str(w["base"] / "runs"), "--metrics",
                                                       "max_f1,max_f1", "--plot", fresh(w) + ".png"]),
 }
 
 
-@pytest.mark.parametrize("case", [
-    pytest.param(name, marks=pytest.mark.xfail(strict=False, reason=f"issue 14 {item} (another branch): {today}"))
-    for name, (item, today, _) in KNOWN_FAILURES.items()])
-def test_known_bad_inputs_fail_in_plain_words(world: dict, case: str) -> None:
-    assert outcome(KNOWN_FAILURES[case][2](world)) == 2
+@pytest.mark.parametrize("case", list(BAD_INPUTS))
+def test_bad_inputs_fail_in_plain_words(world: dict, case: str) -> None:
+    assert outcome(BAD_INPUTS[case][1](world)) == 2
 
 
-@pytest.mark.xfail(strict=False, reason="issue 14 item 6 (run): --out '' writes the report into the working folder")
+def test_oracle_on_a_foreign_environment_stops_the_run_in_plain_words(world: dict) -> None:
+    # known only once the environment is made (at build): a stopped run (1) with a typed cause, not an
+    # AttributeError ("'CartPoleEnv' object has no attribute 'episode_data'") as before
+    assert outcome(["run", "oracle", *_vpr(world, "--arg", "env=CartPole-v1", "--out", fresh(world))]) == 1
+
+
+def test_oracle_without_env_arg_runs_on_the_run_environment(world: dict) -> None:
+    # issue 14 item 7: it used to fail with "oracle: pass exactly one of env=... or episode_data=..."
+    assert outcome(["run", "oracle", *_vpr(world, "--out", fresh(world))]) == 0
+
+
 def test_empty_out_is_refused(world: dict, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.chdir(tmp_path)
+    monkeypatch.chdir(tmp_path)  # it used to write the report into the working folder
     assert outcome(["run", "random", *_vpr(world, "--out", "")]) == 2
     assert not list(tmp_path.iterdir())

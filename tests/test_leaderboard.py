@@ -11,7 +11,7 @@ import pytest
 
 from placebench import leaderboard as LB
 from placebench.cli.main import main
-from placebench.errors import ReportError, UnknownNameError
+from placebench.errors import MetricSelectionError, ReportError, UnknownNameError
 from placebench.report import Report
 
 N = 40
@@ -113,6 +113,25 @@ def test_bad_arguments(tmp_path, two_runs):
     (tmp_path / "empty").mkdir()
     with pytest.raises(ReportError, match="no report"):
         LB.leaderboard([tmp_path / "empty"])
+
+
+def test_a_metric_named_twice_is_refused_naming_it(two_runs, tmp_path, capsys):
+    """Issue 14 item 12: ``--metrics max_f1,max_f1 --plot`` was a ValueError in plots.py, after the table was
+    printed (two columns of one name); the library refuses it too, and ``n_queries`` asked for as a metric is
+    one column, not two (``--sort n_queries --plot`` was the same ValueError)."""
+    root, _, _ = two_runs
+    with pytest.raises(MetricSelectionError, match="'max_f1' given more than once"):
+        LB.leaderboard([root], metrics=["max_f1", "recall", "max_f1"])
+    png = tmp_path / "lb.png"
+    assert main(["leaderboard", str(root), "--metrics", "max_f1,max_f1", "--plot", str(png)]) == 2
+    out, errors = capsys.readouterr()
+    assert out == "" and "error: metrics ['max_f1', 'max_f1']: 'max_f1' given more than once" in errors
+    assert not png.exists()
+    table = LB.leaderboard([root], metrics=["n_queries", "max_f1"], sort="n_queries")
+    assert list(table.columns).count("n_queries") == 1 and list(table.columns)[7:9] == ["n_queries", "max_f1"]
+    assert main(["leaderboard", str(root), "--metrics", "n_queries", "--sort", "n_queries", "--plot", str(png),
+                 "--plot-metric", "n_queries"]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_non_report_files_are_skipped(two_runs):

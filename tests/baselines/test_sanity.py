@@ -9,7 +9,7 @@ import pytest
 import placebench
 from baselines.sanity import OracleLocalizer, PixelNNLocalizer, RandomLocalizer, pixel_descriptor, pixel_descriptors
 from placebench import EpisodeData, GroundTruth, Traverse, evaluate, make_env
-from placebench.errors import LocalizerError
+from placebench.errors import LocalizerArgumentError, LocalizerError, UnknownNameError
 from placebench.registry import create_localizer, localizer_factory
 from placebench.testing import check_localizer
 
@@ -99,6 +99,33 @@ def test_oracle_is_told_the_environment_of_the_run():
     explicit = evaluate(OracleLocalizer(episode_data=aligned_episode(20)), make_env(aligned_episode(20)),
                         progress=False)
     assert "bound_environment" not in explicit.metadata["localizer"]  # nothing to bind without an id
+
+
+def test_oracle_checks_its_arguments_at_construction():
+    """Issue 14 item 12: ``--arg env=[16, 16]`` gave a TypeError in build() (gymnasium.make of a list)."""
+    for kwargs, match in (({"env": [16, 16]}, "env must be a registered environment id"),
+                          ({"env": 3}, "env must be"),
+                          ({"env_kwargs": [1, 2]}, "env_kwargs must be a mapping"),
+                          ({"env_kwargs": {"": 1}}, "env_kwargs must be"),
+                          ({"episode_data": "sanity"}, "episode_data must be a placebench.EpisodeData"),
+                          ({"ranking_k": 0}, "ranking_k must be a positive integer"),
+                          ({"ranking_k": "abc"}, "ranking_k must be")):
+        with pytest.raises(LocalizerArgumentError, match=match):
+            OracleLocalizer(**kwargs)
+    with pytest.raises(UnknownNameError, match="placebench/Synthetic-v0"):  # lists the known ids
+        OracleLocalizer(env="placebench/No-such-v0")
+    with pytest.raises(LocalizerArgumentError, match="at most one"):
+        OracleLocalizer(env="placebench/Synthetic-v0", episode_data=aligned_episode(20))
+
+
+def test_oracle_refuses_an_environment_it_cannot_read():
+    """A registered id that is not a placebench environment, or kwargs it does not take: a typed error naming
+    them at build() (they were an AttributeError / TypeError)."""
+    db = aligned_episode(20).database
+    with pytest.raises(LocalizerArgumentError, match="CartPole-v1 is not a placebench environment"):
+        OracleLocalizer(env="CartPole-v1").build(db)
+    with pytest.raises(LocalizerArgumentError, match="cannot make its environment CartPole-v1 with env_kwargs"):
+        OracleLocalizer(env="CartPole-v1", env_kwargs={"bogus": 1}).build(db)
 
 
 def test_pixel_nn_checks_its_arguments_at_construction():
