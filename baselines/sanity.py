@@ -158,11 +158,18 @@ class RandomLocalizer(Localizer):
     version = "1"
 
     def __init__(self, seed: int = 0, abstain_rate: float = 0.0, ranking_k: int = 20) -> None:
-        if not 0.0 <= float(abstain_rate) <= 1.0:
-            raise ValueError(f"random: abstain_rate must lie in [0, 1], got {abstain_rate}")
+        # checked here, naming the argument: ranking_k=0 was an IndexError at the first frame
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise LocalizerArgumentError(f"random: seed must be an integer >= 0, got {seed!r}")
+        if (isinstance(abstain_rate, bool) or not isinstance(abstain_rate, (int, float, np.number))
+                or not 0.0 <= float(abstain_rate) <= 1.0):
+            raise LocalizerArgumentError(f"random: abstain_rate must be a number in [0, 1], got {abstain_rate!r}")
+        try:
+            self.ranking_k = _positive_ints("ranking_k", [ranking_k], 1)[0]
+        except ValueError as exc:
+            raise LocalizerArgumentError(f"random: {exc}") from None
         self.seed = int(seed)
         self.abstain_rate = float(abstain_rate)
-        self.ranking_k = int(ranking_k)
         self._n_db = 0
         self._rng = np.random.default_rng(self.seed)
 

@@ -111,48 +111,84 @@ def fresh(world: dict) -> str:
 
 
 # --- run ---------------------------------------------------------------------------------------------------
-json_texts = st.sampled_from(["1", "0", "-1", "2.5", "true", "null", "[16, 16]", "[0, 0]", "[32, 64", '{"a": 1}',
-                              '"s"', "abc", "", "1e400", "[]", "NaN", '"placebench/VPRBench-v0"',
-                              "placebench/No-such-v0", "CartPole-v1", '{"image_size": 16}'])
-values = st.one_of(json_texts, st.text(max_size=4))
+# values are mostly well-formed JSON of the right kind (so that runs get past parsing, into the constructors,
+# the environment and the evaluation), some malformed, now and then any text
+json_texts = st.sampled_from(["1", "2", "8", "16", "0", "-1", "2.5", "true", "null", "[12, 16]", "[8, 8]", "[16, 16]",
+                              "[0, 0]", "[1.0, 2.0]", "[32, 64", '{"a": 1}', '"s"', "abc", "", "1e400", "[]", "NaN",
+                              '"placebench/VPRBench-v0"', "placebench/No-such-v0", "CartPole-v1",
+                              '{"image_size": [12, 16]}', '"rgb_array"'])
+values = st.one_of(json_texts, json_texts, json_texts, st.text(max_size=4))
 env_keys = st.sampled_from(["image_size", "ranking_k", "false_positive_penalty", "episode_length", "render_mode",
                             "root", "bogus", "1x", ""])
-localizer_keys = st.sampled_from(["size", "patch", "ranking_k", "sequence", "ds", "vmin", "seed", "abstain_rate",
-                                  "env", "env_kwargs", "episode_data", "bogus"])
+LOCALIZER_KEYS = {  # each localizer's constructor arguments (plus one it does not take)
+    "pixel-nn": ["size", "patch", "ranking_k"],
+    "random": ["seed", "abstain_rate", "ranking_k"],
+    "oracle": ["env", "env_kwargs", "episode_data", "ranking_k"],
+    "seqslam": ["width", "height", "patch", "sequence_length", "velocities", "contrast_window",
+                "uniqueness_window", "min_uniqueness", "num_candidates"],
+}
 
 
 @st.composite
 def run_argv(draw: st.DrawFn, world: dict) -> list[str]:
-    argv = ["run", draw(st.sampled_from(["pixel-nn", "seqslam", "random", "oracle", "no-such-localizer", ""]))]
-    env = draw(st.sampled_from([VPR_ID, VPR_ID, VPR_ID, "placebench/No-such-v0", "placebench/GardensPoint-v0",
-                                "CartPole-v1"]))
+    localizer = draw(st.sampled_from([*LOCALIZER_KEYS, *LOCALIZER_KEYS, "no-such-localizer", ""]))
+    argv = ["run", localizer]
+    env = draw(st.sampled_from([VPR_ID] * 5 + ["placebench/No-such-v0", "placebench/GardensPoint-v0",
+                                               "CartPole-v1"]))
     argv += ["--env", env]
     if env == VPR_ID and draw(st.integers(0, 5)):  # VPR-Bench without its root now and then
         argv += ["--env-arg", world["root_arg"]]
     for key, value in draw(st.lists(st.tuples(env_keys, values), max_size=2)):
         argv += ["--env-arg", f"{key}={value}"]
-    for key, value in draw(st.lists(st.tuples(localizer_keys, values), max_size=2)):
+    keys = st.sampled_from([*LOCALIZER_KEYS.get(localizer, []), "bogus"])
+    for key, value in draw(st.lists(st.tuples(keys, values), max_size=2)):
         argv += ["--arg", f"{key}={value}"]
     base = world["base"]
-    argv += ["--out", draw(st.sampled_from([fresh(world), fresh(world), str(base / "empty"), str(base / "afile"),
-                                            str(base / "afile" / "sub"), UNWRITABLE, ""]))]
+    argv += ["--out", draw(st.sampled_from([fresh(world)] * 4 + [str(base / "empty"), str(base / "afile"),
+                                                                str(base / "afile" / "sub"), UNWRITABLE, ""]))]
     if draw(st.booleans()):
-        argv += ["--protocol", draw(st.sampled_from(["full", "random-starts", "bogus"]))]
+        argv += ["--protocol", draw(st.sampled_from(["full", "random-starts", "random-starts", "bogus"]))]
     if draw(st.booleans()):
-        argv += ["--episodes", draw(st.sampled_from(["1", "2", "0", "-1", "x"]))]
+        argv += ["--episodes", draw(st.sampled_from(["1", "2", "3", "0", "x"]))]
     if draw(st.booleans()):
         argv += ["--seed", str(draw(st.integers(min_value=-3, max_value=2**64)))]
     if draw(st.booleans()):
-        argv += ["--num-envs", draw(st.sampled_from(["1", "2", "0", "-1", "x"]))]
+        argv += ["--num-envs", draw(st.sampled_from(["1", "2", "2", "0", "x"]))]
     if draw(st.booleans()):
         argv += ["--vectorization-mode", draw(st.sampled_from(["sync", "bogus"]))]
+    if draw(st.integers(0, 5)) == 0:
+        argv.append("--sealed")
     return [*argv, "--no-progress"]
 
 
-@examples(50)
+@st.composite
+def deep_run_argv(draw: st.DrawFn, world: dict) -> list[str]:
+    """A run that gets past the command line: a known localizer given arguments it takes, VPR-Bench with its
+    root, a fresh --out, valid options; only the argument values and environment keywords are drawn."""
+    localizer = draw(st.sampled_from(sorted(LOCALIZER_KEYS)))
+    argv = ["run", localizer, "--env", VPR_ID, "--env-arg", world["root_arg"], "--out", fresh(world)]
+    for key, value in draw(st.lists(st.tuples(st.sampled_from(LOCALIZER_KEYS[localizer]), json_texts),
+                                    max_size=2, unique_by=lambda kv: kv[0])):
+        argv += ["--arg", f"{key}={value}"]
+    env_keys = st.sampled_from(["image_size", "ranking_k", "false_positive_penalty", "episode_length"])
+    for key, value in draw(st.lists(st.tuples(env_keys, json_texts), max_size=1)):
+        argv += ["--env-arg", f"{key}={value}"]
+    argv += ["--protocol", draw(st.sampled_from(["full", "random-starts"])),
+             "--episodes", draw(st.sampled_from(["1", "2"])), "--num-envs", draw(st.sampled_from(["1", "1", "2"])),
+             "--seed", str(draw(st.integers(0, 2**32)))]
+    return [*argv, "--no-progress"]
+
+
+@examples(40)
 @given(data=st.data())
 def test_run_arguments_succeed_or_fail_in_plain_words(world: dict, data: st.DataObject) -> None:
     outcome(data.draw(run_argv(world)))
+
+
+@examples(30)
+@given(data=st.data())
+def test_runs_past_the_command_line_succeed_or_fail_in_plain_words(world: dict, data: st.DataObject) -> None:
+    outcome(data.draw(deep_run_argv(world)))
 
 
 # --- leaderboard -------------------------------------------------------------------------------------------
@@ -238,7 +274,7 @@ def test_localizers_arguments_succeed_or_fail_in_plain_words(rest: list[str]) ->
     outcome(["localizers", *rest])
 
 
-# --- inputs that once escaped (issue 14 items 1, 6, 7, 9), kept as examples ---------------------------------
+# --- inputs that once escaped (issue 14 items 1, 6, 7, 9, 12), kept as examples -----------------------------
 def _vpr(world: dict, *extra: str) -> list[str]:
     return ["--env", VPR_ID, "--env-arg", world["root_arg"], "--no-progress", *extra]
 
@@ -262,6 +298,12 @@ BAD_INPUTS = {
                              lambda w: ["run", "oracle", *_vpr(w, "--arg", "env=[16, 16]", "--out", fresh(w))]),
     "oracle-env-unknown-id": ("gymnasium NameNotFound in build() (exit status 1)",
                               lambda w: ["run", "oracle", *_vpr(w, "--arg", "env=placebench/No-such-v0",
+                                                                "--out", fresh(w))]),
+    "random-ranking-k-0": ("IndexError at episode 0, frame 0 (exit status 1)",
+                           lambda w: ["run", "random", *_vpr(w, "--arg", "ranking_k=0", "--out", fresh(w))]),
+    "arg-overflows-to-inf": ("read as infinity; after the whole run, 'ValueError: Out of range float values are "
+                             "not JSON compliant' saving the report (exit status 1, nothing kept)",
+                             lambda w: ["run", "seqslam", *_vpr(w, "--arg", "min_uniqueness=1e400",
                                                                 "--out", fresh(w))]),
     "num-envs-0": ("exit status 0",
                    lambda w: ["run", "random", *_vpr(w, "--num-envs", "0", "--out", fresh(w))]),

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import re
 from pathlib import Path
 from typing import Any
@@ -38,6 +39,17 @@ def _no_constant(name: str) -> Any:
     raise ValueError(f"{name} is not a JSON number")
 
 
+class _Overflow(ValueError):
+    """A JSON number beyond float's range (``1e400``): Python would read it as infinity."""
+
+
+def _finite_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise _Overflow(text)
+    return value
+
+
 def parse_value(text: str, where: str = "VALUE") -> Any:
     """A command-line value: the JSON literal it spells, else a bare word as a string.
 
@@ -46,10 +58,14 @@ def parse_value(text: str, where: str = "VALUE") -> Any:
     spellings of JSON constants (``True``, ``False``, ``None``, ``NaN``, ``inf``, ``undefined``, any case)
     are not bare words. Anything else (``[32, 64`` with its bracket unclosed, ``1,2``, ``.5``, an empty
     value, a space) raises :class:`EnvConfigError` naming ``where``: give strings with other characters
-    as JSON strings (``'KEY="a b"'``). JSON's ``NaN``/``Infinity`` extensions are refused too.
+    as JSON strings (``'KEY="a b"'``). JSON's ``NaN``/``Infinity`` extensions are refused too, and so is a
+    number beyond float's range (``1e400``, which Python reads as infinity).
     """
     try:
-        return json.loads(text, parse_constant=_no_constant)
+        return json.loads(text, parse_constant=_no_constant, parse_float=_finite_float)
+    except _Overflow as exc:
+        raise EnvConfigError(f"{where}: {text!r} holds the number {exc} beyond float's range (it would be read as "
+                             "infinity); JSON has no NaN or infinity") from None
     except ValueError as exc:
         error = exc
     if not text.strip():

@@ -134,6 +134,18 @@ def test_pixel_nn_checks_its_arguments_at_construction():
             PixelNNLocalizer(**kwargs)
 
 
+def test_random_checks_its_arguments_at_construction():
+    """Issue 14 item 12: ``--arg ranking_k=0`` stopped the run with an IndexError at the first frame."""
+    for kwargs, match in (({"ranking_k": 0}, "ranking_k must be a positive integer"), ({"ranking_k": 2.5}, "ranking_k"),
+                          ({"seed": -1}, "seed must be an integer >= 0"), ({"seed": 1.5}, "seed"),
+                          ({"abstain_rate": 1.5}, r"abstain_rate must be a number in \[0, 1\]"),
+                          ({"abstain_rate": "x"}, "abstain_rate"), ({"abstain_rate": True}, "abstain_rate")):
+        with pytest.raises(LocalizerArgumentError, match=match):
+            RandomLocalizer(**kwargs)
+    assert RandomLocalizer(seed=np.int64(3), abstain_rate=1, ranking_k=np.int64(5)).config() == {
+        "seed": 3, "abstain_rate": 1.0, "ranking_k": 5}
+
+
 def test_random_is_at_chance():
     data = aligned_episode(30, tolerance=1)
     chance = np.mean([len(data.ground_truth.positives(i)) for i in range(30)]) / 30  # 88 / 900

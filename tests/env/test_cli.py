@@ -101,7 +101,8 @@ def test_values_are_json_literals_or_bare_words():
 @pytest.mark.parametrize(("value", "needle"), [
     ("[32, 64", "neither JSON"), ("1,2", "neither JSON"), (".5", "neither JSON"), ("x=y", "neither JSON"),
     ("a b", "neither JSON"), ("", "empty value"), ("True", "JSON spells it true"), ("None", "JSON spells it null"),
-    ("NaN", "no NaN"), ("-Infinity", "no NaN"), ("inf", "no NaN"),
+    ("NaN", "no NaN"), ("-Infinity", "no NaN"), ("inf", "no NaN"), ("1e400", "1e400 beyond float's range"),
+    ("[16, -1e999]", "-1e999 beyond"),  # they became infinity silently (issue 14 item 12)
 ])
 def test_values_that_are_neither_json_nor_a_bare_word_are_refused_naming_the_key(value, needle):
     """Issue 14 (6): these used to become strings silently ('size=[32, 64' then failed deep inside)."""
