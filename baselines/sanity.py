@@ -217,7 +217,9 @@ class OracleLocalizer(Localizer):
       ``placebench.make_env(data, **env_kwargs)`` (no registered id, so nothing is bound).
 
     A frame the oracle has never seen raises :class:`~placebench.errors.LocalizerError`: the oracle was
-    built for a different environment.
+    built for a different environment. Its arguments are checked at construction
+    (:class:`~placebench.errors.LocalizerArgumentError`); an environment that cannot be made with
+    ``env_kwargs`` or is not a placebench one is refused at :meth:`build`, naming it.
     """
 
     name = "oracle"

@@ -77,7 +77,8 @@ class LocalizerError(PlacebenchError, RuntimeError):
 
 class LocalizerArgumentError(LocalizerError, ValueError):
     """A localizer's constructor was given an argument of the wrong type or out of range; raised at
-    construction, before anything is built, and naming the localizer, the argument and what it expects."""
+    construction, before anything is built (or at ``build`` for what only building reveals, such as an
+    environment id the ``oracle`` cannot read), naming the localizer, the argument and what it expects."""
 
 
 class MissingDependencyError(PlacebenchError, ModuleNotFoundError):

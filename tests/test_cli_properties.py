@@ -31,6 +31,7 @@ from hypothesis import strategies as st
 from PIL import Image
 
 import placebench.cli.main as cli_main
+from placebench import Answer, evaluate
 from placebench.cli.main import main
 from placebench.errors import EvaluationInterrupted, PlacebenchError
 
@@ -91,6 +92,22 @@ def outcome(argv: list[str]) -> int:
     return rc
 
 
+class _StopsAtFrame:
+    name = "stops"
+
+    def __init__(self, frame: int) -> None:
+        self.frame, self.seen = frame, 0
+
+    def build(self, database: object) -> None:
+        pass
+
+    def localize(self, observation: object) -> Answer:
+        self.seen += 1
+        if self.seen > self.frame:
+            raise RuntimeError("stopped on purpose")
+        return Answer(0, 1.0)
+
+
 @pytest.fixture(scope="module")
 def world(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path | str]:
     base = tmp_path_factory.mktemp("cli-properties")
@@ -99,6 +116,9 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path | str]:
     good = base / "runs" / "good"
     assert outcome(["run", "pixel-nn", "--env", VPR_ID, "--env-arg", root_arg, "--out", str(good),
                     "--no-progress"]) == 0
+    with pytest.raises(EvaluationInterrupted) as stopped:  # a partial report: a run stopped at its third frame
+        evaluate(_StopsAtFrame(2), VPR_ID, root=str(vpr), progress=False)
+    stopped.value.partial_report.save(base / "partial")
     shutil.copytree(good, base / "corrupt")
     (base / "corrupt" / "queries.csv").write_text("not, the, file\n")
     (base / "afile").write_text("x")
@@ -199,7 +219,8 @@ columns = st.sampled_from(["max_f1", "precision", "auprc", "recall_at_1_with_pos
 @st.composite
 def leaderboard_argv(draw: st.DrawFn, world: dict, plot: bool = False) -> list[str]:
     base = world["base"]
-    runs = draw(st.lists(st.sampled_from(["runs", "runs/good", "corrupt", "afile", "empty", "missing"]), max_size=3))
+    runs = draw(st.lists(st.sampled_from(["runs", "runs/good", "partial", "corrupt", "afile", "empty", "missing"]),
+                         max_size=3))
     argv = ["leaderboard", *(str(base / r) for r in runs)]
     if draw(st.booleans()):
         argv += ["--format", draw(st.sampled_from(["markdown", "csv", "x"]))]
