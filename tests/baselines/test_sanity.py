@@ -9,7 +9,7 @@ import pytest
 import placebench
 from baselines.sanity import OracleLocalizer, PixelNNLocalizer, RandomLocalizer, pixel_descriptor, pixel_descriptors
 from placebench import EpisodeData, GroundTruth, Traverse, evaluate, make_env
-from placebench.errors import LocalizerError
+from placebench.errors import LocalizerArgumentError, LocalizerError, UnknownNameError
 from placebench.registry import create_localizer, localizer_factory
 from placebench.testing import check_localizer
 
@@ -101,10 +101,49 @@ def test_oracle_is_told_the_environment_of_the_run():
     assert "bound_environment" not in explicit.metadata["localizer"]  # nothing to bind without an id
 
 
+def test_oracle_checks_its_arguments_at_construction():
+    """Issue 14 item 12: ``--arg env=[16, 16]`` gave a TypeError in build() (gymnasium.make of a list)."""
+    for kwargs, match in (({"env": [16, 16]}, "env must be a registered environment id"),
+                          ({"env": 3}, "env must be"),
+                          ({"env_kwargs": [1, 2]}, "env_kwargs must be a mapping"),
+                          ({"env_kwargs": {"": 1}}, "env_kwargs must be"),
+                          ({"episode_data": "sanity"}, "episode_data must be a placebench.EpisodeData"),
+                          ({"ranking_k": 0}, "ranking_k must be a positive integer"),
+                          ({"ranking_k": "abc"}, "ranking_k must be")):
+        with pytest.raises(LocalizerArgumentError, match=match):
+            OracleLocalizer(**kwargs)
+    with pytest.raises(UnknownNameError, match="placebench/Synthetic-v0"):  # lists the known ids
+        OracleLocalizer(env="placebench/No-such-v0")
+    with pytest.raises(LocalizerArgumentError, match="at most one"):
+        OracleLocalizer(env="placebench/Synthetic-v0", episode_data=aligned_episode(20))
+
+
+def test_oracle_refuses_an_environment_it_cannot_read():
+    """A registered id that is not a placebench environment, or kwargs it does not take: a typed error naming
+    them at build() (they were an AttributeError / TypeError)."""
+    db = aligned_episode(20).database
+    with pytest.raises(LocalizerArgumentError, match="CartPole-v1 is not a placebench environment"):
+        OracleLocalizer(env="CartPole-v1").build(db)
+    with pytest.raises(LocalizerArgumentError, match="cannot make its environment CartPole-v1 with env_kwargs"):
+        OracleLocalizer(env="CartPole-v1", env_kwargs={"bogus": 1}).build(db)
+
+
 def test_pixel_nn_checks_its_arguments_at_construction():
     for kwargs in ({"size": [0, 0]}, {"size": 16}, {"size": [32, 64, 3]}, {"patch": 0}, {"ranking_k": True}):
         with pytest.raises(ValueError, match="must be"):
             PixelNNLocalizer(**kwargs)
+
+
+def test_random_checks_its_arguments_at_construction():
+    """Issue 14 item 12: ``--arg ranking_k=0`` stopped the run with an IndexError at the first frame."""
+    for kwargs, match in (({"ranking_k": 0}, "ranking_k must be a positive integer"), ({"ranking_k": 2.5}, "ranking_k"),
+                          ({"seed": -1}, "seed must be an integer >= 0"), ({"seed": 1.5}, "seed"),
+                          ({"abstain_rate": 1.5}, r"abstain_rate must be a number in \[0, 1\]"),
+                          ({"abstain_rate": "x"}, "abstain_rate"), ({"abstain_rate": True}, "abstain_rate")):
+        with pytest.raises(LocalizerArgumentError, match=match):
+            RandomLocalizer(**kwargs)
+    assert RandomLocalizer(seed=np.int64(3), abstain_rate=1, ranking_k=np.int64(5)).config() == {
+        "seed": 3, "abstain_rate": 1.0, "ranking_k": 5}
 
 
 def test_random_is_at_chance():
