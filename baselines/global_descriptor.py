@@ -28,6 +28,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from baselines.precision import autocast, check_precision, prepare_input, prepare_module
+from baselines.threads import OnlineThreads
 from placebench import Answer, Localizer, Traverse
 from placebench.errors import InvalidActionError, LocalizerError, PlacebenchError, WeightsNotFoundError
 
@@ -110,6 +112,10 @@ class GlobalDescriptorLocalizer(Localizer):
         sequence: use online cone sequence matching instead of single-image NN.
         top_k, n_q, v_min, v_max, window, mu: sequence-matching parameters (ALGORITHMS.md sections 5-7);
             ``mu=None`` always answers (the PR sweep thresholds the ratio).
+        precision: ``"fp32"`` (default) or ``"bf16"`` (autocast bfloat16, channels-last network:
+            :mod:`baselines.precision`); it changes the descriptors and is recorded in :meth:`config`.
+        threads: torch threads of the network forward in ``localize()``: ``"auto"`` or a fixed count
+            (:mod:`baselines.threads`).
     """
 
     mean: Sequence[float] = IMAGENET_MEAN
@@ -119,7 +125,7 @@ class GlobalDescriptorLocalizer(Localizer):
                  crop: int | None = 224, ranking_k: int = 20, index: str | None = None,
                  index_params: Mapping[str, Any] | None = None, sequence: bool = False, top_k: int = 5,
                  n_q: int = 10, v_min: float = 0.4, v_max: float = 2.5, window: int = 10,
-                 mu: float | None = None) -> None:
+                 mu: float | None = None, precision: str = "fp32", threads: int | str = "auto") -> None:
         if batch_size < 1 or ranking_k < 1 or top_k < 1:
             raise ValueError(f"{self.name}: batch_size, ranking_k and top_k must be >= 1")
         self.batch_size, self.device = int(batch_size), str(device)
@@ -141,6 +147,8 @@ class GlobalDescriptorLocalizer(Localizer):
                 raise LocalizerError(f"{self.name}: {exc}") from exc
         elif index_params:
             raise LocalizerError(f"{self.name}: index_params {dict(index_params)} given without an index")
+        self.precision = check_precision(precision, self.name)
+        self._threads = OnlineThreads(threads, self.name)
         self._db: np.ndarray | None = None
         self._index: Any = None
         self._matcher: Any = None
@@ -155,13 +163,25 @@ class GlobalDescriptorLocalizer(Localizer):
         return {}
 
     # --- descriptors --------------------------------------------------------------------------------
+    def _network_input(self, images: Sequence[np.ndarray]) -> torch.Tensor:
+        return to_network_input(images, resize=self.resize, crop=self.crop, mean=self.mean, std=self.std)
+
     @torch.inference_mode()
-    def descriptors(self, images: Sequence[np.ndarray]) -> np.ndarray:
-        """L2-normalised float32 descriptors ``[len(images), D]`` of RGB uint8 frames."""
-        batch = to_network_input(images, resize=self.resize, crop=self.crop, mean=self.mean, std=self.std)
-        desc = self.describe(batch.to(self.device)).float()
+    def _describe_batch(self, batch: torch.Tensor) -> np.ndarray:
+        """L2-normalised float32 descriptors of a preprocessed batch, in :attr:`precision`."""
+        if self.precision != "fp32" and not getattr(self, "_prepared", False):
+            for module in self.__dict__.values():
+                if isinstance(module, torch.nn.Module):
+                    prepare_module(module, self.precision)
+            self._prepared = True
+        with autocast(self.precision, torch.device(self.device).type):
+            desc = self.describe(prepare_input(batch.to(self.device), self.precision)).float()
         desc = torch.nn.functional.normalize(desc.flatten(1), dim=1)
         return desc.cpu().numpy().astype(np.float32, copy=False)
+
+    def descriptors(self, images: Sequence[np.ndarray]) -> np.ndarray:
+        """L2-normalised float32 descriptors ``[len(images), D]`` of RGB uint8 frames."""
+        return self._describe_batch(self._network_input(images))
 
     def build(self, database: Traverse) -> None:
         from tqdm.auto import tqdm
@@ -188,32 +208,59 @@ class GlobalDescriptorLocalizer(Localizer):
     def localize(self, observation: Mapping[str, np.ndarray]) -> Answer:
         if self._db is None:
             raise LocalizerError(f"{self.name}: localize() called before build(database)")
-        q = self.descriptors([observation["image"]])[0]
-        if self._index is None:
-            cos = self._db @ q
-            ranking = _top_k(cos, self.ranking_k)
-            if not self.sequence:
-                return Answer(int(ranking[0]), float(cos[ranking[0]]), ranking=ranking)
-            hits = _top_k(cos, self.top_k)
-            dist = np.sqrt(np.maximum(2.0 - 2.0 * cos[hits].astype(np.float64), 0.0))
-        else:
-            found, d = self._index.search(q, max(self.ranking_k, self.top_k))
-            keep = found >= 0
-            found, d = found[keep], d[keep]
-            if not found.size:  # an approximate index found nothing
-                return Answer.abstain(0.0, ranking=found)
-            ranking, hits, dist = found[: self.ranking_k], found[: self.top_k], d[: self.top_k]
-            if not self.sequence:
-                return Answer(int(ranking[0]), 1.0 - float(d[0]) ** 2 / 2.0, ranking=ranking)
+        threads = self._threads
+        with threads.step():
+            with threads.part("preprocess"):
+                batch = self._network_input([observation["image"]])
+            with threads.part("network"):
+                q = self._describe_batch(batch)[0]
+            with threads.part("search", database_bytes=self._db.nbytes):
+                if self._index is None:
+                    cos = self._db @ q
+                    ranking = _top_k(cos, self.ranking_k)
+                    hits = _top_k(cos, self.top_k) if self.sequence else None
+                else:
+                    found, d = self._index.search(q, max(self.ranking_k, self.top_k))
+            with threads.part("matching"):
+                return self._answer(ranking, cos, hits) if self._index is None else self._answer_index(found, d)
+
+    def _answer(self, ranking: np.ndarray, cos: np.ndarray, hits: np.ndarray | None) -> Answer:
+        """The answer from an exact cosine scan (``hits``: the sequence matcher's top_k, when matching)."""
+        if hits is None:
+            return Answer(int(ranking[0]), float(cos[ranking[0]]), ranking=ranking)
+        dist = np.sqrt(np.maximum(2.0 - 2.0 * cos[hits].astype(np.float64), 0.0))
+        return self._sequence_answer(hits, dist, ranking)
+
+    def _answer_index(self, found: np.ndarray, d: np.ndarray) -> Answer:
+        """The answer from a retrieval index's rows and L2 distances."""
+        keep = found >= 0
+        found, d = found[keep], d[keep]
+        if not found.size:  # an approximate index found nothing
+            return Answer.abstain(0.0, ranking=found)
+        ranking, hits, dist = found[: self.ranking_k], found[: self.top_k], d[: self.top_k]
+        if not self.sequence:
+            return Answer(int(ranking[0]), 1.0 - float(d[0]) ** 2 / 2.0, ranking=ranking)
+        return self._sequence_answer(hits, dist, ranking)
+
+    def _sequence_answer(self, hits: np.ndarray, dist: np.ndarray, ranking: np.ndarray) -> Answer:
         result = self._matcher.step(hits, 1.0 / np.maximum(dist, 1e-12))
         ratio = float(result.ratio)
         if self.mu is not None and not ratio > self.mu:
             return Answer.abstain(ratio, ranking=ranking)
         return Answer(int(result.best), ratio, ranking=ranking)
 
+    def last_timings(self) -> Mapping[str, float]:
+        """Wall seconds of the last ``localize()``'s parts: preprocess, network, search, matching (the
+        optional :class:`placebench.Localizer` timing protocol)."""
+        return self._threads.last_timings()
+
+    def thread_settings(self) -> dict[str, Any]:
+        """The thread sizes the steps ran with (:meth:`baselines.threads.OnlineThreads.settings`)."""
+        return self._threads.settings()
+
     def config(self) -> dict[str, Any]:
         cfg: dict[str, Any] = {**self.network_config(), "resize": self.resize, "crop": self.crop,
-                               "ranking_k": self.ranking_k, "sequence": self.sequence}
+                               "ranking_k": self.ranking_k, "sequence": self.sequence, "precision": self.precision}
         if self.index is not None:
             cfg.update(index=self.index, index_params=self.index_params)
         if self.sequence:

@@ -7,6 +7,9 @@ and frame ``i + 1`` only exists once the answer for frame ``i`` has been given t
 
 Timings are taken here, outside the environment (its ``info`` stays deterministic): ``build_s`` for
 ``localizer.build(database)``, and per step the wall time of ``localizer.localize(observation)`` alone.
+A localizer may also report how that time splits into parts (``last_timings()``, see
+:class:`placebench.Localizer`) and the thread sizes it used (``thread_settings()``); the report stores
+each part's percentiles under ``timings.steps_ms`` and the loaded thread pools under ``threads``.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from placebench.env.core import PROTOCOLS, PlaceRecognitionEnv, parse_action
 from placebench.env.registration import DEFAULT_ENV_ID, env_ids
 from placebench.errors import EnvConfigError, LocalizerError, UnknownNameError
 from placebench.localizer import Answer
-from placebench.report import Report
+from placebench.report import Report, latency_summary
 
 __all__ = ["answer_to_action", "evaluate", "resolve_env_id"]
 
@@ -82,10 +85,45 @@ def answer_to_action(answer: Any, *, n_db: int, ranking_k: int, scene_classes: S
     return action
 
 
-def _timed_localize(localizer: Any, obs: Mapping[str, np.ndarray]) -> tuple[Any, float]:
+def _timed_localize(localizer: Any, obs: Mapping[str, np.ndarray],
+                    parts: list[Mapping[str, float]] | None = None) -> tuple[Any, float]:
     t0 = time.perf_counter()
     answer = localizer.localize(obs)
-    return answer, time.perf_counter() - t0
+    latency = time.perf_counter() - t0
+    if parts is not None:
+        parts.append(_last_timings(localizer))
+    return answer, latency
+
+
+def _last_timings(localizer: Any) -> Mapping[str, float]:
+    """The localizer's ``last_timings()`` (seconds per part of the step just taken), checked; ``{}`` without it."""
+    method = getattr(localizer, "last_timings", None)
+    if not callable(method):
+        return {}
+    timings = method()
+    if not isinstance(timings, Mapping) or not all(
+            isinstance(k, str) and isinstance(v, (int, float, np.floating)) and not isinstance(v, bool)
+            for k, v in timings.items()):
+        raise LocalizerError(f"{type(localizer).__name__}.last_timings() must return a mapping of part name -> "
+                             f"seconds (float), got {timings!r}")
+    return timings
+
+
+def _step_timings(parts: Sequence[Mapping[str, float]]) -> dict[str, dict[str, float]]:
+    """Per part: :func:`~placebench.report.latency_summary` (ms) over the steps that reported it."""
+    names = list(dict.fromkeys(name for step in parts for name in step))
+    return {name: latency_summary([step[name] for step in parts if name in step]) for name in names}
+
+
+def _threads_meta(localizer: Any) -> dict[str, Any]:
+    """The thread pools loaded now (:func:`placebench.threads.thread_info`) and the localizer's own report."""
+    from placebench.threads import thread_info
+
+    out: dict[str, Any] = thread_info()
+    method = getattr(localizer, "thread_settings", None)
+    if callable(method):
+        out["localizer"] = _json_safe(method())
+    return out
 
 
 def _record(episode: int, info: Mapping[str, Any], latency: float, scored_ranking: bool,
@@ -190,8 +228,10 @@ def _core(env: gymnasium.Env) -> PlaceRecognitionEnv:
 
 def _metadata(*, env_id: str | None, env_kwargs: Mapping[str, Any], dataset: Mapping[str, Any], protocol: str,
               episodes: int, episode_length: int, seed: int, num_envs: int, localizer: Mapping[str, Any],
-              build_s: float, latencies: Sequence[float], wall_s: float) -> dict[str, Any]:
+              build_s: float, latencies: Sequence[float], wall_s: float,
+              parts: Sequence[Mapping[str, float]] = (), threads: Mapping[str, Any] | None = None) -> dict[str, Any]:
     total = float(np.sum(latencies)) if latencies else 0.0
+    steps = _step_timings(parts)
     return {
         "env": {"id": env_id, "kwargs": _json_safe({**env_kwargs, "protocol": protocol})},
         "dataset": _json_safe(dict(dataset)),
@@ -199,7 +239,9 @@ def _metadata(*, env_id: str | None, env_kwargs: Mapping[str, Any], dataset: Map
         "protocol": {"name": protocol, "episodes": episodes, "episode_length": episode_length, "seed": seed,
                      "num_envs": num_envs, "frame_aligned": bool(dataset.get("frame_aligned"))},
         "timings": {"build_s": build_s, "localize_total_s": total, "wall_s": wall_s,
-                    "images_per_s": (len(latencies) / total) if total > 0 else None},
+                    "images_per_s": (len(latencies) / total) if total > 0 else None,
+                    **({"steps_ms": steps} if steps else {})},
+        **({"threads": dict(threads)} if threads is not None else {}),
         "scene_classes": list(dataset.get("scene_classes") or []),
         "ground_truth": {"rule": dataset.get("ground_truth_rule"), "tolerance": dataset.get("tolerance")},
     }
@@ -231,6 +273,7 @@ def _evaluate_single(localizer: Any, env: gymnasium.Env, env_id: str | None, env
     classes = core.scene_classes
     records: list[dict[str, Any]] = []
     latencies: list[float] = []
+    parts: list[Mapping[str, float]] = []
     bar = tqdm(total=episodes * core.episode_length, desc=f"{name or getattr(localizer, 'name', 'localizer')}",
                unit="frame", disable=not progress, leave=False)
     try:
@@ -239,7 +282,7 @@ def _evaluate_single(localizer: Any, env: gymnasium.Env, env_id: str | None, env
                 obs, info = env.reset()
             _reset(localizer)
             while True:
-                answer, latency = _timed_localize(localizer, obs)
+                answer, latency = _timed_localize(localizer, obs, parts)
                 action = answer_to_action(answer, n_db=core.n_db, ranking_k=core.ranking_k, scene_classes=classes)
                 obs, _, terminated, truncated, step_info = env.step(action)
                 latencies.append(latency)
@@ -253,7 +296,7 @@ def _evaluate_single(localizer: Any, env: gymnasium.Env, env_id: str | None, env
     md = _metadata(env_id=env_id, env_kwargs=env_kwargs, dataset=dataset, protocol=protocol, episodes=episodes,
                    episode_length=core.episode_length, seed=int(seed), num_envs=1,
                    localizer=_localizer_meta(localizer, name), build_s=build_s, latencies=latencies,
-                   wall_s=time.perf_counter() - wall0)
+                   wall_s=time.perf_counter() - wall0, parts=parts, threads=_threads_meta(localizer))
     return Report.from_records(records, n_db=core.n_db, metadata=md, tolerance=dataset["tolerance"])
 
 
@@ -301,6 +344,7 @@ def _evaluate_vector(localizer: Any, venv: gymnasium.vector.VectorEnv, env_id: s
     autoreset = [False] * n
     records: list[dict[str, Any]] = []
     latencies: list[float] = []
+    parts: list[Mapping[str, float]] = []
     abstain = {"match": -1}
     bar = tqdm(total=episodes * length, desc=f"{name or getattr(localizer, 'name', 'localizer')} x{n}",
                unit="frame", disable=not progress, leave=False)
@@ -312,7 +356,7 @@ def _evaluate_vector(localizer: Any, venv: gymnasium.vector.VectorEnv, env_id: s
                     actions.append(abstain)  # ignored by the autoreset step / an unscored spare stream
                     continue
                 sub_obs = {key: value[k] for key, value in obs.items()}
-                answer, lat[k] = _timed_localize(locs[k], sub_obs)
+                answer, lat[k] = _timed_localize(locs[k], sub_obs, parts)
                 actions.append(answer_to_action(answer, n_db=n_db, ranking_k=ranking_k, scene_classes=classes))
             parsed = [parse_action(a, n_db=n_db, ranking_k=ranking_k, n_classes=len(classes)) for a in actions]
             batched = {"match": np.array([p[0] for p in parsed], dtype=np.int64),
@@ -344,5 +388,6 @@ def _evaluate_vector(localizer: Any, venv: gymnasium.vector.VectorEnv, env_id: s
         bar.close()
     md = _metadata(env_id=env_id, env_kwargs=env_kwargs, dataset=dataset, protocol=protocol, episodes=episodes,
                    episode_length=length, seed=int(seed), num_envs=n, localizer=_localizer_meta(localizer, name),
-                   build_s=build_s, latencies=latencies, wall_s=time.perf_counter() - wall0)
+                   build_s=build_s, latencies=latencies, wall_s=time.perf_counter() - wall0, parts=parts,
+                   threads=_threads_meta(localizer))
     return Report.from_records(records, n_db=n_db, metadata=md, tolerance=dataset["tolerance"])

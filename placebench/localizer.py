@@ -7,6 +7,7 @@ frames of the past and the present::
     localizer.build(database)          # a Traverse: images + metadata, never the query ground truth
     localizer.reset()                  # a new episode starts (hidden random offset under random-starts)
     answer = localizer.localize(obs)   # obs = {"image": uint8 H x W x 3}; returns an Answer
+    localizer.last_timings()           # optional: {"preprocess": s, "network": s, "search": s, "matching": s}
 
 Register a localizer under the entry-point group ``placebench.localizers`` (see the README).
 """
@@ -70,4 +71,14 @@ class Localizer(abc.ABC):
 
     def config(self) -> dict[str, Any]:
         """JSON-serialisable parameters of this localizer (recorded in reports)."""
+        return {}
+
+    def last_timings(self) -> Mapping[str, float]:
+        """Optional: wall seconds of the parts of the last :meth:`localize` call, e.g. ``{"preprocess": ...,
+        "network": ..., "search": ..., "matching": ...}`` (any part names). ``evaluate`` reads it after every
+        step and records each part's p50/p90/... in ``metadata.timings.steps_ms``; the default reports none."""
+        return {}
+
+    def thread_settings(self) -> Mapping[str, Any]:
+        """Optional: JSON-serialisable thread sizes the steps ran with (recorded in ``metadata.threads``)."""
         return {}

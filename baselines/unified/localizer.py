@@ -59,7 +59,9 @@ from baselines.retrieval import (
     make_index,
     write_descriptors,
 )
+from baselines.precision import autocast, check_precision, prepare_input, prepare_module
 from baselines.sequence import ConeMatcher
+from baselines.threads import OnlineThreads
 from baselines.unified.checkpoint import load_checkpoint, model_fingerprint
 from baselines.unified.net import UnifiedNet
 from baselines.unified.netvlad import INIT_VARIANTS, kmeans_centroids, sample_local_features
@@ -143,6 +145,12 @@ class UnifiedLocalizer(Localizer):
         device: torch device for the network.
         progress: tqdm bars during extraction.
         seed: seeds the random initialisation and the cluster sampling.
+        precision: ``"fp32"`` (default) or ``"bf16"``: every forward (database, cluster features, queries)
+            under ``torch.autocast`` bfloat16 with the network in channels-last memory format (about 2-4x
+            the fp32 images/s on CPUs with AVX512-BF16/AMX). It changes the descriptors (cosine about
+            0.999 to fp32's), so it is part of :meth:`config` and of the cache keys.
+        threads: torch threads of the network forward in ``localize()``: ``"auto"`` (every core the other
+            processes leave free) or a fixed count; see :mod:`baselines.threads`.
     """
 
     name = "unified"
@@ -158,7 +166,8 @@ class UnifiedLocalizer(Localizer):
                  cache: bool = True, cluster_images: int = 500, cluster_per_image: int = 100,
                  cluster_iterations: int = 100, init_variant: str = "eq3",
                  calibrate_batchnorm: bool | None = None, device: str = "cpu",
-                 progress: bool = True, seed: int = 0) -> None:
+                 progress: bool = True, seed: int = 0, precision: str = "fp32",
+                 threads: int | str = "auto") -> None:
         self._check_options(batch_size=batch_size, top_k=top_k, num_scenes=num_scenes, mu=mu,
                             scene_vocabulary=scene_vocabulary, init_variant=init_variant,
                             cluster_images=cluster_images, cluster_per_image=cluster_per_image,
@@ -180,7 +189,11 @@ class UnifiedLocalizer(Localizer):
                                       weights=None if weights == "random" else weights)
             source = weights
             self._trained = False
+        self.precision = check_precision(precision, "unified")
         self.net = self.net.to(self.device).eval()
+        self.net = prepare_module(self.net, self.precision)
+        self._threads = OnlineThreads(threads, "unified")
+        self._index_bytes = 0
         self.source = source
         self.input_size = int(input_size if input_size is not None else self.net.config.input_size)
         if self.input_size < 16:
@@ -251,6 +264,7 @@ class UnifiedLocalizer(Localizer):
         self._fingerprint = self._model_fingerprint()
         descriptors = self._database_descriptors(database, db_fp)
         self._index = make_index(descriptors, self.index, self.index_params)
+        self._index_bytes = int(descriptors.nbytes)
         self._matcher = ConeMatcher(n, **self.matcher_params)
         self._scene_mask = self._make_scene_mask(database)
 
@@ -263,23 +277,38 @@ class UnifiedLocalizer(Localizer):
             raise EnvStateError("unified: localize() before build(database)")
         if "image" not in observation:
             raise LocalizerError(f"unified: the observation has no 'image' (keys: {sorted(observation)})")
-        x = preprocess(observation["image"], self.input_size).unsqueeze(0).to(self.device)
-        with torch.inference_mode():
-            out = self.net(x, scenes=self.report_scenes)
-        descriptor = out.descriptor[0].float().cpu().numpy()
-        indices, distances = self._index.search(descriptor, self.top_k)
-        if indices.size and indices[-1] < 0:  # an approximate index found fewer than top_k rows
-            found = indices >= 0
-            indices, distances = indices[found], distances[found]
-        similarity = 1.0 / np.maximum(distances, 1e-12)
-        scenes = self._scenes(out.logits[0]) if out.logits is not None else None
-        if self.sequence:
-            best, ratio = self._matcher.step(indices, similarity)
-            match = best if ratio > self.mu else None
-            return Answer(match, float(ratio), ranking=indices, scenes=scenes)
-        if not indices.size:  # an approximate index found nothing: no answer for this frame
-            return Answer(None, 0.0, ranking=indices, scenes=scenes)
-        return Answer(int(indices[0]), float(similarity[0]), ranking=indices, scenes=scenes)
+        threads = self._threads
+        with threads.step():
+            with threads.part("preprocess"):
+                x = preprocess(observation["image"], self.input_size).unsqueeze(0).to(self.device)
+            with threads.part("network"):
+                with torch.inference_mode():
+                    out = self._forward(x, scenes=self.report_scenes)
+                descriptor = out.descriptor[0].float().cpu().numpy()
+                scenes = self._scenes(out.logits[0]) if out.logits is not None else None
+            with threads.part("search", database_bytes=self._index_bytes):
+                indices, distances = self._index.search(descriptor, self.top_k)
+            with threads.part("matching"):
+                if indices.size and indices[-1] < 0:  # an approximate index found fewer than top_k rows
+                    found = indices >= 0
+                    indices, distances = indices[found], distances[found]
+                similarity = 1.0 / np.maximum(distances, 1e-12)
+                if self.sequence:
+                    best, ratio = self._matcher.step(indices, similarity)
+                    match = best if ratio > self.mu else None
+                    return Answer(match, float(ratio), ranking=indices, scenes=scenes)
+                if not indices.size:  # an approximate index found nothing: no answer for this frame
+                    return Answer(None, 0.0, ranking=indices, scenes=scenes)
+                return Answer(int(indices[0]), float(similarity[0]), ranking=indices, scenes=scenes)
+
+    def last_timings(self) -> Mapping[str, float]:
+        """Wall seconds of the last ``localize()``'s parts: preprocess, network, search, matching (the
+        optional :class:`placebench.Localizer` timing protocol)."""
+        return self._threads.last_timings()
+
+    def thread_settings(self) -> dict[str, Any]:
+        """The thread sizes the steps ran with (:meth:`baselines.threads.OnlineThreads.settings`)."""
+        return self._threads.settings()
 
     def config(self) -> dict[str, Any]:
         cfg = self.net.config
@@ -295,10 +324,24 @@ class UnifiedLocalizer(Localizer):
                 "images": self.cluster_images, "per_image": self.cluster_per_image,
                 "iterations": self.cluster_iterations, "init_variant": self.init_variant, "seed": self.seed,
                 "calibrate_batchnorm": self.calibrate_batchnorm},
-            "model_fingerprint": self._fingerprint, "device": str(self.device),
+            "model_fingerprint": self._fingerprint, "device": str(self.device), "precision": self.precision,
         }
 
     # --- internals ----------------------------------------------------------------------------------
+    def _forward(self, x: torch.Tensor, *, scenes: bool) -> Any:
+        """The network on a preprocessed batch, in :attr:`precision` (call under ``inference_mode``)."""
+        with autocast(self.precision, self.device.type):
+            return self.net(prepare_input(x, self.precision), scenes=scenes)
+
+    def _place_features(self, x: torch.Tensor) -> torch.Tensor:
+        """Branch-2 local features of a batch (the cluster fit's input), in :attr:`precision`."""
+        with autocast(self.precision, self.device.type):
+            return self.net.place_features(prepare_input(x, self.precision))
+
+    def _precision_key(self) -> tuple[str, ...]:
+        """Extra cache-key part: none for fp32 (its keys predate the option), else the precision."""
+        return () if self.precision == "fp32" else (self.precision,)
+
     def _model_fingerprint(self) -> str:
         """:func:`model_fingerprint`, memoised on every tensor's storage and in-place version counter
         (hashing a 2560 x 20480 PCA costs ~0.7 s; an optimizer step or ``load_state_dict`` bumps versions)."""
@@ -340,7 +383,8 @@ class UnifiedLocalizer(Localizer):
         n, dim = len(database), self.net.descriptor_dim
         path = None
         if self.cache and db_fp is not None:
-            path = self._cache_path("descriptors", self._fingerprint, db_fp, self.input_size).with_suffix(".npy")
+            path = self._cache_path("descriptors", self._fingerprint, db_fp, self.input_size,
+                                    *self._precision_key()).with_suffix(".npy")
             if path.is_file():
                 try:
                     arr = load_descriptors(path, mmap=True)
@@ -353,7 +397,7 @@ class UnifiedLocalizer(Localizer):
         def batches() -> Iterator[np.ndarray]:
             with torch.inference_mode():
                 for x in self._batches(database, range(n), "unified: database descriptors"):
-                    yield self.net(x, scenes=False).descriptor.float().cpu().numpy()
+                    yield self._forward(x, scenes=False).descriptor.float().cpu().numpy()
 
         if path is None:
             return np.ascontiguousarray(np.concatenate(list(batches()), axis=0), dtype=np.float32)
@@ -384,7 +428,7 @@ class UnifiedLocalizer(Localizer):
         if self.cache and db_fp is not None:
             path = self._cache_path("clusters", base_fp, db_fp, self.input_size, self.cluster_images,
                                     self.cluster_per_image, self.cluster_iterations, self.init_variant,
-                                    self.calibrate_batchnorm, self.seed).with_suffix(".pt")
+                                    self.calibrate_batchnorm, self.seed, *self._precision_key()).with_suffix(".pt")
             if path.is_file() and self._load_fitted_state(path):
                 self.cache_hits.append("clusters")
                 return
@@ -395,7 +439,7 @@ class UnifiedLocalizer(Localizer):
         feats = []
         with torch.inference_mode():
             for x in self._batches(database, chosen, "unified: cluster features"):
-                feats.append(sample_local_features(self.net.place_features(x).float().cpu(), self.cluster_per_image,
+                feats.append(sample_local_features(self._place_features(x).float().cpu(), self.cluster_per_image,
                                                    generator=gen))
         local = torch.cat(feats).numpy()
         if local.shape[0] < netvlad.num_clusters:
