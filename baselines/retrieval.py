@@ -126,6 +126,8 @@ def _check_float32_range(q: np.ndarray) -> None:
 
 
 def _check_k(k: object) -> int:
+    if type(k) is int and k >= 1:  # the common case, without the ABC instance checks below
+        return k
     if isinstance(k, bool) or not isinstance(k, numbers.Integral):
         raise RetrievalInputError(f"k must be a positive integer, got {k!r} ({type(k).__name__})")
     if int(k) < 1:
@@ -269,6 +271,15 @@ class ExactIndex:
         arrays. Sorted by distance, ties by lowest index.
         """
         k = _check_k(k)
+        if (self._first_pass is None and self._direct and type(query) is np.ndarray and query.ndim == 1
+                and query.dtype == np.float32 and query.shape[0] == self.dim and query.flags.c_contiguous):
+            # the online path, fewest calls: a float32 query is in float32's range iff it is finite, and its
+            # float64 squared norm (needed for the bound anyway) is finite iff every entry is
+            q = query.astype(np.float64)
+            qq = float(q @ q)
+            if math.isfinite(qq):
+                kk = min(k, self.n)
+                return self._rerank(q, self._exact_candidates(q, self._approx_sq(query[None, :])[0], kk, qq), kk)
         q, single = self._check_query(query)
         kk = min(k, self.n)
         if single and self._refine is not None and kk < self.candidates < self.n:
@@ -368,9 +379,9 @@ class ExactIndex:
             self._load_checked = (now, busy)
         return busy
 
-    def _tau(self, q: np.ndarray) -> float:
-        """Bound on |a_i - (e_i - ||q||^2)| for every row i (see the class docstring)."""
-        qn = float(np.sqrt(q @ q))
+    def _tau(self, q: np.ndarray, qq: float | None = None) -> float:
+        """Bound on |a_i - (e_i - ||q||^2)| for every row i (see the class docstring); ``qq``: ``q @ q``."""
+        qn = math.sqrt(float(q @ q) if qq is None else qq)
         big = self._max_norm
         t = 2.0 * _gamma(self.dim, _U32) * qn * big  # float32 dot product (times 2 in a)
         t += 4.0 * _U32 * qn * big  # float64 -> float32 conversion of query (and database, if not float32)
@@ -378,12 +389,12 @@ class ExactIndex:
         t += 4.0 * _gamma(self.dim + 2, _U64) * (qn + big) ** 2  # float64 norms and exact distances
         return 2.0 * t + 1e-30  # factor 2: safety margin
 
-    def _exact_candidates(self, q: np.ndarray, approx: np.ndarray, k: int) -> np.ndarray:
+    def _exact_candidates(self, q: np.ndarray, approx: np.ndarray, k: int, qq: float | None = None) -> np.ndarray:
         """Every row whose approximate distance is within 2 tau of the k-th smallest: a superset of the top k."""
         if k >= self.n:
             return np.arange(self.n)
         kth = float(np.partition(approx, k - 1)[k - 1])
-        return np.flatnonzero(approx <= kth + 2.0 * self._tau(q))
+        return np.flatnonzero(approx <= kth + 2.0 * self._tau(q, qq))
 
     def _rerank(self, q: np.ndarray, cand: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
         """Exact float64 distances of the (sorted, unique) candidate rows; the k best by (distance, index)."""
