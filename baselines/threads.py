@@ -8,8 +8,9 @@ every one of its parallel regions waits at a barrier for a thread that has no co
 therefore sizes each part of ``localize()`` on its own:
 
 * ``preprocess``: torch at 1 thread (a 3 x 224 x 224 normalisation is too small to gain from a second one);
-* ``network``: torch at ``threads`` (default ``"auto"``: every core while the other processes leave them
-  free, else as many as they leave, at least 1: :func:`placebench.threads.spare_cores`, sampled once a
+* ``network``: torch at ``threads`` (default ``"auto"``: torch's own thread count outside the step, which
+  is every core unless the caller or :func:`configure_threads` lowered it, but never more than the cores
+  the other processes leave free, at least 1: :func:`placebench.threads.spare_cores`, sampled once a
   second; an integer fixes it);
 * ``search``: every BLAS pool at 1 thread (a threaded OpenBLAS sgemv wakes a worker that then spins for
   about 0.1 s, on the core the next forward needs) unless the database is larger than
@@ -64,7 +65,7 @@ def configure_threads(n: int) -> dict[str, Any]:
     torch's intra-op threads (``torch.set_num_threads``), every BLAS and OpenMP pool threadpoolctl finds
     (numpy's OpenBLAS, faiss's OpenBLAS and OpenMP, torch's OpenMP) and faiss's ``omp_set_num_threads``.
     For processes given a fixed share of the cores (a Ray worker with ``num_cpus=n``); a localizer with
-    ``threads="auto"`` then never runs its network on more than ``n`` threads either.
+    ``threads="auto"`` then never runs its network on more than ``n`` threads either (it caps at torch's count).
     """
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise LocalizerError(f"configure_threads: n must be a positive integer, got {n!r}")
@@ -78,7 +79,6 @@ def configure_threads(n: int) -> dict[str, Any]:
         pass
     else:
         faiss.omp_set_num_threads(n)
-    OnlineThreads.process_limit = n
     return thread_info()
 
 
@@ -95,29 +95,28 @@ class OnlineThreads:
         self._threads.last_timings()    # {"preprocess": s, "network": s, "search": s, "matching": s}
     """
 
-    #: the process-wide cap set by :func:`configure_threads` (``None``: all cores)
-    process_limit: int | None = None
-
     def __init__(self, threads: int | str = "auto", who: str = "localizer") -> None:
         self.threads = check_threads(threads, who)
         self._timings: dict[str, float] = {}
         self._used: dict[str, Counter[int]] = {p: Counter() for p in PARTS}
+        self._outside: int | None = None  # torch's thread count when the current step began
 
     def network_threads(self) -> int:
-        """torch threads for the forward of one frame now."""
-        cap = self.process_limit or cpu_count()
+        """torch threads for the forward of one frame now (inside a step: capped by the count outside it)."""
         if self.threads != "auto":
             return int(self.threads)
-        return max(1, min(cap, math.floor(spare_cores() + 0.5)))
+        cap = self._outside if self._outside is not None else torch.get_num_threads()
+        return max(1, min(cap, cpu_count(), math.floor(spare_cores() + 0.5)))
 
     @contextlib.contextmanager
     def step(self) -> Iterator[OnlineThreads]:
         """One ``localize()`` call: clears the timings, restores torch's thread count at the end."""
         self._timings = {}
-        saved = torch.get_num_threads()
+        saved = self._outside = torch.get_num_threads()
         try:
             yield self
         finally:
+            self._outside = None
             if torch.get_num_threads() != saved:
                 torch.set_num_threads(saved)
 
@@ -152,8 +151,7 @@ class OnlineThreads:
     def settings(self) -> dict[str, Any]:
         """What the steps so far used: the policy, and per part how many steps ran at each thread count
         (``search``: the BLAS limit, 0 = the pools' own size)."""
-        return {"policy": self.threads, "cores": cpu_count(), "process_limit": self.process_limit,
-                "torch_threads_outside_steps": torch.get_num_threads(),
+        return {"policy": self.threads, "cores": cpu_count(), "torch_threads_outside_steps": torch.get_num_threads(),
                 "steps_per_thread_count": {p: {str(k): v for k, v in sorted(c.items())}
                                            for p, c in self._used.items() if c},
                 "faiss_threads_search": 1}

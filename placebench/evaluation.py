@@ -121,8 +121,9 @@ def _threads_meta(localizer: Any) -> dict[str, Any]:
 
     out: dict[str, Any] = thread_info()
     method = getattr(localizer, "thread_settings", None)
-    if callable(method):
-        out["localizer"] = _json_safe(method())
+    settings = method() if callable(method) else None
+    if settings:
+        out["localizer"] = _json_safe(dict(settings))
     return out
 
 

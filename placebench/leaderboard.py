@@ -32,6 +32,13 @@ DEFAULT_METRICS: tuple[str, ...] = (
     "recall_at_10_with_positive", "scene_precision_at_1", "scene_precision_at_5",
 )
 DEFAULT_SORT = "max_f1"
+#: step parts a report may time (``metadata.timings.steps_ms``, see :class:`placebench.Localizer`)
+LATENCY_PARTS: tuple[str, ...] = ("preprocess", "network", "search", "matching")
+#: latency columns ``metrics=`` (``--metrics``) accepts besides the registered metrics, in milliseconds:
+#: ``step_ms_p50``/``step_ms_p90`` (the whole ``localize()`` call, ``timings.step_latency_ms``) and
+#: ``<part>_ms_p50``/``<part>_ms_p90`` per part (``timings.steps_ms.<part>``); NaN where a run has none
+LATENCY_COLUMNS: dict[str, tuple[str, str]] = {
+    f"{part}_ms_{q}": (part, q) for part in ("step", *LATENCY_PARTS) for q in ("p50", "p90")}
 #: identity columns, in order, before the metrics
 ID_COLUMNS = ("group", "rank", "localizer", "dataset", "ground_truth", "protocol", "fingerprint")
 TAIL_COLUMNS = ("n_queries", "step_ms_p50", "run", "note")
@@ -116,15 +123,17 @@ def build_table(runs: Sequence[tuple[Path | str, Report]], *, metrics: Sequence[
     """The leaderboard table from already-loaded ``(directory, Report)`` pairs (see :func:`leaderboard`)."""
     explicit = metrics is not None
     names = list(metrics) if explicit else list(DEFAULT_METRICS)
-    M.check_metric_names(names)
+    for name in names:
+        if name not in M.METRICS and name not in LATENCY_COLUMNS:
+            raise UnknownNameError("metric", name, [*M.METRICS, *LATENCY_COLUMNS])
+    tail = [c for c in TAIL_COLUMNS if c not in names]
     rows = []
     for path, report in runs:
         row = _identity(report)
         for name in names:
-            row[name] = report.summary.get(name, math.nan)
+            row[name] = _latency(report, name) if name in LATENCY_COLUMNS else report.summary.get(name, math.nan)
         row["n_queries"] = report.summary.get("n_queries")
-        latency = ((report.metadata.get("timings") or {}).get("step_latency_ms") or {}).get("p50")
-        row["step_ms_p50"] = math.nan if latency is None else float(latency)
+        row["step_ms_p50"] = _latency(report, "step_ms_p50")
         row["run"] = str(path)
         rows.append(row)
     table = pd.DataFrame(rows)
@@ -153,11 +162,20 @@ def build_table(runs: Sequence[tuple[Path | str, Report]], *, metrics: Sequence[
     if sort not in table.columns:
         raise UnknownNameError("sort column", sort, [c for c in table.columns if c not in ("note", "run")])
     if ascending is None:
-        lower_first = (*ID_COLUMNS, "run", "step_ms_p50")
+        lower_first = (*ID_COLUMNS, "run", *LATENCY_COLUMNS)
         ascending = not M.METRICS[sort].higher_is_better if sort in M.METRICS else sort in lower_first
     table = table.sort_values(["group", sort], ascending=[True, ascending], na_position="last", kind="stable")
     table["rank"] = table.groupby("group", sort=False).cumcount() + 1
-    return table[[*ID_COLUMNS, *names, *TAIL_COLUMNS]].reset_index(drop=True)
+    return table[[*ID_COLUMNS, *names, *tail]].reset_index(drop=True)
+
+
+def _latency(report: Report, column: str) -> float:
+    """A :data:`LATENCY_COLUMNS` value of one report (ms), NaN when the report did not record it."""
+    part, q = LATENCY_COLUMNS[column]
+    timings = report.metadata.get("timings") or {}
+    where = timings.get("step_latency_ms") if part == "step" else (timings.get("steps_ms") or {}).get(part)
+    value = (where or {}).get(q)
+    return math.nan if value is None else float(value)
 
 
 def leaderboard(paths: Iterable[str | os.PathLike[str]], *, metrics: Sequence[str] | None = None,

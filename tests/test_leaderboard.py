@@ -17,7 +17,7 @@ N = 40
 
 
 def save_run(root, name: str, *, error_rate: float, tolerance: int = 2, fingerprint: str = "fp-1",
-             dataset: str = "toyset", seed: int = 0):
+             dataset: str = "toyset", seed: int = 0, timings: dict | None = None):
     rng = np.random.default_rng(seed)
     recs = []
     for i in range(N):
@@ -29,7 +29,7 @@ def save_run(root, name: str, *, error_rate: float, tolerance: int = 2, fingerpr
                      "positives": list(range(max(0, i - tolerance), min(N, i + tolerance + 1))), "centre": i})
     md = {"localizer": {"name": name, "config": {}, "version": "1"},
           "dataset": {"name": dataset, "fingerprint": fingerprint}, "protocol": {"name": "full"},
-          "timings": {"step_latency_ms": {"p50": 1.5}}}
+          "timings": timings or {"step_latency_ms": {"p50": 1.5}}}
     report = Report.from_records(recs, n_db=N, metadata=md, tolerance=tolerance)
     path = root / f"{name}-{dataset}-{tolerance}-{fingerprint}"
     report.save(path)
@@ -168,3 +168,21 @@ def test_run_labels_tell_repeated_localizers_apart_within_a_group():
     table = pd.DataFrame({"group": ["a", "a", "a", "b"], "localizer": ["unified", "unified", "pixel-nn", "unified"],
                           "run": ["runs/u1", "runs/u2", "runs/px", "other/u"]})
     assert run_labels(table) == ["unified (u1)", "unified (u2)", "pixel-nn", "unified"]
+
+
+def test_latency_columns_from_the_step_breakdown(tmp_path):
+    """--metrics accepts step_ms_p90 and <part>_ms_p50/p90 (metadata.timings.steps_ms); NaN where absent."""
+    save_run(tmp_path, "timed", error_rate=0.1, seed=1, timings={
+        "step_latency_ms": {"p50": 20.0, "p90": 30.0},
+        "steps_ms": {"network": {"p50": 15.0, "p90": 18.0}, "search": {"p50": 1.0, "p90": 2.0}}})
+    save_run(tmp_path, "untimed", error_rate=0.5, seed=2)
+    table = LB.leaderboard([tmp_path], metrics=["max_f1", "step_ms_p50", "step_ms_p90", "network_ms_p90",
+                                                "search_ms_p50", "matching_ms_p50"], sort="network_ms_p90")
+    timed = table[table["localizer"] == "timed"].iloc[0]
+    assert (timed["step_ms_p50"], timed["step_ms_p90"], timed["network_ms_p90"], timed["search_ms_p50"]) == (
+        20.0, 30.0, 18.0, 1.0)
+    assert math.isnan(timed["matching_ms_p50"])
+    assert list(table["localizer"]) == ["timed", "untimed"]  # latency sorts fastest first, NaN last
+    assert list(table.columns).count("step_ms_p50") == 1  # asked for: not repeated among the tail columns
+    with pytest.raises(UnknownNameError, match="network_ms_p50"):
+        LB.leaderboard([tmp_path], metrics=["network_ms_p99"])

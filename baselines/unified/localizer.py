@@ -51,6 +51,7 @@ from torchvision.transforms import InterpolationMode
 from torchvision.transforms import functional as TF
 from tqdm.auto import tqdm
 
+from baselines.precision import autocast, check_precision, prepare_input, prepare_module
 from baselines.retrieval import (
     ApproximateIndex,
     ExactIndex,
@@ -59,7 +60,6 @@ from baselines.retrieval import (
     make_index,
     write_descriptors,
 )
-from baselines.precision import autocast, check_precision, prepare_input, prepare_module
 from baselines.sequence import ConeMatcher
 from baselines.threads import OnlineThreads
 from baselines.unified.checkpoint import load_checkpoint, model_fingerprint

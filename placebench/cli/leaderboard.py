@@ -20,7 +20,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--sort", default=DEFAULT_SORT, metavar="COLUMN",
                    help=f"column to rank by within each group (default {DEFAULT_SORT})")
     p.add_argument("--metrics", default=None, metavar="NAME[,NAME...]",
-                   help="comma-separated metric names to show (default: the standard set)")
+                   help="comma-separated metric names to show (default: the standard set); also latency "
+                        "columns in ms: step_ms_p50, step_ms_p90 and <part>_ms_p50/_p90 for the parts "
+                        "preprocess, network, search, matching")
     p.add_argument("--plot", default=None, metavar="FILE.png",
                    help="also write a figure: PR curves per group and a bar chart of --plot-metric")
     p.add_argument("--plot-metric", default=None, metavar="NAME", help="metric of the bar chart (default: --sort)")

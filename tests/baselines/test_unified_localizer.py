@@ -235,8 +235,8 @@ def test_sequence_matching_on_hard_with_imagenet_features(tmp_path: Path) -> Non
     """With informative descriptors (ImageNet MobileNetV2 + database k-means NetVLAD, 160 px), cone matching at
     mu = 1.2 beats the same descriptors' single-image top-1 in F1 on the hard route, under its hard (3 m) and
     soft (6 m) ground truth, averaged over three route seeds (about 45 s; `python -m
-    baselines.unified.sequence_study` prints the per-seed table of the note)."""
-    study = pytest.importorskip("baselines.unified.sequence_study")
+    benchmarks.sequence_study` prints the per-seed table of the note)."""
+    study = pytest.importorskip("benchmarks.sequence_study")
     from baselines.unified_imagenet import imagenet_mobilenet_v2_path
     from placebench.errors import WeightsNotFoundError
 

@@ -232,3 +232,46 @@ def test_bad_localizer_objects(episode):
         evaluate(NoLocalize(), make_env(episode), progress=False)
     with pytest.raises(LocalizerError, match="Answer"):
         evaluate(BadAnswers("nowhere"), make_env(episode), progress=False)
+
+
+class TimedParts(Localizer):
+    """Reports made-up part timings (seconds) and thread settings through the optional protocol."""
+
+    name = "timed-parts"
+
+    def build(self, database):
+        self.t = 0
+
+    def localize(self, observation):
+        self.t += 1
+        return Answer(0, 1.0)
+
+    def last_timings(self):
+        return {"network": 0.001 * self.t, "search": 0.002}
+
+    def thread_settings(self):
+        return {"policy": "test", "network": 1}
+
+
+def test_reports_record_the_localizers_part_timings_and_the_thread_pools(episode):
+    report = evaluate(TimedParts(), make_env(episode), progress=False)
+    md = report.metadata
+    steps = md["timings"]["steps_ms"]
+    n = len(report)
+    assert set(steps) == {"network", "search"}
+    assert steps["network"]["p50"] == pytest.approx(np.percentile(np.arange(1, n + 1), 50))
+    assert steps["network"]["p90"] == pytest.approx(np.percentile(np.arange(1, n + 1), 90))
+    assert steps["search"]["p50"] == pytest.approx(2.0) and steps["search"]["n"] == n
+    assert md["threads"]["localizer"] == {"policy": "test", "network": 1}
+    assert md["threads"]["cores"] >= 1 and isinstance(md["threads"]["pools"], list)
+    plain = evaluate(StepCounter(), make_env(episode), progress=False).metadata
+    assert "steps_ms" not in plain["timings"] and "localizer" not in plain["threads"]
+
+
+def test_bad_part_timings_are_a_localizer_error(episode):
+    class Bad(TimedParts):
+        def last_timings(self):
+            return {"network": "fast"}
+
+    with pytest.raises(LocalizerError, match="last_timings"):
+        evaluate(Bad(), make_env(episode), progress=False)

@@ -17,9 +17,9 @@ signed offset of the sequence answers from the nearest database frame (on-route 
 This is exactly what ``placebench.evaluate`` computes for the two localizers (tested in
 ``tests/baselines/test_unified_localizer.py``), except that query descriptors are extracted in batches.
 
-    python -m baselines.unified.sequence_study --weights random --input-size 64 --image-size 48 64 \\
+    python -m benchmarks.sequence_study --weights random --input-size 64 --image-size 48 64 \\
         --num-frames 40 --clusters 16 --seeds 0 1 2
-    python -m baselines.unified.sequence_study --weights imagenet --input-size 160 --image-size 120 160 \\
+    python -m benchmarks.sequence_study --weights imagenet --input-size 160 --image-size 120 160 \\
         --num-frames 100 --clusters 32 --seeds 0 1 2
 """
 

@@ -4,9 +4,9 @@ The issue of the comparison localizers asked for a test that this untrained NetV
 the synthetic ``assistive`` preset. This script measures it over the configurations that could make it
 hold, so that the answer is a table rather than one number::
 
-    python -m baselines.netvlad_vs_pixels --preset assistive --num-frames 80 --sizes 224 --clusters 8,16,64 \
+    python -m benchmarks.netvlad_vs_pixels --preset assistive --num-frames 80 --sizes 224 --clusters 8,16,64 \
         --pca 32,128
-    python -m baselines.netvlad_vs_pixels --preset assistive --num-frames 80 --query-like-database season
+    python -m benchmarks.netvlad_vs_pixels --preset assistive --num-frames 80 --query-like-database season
 
 Both methods see the same frames. ``pixel-nn`` is :class:`baselines.sanity.PixelNNLocalizer`'s descriptor;
 NetVLAD is the unified network's description branch with the ImageNet weights
@@ -165,7 +165,7 @@ def _ints(text: str) -> list[int]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m baselines.netvlad_vs_pixels", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.netvlad_vs_pixels", description=__doc__.split("\n")[0])
     parser.add_argument("--preset", default="assistive")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--num-frames", type=int, default=80)

@@ -4,7 +4,7 @@
 a load change between blocks shows up as a ratio. This script alternates the variants round by round and
 reports per-variant min and median seconds per batch and images/s, plus each ratio to the backbone::
 
-    python -m baselines.unified.timing --rounds 7 --batch 16 --size 224 --batches 4 --threads 1
+    python -m benchmarks.extraction_timing --rounds 7 --batch 16 --size 224 --batches 4 --threads 1
 
 Variants (random-initialised networks, ``torch.inference_mode``, CPU): ``backbone`` torchvision
 ``mobilenet_v2(num_classes=365)`` forward of a preprocessed batch; ``descriptor`` ``UnifiedNet`` BaseNet +

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from baselines.netvlad_vs_pixels import LIKE_DATABASE, main, pca_whiten, score
+from benchmarks.netvlad_vs_pixels import LIKE_DATABASE, main, pca_whiten, score
 
 
 def test_score_counts_recall_at_1_over_queries_with_a_positive() -> None:
