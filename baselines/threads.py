@@ -138,7 +138,7 @@ class OnlineThreads:
         if name == "search":
             from baselines.retrieval import faiss_threads
 
-            with blas_limit(blas), faiss_threads(1):
+            with faiss_threads(1), blas_limit(blas):  # faiss first: it loads its own OpenBLAS
                 yield
         else:
             yield

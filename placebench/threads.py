@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -34,6 +35,7 @@ THREAD_ENV = ("OMP_NUM_THREADS", "OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "KMP_BLOCK
               "OPENBLAS_NUM_THREADS", "OPENBLAS_THREAD_TIMEOUT")
 
 _controller: Any = None
+_controller_modules = 0
 _controller_lock = threading.Lock()
 
 
@@ -46,19 +48,21 @@ def cpu_count() -> int:
 
 
 def _threadpool_controller() -> Any:
-    """One :class:`threadpoolctl.ThreadpoolController` per process, refreshed when libraries were loaded since
-    (building one scans the loaded libraries: about a millisecond)."""
-    global _controller
+    """One :class:`threadpoolctl.ThreadpoolController` per process, rebuilt when modules were imported since
+    (a new extension module may have loaded its own BLAS/OpenMP; building one scans the loaded libraries,
+    about a millisecond, while this check costs nothing in a steady loop)."""
+    global _controller, _controller_modules
     import threadpoolctl
 
     with _controller_lock:
-        if _controller is None:
+        if _controller is None or _controller_modules != len(sys.modules):
+            _controller_modules = len(sys.modules)
             _controller = threadpoolctl.ThreadpoolController()
         return _controller
 
 
 def refresh() -> None:
-    """Forget the cached controller (call after importing a library that brings its own BLAS/OpenMP)."""
+    """Forget the cached controller (the next :func:`blas_limit` scans the loaded libraries again)."""
     global _controller
     with _controller_lock:
         _controller = None

@@ -63,7 +63,7 @@ from baselines.retrieval import (
 from baselines.sequence import ConeMatcher
 from baselines.threads import OnlineThreads
 from baselines.unified.checkpoint import load_checkpoint, model_fingerprint
-from baselines.unified.net import UnifiedNet
+from baselines.unified.net import UnifiedNet, UnifiedOutput
 from baselines.unified.netvlad import INIT_VARIANTS, kmeans_centroids, sample_local_features
 from placebench.atomic import atomic_path, atomic_write
 from placebench.errors import EnvStateError, LocalizerError, PlacebenchError, TrainingDataError
@@ -328,15 +328,46 @@ class UnifiedLocalizer(Localizer):
         }
 
     # --- internals ----------------------------------------------------------------------------------
-    def _forward(self, x: torch.Tensor, *, scenes: bool) -> Any:
-        """The network on a preprocessed batch, in :attr:`precision` (call under ``inference_mode``)."""
+    #: BaseNet modules that stay in float32 under ``precision="bf16"`` (the stem and the first inverted
+    #: residual block: with them in bfloat16 the ImageNet network's descriptors had cosine 0.967 to fp32's,
+    #: with them in float32 0.998; measured on 16 synthetic frames at 224, 64 clusters)
+    BF16_FP32_STEM = 2
+
+    def _bf16_base(self, x: torch.Tensor) -> torch.Tensor:
+        """BaseNet with its first :attr:`BF16_FP32_STEM` modules in float32 and the rest in bfloat16."""
+        base = self.net.base
+        head = base[: self.BF16_FP32_STEM] if isinstance(base, torch.nn.Sequential) else None
+        h = head(x) if head is not None else x
         with autocast(self.precision, self.device.type):
-            return self.net(prepare_input(x, self.precision), scenes=scenes)
+            rest = base[self.BF16_FP32_STEM:] if head is not None else base
+            return rest(prepare_input(h, self.precision))
+
+    def _forward(self, x: torch.Tensor, *, scenes: bool) -> Any:
+        """The network on a preprocessed batch, in :attr:`precision` (call under ``inference_mode``).
+
+        bf16 runs BaseNet (but its stem, :attr:`BF16_FP32_STEM`), Branch-2 and Branch-1 in bfloat16 and
+        NetVLAD and PCA in float32: NetVLAD sums residuals ``x - c_k`` of nearly equal unit vectors and
+        intra-normalises clusters of little mass, which amplifies rounding errors.
+        """
+        if self.precision == "fp32":
+            return self.net(x, scenes=scenes)
+        net = self.net
+        features = self._bf16_base(x)
+        with autocast(self.precision, self.device.type):
+            local = net.place_branch(features)
+            logits = net.classify_features(features).float() if scenes else None
+        descriptor = net.netvlad(local.float())
+        if net.pca is not None:
+            descriptor = net.pca(descriptor)
+        return UnifiedOutput(logits, descriptor)
 
     def _place_features(self, x: torch.Tensor) -> torch.Tensor:
         """Branch-2 local features of a batch (the cluster fit's input), in :attr:`precision`."""
+        if self.precision == "fp32":
+            return self.net.place_features(x)
+        features = self._bf16_base(x)
         with autocast(self.precision, self.device.type):
-            return self.net.place_features(prepare_input(x, self.precision))
+            return self.net.place_branch(features).float()
 
     def _precision_key(self) -> tuple[str, ...]:
         """Extra cache-key part: none for fp32 (its keys predate the option), else the precision."""
