@@ -239,6 +239,62 @@ def measure(name: str, database: Any, frames: Sequence[np.ndarray], *, dataset: 
                          l90 / s90, round_ratios, used, loc.thread_settings(), load0, load1)
 
 
+def extraction_functions(loc: Any, database: Any) -> tuple[Callable[[], Any], list[Any], Callable[[Any], Any]]:
+    """``(extract(), preprocessed batches, forward(batch))`` of a built localizer: its whole database
+    extraction path from the uint8 frames (no cache, no cluster fit), and the bare batched forward of its
+    network on batches preprocessed beforehand (the same batch size)."""
+    import torch
+
+    from baselines.global_descriptor import GlobalDescriptorLocalizer
+    from baselines.unified.localizer import UnifiedLocalizer, preprocess
+
+    n, bs = len(database), loc.batch_size
+    chunks = [list(range(s, min(n, s + bs))) for s in range(0, n, bs)]
+    if isinstance(loc, UnifiedLocalizer):
+        batches = [torch.stack([preprocess(database[i], loc.input_size) for i in c]) for c in chunks]
+
+        def forward(x: Any) -> Any:
+            with torch.inference_mode():
+                return loc._forward(x, scenes=False).descriptor.float().cpu().numpy()
+
+        return (lambda: loc._database_descriptors(database, None)), batches, forward
+    if isinstance(loc, GlobalDescriptorLocalizer):
+        batches = [loc._network_input([database[i] for i in c]) for c in chunks]
+        return (lambda: loc.build(database)), batches, loc._describe_batch
+    raise TypeError(f"no extraction split for {type(loc).__name__}")
+
+
+def measure_extraction(loc: Any, database: Any, *, rounds: int = 3) -> dict[str, Any]:
+    """Interleaved rounds of the localizer's database extraction and the bare batched forward over the same
+    images (:func:`extraction_functions`); best-of-rounds images/s of each and their ratio (goal c: >= 0.9)."""
+    import torch
+
+    from placebench.traverse import Traverse
+
+    # decoded frames in memory, so neither side pays for the dataset's decoding or rendering
+    frames = [np.asarray(database[i]) for i in range(len(database))]
+    database = Traverse.from_function(len(frames), frames.__getitem__, fingerprint_source="extraction-timing",
+                                      name="database")
+    loc.build(database)  # fits what needs fitting once; the rounds then time extraction only
+    extract, batches, forward = extraction_functions(loc, database)
+    n = len(database)
+    ext, fwd = [], []
+    load0 = os.getloadavg()[0]
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        extract()
+        ext.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        for b in batches:
+            forward(b)
+        fwd.append(time.perf_counter() - t0)
+    return {"localizer": getattr(loc, "name", type(loc).__name__), "images": n, "batch_size": loc.batch_size,
+            "torch_threads": torch.get_num_threads(), "extraction_images_per_s": n / min(ext),
+            "forward_images_per_s": n / min(fwd), "ratio": min(fwd) / min(ext),
+            "round_ratios": [f / e for f, e in zip(fwd, ext)], "load_before": load0,
+            "load_after": os.getloadavg()[0]}
+
+
 def run_all(*, quick: bool = False, names: Sequence[str] = tuple(LOCALIZERS),
             busy_modes: Sequence[bool] = (False, True), progress: bool = True) -> list[LatencyResult]:
     """Every localizer of ``names`` on the synthetic route at 224 and on a 120x160 image tree, idle and busy."""
