@@ -15,7 +15,12 @@ Measures, in one process and one run (so the ratios compare like with like on a 
 6. the 1,000,000 x 2560 float16 memory-mapped search: *not re-run* (it writes a 4.8 GiB file, minutes);
    ``python -m benchmarks.large_database`` writes ``docs/performance_large.json``, which the page shows with its
    own date;
-7. the pytest-benchmark suite's results, if ``--pytest-json FILE`` (default ``docs/benchmarks.json``) exists.
+7. end to end (issue 15, :mod:`benchmarks.latency_page`): each torch localizer's ``localize()`` against the
+   sum of its parts, idle and beside a busy process; database extraction against the bare forward;
+   ``ExactIndex`` against a numpy mat-vec from 100 to 100,000 rows; the quick start's cold and warm runs.
+   ``--section latency`` reruns only this section (minutes) and rewrites the page with the other sections'
+   last results (``<out>/performance.json``), ``--no-quickstart`` skips the quick start;
+8. the pytest-benchmark suite's results, if ``--pytest-json FILE`` (default ``docs/benchmarks.json``) exists.
 
 Options: ``--quick`` (small sizes, for checking the script; writes to /tmp/placebench-performance-quick unless
 ``--out`` is given, and the page says QUICK), ``--replot`` (redraw the plots and the page from
@@ -51,6 +56,8 @@ from .retrieval_study import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
+#: the end-to-end section's results (issue 15), next to performance.json
+LATENCY_JSON = "performance_latency.json"
 
 
 def machine_info() -> dict:
@@ -500,6 +507,7 @@ def write_page(results: dict, out: Path, pytest_json: Path | None = None) -> Pat
         "",
         "```",
         "nice -n 5 python -m benchmarks.make_performance_page          # 8-13 minutes on 2 cores (load 4-15)",
+        "python -m benchmarks.make_performance_page --section latency  # only section 7 (end to end): minutes",
         "python -m benchmarks.make_performance_page --quick            # a few minutes: checks the script",
         "python -m benchmarks.make_performance_page --replot           # redraw from docs/performance.json",
         "```",
@@ -763,6 +771,11 @@ def write_page(results: dict, out: Path, pytest_json: Path | None = None) -> Pat
             "any other dtype in row chunks.",
             "",
         ]
+    latency_path = out / LATENCY_JSON
+    if latency_path.is_file():
+        from benchmarks.latency_page import section_lines
+
+        lines += section_lines(json.loads(latency_path.read_text()))
     if pytest_json is not None and pytest_json.is_file():
         slim = out / "benchmarks.json"
         if pytest_json.resolve() != slim.resolve() or pytest_json.stat().st_size > 200_000:
@@ -777,13 +790,28 @@ def write_page(results: dict, out: Path, pytest_json: Path | None = None) -> Pat
 
 
 def _plots(results: dict, out: Path) -> None:
+    if (out / LATENCY_JSON).is_file():
+        from benchmarks.latency_page import plot
+
+        plot(json.loads((out / LATENCY_JSON).read_text()), out)
     _plot_sizes(results["sizes"], results["n_for_dims"], out)
     n = results.get("compressed_rows", 10_000)
     _plot_compressed(results["compressed"], out, results["compressed_kind"], 0.6, n)
     _plot_approximate(results["approximate"], results["single"], out, results["compressed_kind"], n)
 
 
-def run(out: Path, *, quick: bool, descriptors_dir: Path | None, large_sizes: bool, pytest_json: Path | None) -> dict:
+def run_latency(out: Path, *, quick: bool, quickstart: bool) -> dict:
+    """The end-to-end section only (issue 15; :mod:`benchmarks.latency_page`); writes ``<out>/{LATENCY_JSON}``."""
+    from benchmarks.latency_page import measure_section
+
+    out.mkdir(parents=True, exist_ok=True)
+    lat = measure_section(quick=quick, quickstart=quickstart)
+    (out / LATENCY_JSON).write_text(json.dumps(lat, indent=1, default=float))
+    return lat
+
+
+def run(out: Path, *, quick: bool, descriptors_dir: Path | None, large_sizes: bool, pytest_json: Path | None,
+        quickstart: bool = True) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     results: dict = {"machine": machine_info(), "quick": quick}
     n_main, n_queries = (3_000, 20) if quick else (10_000, 60)
@@ -868,6 +896,7 @@ def run(out: Path, *, quick: bool, descriptors_dir: Path | None, large_sizes: bo
     large_path = ROOT / "docs" / "performance_large.json"
     if large_path.is_file():
         results["large"] = json.loads(large_path.read_text())
+    run_latency(out, quick=quick, quickstart=quickstart)
     results["machine"]["load_end"] = os.getloadavg()
     (out / "performance.json").write_text(json.dumps(results, indent=1, default=float))
     _plots(results, out)
@@ -889,6 +918,11 @@ def main(argv: list[str] | None = None) -> int:
         help="folder of benchmarks.real_descriptors' cache (NetVLAD route descriptors)",
     )
     parser.add_argument("--no-large", action="store_true", help="skip the 100k-row and 10240/20480-d sizes")
+    parser.add_argument("--section", choices=("all", "latency"), default="all",
+                        help="'latency': rerun only the end-to-end section (a few minutes) and rewrite the page "
+                             "with the other sections' last results from <out>/performance.json")
+    parser.add_argument("--no-quickstart", action="store_true",
+                        help="skip the quick start's cold and warm runs (about 2 minutes on idle cores)")
     parser.add_argument(
         "--pytest-json",
         type=Path,
@@ -897,8 +931,18 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     out = args.out or (Path("/tmp/placebench-performance-quick") if args.quick else ROOT / "docs")
-    if args.replot:
-        results = json.loads((out / "performance.json").read_text())
+    if args.replot or args.section == "latency":
+        previous = out / "performance.json"
+        if not previous.is_file():
+            source = ROOT / "docs" / "performance.json"
+            if args.section != "latency" or not source.is_file():
+                parser.error(f"{previous} does not exist: run the whole page once first")
+            previous = source
+        results = json.loads(previous.read_text())
+        if args.section == "latency" and not args.replot:
+            run_latency(out, quick=args.quick, quickstart=not args.no_quickstart)
+        if previous.parent != out:
+            (out / "performance.json").write_text(previous.read_text())
         _plots(results, out)
         write_page(results, out, args.pytest_json)
     else:
@@ -908,6 +952,7 @@ def main(argv: list[str] | None = None) -> int:
             descriptors_dir=args.descriptors,
             large_sizes=not args.no_large,
             pytest_json=args.pytest_json,
+            quickstart=not args.no_quickstart,
         )
     print(f"wrote {out / 'performance.md'}")
     return 0
