@@ -79,6 +79,11 @@ _BLOCK_ELEMENTS = 1 << 24
 _SINGLE_THREAD_ELEMENTS = 1 << 18
 #: ``blas_threads="auto"`` scans single-threaded on an oversubscribed machine only up to this database size.
 _ONE_THREAD_MAX_BYTES = 1 << 25
+#: Columns per float32 partial dot product of the single-query scan of a wide database (d > this): the
+#: partial sums are accumulated in float64, so the rounding-error bound of the scan is gamma_2048, not
+#: gamma_d (10x tighter at d = 20,480), and about 10x fewer rows fall within it and need the float64 re-rank
+#: (measured: about half of a 100 x 20,480 database before, which cost 3x the mat-vec itself).
+_DOT_COLUMNS = 2048
 
 
 def _gamma(n: int, u: float) -> float:
@@ -279,7 +284,8 @@ class ExactIndex:
             qq = float(q @ q)
             if math.isfinite(qq):
                 kk = min(k, self.n)
-                return self._rerank(q, self._exact_candidates(q, self._approx_sq(query[None, :])[0], kk, qq), kk)
+                approx, terms = self._approx_sq_single(query)
+                return self._rerank(q, self._exact_candidates(q, approx, kk, qq, terms), kk)
         q, single = self._check_query(query)
         kk = min(k, self.n)
         if single and self._refine is not None and kk < self.candidates < self.n:
@@ -291,6 +297,9 @@ class ExactIndex:
         if single and self._first_pass is None:  # the online path: as little work as possible after the scan
             raw = np.asarray(query)
             q32 = raw if raw.dtype == np.float32 and raw.flags.c_contiguous else q.astype(np.float32)
+            if self._direct:
+                approx, terms = self._approx_sq_single(q32)
+                return self._rerank(q, self._exact_candidates(q, approx, kk, None, terms), kk)
             approx = self._approx_sq(q32[None, :])[0]
             return self._rerank(q, self._exact_candidates(q, approx, kk), kk)
         q2 = q[None, :] if single else q
@@ -345,6 +354,21 @@ class ExactIndex:
             stop = min(self.n, start + self._chunk_rows)
             yield start, stop, np.asarray(self._db[start:stop], dtype=np.float32)
 
+    def _approx_sq_single(self, q32: np.ndarray) -> tuple[np.ndarray, int]:
+        """One query over the in-memory float32 database: ``(a, terms)``, ``a_i = ||d_i||^2 - 2 q . d_i`` with the
+        dot product as float32 BLAS partial sums over at most :data:`_DOT_COLUMNS` columns each, accumulated
+        and combined in float64; ``terms``: the length of one float32 partial sum (for the error bound)."""
+        if self.dim <= _DOT_COLUMNS:
+            return self._approx_sq(q32[None, :])[0], self.dim
+        one = self._one_blas_thread()
+        dots = np.zeros(self.n, dtype=np.float64)
+        for start in range(0, self.dim, _DOT_COLUMNS):
+            cols, qs = self._db[:, start:start + _DOT_COLUMNS], q32[start:start + _DOT_COLUMNS]
+            dots += _blocked_matvec(cols, qs) if one else cols @ qs
+        dots *= -2.0
+        dots += self._sqnorms
+        return dots, _DOT_COLUMNS
+
     def _approx_sq(self, q32: np.ndarray) -> np.ndarray:
         """a[r, i] = fl32(||d_i||^2 - 2 q_r . d_i), shape (m, n), float32 (one BLAS scan, then in place)."""
         m = q32.shape[0]
@@ -379,22 +403,26 @@ class ExactIndex:
             self._load_checked = (now, busy)
         return busy
 
-    def _tau(self, q: np.ndarray, qq: float | None = None) -> float:
-        """Bound on |a_i - (e_i - ||q||^2)| for every row i (see the class docstring); ``qq``: ``q @ q``."""
+    def _tau(self, q: np.ndarray, qq: float | None = None, terms: int | None = None) -> float:
+        """Bound on |a_i - (e_i - ||q||^2)| for every row i (see the class docstring); ``qq``: ``q @ q``;
+        ``terms``: the length of each float32 partial dot product (default: ``dim``, one sum). With partial
+        sums over ``terms`` columns accumulated in float64, sum_b gamma_terms |q_b| . |d_b| <= gamma_terms
+        ||q|| ||d|| (Cauchy-Schwarz); the float64 accumulation is covered by the float64 term below."""
         qn = math.sqrt(float(q @ q) if qq is None else qq)
         big = self._max_norm
-        t = 2.0 * _gamma(self.dim, _U32) * qn * big  # float32 dot product (times 2 in a)
+        t = 2.0 * _gamma(self.dim if terms is None else terms, _U32) * qn * big  # float32 dots (times 2 in a)
         t += 4.0 * _U32 * qn * big  # float64 -> float32 conversion of query (and database, if not float32)
         t += 2.0 * _U32 * (big * big + qn * big)  # float32 norms and the in-place float32 combination
         t += 4.0 * _gamma(self.dim + 2, _U64) * (qn + big) ** 2  # float64 norms and exact distances
         return 2.0 * t + 1e-30  # factor 2: safety margin
 
-    def _exact_candidates(self, q: np.ndarray, approx: np.ndarray, k: int, qq: float | None = None) -> np.ndarray:
+    def _exact_candidates(self, q: np.ndarray, approx: np.ndarray, k: int, qq: float | None = None,
+                          terms: int | None = None) -> np.ndarray:
         """Every row whose approximate distance is within 2 tau of the k-th smallest: a superset of the top k."""
         if k >= self.n:
             return np.arange(self.n)
         kth = float(np.partition(approx, k - 1)[k - 1])
-        return np.flatnonzero(approx <= kth + 2.0 * self._tau(q, qq))
+        return np.flatnonzero(approx <= kth + 2.0 * self._tau(q, qq, terms))
 
     def _rerank(self, q: np.ndarray, cand: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
         """Exact float64 distances of the (sorted, unique) candidate rows; the k best by (distance, index)."""

@@ -86,6 +86,32 @@ def test_near_ties_at_float32_resolution(rng: np.random.Generator) -> None:
         assert_same(ExactIndex(db).search(q, k), db, q, k)
 
 
+def test_wide_single_query_is_exact_and_reranks_only_the_rows_near_the_kth(rng: np.random.Generator,
+                                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """At d = 20,480 the single-query scan sums float32 partial dot products of 2048 columns in float64: exact
+    (ties and near ties included, float32 and float64 queries, 1 and all BLAS threads) while its error bound,
+    10x tighter than one float32 sum's, leaves about k rows for the float64 re-rank (16 on average before)."""
+    import baselines.retrieval as R
+
+    d = 20_480
+    db = rng.standard_normal((111, d)).astype(np.float32)
+    db /= np.linalg.norm(db, axis=1, keepdims=True)
+    db[[40, 7]] = db[23]  # exact ties
+    db[80] = db[81] + np.float32(1e-6)  # a near tie
+    queries = db[rng.integers(0, 111, 24)] + 0.05 * rng.standard_normal((24, d)).astype(np.float32)
+    queries /= np.linalg.norm(queries, axis=1, keepdims=True)
+    reranked: list[int] = []
+    original = R.ExactIndex._rerank
+    monkeypatch.setattr(R.ExactIndex, "_rerank", lambda self, q, cand, k: (reranked.append(len(cand)),
+                                                                           original(self, q, cand, k))[1])
+    for threads in ("one", "all"):
+        index = ExactIndex(db, blas_threads=threads)
+        for q in [*queries, db[23], db[81]]:
+            assert_same(index.search(q, 5), db, q, 5)
+            assert_same(index.search(q.astype(np.float64), 5), db, q, 5)
+    assert np.mean(reranked) < 8
+
+
 @pytest.mark.parametrize("dtype", [np.float64, np.float16, np.int16])
 def test_other_dtypes_and_chunked_search_are_exact(rng: np.random.Generator, dtype: type) -> None:
     db = (rng.standard_normal((300, 40)) * (30 if dtype is np.int16 else 1)).astype(dtype)
