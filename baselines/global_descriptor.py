@@ -184,6 +184,11 @@ class GlobalDescriptorLocalizer(Localizer):
         return self._describe_batch(self._network_input(images))
 
     def build(self, database: Traverse) -> None:
+
+        with self._threads.batched():
+            self._build(database)
+
+    def _build(self, database: Traverse) -> None:
         from tqdm.auto import tqdm
 
         n = len(database)

@@ -17,8 +17,9 @@ therefore sizes each part of ``localize()`` on its own:
   :data:`THREADED_SCAN_BYTES` and two cores are free, and faiss's OpenMP at 1 thread (a single query);
 * ``matching``: torch at 1 thread (numpy work on a few rows).
 
-Between steps torch keeps the caller's thread count (restored at the end of every step), so ``build()``'s
-batched forward still uses every core. OpenMP's wait policy (``OMP_WAIT_POLICY``, ``GOMP_SPINCOUNT``) is read
+Between steps torch keeps the caller's thread count (restored at the end of every step). ``build()``'s
+batched extraction runs at the network's count too (:meth:`OnlineThreads.batched`): every core on an idle
+machine, fewer when other processes hold them. OpenMP's wait policy (``OMP_WAIT_POLICY``, ``GOMP_SPINCOUNT``) is read
 once when the runtime loads and cannot be changed from Python; with the pools sized as above no pool
 is left spinning on a core another part needs, so nothing here depends on it (``KMP_BLOCKTIME`` belongs to
 Intel's OpenMP, which neither torch's nor faiss's wheel loads: :func:`placebench.threads.thread_info`).
@@ -98,7 +99,7 @@ class OnlineThreads:
     def __init__(self, threads: int | str = "auto", who: str = "localizer") -> None:
         self.threads = check_threads(threads, who)
         self._timings: dict[str, float] = {}
-        self._used: dict[str, Counter[int]] = {p: Counter() for p in PARTS}
+        self._used: dict[str, Counter[int]] = {p: Counter() for p in (*PARTS, "build")}
         self._outside: int | None = None  # torch's thread count when the current step began
 
     def network_threads(self) -> int:
@@ -143,6 +144,24 @@ class OnlineThreads:
         else:
             yield
         self._timings[name] = self._timings.get(name, 0.0) + time.perf_counter() - t0
+
+    @contextlib.contextmanager
+    def batched(self) -> Iterator[int]:
+        """torch threads for batched work outside the online step (``build()``'s extraction): the network
+        count now (every core the other processes leave free, capped by torch's own count), restored after.
+        Measured at load 9-12 on 2 cores: batches of 16 at 224 took 72 ms an image on 1 thread and 122 ms on 2
+        (each parallel region waits for the thread without a core)."""
+        saved = self._outside = torch.get_num_threads()
+        n = self.network_threads()
+        self._outside = None
+        if n != saved:
+            torch.set_num_threads(n)
+        self._used["build"][n] += 1
+        try:
+            yield n
+        finally:
+            if torch.get_num_threads() != saved:
+                torch.set_num_threads(saved)
 
     def last_timings(self) -> Mapping[str, float]:
         """Seconds per part of the last step (only the parts it ran)."""

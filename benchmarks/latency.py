@@ -202,12 +202,15 @@ def _time_parts(loc: Any, frames: Sequence[np.ndarray], thread_counts: Sequence[
 
 
 def measure(name: str, database: Any, frames: Sequence[np.ndarray], *, dataset: str, rounds: int = 3,
-            busy: bool = False, best_threads: bool = False, localizer: Any = None) -> LatencyResult:
-    """Interleaved rounds of ``localize()`` and its parts alone (module docstring)."""
+            busy: bool = False, best_threads: bool = False, localizer: Any = None,
+            build: bool = True) -> LatencyResult:
+    """Interleaved rounds of ``localize()`` and its parts alone (module docstring); ``build=False``: the
+    given ``localizer`` is already built on ``database``."""
     from placebench.threads import cpu_count
 
     loc = localizer if localizer is not None else make_localizer(name)
-    loc.build(database)
+    if build or localizer is None:
+        loc.build(database)
     counts: list[int | None] = sorted({1, cpu_count()}) if best_threads else [None]
     loc_times: list[float] = []
     part_times: dict[str, list[float]] = {}
@@ -281,15 +284,17 @@ def measure_extraction(loc: Any, database: Any, *, rounds: int = 3) -> dict[str,
     ext, fwd = [], []
     load0 = os.getloadavg()[0]
     for _ in range(rounds):
-        t0 = time.perf_counter()
-        extract()
-        ext.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        for b in batches:
-            forward(b)
-        fwd.append(time.perf_counter() - t0)
+        with loc._threads.batched():  # the thread count build() gives its extraction, for both sides
+            t0 = time.perf_counter()
+            extract()
+            ext.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            for b in batches:
+                forward(b)
+            fwd.append(time.perf_counter() - t0)
+            threads = torch.get_num_threads()
     return {"localizer": getattr(loc, "name", type(loc).__name__), "images": n, "batch_size": loc.batch_size,
-            "torch_threads": torch.get_num_threads(), "extraction_images_per_s": n / min(ext),
+            "torch_threads": threads, "extraction_images_per_s": n / min(ext),
             "forward_images_per_s": n / min(fwd), "ratio": min(fwd) / min(ext),
             "round_ratios": [f / e for f, e in zip(fwd, ext)], "load_before": load0,
             "load_after": os.getloadavg()[0]}
@@ -298,7 +303,7 @@ def measure_extraction(loc: Any, database: Any, *, rounds: int = 3) -> dict[str,
 def run_all(*, quick: bool = False, names: Sequence[str] = tuple(LOCALIZERS),
             busy_modes: Sequence[bool] = (False, True), progress: bool = True) -> list[LatencyResult]:
     """Every localizer of ``names`` on the synthetic route at 224 and on a 120x160 image tree, idle and busy."""
-    n_db, n_q, rounds = (40, 12, 2) if quick else (111, 40, 3)
+    n_db, n_q, rounds = (40, 12, 2) if quick else (111, 24, 3)
     results = []
     with tempfile.TemporaryDirectory(prefix="placebench-latency-") as tmp:
         datasets = {"synthetic 224x224": synthetic_episode(n_db, n_q),
@@ -306,9 +311,10 @@ def run_all(*, quick: bool = False, names: Sequence[str] = tuple(LOCALIZERS),
         for dataset, (database, frames) in datasets.items():
             for name in names:
                 loc = make_localizer(name)
+                loc.build(database)
                 for busy in busy_modes:
                     r = measure(name, database, frames, dataset=dataset, rounds=rounds, busy=busy,
-                                best_threads=busy, localizer=loc)
+                                best_threads=busy, localizer=loc, build=False)
                     results.append(r)
                     if progress:
                         print(f"{dataset:20s} {name:17s} {'busy' if busy else 'idle'}  localize p50 "

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -25,25 +26,34 @@ GOAL_A, GOAL_B, GOAL_C, GOAL_E = 1.15, 1.3, 0.9, 1.1
 PARTS = ("preprocess", "network", "search", "matching")
 
 
-def measure_section(*, quick: bool = False, quickstart: bool = True, max_gib: float = 1.0) -> dict[str, Any]:
-    """Every measurement of the section (module docstring), with the load average around each."""
+def measure_section(*, quick: bool = False, quickstart: bool = True, max_gib: float = 1.0,
+                    checkpoint: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+    """Every measurement of the section (module docstring), with the load average around each;
+    ``checkpoint(results so far)`` after each part (so an interrupted run still leaves its finished parts)."""
+    save = checkpoint or (lambda _: None)
     from benchmarks import exact_vs_matvec, latency
 
     out: dict[str, Any] = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "quick": quick,
                            "load_start": os.getloadavg()}
     print("end-to-end step latency (goals a, b)", flush=True)
     out["steps"] = [asdict(r) for r in latency.run_all(quick=quick)]
+    out["load_end"] = os.getloadavg()
+    out["extraction"], out["exact"] = [], []
+    save(out)
     print("database extraction vs bare forward (goal c)", flush=True)
-    database, _ = latency.synthetic_episode(32 if quick else 96, 1)
-    out["extraction"] = []
+    database, _ = latency.synthetic_episode(32 if quick else 64, 1)
     for name in latency.LOCALIZERS:
         row = latency.measure_extraction(latency.make_localizer(name), database, rounds=2 if quick else 3)
         print(f"  {name}: {row['extraction_images_per_s']:.1f} img/s vs {row['forward_images_per_s']:.1f} img/s "
               f"= {row['ratio']:.3f}", flush=True)
         out["extraction"].append(row)
+    out["load_end"] = os.getloadavg()
+    save(out)
     print("ExactIndex single query vs numpy mat-vec (goal e)", flush=True)
     sizes = (100, 1_000) if quick else exact_vs_matvec.SIZES
     out["exact"] = exact_vs_matvec.sweep(sizes, max_gib=max_gib, rounds=3 if quick else 5)
+    out["load_end"] = os.getloadavg()
+    save(out)
     if quickstart and not quick:
         print("quick start, cold and warm (goal c)", flush=True)
         from benchmarks.quickstart_timing import quickstart_times
@@ -164,7 +174,7 @@ def plot(lat: dict[str, Any], out: Path) -> str:
     datasets = list(dict.fromkeys(r["dataset"] for r in lat["steps"]))
     names = list(dict.fromkeys(r["localizer"] for r in lat["steps"]))
     colours = {"preprocess": "#9ecae1", "network": "#3182bd", "search": "#fd8d3c", "matching": "#74c476"}
-    fig, axes = plt.subplots(1, len(datasets), figsize=(6.5 * len(datasets), 4.6), squeeze=False)
+    fig, axes = plt.subplots(1, len(datasets), figsize=(6.5 * len(datasets), 5.2), squeeze=False)
     for ax, ds in zip(axes[0], datasets):
         x = 0.0
         ticks, labels = [], []
@@ -186,10 +196,10 @@ def plot(lat: dict[str, Any], out: Path) -> str:
                 ax.text(x + 0.2, max(r["localize_p50"], bottom) * 1.02, f"{r['ratio_p50']:.2f}x", ha="center",
                         fontsize=8)
                 ticks.append(x + 0.2)
-                labels.append(f"{name}\n{'busy' if busy else 'idle'}")
+                labels.append(f"{name} {'busy' if busy else 'idle'}")
                 x += 1.1
             x += 0.4
-        ax.set_xticks(ticks, labels, fontsize=7)
+        ax.set_xticks(ticks, labels, fontsize=7, rotation=35, ha="right")
         ax.set_ylabel("ms per frame (p50)")
         ax.set_title(f"{ds}: step vs sum of its parts (hatched: beside a busy process)", fontsize=9)
     handles, labels = axes[0][0].get_legend_handles_labels()

@@ -803,10 +803,15 @@ def _plots(results: dict, out: Path) -> None:
 def run_latency(out: Path, *, quick: bool, quickstart: bool) -> dict:
     """The end-to-end section only (issue 15; :mod:`benchmarks.latency_page`); writes ``<out>/{LATENCY_JSON}``."""
     from benchmarks.latency_page import measure_section
+    from placebench.atomic import atomic_write
 
     out.mkdir(parents=True, exist_ok=True)
-    lat = measure_section(quick=quick, quickstart=quickstart)
-    (out / LATENCY_JSON).write_text(json.dumps(lat, indent=1, default=float))
+
+    def save(partial: dict) -> None:
+        atomic_write(out / LATENCY_JSON, json.dumps(partial, indent=1, default=float).encode())
+
+    lat = measure_section(quick=quick, quickstart=quickstart, checkpoint=save)
+    save(lat)
     return lat
 
 

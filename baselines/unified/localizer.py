@@ -254,6 +254,10 @@ class UnifiedLocalizer(Localizer):
         n = len(database)
         if n == 0:
             raise LocalizerError("unified: the database traverse is empty")
+        with self._threads.batched():
+            self._build(database, n)
+
+    def _build(self, database: Traverse, n: int) -> None:
         self.extracted = 0
         self.cache_hits = []
         db_fp = database.fingerprint() if callable(getattr(database, "fingerprint", None)) else None
