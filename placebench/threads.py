@@ -21,6 +21,7 @@ The torch side (``torch.set_num_threads``) lives in :mod:`baselines.threads`, wh
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import sys
 import threading
@@ -116,6 +117,7 @@ class SpareCores:
         self.interval = float(interval)
         self._last: tuple[float, float, float] | None = None  # (monotonic, machine busy s, own busy s)
         self._value: float | None = None
+        self._checked = -math.inf  # monotonic time of the last sample
         self._lock = threading.Lock()
 
     @staticmethod
@@ -145,12 +147,12 @@ class SpareCores:
     def value(self) -> float:
         with self._lock:
             now = time.monotonic()
-            if self._last is not None and self._value is not None and now - self._last[0] < self.interval:
+            if self._value is not None and now - self._checked < self.interval:
                 return self._value
+            self._checked = now
             sample = self._sample()
             if sample is None:
                 self._value = self._load_average_estimate()
-                self._last = (now, 0.0, 0.0)
                 return self._value
             if self._last is None or sample[0] <= self._last[0]:
                 self._value = self._load_average_estimate()
