@@ -79,7 +79,8 @@ _BLOCK_ELEMENTS = 1 << 24
 _SINGLE_THREAD_ELEMENTS = 1 << 18
 #: ``blas_threads="auto"`` scans single-threaded on an oversubscribed machine only up to this database size.
 _ONE_THREAD_MAX_BYTES = 1 << 25
-#: Columns per float32 partial dot product of the single-query scan of a wide database (d > this): the
+#: Columns per float32 partial dot product of the single-query scan of a wide (d > this), small (at most
+#: ``_ONE_THREAD_MAX_BYTES``) database: the
 #: partial sums are accumulated in float64, so the rounding-error bound of the scan is gamma_2048, not
 #: gamma_d (10x tighter at d = 20,480), and about 10x fewer rows fall within it and need the float64 re-rank
 #: (measured: about half of a 100 x 20,480 database before, which cost 3x the mat-vec itself).
@@ -358,7 +359,9 @@ class ExactIndex:
         """One query over the in-memory float32 database: ``(a, terms)``, ``a_i = ||d_i||^2 - 2 q . d_i`` with the
         dot product as float32 BLAS partial sums over at most :data:`_DOT_COLUMNS` columns each, accumulated
         and combined in float64; ``terms``: the length of one float32 partial sum (for the error bound)."""
-        if self.dim <= _DOT_COLUMNS:
+        if self.dim <= _DOT_COLUMNS or self._db.nbytes > _ONE_THREAD_MAX_BYTES:
+            # large databases: one contiguous scan (column blocks are strided BLAS calls, measured 2-11x slower
+            # at 10,000 x 2560 and 1,000 x 20,480), where the scan, not the few re-ranked rows, dominates
             return self._approx_sq(q32[None, :])[0], self.dim
         one = self._one_blas_thread()
         dots = np.zeros(self.n, dtype=np.float64)
