@@ -62,6 +62,7 @@ from torchvision.transforms import functional as TF
 from tqdm.auto import tqdm
 
 from baselines.descriptor_cache import cache_lock, load_or_compute
+from baselines.precision import autocast, check_precision, prepare_input, prepare_module
 from baselines.retrieval import (
     ApproximateIndex,
     ExactIndex,
@@ -71,8 +72,9 @@ from baselines.retrieval import (
     write_descriptors,
 )
 from baselines.sequence import ConeMatcher
+from baselines.threads import OnlineThreads
 from baselines.unified.checkpoint import load_checkpoint, model_fingerprint
-from baselines.unified.net import UnifiedNet
+from baselines.unified.net import UnifiedNet, UnifiedOutput
 from baselines.unified.netvlad import INIT_VARIANTS, kmeans_centroids, sample_local_features
 from placebench.atomic import atomic_path, atomic_write
 from placebench.errors import EnvStateError, LocalizerError, PlacebenchError, TrainingDataError
@@ -180,6 +182,12 @@ class UnifiedLocalizer(Localizer):
         device: torch device for the network.
         progress: tqdm bars during extraction.
         seed: seeds the random initialisation and the cluster sampling.
+        precision: ``"fp32"`` (default) or ``"bf16"``: every forward (database, cluster features, queries)
+            under ``torch.autocast`` bfloat16 with the network in channels-last memory format (about 2-4x
+            the fp32 images/s on CPUs with AVX512-BF16/AMX). It changes the descriptors (cosine about
+            0.999 to fp32's), so it is part of :meth:`config` and of the cache keys.
+        threads: torch threads of the network forward in ``localize()``: ``"auto"`` (every core the other
+            processes leave free) or a fixed count; see :mod:`baselines.threads`.
     """
 
     name = "unified"
@@ -197,7 +205,8 @@ class UnifiedLocalizer(Localizer):
                  cache: bool = True, cluster_images: int = 500, cluster_per_image: int = 100,
                  cluster_iterations: int = 100, init_variant: str = "eq3",
                  calibrate_batchnorm: bool | None = None, device: str = "cpu",
-                 progress: bool = True, seed: int = 0) -> None:
+                 progress: bool = True, seed: int = 0, precision: str = "fp32",
+                 threads: int | str = "auto") -> None:
         self._check_options(batch_size=batch_size, top_k=top_k, ranking_k=ranking_k, num_scenes=num_scenes, mu=mu,
                             scene_vocabulary=scene_vocabulary, init_variant=init_variant,
                             cluster_images=cluster_images, cluster_per_image=cluster_per_image,
@@ -219,7 +228,11 @@ class UnifiedLocalizer(Localizer):
                                       weights=None if weights == "random" else weights)
             source = weights
             self._trained = False
+        self.precision = check_precision(precision, "unified")
         self.net = self.net.to(self.device).eval()
+        self.net = prepare_module(self.net, self.precision)
+        self._threads = OnlineThreads(threads, "unified")
+        self._index_bytes = 0
         self.source = source
         self.input_size = int(input_size if input_size is not None else self.net.config.input_size)
         if self.input_size < 16:
@@ -324,11 +337,16 @@ class UnifiedLocalizer(Localizer):
         n = len(database)
         if n == 0:
             raise LocalizerError("unified: the database traverse is empty")
+        with self._threads.batched():
+            self._build(database, n)
+
+    def _build(self, database: Traverse, n: int) -> None:
         self.extracted = 0
         self.cache_hits = []
         db_fp = self._prepare(database)
         descriptors = self._database_descriptors(database, db_fp)
         self._index = make_index(descriptors, self.index, self.index_params)
+        self._index_bytes = int(descriptors.nbytes)
         self._matcher = ConeMatcher(n, **self.matcher_params)
         self._scene_mask = self._make_scene_mask(database)
 
@@ -353,7 +371,7 @@ class UnifiedLocalizer(Localizer):
         if any(not 0 <= i < len(database) for i in idx):
             raise LocalizerError(f"unified: extract() indices must lie in [0, {len(database)})")
         with torch.inference_mode():
-            rows = [self.net(x, scenes=False).descriptor.float().cpu().numpy()
+            rows = [self._forward(x, scenes=False).descriptor.float().cpu().numpy()
                     for x in self._batches(database, idx, "unified: descriptors")]
         if not rows:
             return np.zeros((0, self.net.descriptor_dim), dtype=np.float32)
@@ -384,25 +402,40 @@ class UnifiedLocalizer(Localizer):
             raise EnvStateError("unified: localize() before build(database)")
         if "image" not in observation:
             raise LocalizerError(f"unified: the observation has no 'image' (keys: {sorted(observation)})")
-        x = self._preprocess(observation["image"]).unsqueeze(0).to(self.device)
-        with torch.inference_mode():
-            out = self.net(x, scenes=self.report_scenes)
-        descriptor = out.descriptor[0].float().cpu().numpy()
-        ranking, distances = self._index.search(descriptor, max(self.ranking_k, self.top_k))
-        if ranking.size and ranking[-1] < 0:  # an approximate index found fewer rows than asked for
-            found = ranking >= 0
-            ranking, distances = ranking[found], distances[found]
-        indices, distances = ranking[:self.top_k], distances[:self.top_k]  # the cone sees the top K only
-        ranking = ranking[:self.ranking_k]
-        similarity = 1.0 / np.maximum(distances, 1e-12)
-        scenes = self._scenes(out.logits[0]) if out.logits is not None else None
-        if self.sequence:
-            best, ratio = self._matcher.step(indices, similarity)
-            match = best if ratio > self.mu else None
-            return Answer(match, float(ratio), ranking=ranking, scenes=scenes)
-        if not indices.size:  # an approximate index found nothing: no answer for this frame
-            return Answer(None, 0.0, ranking=ranking, scenes=scenes)
-        return Answer(int(indices[0]), float(similarity[0]), ranking=ranking, scenes=scenes)
+        threads = self._threads
+        with threads.step():
+            with threads.part("preprocess"):
+                x = self._preprocess(observation["image"]).unsqueeze(0).to(self.device)
+            with threads.part("network"):
+                with torch.inference_mode():
+                    out = self._forward(x, scenes=self.report_scenes)
+                descriptor = out.descriptor[0].float().cpu().numpy()
+                scenes = self._scenes(out.logits[0]) if out.logits is not None else None
+            with threads.part("search", database_bytes=self._index_bytes):
+                ranking, distances = self._index.search(descriptor, max(self.ranking_k, self.top_k))
+            with threads.part("matching"):
+                if ranking.size and ranking[-1] < 0:  # an approximate index found fewer rows than asked for
+                    found = ranking >= 0
+                    ranking, distances = ranking[found], distances[found]
+                indices, distances = ranking[:self.top_k], distances[:self.top_k]  # the cone sees the top K only
+                ranking = ranking[:self.ranking_k]
+                similarity = 1.0 / np.maximum(distances, 1e-12)
+                if self.sequence:
+                    best, ratio = self._matcher.step(indices, similarity)
+                    match = best if ratio > self.mu else None
+                    return Answer(match, float(ratio), ranking=ranking, scenes=scenes)
+                if not indices.size:  # an approximate index found nothing: no answer for this frame
+                    return Answer(None, 0.0, ranking=ranking, scenes=scenes)
+                return Answer(int(indices[0]), float(similarity[0]), ranking=ranking, scenes=scenes)
+
+    def last_timings(self) -> Mapping[str, float]:
+        """Wall seconds of the last ``localize()``'s parts: preprocess, network, search, matching (the
+        optional :class:`placebench.Localizer` timing protocol)."""
+        return self._threads.last_timings()
+
+    def thread_settings(self) -> dict[str, Any]:
+        """The thread sizes the steps ran with (:meth:`baselines.threads.OnlineThreads.settings`)."""
+        return self._threads.settings()
 
     def config(self) -> dict[str, Any]:
         cfg = self.net.config
@@ -421,7 +454,7 @@ class UnifiedLocalizer(Localizer):
                 "images": self.cluster_images, "per_image": self.cluster_per_image,
                 "iterations": self.cluster_iterations, "init_variant": self.init_variant, "seed": self.seed,
                 "calibrate_batchnorm": self.calibrate_batchnorm},
-            "model_fingerprint": self._fingerprint, "device": str(self.device),
+            "model_fingerprint": self._fingerprint, "device": str(self.device), "precision": self.precision,
         }
 
     # --- internals ----------------------------------------------------------------------------------
@@ -429,6 +462,51 @@ class UnifiedLocalizer(Localizer):
         """The checkpoint's record of what the network went through (None for a network built here)."""
         prov = getattr(self.net, "provenance", None)
         return None if prov is None else {**prov.to_meta(), "inferred": prov.inferred}
+
+    #: BaseNet modules that stay in float32 under ``precision="bf16"`` (the stem and the first inverted
+    #: residual block: with them in bfloat16 the ImageNet network's descriptors had cosine 0.967 to fp32's,
+    #: with them in float32 0.998; measured on 16 synthetic frames at 224, 64 clusters)
+    BF16_FP32_STEM = 2
+
+    def _bf16_base(self, x: torch.Tensor) -> torch.Tensor:
+        """BaseNet with its first :attr:`BF16_FP32_STEM` modules in float32 and the rest in bfloat16."""
+        base = self.net.base
+        head = base[: self.BF16_FP32_STEM] if isinstance(base, torch.nn.Sequential) else None
+        h = head(x) if head is not None else x
+        with autocast(self.precision, self.device.type):
+            rest = base[self.BF16_FP32_STEM:] if head is not None else base
+            return rest(prepare_input(h, self.precision))
+
+    def _forward(self, x: torch.Tensor, *, scenes: bool) -> Any:
+        """The network on a preprocessed batch, in :attr:`precision` (call under ``inference_mode``).
+
+        bf16 runs BaseNet (but its stem, :attr:`BF16_FP32_STEM`), Branch-2 and Branch-1 in bfloat16 and
+        NetVLAD and PCA in float32: NetVLAD sums residuals ``x - c_k`` of nearly equal unit vectors and
+        intra-normalises clusters of little mass, which amplifies rounding errors.
+        """
+        if self.precision == "fp32":
+            return self.net(x, scenes=scenes)
+        net = self.net
+        features = self._bf16_base(x)
+        with autocast(self.precision, self.device.type):
+            local = net.place_branch(features)
+            logits = net.classify_features(features).float() if scenes else None
+        descriptor = net.netvlad(local.float())
+        if net.pca is not None:
+            descriptor = net.pca(descriptor)
+        return UnifiedOutput(logits, descriptor)
+
+    def _place_features(self, x: torch.Tensor) -> torch.Tensor:
+        """Branch-2 local features of a batch (the cluster fit's input), in :attr:`precision`."""
+        if self.precision == "fp32":
+            return self.net.place_features(x)
+        features = self._bf16_base(x)
+        with autocast(self.precision, self.device.type):
+            return self.net.place_branch(features).float()
+
+    def _precision_key(self) -> tuple[str, ...]:
+        """Extra cache-key part: none for fp32 (its keys predate the option), else the precision."""
+        return () if self.precision == "fp32" else (self.precision,)
 
     def _model_fingerprint(self) -> str:
         """:func:`model_fingerprint`, memoised on every tensor's storage and in-place version counter
@@ -468,7 +546,8 @@ class UnifiedLocalizer(Localizer):
         return self.cache_dir / f"{kind}-{key}"
 
     def _descriptor_path(self, db_fp: str) -> Path:
-        return self._cache_path("descriptors", self._fingerprint, db_fp, self._resolution_key).with_suffix(".npy")
+        return self._cache_path("descriptors", self._fingerprint, db_fp, self._resolution_key,
+                                *self._precision_key()).with_suffix(".npy")
 
     def _write_descriptors(self, path: Path, database: Traverse, db_fp: str, batches: Any) -> None:
         n, dim = len(database), self.net.descriptor_dim
@@ -483,7 +562,7 @@ class UnifiedLocalizer(Localizer):
         def batches() -> Iterator[np.ndarray]:
             with torch.inference_mode():
                 for x in self._batches(database, range(n), "unified: database descriptors"):
-                    yield self.net(x, scenes=False).descriptor.float().cpu().numpy()
+                    yield self._forward(x, scenes=False).descriptor.float().cpu().numpy()
 
         if not self.cache or db_fp is None:
             return np.ascontiguousarray(np.concatenate(list(batches()), axis=0), dtype=np.float32)
@@ -528,7 +607,7 @@ class UnifiedLocalizer(Localizer):
         if self.cache and db_fp is not None:
             path = self._cache_path("clusters", base_fp, db_fp, self._resolution_key, self.cluster_images,
                                     self.cluster_per_image, self.cluster_iterations, self.init_variant,
-                                    self.calibrate_batchnorm, self.seed).with_suffix(".pt")
+                                    self.calibrate_batchnorm, self.seed, *self._precision_key()).with_suffix(".pt")
             with cache_lock(path):  # concurrent workers fit once; the others wait and load the fit
                 if path.is_file() and self._load_fitted_state(path):
                     self.cache_hits.append("clusters")
@@ -546,7 +625,7 @@ class UnifiedLocalizer(Localizer):
         feats = []
         with torch.inference_mode():
             for x in self._batches(database, chosen, "unified: cluster features"):
-                feats.append(sample_local_features(self.net.place_features(x).float().cpu(), self.cluster_per_image,
+                feats.append(sample_local_features(self._place_features(x).float().cpu(), self.cluster_per_image,
                                                    generator=gen))
         local = torch.cat(feats).numpy()
         if local.shape[0] < netvlad.num_clusters:
