@@ -26,39 +26,62 @@ GOAL_A, GOAL_B, GOAL_C, GOAL_E = 1.15, 1.3, 0.9, 1.1
 PARTS = ("preprocess", "network", "search", "matching")
 
 
+#: the parts of the section, in the order they run
+SECTION_PARTS: tuple[str, ...] = ("steps", "extraction", "exact", "quickstart")
+
+
 def measure_section(*, quick: bool = False, quickstart: bool = True, max_gib: float = 1.0,
-                    checkpoint: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+                    checkpoint: Callable[[dict[str, Any]], None] | None = None,
+                    parts: tuple[str, ...] = SECTION_PARTS, previous: dict[str, Any] | None = None) -> dict[str, Any]:
     """Every measurement of the section (module docstring), with the load average around each;
-    ``checkpoint(results so far)`` after each part (so an interrupted run still leaves its finished parts)."""
+    ``checkpoint(results so far)`` after each part (so an interrupted run still leaves its finished parts).
+    ``parts`` limits what is measured; the other parts are kept from ``previous`` (an earlier run's results),
+    each with the date and load average of its own run (``part_runs``)."""
     save = checkpoint or (lambda _: None)
+    previous = previous or {}
     from benchmarks import exact_vs_matvec, latency
 
-    out: dict[str, Any] = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "quick": quick,
-                           "load_start": os.getloadavg()}
-    print("end-to-end step latency (goals a, b)", flush=True)
-    out["steps"] = [asdict(r) for r in latency.run_all(quick=quick)]
-    out["load_end"] = os.getloadavg()
-    out["extraction"], out["exact"] = [], []
-    save(out)
-    print("database extraction vs bare forward (goal c)", flush=True)
-    database, _ = latency.synthetic_episode(32 if quick else 64, 1)
-    for name in latency.LOCALIZERS:
-        row = latency.measure_extraction(latency.make_localizer(name), database, rounds=2 if quick else 3)
-        print(f"  {name}: {row['extraction_images_per_s']:.1f} img/s vs {row['forward_images_per_s']:.1f} img/s "
-              f"= {row['ratio']:.3f}", flush=True)
-        out["extraction"].append(row)
-    out["load_end"] = os.getloadavg()
-    save(out)
-    print("ExactIndex single query vs numpy mat-vec (goal e)", flush=True)
-    sizes = (100, 1_000) if quick else exact_vs_matvec.SIZES
-    out["exact"] = exact_vs_matvec.sweep(sizes, max_gib=max_gib, rounds=3 if quick else 5)
-    out["load_end"] = os.getloadavg()
-    save(out)
-    if quickstart and not quick:
+    now = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    out: dict[str, Any] = {"date": now, "quick": quick, "load_start": os.getloadavg(), "part_runs": {}}
+    for part in SECTION_PARTS:  # what is not measured now comes from the previous run, dated
+        if part not in parts and part in previous:
+            out[part] = previous[part]
+            out["part_runs"][part] = (previous.get("part_runs") or {}).get(part) or {
+                "date": previous.get("date"), "load": list(previous.get("load_start") or [])}
+    out.setdefault("steps", [])
+    out.setdefault("extraction", [])
+    out.setdefault("exact", [])
+
+    def done(part: str) -> None:
+        out["part_runs"][part] = {"date": now, "load": list(os.getloadavg())}
+        out["load_end"] = os.getloadavg()
+        save(out)
+
+    if "steps" in parts:
+        print("end-to-end step latency (goals a, b)", flush=True)
+        out["steps"] = [asdict(r) for r in latency.run_all(quick=quick)]
+        done("steps")
+    if "extraction" in parts:
+        print("database extraction vs bare forward (goal c)", flush=True)
+        database, _ = latency.synthetic_episode(32 if quick else 64, 1)
+        out["extraction"] = []
+        for name in latency.LOCALIZERS:
+            row = latency.measure_extraction(latency.make_localizer(name), database, rounds=2 if quick else 3)
+            print(f"  {name}: {row['extraction_images_per_s']:.1f} img/s vs {row['forward_images_per_s']:.1f} "
+                  f"img/s = {row['ratio']:.3f}", flush=True)
+            out["extraction"].append(row)
+        done("extraction")
+    if "exact" in parts:
+        print("ExactIndex single query vs numpy mat-vec (goal e)", flush=True)
+        sizes = (100, 1_000) if quick else exact_vs_matvec.SIZES
+        out["exact"] = exact_vs_matvec.sweep(sizes, max_gib=max_gib, rounds=3 if quick else 5)
+        done("exact")
+    if "quickstart" in parts and quickstart and not quick:
         print("quick start, cold and warm (goal c)", flush=True)
         from benchmarks.quickstart_timing import quickstart_times
 
         out["quickstart"] = quickstart_times()
+        done("quickstart")
     out["load_end"] = os.getloadavg()
     return out
 
@@ -74,11 +97,15 @@ def section_lines(lat: dict[str, Any], number: int = 7) -> list[str]:
     if lat.get("quick"):
         lines += ["**QUICK MODE: small databases, a check of the script, not the goals' numbers.**", ""]
     ls, le = lat["load_start"], lat["load_end"]
+    runs = lat.get("part_runs") or {}
+    when = "; ".join(f"{part} {r['date']} (load {r['load'][0]:.1f})" for part, r in runs.items() if r.get("load"))
     lines += [
-        f"Measured {lat['date']} by `python -m benchmarks.make_performance_page --section latency` (this section "
-        f"only, a few minutes; the full page command runs it too). 1-minute load average {ls[0]:.1f} at the start, "
-        f"{le[0]:.1f} at the end, on {os.cpu_count()} cores: with a load above the core count every timing includes "
-        "waiting for a core, and only the ratios measured in the same interleaved loop mean much.",
+        f"Measured by `python -m benchmarks.make_performance_page --section latency` (this section only, a few "
+        f"minutes; the full page command runs it too; `--latency-parts exact` and so on re-measure one part and "
+        f"keep the others). When each part was measured (UTC) and the 1-minute load average then: "
+        f"{when or lat['date']}; load {ls[0]:.1f} at the start of the last run, {le[0]:.1f} at its end, on "
+        f"{os.cpu_count()} cores: with a load above the core count every timing includes waiting for a core, "
+        "and only the ratios measured in the same interleaved loop mean much.",
         "",
         "Each localizer (`unified` with random weights, `unified-imagenet`, `gem-lite0`, `alexnet-fc6` with "
         "random weights; `gem-lite0` and `alexnet-fc6` with cone sequence matching) is built on the database, "

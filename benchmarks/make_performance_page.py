@@ -800,7 +800,7 @@ def _plots(results: dict, out: Path) -> None:
     _plot_approximate(results["approximate"], results["single"], out, results["compressed_kind"], n)
 
 
-def run_latency(out: Path, *, quick: bool, quickstart: bool) -> dict:
+def run_latency(out: Path, *, quick: bool, quickstart: bool, parts: tuple[str, ...] | None = None) -> dict:
     """The end-to-end section only (issue 15; :mod:`benchmarks.latency_page`); writes ``<out>/{LATENCY_JSON}``."""
     from benchmarks.latency_page import measure_section
     from placebench.atomic import atomic_write
@@ -810,7 +810,9 @@ def run_latency(out: Path, *, quick: bool, quickstart: bool) -> dict:
     def save(partial: dict) -> None:
         atomic_write(out / LATENCY_JSON, json.dumps(partial, indent=1, default=float).encode())
 
-    lat = measure_section(quick=quick, quickstart=quickstart, checkpoint=save)
+    previous = json.loads((out / LATENCY_JSON).read_text()) if parts and (out / LATENCY_JSON).is_file() else None
+    lat = measure_section(quick=quick, quickstart=quickstart, checkpoint=save,
+                          **({"parts": parts, "previous": previous} if parts else {}))
     save(lat)
     return lat
 
@@ -926,6 +928,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--section", choices=("all", "latency"), default="all",
                         help="'latency': rerun only the end-to-end section (a few minutes) and rewrite the page "
                              "with the other sections' last results from <out>/performance.json")
+    parser.add_argument("--latency-parts", default=None, metavar="PART[,PART...]",
+                        help="with --section latency: measure only these of steps, extraction, exact, quickstart and "
+                             "keep the others (dated) from <out>/performance_latency.json")
     parser.add_argument("--no-quickstart", action="store_true",
                         help="skip the quick start's cold and warm runs (about 2 minutes on idle cores)")
     parser.add_argument(
@@ -945,7 +950,13 @@ def main(argv: list[str] | None = None) -> int:
             previous = source
         results = json.loads(previous.read_text())
         if args.section == "latency" and not args.replot:
-            run_latency(out, quick=args.quick, quickstart=not args.no_quickstart)
+            parts = tuple(p.strip() for p in args.latency_parts.split(",")) if args.latency_parts else None
+            from benchmarks.latency_page import SECTION_PARTS
+
+            if parts and not set(parts) <= set(SECTION_PARTS):
+                parser.error(f"--latency-parts: unknown part(s) {sorted(set(parts) - set(SECTION_PARTS))}; known: "
+                             f"{', '.join(SECTION_PARTS)}")
+            run_latency(out, quick=args.quick, quickstart=not args.no_quickstart, parts=parts)
         if previous.parent != out:
             (out / "performance.json").write_text(previous.read_text())
         _plots(results, out)
