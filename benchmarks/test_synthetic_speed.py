@@ -5,9 +5,10 @@ plans, every frame rendered), takes <= 10 s on the 2-core reference machine and 
 are rendered lazily, so a 100,000-frame route needs a few hundred MB, not the 15 GB its pixels would take.
 
 Every measurement runs in a *fresh* Python process (``sys.executable``): peak memory is that process's
-``ru_maxrss`` (numpy buffers included, which ``tracemalloc`` does not see reliably), and timings exclude
-imports. The renderer is single-threaded, so CPU time is the machine-independent part of the 10 s target;
-wall time and the 1-minute load average are recorded beside it (``--benchmark-json`` -> ``extra_info``).
+``VmHWM`` (``ru_maxrss`` where there is no /proc; numpy buffers included, which ``tracemalloc`` does not see
+reliably), and timings exclude imports. The renderer is single-threaded, so CPU time is the machine-independent
+part of the 10 s target; wall time and the 1-minute load average are recorded beside it
+(``--benchmark-json`` -> ``extra_info``).
 
 The time target is *reported*, not asserted (a loaded machine must not fail the suite): each generation
 test prints a ``GOAL`` line with the CPU seconds against the 10 s target and stores ``goal_met`` in
@@ -41,8 +42,21 @@ import json, resource, sys, time
 import numpy as np
 from placebench.datasets import synthetic
 
+def peak_rss():
+    # VmHWM: this process image's own high-water mark. ru_maxrss also counts the parent's resident set when
+    # the child was started by vfork/fork + exec (Linux keeps the larger mark across execve), so a pytest
+    # process holding large models made this child look 1.2 GB big before it imported anything.
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
 preset, n, h, w, mode = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), sys.argv[5]
-rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+rss0 = peak_rss()
 cpu0, wall0 = time.process_time(), time.perf_counter()
 ep = synthetic(preset, seed=0, num_frames=n, image_size=(h, w))
 build_cpu = time.process_time() - cpu0
@@ -59,7 +73,7 @@ for i in idx_q:
 out = {"cpu_s": time.process_time() - cpu0, "wall_s": time.perf_counter() - wall0, "build_cpu_s": build_cpu,
        "frames": len(idx_db) + len(idx_q), "n_db": len(ep.database), "n_query": len(ep.query),
        "rss_after_import_bytes": rss0,
-       "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+       "peak_rss_bytes": peak_rss(),
        "pixels_if_materialised_bytes": (len(ep.database) + len(ep.query)) * h * w * 3}
 print("RESULT " + json.dumps(out))
 """
