@@ -24,8 +24,9 @@ once when the runtime loads and cannot be changed from Python; with the pools si
 is left spinning on a core another part needs, so nothing here depends on it (``KMP_BLOCKTIME`` belongs to
 Intel's OpenMP, which neither torch's nor faiss's wheel loads: :func:`placebench.threads.thread_info`).
 
-:func:`configure_threads` sets every pool of the process at once (torch intra-op, every BLAS and OpenMP
-pool, faiss): for worker processes that are given a fixed share of the cores (Ray workers).
+:func:`configure_threads` (:func:`placebench.threads.configure_threads`, re-exported here) sets every pool
+of the process at once (torch intra-op, every BLAS and OpenMP pool, faiss): for worker processes that are
+given a fixed share of the cores (Ray workers).
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ from typing import Any
 import torch
 
 from placebench.errors import LocalizerError
-from placebench.threads import blas_limit, cpu_count, spare_cores, thread_info
+from placebench.threads import blas_limit, configure_threads, cpu_count, spare_cores
 
 __all__ = ["PARTS", "THREADED_SCAN_BYTES", "OnlineThreads", "check_threads", "configure_threads"]
 
@@ -58,29 +59,6 @@ def check_threads(threads: object, who: str) -> int | str:
     if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
         raise LocalizerError(f"{who}: threads must be 'auto' or a positive integer, got {threads!r}")
     return int(threads)
-
-
-def configure_threads(n: int) -> dict[str, Any]:
-    """Size every thread pool of this process to ``n`` threads, for good; returns :func:`thread_info` after.
-
-    torch's intra-op threads (``torch.set_num_threads``), every BLAS and OpenMP pool threadpoolctl finds
-    (numpy's OpenBLAS, faiss's OpenBLAS and OpenMP, torch's OpenMP) and faiss's ``omp_set_num_threads``.
-    For processes given a fixed share of the cores (a Ray worker with ``num_cpus=n``); a localizer with
-    ``threads="auto"`` then never runs its network on more than ``n`` threads either (it caps at torch's count).
-    """
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise LocalizerError(f"configure_threads: n must be a positive integer, got {n!r}")
-    import threadpoolctl
-
-    torch.set_num_threads(n)
-    threadpoolctl.threadpool_limits(limits=n)
-    try:
-        import faiss
-    except ImportError:
-        pass
-    else:
-        faiss.omp_set_num_threads(n)
-    return thread_info()
 
 
 class OnlineThreads:

@@ -13,7 +13,9 @@ this module wraps the little the benchmark needs, without importing torch:
   around a single query;
 * :func:`spare_cores`: how many cores the *other* processes leave free, measured from ``/proc/stat`` over
   the last second minus this process's own CPU time (the load average would count this process's own
-  threads and lag a minute behind), so a localizer can size its pools to what is really available.
+  threads and lag a minute behind), so a localizer can size its pools to what is really available;
+* :func:`configure_threads`: every pool of the process at ``n`` threads, for good (a Ray worker given
+  ``num_cpus=n``: two cells on two cores must not each start a pool per core).
 
 The torch side (``torch.set_num_threads``) lives in :mod:`baselines.threads`, which builds on this module.
 """
@@ -29,11 +31,16 @@ import time
 from collections.abc import Iterator
 from typing import Any
 
-__all__ = ["THREAD_ENV", "SpareCores", "blas_limit", "cpu_count", "refresh", "spare_cores", "thread_info"]
+__all__ = ["THREAD_ENV", "THREAD_VARIABLES", "SpareCores", "blas_limit", "configure_threads", "cpu_count", "refresh",
+           "spare_cores", "thread_info"]
 
 #: environment variables that change how the OpenMP/BLAS runtimes size or park their threads
 THREAD_ENV = ("OMP_NUM_THREADS", "OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "KMP_BLOCKTIME", "MKL_NUM_THREADS",
               "OPENBLAS_NUM_THREADS", "OPENBLAS_THREAD_TIMEOUT")
+
+#: environment variables read by OpenMP, MKL, OpenBLAS, Accelerate, numexpr and BLIS at start-up (sizes)
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "VECLIB_MAXIMUM_THREADS",
+                    "NUMEXPR_NUM_THREADS", "BLIS_NUM_THREADS")
 
 _controller: Any = None
 _controller_modules = 0
@@ -170,3 +177,32 @@ _spare = SpareCores()
 def spare_cores() -> float:
     """:meth:`SpareCores.value` of a process-wide instance (sampled at most once a second)."""
     return _spare.value()
+
+
+def configure_threads(n: int) -> dict[str, Any]:
+    """Size every thread pool of this process to ``n`` threads, for good; returns :func:`thread_info` after.
+
+    Sets the :data:`THREAD_VARIABLES` (for runtimes loaded later: torch reads ``OMP_NUM_THREADS`` when it is
+    imported), limits every BLAS and OpenMP pool already loaded (threadpoolctl: numpy's OpenBLAS, faiss's
+    OpenBLAS and OpenMP, torch's OpenMP), and calls ``torch.set_num_threads`` / ``faiss.omp_set_num_threads``
+    when those modules are already imported (never importing them: the core does not import torch; a reused
+    Ray worker may hold them from an earlier cell). For processes given a fixed share of the cores, such as
+    a Ray task with ``num_cpus=n``; a localizer with ``threads="auto"`` then never runs its network on more
+    than ``n`` threads either (:class:`baselines.threads.OnlineThreads` caps at torch's count).
+    """
+    from placebench.errors import PlacebenchError
+
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise PlacebenchError(f"configure_threads: n must be a positive integer, got {n!r}")
+    import threadpoolctl
+
+    for name in THREAD_VARIABLES:
+        os.environ[name] = str(n)
+    threadpoolctl.threadpool_limits(limits=n)
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(n)
+    faiss = sys.modules.get("faiss")
+    if faiss is not None and hasattr(faiss, "omp_set_num_threads"):
+        faiss.omp_set_num_threads(n)
+    return thread_info()

@@ -3,7 +3,7 @@
 Modules: :mod:`~placebench.sweep.spec` (the TOML spec and its checks), :mod:`~placebench.sweep.cells` (one
 cell: id, run, resume test), :mod:`~placebench.sweep.state` (``sweep.json``), :mod:`~placebench.sweep.engine`
 (Ray), :mod:`~placebench.sweep.runner` (the whole sweep), :mod:`~placebench.sweep.extraction` (sharded
-descriptor extraction), :mod:`~placebench.sweep.threads` (worker thread counts) and
-:mod:`~placebench.sweep.testing` (fault-injecting localizers for tests). Nothing here imports Ray until a
-sweep starts, nor torch.
+descriptor extraction) and :mod:`~placebench.sweep.testing` (fault-injecting localizers for tests).
+Nothing here imports Ray until a sweep starts, nor torch. Worker thread counts:
+:func:`placebench.threads.configure_threads`.
 """

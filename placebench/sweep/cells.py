@@ -153,7 +153,7 @@ def run_cell(cell: Cell, directory: str | Path, *, threads: int | None = None) -
     """Run one cell and save its report to ``directory`` (atomically, :meth:`Report.save`).
 
     ``threads``: the CPU threads this cell may use (its Ray ``num_cpus``); set with
-    :func:`placebench.sweep.threads.configure_threads` before the localizer is built. Returns the cell's
+    :func:`placebench.threads.configure_threads` before the localizer is built. Returns the cell's
     timings and headline metrics for ``sweep.json``. Errors propagate (the engine records them).
     """
     from placebench.errors import EvaluationInterrupted, LocalizerError
@@ -161,7 +161,7 @@ def run_cell(cell: Cell, directory: str | Path, *, threads: int | None = None) -
 
     t0 = time.perf_counter()
     if threads is not None:
-        from placebench.sweep.threads import configure_threads
+        from placebench.threads import configure_threads
 
         configure_threads(threads)
     localizer = make_localizer(cell.localizer, cell.args)

@@ -68,7 +68,7 @@ def _check_protocol(localizer: Any, name: str) -> None:
 
 def _plan_task(localizer: str, args: dict[str, Any], env_id: str, env_args: dict[str, Any], threads: int,
                shards: int) -> list[tuple[int, int]]:
-    from placebench.sweep.threads import configure_threads
+    from placebench.threads import configure_threads
 
     configure_threads(threads)
     loc = make_localizer(localizer, args)
@@ -83,7 +83,7 @@ def _plan_task(localizer: str, args: dict[str, Any], env_id: str, env_args: dict
 
 def _shard_task(localizer: str, args: dict[str, Any], env_id: str, env_args: dict[str, Any], threads: int,
                 start: int, stop: int) -> np.ndarray:
-    from placebench.sweep.threads import configure_threads
+    from placebench.threads import configure_threads
 
     configure_threads(threads)
     loc = make_localizer(localizer, args)
@@ -100,7 +100,7 @@ def _shard_task(localizer: str, args: dict[str, Any], env_id: str, env_args: dic
 
 def _merge_task(localizer: str, args: dict[str, Any], env_id: str, env_args: dict[str, Any], threads: int,
                 *parts: np.ndarray) -> str:
-    from placebench.sweep.threads import configure_threads
+    from placebench.threads import configure_threads
 
     configure_threads(threads)
     loc = make_localizer(localizer, args)

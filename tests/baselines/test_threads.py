@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 import threadpoolctl
 import torch
@@ -9,7 +11,7 @@ import torch
 from baselines import threads as T
 from baselines.threads import OnlineThreads, configure_threads
 from placebench import evaluate, make_env
-from placebench.errors import LocalizerError
+from placebench.errors import LocalizerError, PlacebenchError
 
 
 def _blas() -> set[int]:
@@ -60,18 +62,24 @@ def test_bad_thread_settings() -> None:
         OnlineThreads(0)
     with pytest.raises(LocalizerError, match="threads must be"):
         OnlineThreads("many")
-    with pytest.raises(LocalizerError, match="configure_threads"):
+    with pytest.raises(PlacebenchError, match="configure_threads: n must be a positive integer, got 0"):
         configure_threads(0)
 
 
-def test_configure_threads_sizes_torch_blas_and_faiss() -> None:
+def test_configure_threads_sizes_torch_blas_and_faiss(monkeypatch) -> None:
     import faiss
+
+    from placebench.threads import THREAD_VARIABLES
+
+    for name in THREAD_VARIABLES:  # configure_threads sets them for runtimes loaded later: undone after
+        monkeypatch.setenv(name, os.environ[name]) if name in os.environ else monkeypatch.delenv(name, raising=False)
 
     before = (torch.get_num_threads(), faiss.omp_get_max_threads(), threadpoolctl.threadpool_info())
     try:
         info = configure_threads(1)
         assert torch.get_num_threads() == 1 and faiss.omp_get_max_threads() == 1 and _blas() == {1}
         assert all(p["threads"] == 1 for p in info["pools"])
+        assert all(os.environ[name] == "1" for name in THREAD_VARIABLES)
     finally:
         torch.set_num_threads(before[0])
         faiss.omp_set_num_threads(before[1])
