@@ -15,6 +15,7 @@ module raises :class:`~placebench.errors.MissingDependencyError` saying what to 
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
 from typing import Any
@@ -105,6 +106,23 @@ def localizer_factory(name: str) -> Any:
     return _load(name, eps[name])
 
 
+def check_arguments(name: str, factory: Any, kwargs: Mapping[str, Any]) -> None:
+    """:class:`LocalizerError` naming localizer ``name`` and its parameters when ``factory``'s signature does not
+    take ``kwargs`` (checked without calling it; a factory without a signature is left to the call)."""
+    import inspect
+
+    try:
+        signature = inspect.signature(factory)
+    except (TypeError, ValueError):  # some builtins have no signature: let the call decide
+        return
+    try:
+        signature.bind(**kwargs)
+    except TypeError as exc:
+        params = [p for p in signature.parameters if p not in ("self", "args", "kwargs")]
+        raise LocalizerError(f"localizer {name!r} does not accept the arguments {sorted(kwargs)}: {exc}; "
+                             f"its parameters: {', '.join(params) or '(none)'}") from exc
+
+
 def create_localizer(name: str, **kwargs: Any) -> Any:
     """A new localizer: ``localizer_factory(name)(**kwargs)``.
 
@@ -114,20 +132,9 @@ def create_localizer(name: str, **kwargs: Any) -> Any:
     does not take them, or any non-placebench exception the factory raises (``ValueError``,
     ``SystemExit``...), kept as ``__cause__``; a :class:`PlacebenchError` of the factory passes unchanged.
     """
-    import inspect
 
     factory = localizer_factory(name)
-    try:
-        signature = inspect.signature(factory)
-    except (TypeError, ValueError):  # some builtins have no signature: let the call decide
-        signature = None
-    if signature is not None:
-        try:
-            signature.bind(**kwargs)
-        except TypeError as exc:
-            params = [p for p in signature.parameters if p not in ("self", "args", "kwargs")]
-            raise LocalizerError(f"localizer {name!r} does not accept the arguments {sorted(kwargs)}: {exc}; "
-                                 f"its parameters: {', '.join(params) or '(none)'}") from exc
+    check_arguments(name, factory, kwargs)
     try:
         return factory(**kwargs)
     except PlacebenchError:

@@ -61,7 +61,7 @@ from torchvision.transforms import InterpolationMode
 from torchvision.transforms import functional as TF
 from tqdm.auto import tqdm
 
-from baselines.descriptor_cache import cache_lock, load_or_compute
+from baselines.descriptor_cache import cache_lock, database_key, load_or_compute
 from baselines.precision import autocast, check_precision, prepare_input, prepare_module
 from baselines.retrieval import (
     ApproximateIndex,
@@ -131,19 +131,6 @@ def default_cache_dir() -> Path:
     """``$PLACEBENCH_CACHE/unified`` (default ``~/.cache/placebench/unified``)."""
     root = os.environ.get("PLACEBENCH_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "placebench")
     return Path(root) / "unified"
-
-
-def _sample_digest(database: Traverse, sample: int = 3) -> str:
-    """SHA-256 of a few of the database's images (first, middle, last): part of the cache key, so a cache entry
-    is not reused when the frames behind an unchanged ``Traverse.fingerprint()`` changed (e.g. a renderer
-    change that did not bump its generator version). Costs decoding ``sample`` images."""
-    n = len(database)
-    h = hashlib.sha256()
-    for i in sorted({0, n // 2, n - 1})[:sample]:
-        img = np.ascontiguousarray(database[i])
-        h.update(f"{i}:{img.shape}:{img.dtype}|".encode())
-        h.update(img.tobytes())
-    return h.hexdigest()[:16]
 
 
 class UnifiedLocalizer(Localizer):
@@ -352,9 +339,9 @@ class UnifiedLocalizer(Localizer):
 
     def _prepare(self, database: Traverse) -> str | None:
         """The database's cache key; an untrained network is fitted on the database first (cached)."""
-        db_fp = database.fingerprint() if callable(getattr(database, "fingerprint", None)) else None
-        if db_fp is not None:
-            db_fp = f"{db_fp}|{_sample_digest(database)}"
+        # Traverse.fingerprint() and a few of its images: a cache entry is not reused when the frames behind an
+        # unchanged fingerprint changed (e.g. a renderer change that did not bump its generator version)
+        db_fp = database_key(database)
         if not self._trained:
             self._fit_on_database(database, db_fp)
         self._fingerprint = self._model_fingerprint()

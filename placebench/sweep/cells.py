@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import hashlib
 import importlib
-import inspect
 import json
 import re
 import time
@@ -103,17 +102,9 @@ def check_localizer_args(spec: str, args: dict[str, Any]) -> None:
         known = available_localizers()
         if spec not in known:
             raise UnknownNameError("localizer", spec, known)
-    factory = localizer_factory_for(spec)
-    try:
-        signature = inspect.signature(factory)
-    except (TypeError, ValueError):
-        return
-    try:
-        signature.bind(**args)
-    except TypeError as exc:
-        params = [p for p in signature.parameters if p not in ("self", "args", "kwargs")]
-        raise LocalizerError(f"localizer {spec!r} does not accept the arguments {sorted(args)}: {exc}; its "
-                             f"parameters: {', '.join(params) or '(none)'}") from None
+    from placebench.registry import check_arguments
+
+    check_arguments(spec, localizer_factory_for(spec), args)
 
 
 def make_localizer(spec: str, args: dict[str, Any]) -> Any:
