@@ -142,7 +142,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
     figs: dict[str, Any] = {"config": {k: v for k, v in vars(cfg).items()}, "device": str(device)}
 
     def dump() -> None:  # after every stage, so an interrupted demo keeps the figures so far
-        figs["seconds"] = time.perf_counter() - t_start
+        figs.setdefault("timing", {})["total_s"] = time.perf_counter() - t_start  # wall clock: apart, too
         atomic_write(out / "demo.json", json.dumps(_clean(figs), indent=1))
 
     def history(rows: list[dict[str, float]], stage: str) -> list[dict[str, float]]:

@@ -80,8 +80,8 @@ def test_two_seeded_demo_runs_identical(tmp_path):
                netvlad_epochs=1, n_neg=2, n_sample=20, tuples="ground_truth", pca_dim=8, pca_samples=30,
                localizer_eval=False, seed=2, device="cpu", progress=False)
     figs = [run_demo(tmp_path / run, DemoConfig(**cfg)) for run in ("a", "b")]
-    for f in figs:
-        f.pop("seconds"), f.pop("timing", None)
+    for f in figs:  # every wall-clock figure is under "timing", and only there
+        assert f.pop("timing")["total_s"] > 0 and "seconds" not in json.dumps(f)
     assert json.dumps(figs[0], sort_keys=True) == json.dumps(figs[1], sort_keys=True)
     for name in ("scene/scene_metrics.csv", "netvlad/netvlad_metrics.csv"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
