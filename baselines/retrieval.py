@@ -44,7 +44,7 @@ from typing import Any, Literal
 import numpy as np
 
 from placebench.atomic import atomic_path
-from placebench.errors import RetrievalInputError
+from placebench.errors import MissingDependencyError, RetrievalInputError
 
 __all__ = [
     "STORAGES",
@@ -211,6 +211,14 @@ class ExactIndex:
             and larger) the threaded scan was as fast or faster even under that load (the wait is a fixed cost,
             the scan time grows with the database). The answer is the same either way (the exactness bound
             holds for any summation order).
+        scan: who computes the single-query float32 scan of an in-memory float32 database: ``"numpy"``
+            (OpenBLAS, sized by ``blas_threads``) or ``"torch"`` (``torch.mv`` on a zero-copy view, on torch's
+            own OpenMP pool at ``torch.get_num_threads()``). A torch localizer passes ``"torch"``: right after
+            its network's forward that pool's threads are awake, so the scan runs on every core without
+            waking another pool (measured in ``unified``'s step, 111 x 20,480 database: 0.25 ms against
+            0.72 ms for the single-threaded OpenBLAS scan, and 3.3 ms for a threaded one, whose worker must
+            first be woken). The answer is the same either way (the exactness bound holds for any summation
+            order); batches and chunked databases always scan with numpy.
 
     Exactness of ``"float32"``: the first pass computes ``a_i = ||d_i||^2 - 2 fl32(q . d_i)`` (BLAS, float32
     accumulation, norms in float64). Any summation order of an n-term float32 dot product errs by at most
@@ -232,8 +240,12 @@ class ExactIndex:
         prefix_dim: int | None = None,
         seed: int = 0,
         blas_threads: Literal["auto", "all", "one"] | str = "auto",
+        scan: Literal["numpy", "torch"] | str = "numpy",
     ) -> None:
         db = _check_descriptors(descriptors)
+        if scan not in ("numpy", "torch"):
+            raise RetrievalInputError(f"scan must be 'numpy' or 'torch', got {scan!r}")
+        self.scan: str = scan
         if blas_threads not in ("auto", "all", "one"):
             raise RetrievalInputError(f"blas_threads must be 'auto', 'all' or 'one', got {blas_threads!r}")
         self.blas_threads: str = blas_threads
@@ -254,6 +266,7 @@ class ExactIndex:
         self._seed = int(seed)
         self._first_pass = None
         self._refine: _RefinedPQ | None = None
+        self._torch_db = _torch_view(db) if scan == "torch" and self._direct else None
         if storage != "float32":
             self._first_pass = _FIRST_PASSES[storage](self, pq_m=pq_m, prefix_dim=prefix_dim)
             self._refine = _refine_index(self)
@@ -288,7 +301,8 @@ class ExactIndex:
             if math.isfinite(qq):
                 kk = min(k, self.n)
                 approx, terms = self._approx_sq_single(query)
-                return self._rerank(q, self._exact_candidates(q, approx, kk, qq, terms), kk)
+                cand = self._tighten(q, query, self._exact_candidates(q, approx, kk, qq, terms), kk, terms, qq)
+                return self._rerank(q, cand, kk)
         q, single = self._check_query(query)
         kk = min(k, self.n)
         if single and self._refine is not None and kk < self.candidates < self.n:
@@ -302,7 +316,8 @@ class ExactIndex:
             q32 = raw if raw.dtype == np.float32 and raw.flags.c_contiguous else q.astype(np.float32)
             if self._direct:
                 approx, terms = self._approx_sq_single(q32)
-                return self._rerank(q, self._exact_candidates(q, approx, kk, None, terms), kk)
+                cand = self._tighten(q, q32, self._exact_candidates(q, approx, kk, None, terms), kk, terms)
+                return self._rerank(q, cand, kk)
             approx = self._approx_sq(q32[None, :])[0]
             return self._rerank(q, self._exact_candidates(q, approx, kk), kk)
         q2 = q[None, :] if single else q
@@ -360,7 +375,14 @@ class ExactIndex:
     def _approx_sq_single(self, q32: np.ndarray) -> tuple[np.ndarray, int]:
         """One query over the in-memory float32 database: ``(a, terms)``, ``a_i = ||d_i||^2 - 2 q . d_i`` with the
         dot product as float32 BLAS partial sums over at most :data:`_DOT_COLUMNS` columns each, accumulated
-        and combined in float64; ``terms``: the length of one float32 partial sum (for the error bound)."""
+        and combined in float64; ``terms``: the length of one float32 partial sum (for the error bound).
+        With ``scan="torch"``: one full-length float32 ``torch.mv`` (``terms = dim``; :meth:`_tighten` narrows
+        a wide database's candidates afterwards)."""
+        if self._torch_db is not None:
+            dots = _torch_matvec(self._torch_db, q32)
+            dots *= -2.0
+            dots += self._sqnorms32
+            return dots, self.dim
         if self.dim <= _DOT_COLUMNS or self._db.nbytes > _ONE_THREAD_MAX_BYTES:
             # large databases: one contiguous scan (column blocks are strided BLAS calls, measured 2-11x slower
             # at 10,000 x 2560 and 1,000 x 20,480), where the scan, not the few re-ranked rows, dominates
@@ -429,6 +451,25 @@ class ExactIndex:
         kth = float(np.partition(approx, k - 1)[k - 1])
         return np.flatnonzero(approx <= kth + 2.0 * self._tau(q, qq, terms))
 
+    def _tighten(self, q: np.ndarray, q32: np.ndarray, cand: np.ndarray, k: int, terms: int,
+                 qq: float | None = None) -> np.ndarray:
+        """Candidates of a full-length float32 scan of a wide database (``terms > _DOT_COLUMNS``) narrowed when
+        there are many (more than ``k + 8``): their rows' dot products again as float32 partial sums over
+        :data:`_DOT_COLUMNS` columns accumulated in float64, whose bound (gamma_2048, not gamma_dim) is up to
+        10x tighter, then the rows within twice that bound of the k-th smallest. Still a superset of the top k:
+        the top k lie among the candidates, so the k-th smallest tight value among them is within the tight
+        bound of the true k-th distance (the argument of :meth:`_exact_candidates`). Costs a gather of the
+        candidate rows, far less than re-ranking them in float64."""
+        if terms <= _DOT_COLUMNS or len(cand) <= k + 8:
+            return cand
+        rows = self._db[cand]
+        dots = np.zeros(len(cand), dtype=np.float64)
+        for start in range(0, self.dim, _DOT_COLUMNS):
+            dots += rows[:, start:start + _DOT_COLUMNS] @ q32[start:start + _DOT_COLUMNS]
+        approx = self._sqnorms[cand] - 2.0 * dots
+        kth = float(np.partition(approx, k - 1)[k - 1])
+        return cand[approx <= kth + 2.0 * self._tau(q, qq, _DOT_COLUMNS)]
+
     def _rerank(self, q: np.ndarray, cand: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
         """Exact float64 distances of the (sorted, unique) candidate rows; the k best by (distance, index)."""
         sq = _exact_sq_of(self._db, cand, q)
@@ -452,6 +493,28 @@ class ExactIndex:
         sq = _exact_sq_of(rows, keep, q)
         order = np.lexsort((sub, sq))[:k]
         return sub[order], np.sqrt(sq[order])
+
+
+def _torch_view(db: np.ndarray) -> Any:
+    """A zero-copy torch tensor over the float32 database (read-only arrays too: the index never writes)."""
+    import warnings
+
+    try:
+        import torch
+    except ModuleNotFoundError as exc:
+        raise MissingDependencyError("ExactIndex(scan='torch') needs torch: pip install 'placebench[torch]', "
+                                     "or use scan='numpy'", name="torch") from exc
+    with warnings.catch_warnings():  # torch warns that a read-only array stays read-only behind the tensor
+        warnings.simplefilter("ignore", UserWarning)
+        return torch.from_numpy(db)
+
+
+def _torch_matvec(db: Any, q32: np.ndarray) -> np.ndarray:
+    """``db @ q32`` (float32) with ``torch.mv`` on torch's intra-op pool; a float32 numpy array."""
+    import torch
+
+    query = q32 if q32.flags.writeable else q32.copy()
+    return torch.mv(db, torch.from_numpy(query)).numpy()
 
 
 def _blocked_matvec(rows: np.ndarray, q: np.ndarray) -> np.ndarray:

@@ -12,9 +12,11 @@ therefore sizes each part of ``localize()`` on its own:
   is every core unless the caller or :func:`configure_threads` lowered it, but never more than the cores
   the other processes leave free, at least 1: :func:`placebench.threads.spare_cores`, sampled once a
   second; an integer fixes it);
-* ``search``: every BLAS pool at 1 thread (a threaded OpenBLAS sgemv wakes a worker that then spins for
-  about 0.1 s, on the core the next forward needs) unless the database is larger than
-  :data:`THREADED_SCAN_BYTES` and two cores are free, and faiss's OpenMP at 1 thread (a single query);
+* ``search``: torch at the network's count (the exact index scans with ``torch.mv`` on the pool the forward
+  has just woken: :class:`baselines.retrieval.ExactIndex` ``scan="torch"``), every BLAS pool at 1 thread (a
+  threaded OpenBLAS sgemv wakes a worker that then spins for about 0.1 s, on the core the next forward
+  needs) unless the database is larger than :data:`THREADED_SCAN_BYTES` and two cores are free, and faiss's
+  OpenMP at 1 thread (a single query);
 * ``matching``: torch at 1 thread (numpy work on a few rows).
 
 Between steps torch keeps the caller's thread count (restored at the end of every step). ``build()``'s
@@ -105,11 +107,12 @@ class OnlineThreads:
         blas: int | None = None
         if name == "network":
             n = self.network_threads()
+        elif name == "search":
+            n = self.network_threads()
+            threaded = database_bytes > THREADED_SCAN_BYTES and spare_cores() >= 1.5
+            blas = None if threaded else 1
         else:
             n = 1
-            if name == "search":
-                threaded = database_bytes > THREADED_SCAN_BYTES and spare_cores() >= 1.5
-                blas = None if threaded else 1
         if torch.get_num_threads() != n:
             torch.set_num_threads(n)
         self._used[name][n if name != "search" else (blas or 0)] += 1

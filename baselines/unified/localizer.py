@@ -64,6 +64,7 @@ from tqdm.auto import tqdm
 from baselines.descriptor_cache import cache_lock, database_key, load_or_compute
 from baselines.precision import autocast, check_precision, prepare_input, prepare_module
 from baselines.retrieval import (
+    STORAGES,
     ApproximateIndex,
     ExactIndex,
     check_index_spec,
@@ -332,7 +333,10 @@ class UnifiedLocalizer(Localizer):
         self.cache_hits = []
         db_fp = self._prepare(database)
         descriptors = self._database_descriptors(database, db_fp)
-        self._index = make_index(descriptors, self.index, self.index_params)
+        params = dict(self.index_params)
+        if self.index in STORAGES:  # the exact scan on torch's pool, awake after the forward (same answer)
+            params.setdefault("scan", "torch")
+        self._index = make_index(descriptors, self.index, params)
         self._index_bytes = int(descriptors.nbytes)
         self._matcher = ConeMatcher(n, **self.matcher_params)
         self._scene_mask = self._make_scene_mask(database)

@@ -49,9 +49,10 @@ def tied_db(rng: np.random.Generator) -> np.ndarray:
     return db
 
 
+@pytest.mark.parametrize("scan", ["numpy", "torch"])
 @pytest.mark.parametrize("k", [1, 4, 5, 199, 200, 201, 1000])
-def test_exact_single_query_matches_brute_force_with_ties(tied_db: np.ndarray, k: int) -> None:
-    index = ExactIndex(tied_db)
+def test_exact_single_query_matches_brute_force_with_ties(tied_db: np.ndarray, k: int, scan: str) -> None:
+    index = ExactIndex(tied_db, scan=scan)
     for q in (tied_db[90], tied_db[90] + 1e-4, tied_db[61], np.zeros(48, np.float32)):
         idx, dist = index.search(q, k)
         assert idx.shape == dist.shape == (min(k, 200),)
@@ -75,7 +76,8 @@ def test_distances_are_plain_euclidean() -> None:
     assert dist.tolist() == [0.0, 5.0]  # not 25: distances are not squared
 
 
-def test_near_ties_at_float32_resolution(rng: np.random.Generator) -> None:
+@pytest.mark.parametrize("scan", ["numpy", "torch"])
+def test_near_ties_at_float32_resolution(rng: np.random.Generator, scan: str) -> None:
     """Rows whose distances differ by less than float32 rounding of the BLAS pass still come out exact."""
     base = rng.standard_normal(256)
     db = np.repeat(base[None, :], 50, axis=0)
@@ -83,7 +85,7 @@ def test_near_ties_at_float32_resolution(rng: np.random.Generator) -> None:
     db = db.astype(np.float32)
     q = (base + 1e-3).astype(np.float32)
     for k in (1, 5, 17):
-        assert_same(ExactIndex(db).search(q, k), db, q, k)
+        assert_same(ExactIndex(db, scan=scan).search(q, k), db, q, k)
 
 
 def test_wide_single_query_is_exact_and_reranks_only_the_rows_near_the_kth(rng: np.random.Generator,
@@ -110,6 +112,54 @@ def test_wide_single_query_is_exact_and_reranks_only_the_rows_near_the_kth(rng: 
             assert_same(index.search(q, 5), db, q, 5)
             assert_same(index.search(q.astype(np.float64), 5), db, q, 5)
     assert np.mean(reranked) < 8
+    # torch's scan is one float32 sum (bound gamma_20480); its many candidates are narrowed by the same
+    # partial sums over their rows only (ExactIndex._tighten), so the re-rank stays as small and as exact
+    reranked.clear()
+    index = ExactIndex(db, scan="torch")
+    for q in [*queries, db[23], db[81]]:
+        assert_same(index.search(q, 5), db, q, 5)
+        assert_same(index.search(q.astype(np.float64), 5), db, q, 5)
+    assert np.mean(reranked) < 8
+
+
+def test_the_torch_scan_keeps_the_candidates_of_a_crowded_database_exact(rng: np.random.Generator,
+                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    """200 unit rows close together at d = 20,480: the loose bound of one long float32 sum (torch's scan) takes
+    nearly all of them; the tightened pass keeps a few dozen for the float64 re-rank, and the answer is still
+    the brute-force one."""
+    import baselines.retrieval as R
+
+    d = 20_480
+    base = rng.standard_normal(d)
+    base /= np.linalg.norm(base)
+    db = base[None, :] + rng.standard_normal((200, d)) * 3e-3
+    db /= np.linalg.norm(db, axis=1, keepdims=True)
+    db = db.astype(np.float32)
+    db[[10, 150]] = db[120]
+    reranked: list[int] = []
+    original = R.ExactIndex._rerank
+    monkeypatch.setattr(R.ExactIndex, "_rerank", lambda self, q, cand, k: (reranked.append(len(cand)),
+                                                                           original(self, q, cand, k))[1])
+    index = ExactIndex(db, scan="torch")
+    for q in (db[120], base.astype(np.float32), db[5]):
+        for k in (1, 5):
+            assert_same(index.search(q, k), db, q, k)
+    assert max(reranked) < 60  # of 200 (the loose bound alone took 179-200 of them)
+
+
+def test_a_torch_scan_over_a_read_only_memmap_is_exact_and_silent(tmp_path, rng: np.random.Generator) -> None:
+    db = rng.standard_normal((64, 96)).astype(np.float32)
+    np.save(tmp_path / "db.npy", db)
+    mm = np.load(tmp_path / "db.npy", mmap_mode="r")
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        index = ExactIndex(mm, scan="torch")
+        q = np.asarray(mm[3])  # a read-only query too
+        assert_same(index.search(q, 4), db, q, 4)
+    with pytest.raises(RetrievalInputError, match="scan must be 'numpy' or 'torch'"):
+        ExactIndex(db, scan="cuda")
 
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float16, np.int16])
