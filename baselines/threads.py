@@ -19,6 +19,9 @@ therefore sizes each part of ``localize()`` on its own:
   OpenMP at 1 thread (a single query);
 * ``matching``: torch at 1 thread (numpy work on a few rows).
 
+Constructing one also sets glibc's allocator for torch inference (:func:`baselines.allocator.tune_allocator`:
+batched forwards otherwise map and fault in fresh memory for every large activation), once per process.
+
 Between steps torch keeps the caller's thread count (restored at the end of every step). ``build()``'s
 batched extraction runs at the network's count too (:meth:`OnlineThreads.batched`): every core on an idle
 machine, fewer when other processes hold them. OpenMP's wait policy (``OMP_WAIT_POLICY``, ``GOMP_SPINCOUNT``) is read
@@ -42,6 +45,7 @@ from typing import Any
 
 import torch
 
+from baselines.allocator import allocator_state, tune_allocator
 from placebench.errors import LocalizerError
 from placebench.threads import blas_limit, configure_threads, cpu_count, spare_cores
 
@@ -78,6 +82,7 @@ class OnlineThreads:
 
     def __init__(self, threads: int | str = "auto", who: str = "localizer") -> None:
         self.threads = check_threads(threads, who)
+        tune_allocator()  # once per process: batched forwards reuse heap memory instead of faulting pages in
         self._timings: dict[str, float] = {}
         self._used: dict[str, Counter[int]] = {p: Counter() for p in (*PARTS, "build")}
         self._outside: int | None = None  # torch's thread count when the current step began
@@ -154,4 +159,4 @@ class OnlineThreads:
         return {"policy": self.threads, "cores": cpu_count(), "torch_threads_outside_steps": torch.get_num_threads(),
                 "steps_per_thread_count": {p: {str(k): v for k, v in sorted(c.items())}
                                            for p, c in self._used.items() if c},
-                "faiss_threads_search": 1}
+                "faiss_threads_search": 1, "allocator": allocator_state()}

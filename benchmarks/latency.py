@@ -141,7 +141,7 @@ def part_functions(loc: Any) -> list[tuple[str, Callable[[Any], Any], int]]:
     import torch
 
     from baselines.global_descriptor import GlobalDescriptorLocalizer, _top_k
-    from baselines.unified.localizer import UnifiedLocalizer, preprocess
+    from baselines.unified.localizer import UnifiedLocalizer
 
     if isinstance(loc, UnifiedLocalizer):
         def network(x: Any) -> np.ndarray:
@@ -154,7 +154,7 @@ def part_functions(loc: Any) -> list[tuple[str, Callable[[Any], Any], int]]:
         def matching(found: tuple[np.ndarray, np.ndarray]) -> Any:
             return loc._matcher.step(found[0], 1.0 / np.maximum(found[1], 1e-12))
 
-        return [("preprocess", lambda img: preprocess(img, loc.input_size).unsqueeze(0), 0),
+        return [("preprocess", lambda img: loc._preprocess(img).unsqueeze(0), 0),
                 ("network", network, 0),
                 ("search", lambda q: loc._index.search(q, loc.top_k), loc._index_bytes),
                 ("matching", matching, 0)]
@@ -249,12 +249,12 @@ def extraction_functions(loc: Any, database: Any) -> tuple[Callable[[], Any], li
     import torch
 
     from baselines.global_descriptor import GlobalDescriptorLocalizer
-    from baselines.unified.localizer import UnifiedLocalizer, preprocess
+    from baselines.unified.localizer import UnifiedLocalizer
 
     n, bs = len(database), loc.batch_size
     chunks = [list(range(s, min(n, s + bs))) for s in range(0, n, bs)]
     if isinstance(loc, UnifiedLocalizer):
-        batches = [torch.stack([preprocess(database[i], loc.input_size) for i in c]) for c in chunks]
+        batches = [loc._preprocess_batch([database[i] for i in c]) for c in chunks]
 
         def forward(x: Any) -> Any:
             with torch.inference_mode():

@@ -80,10 +80,11 @@ from baselines.unified.netvlad import INIT_VARIANTS, kmeans_centroids, sample_lo
 from placebench.atomic import atomic_path, atomic_write
 from placebench.errors import EnvStateError, LocalizerError, PlacebenchError, TrainingDataError
 from placebench.localizer import Answer, Localizer
+from placebench.threads import cpu_count
 from placebench.traverse import Traverse
 
-__all__ = ["IMAGENET_MEAN", "IMAGENET_STD", "PREPROCESS_MODES", "UnifiedLocalizer", "default_cache_dir", "preprocess",
-           "preprocess_full"]
+__all__ = ["IMAGENET_MEAN", "IMAGENET_STD", "PREPROCESS_MODES", "UnifiedLocalizer", "crop_frame", "default_cache_dir",
+           "full_frame", "normalize_batch", "preprocess", "preprocess_full"]
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -91,16 +92,49 @@ IMAGENET_STD = (0.229, 0.224, 0.225)
 _CACHE_VERSION = 1
 
 
-def preprocess(image: np.ndarray, size: int = 224) -> torch.Tensor:
-    """ALGORITHMS 1.3: ``Resize(size)`` of the smaller edge (PIL bilinear, aspect kept), ``CenterCrop(size)``,
-    ``ToTensor``, ImageNet ``Normalize``. ``image``: RGB uint8 ``H x W x 3``; returns ``[3, size, size]``."""
+def _rgb_uint8(image: np.ndarray) -> np.ndarray:
     arr = np.asarray(image)
     if arr.ndim != 3 or arr.shape[2] != 3 or arr.dtype != np.uint8:
         raise LocalizerError(f"unified: an image must be an RGB uint8 array H x W x 3, got shape {arr.shape} "
                              f"dtype {arr.dtype}")
-    img = TF.resize(Image.fromarray(arr), int(size), interpolation=InterpolationMode.BILINEAR)
-    img = TF.center_crop(img, [int(size), int(size)])
-    return TF.normalize(TF.to_tensor(img), IMAGENET_MEAN, IMAGENET_STD)
+    return arr
+
+
+def crop_frame(image: np.ndarray, size: int = 224) -> np.ndarray:
+    """The geometric half of :func:`preprocess`: ``Resize(size)`` of the smaller edge (PIL bilinear, aspect
+    kept) and ``CenterCrop(size)``, still RGB uint8 (``size x size x 3``)."""
+    img = TF.resize(Image.fromarray(_rgb_uint8(image)), int(size), interpolation=InterpolationMode.BILINEAR)
+    return np.asarray(TF.center_crop(img, [int(size), int(size)]))
+
+
+def full_frame(image: np.ndarray, resize: Sequence[int] | None = None) -> np.ndarray:
+    """The geometric half of :func:`preprocess_full`: the frame, exactly resized to ``resize = (H, W)`` (PIL
+    bilinear) when given, still RGB uint8."""
+    arr = _rgb_uint8(image)
+    if resize is None:
+        return arr
+    img = TF.resize(Image.fromarray(arr), [int(resize[0]), int(resize[1])], interpolation=InterpolationMode.BILINEAR)
+    return np.asarray(img)
+
+
+def normalize_batch(frames: np.ndarray) -> torch.Tensor:
+    """``ToTensor`` + ImageNet ``Normalize`` of a batch of RGB uint8 frames ``B x H x W x 3`` in one pass (on
+    torch's threads): ``(x / 255 - mean_c) / std_c`` in float32, ``B x 3 x H x W``. Element for element the same
+    operations as torchvision's ``to_tensor`` then ``normalize`` of each frame, so the same bits, at a fraction
+    of the cost of two passes per frame (measured at 224: 0.29 ms a frame for those two on one thread)."""
+    arr = np.ascontiguousarray(frames)
+    if not arr.flags.writeable:  # a PIL image's array view: torch wants memory it could write
+        arr = arr.copy()
+    x = torch.from_numpy(arr).permute(0, 3, 1, 2).contiguous().to(torch.float32).div(255)
+    mean = torch.as_tensor(IMAGENET_MEAN, dtype=torch.float32).view(1, 3, 1, 1)
+    std = torch.as_tensor(IMAGENET_STD, dtype=torch.float32).view(1, 3, 1, 1)
+    return x.sub_(mean).div_(std)
+
+
+def preprocess(image: np.ndarray, size: int = 224) -> torch.Tensor:
+    """ALGORITHMS 1.3: ``Resize(size)`` of the smaller edge (PIL bilinear, aspect kept), ``CenterCrop(size)``,
+    ``ToTensor``, ImageNet ``Normalize``. ``image``: RGB uint8 ``H x W x 3``; returns ``[3, size, size]``."""
+    return normalize_batch(crop_frame(image, size)[None])[0]
 
 
 #: the preprocessings a network may be run with (ALGORITHMS 1.3): ``crop`` = Resize + CenterCrop to
@@ -112,14 +146,7 @@ PREPROCESS_MODES = ("crop", "full")
 def preprocess_full(image: np.ndarray, resize: Sequence[int] | None = None) -> torch.Tensor:
     """ALGORITHMS 1.3 (Pittsburgh): ``ToTensor`` + ImageNet ``Normalize`` of the whole frame, after an exact
     ``Resize((H, W))`` (PIL bilinear) when ``resize`` is given. ``image``: RGB uint8 ``H x W x 3``."""
-    arr = np.asarray(image)
-    if arr.ndim != 3 or arr.shape[2] != 3 or arr.dtype != np.uint8:
-        raise LocalizerError(f"unified: an image must be an RGB uint8 array H x W x 3, got shape {arr.shape} "
-                             f"dtype {arr.dtype}")
-    img = Image.fromarray(arr)
-    if resize is not None:
-        img = TF.resize(img, [int(resize[0]), int(resize[1])], interpolation=InterpolationMode.BILINEAR)
-    return TF.normalize(TF.to_tensor(img), IMAGENET_MEAN, IMAGENET_STD)
+    return normalize_batch(full_frame(image, resize)[None])[0]
 
 
 def _is_fitted_key(key: str) -> bool:
@@ -301,16 +328,20 @@ class UnifiedLocalizer(Localizer):
 
     def _preprocess(self, image: np.ndarray) -> torch.Tensor:
         """One frame as the network sees it (``preprocess`` / ``resize``, see the class docstring)."""
-        if self.preprocess_mode == "full":
-            return preprocess_full(image, self.resize)
-        return preprocess(image, self.input_size)
+        return self._preprocess_batch([image])[0]
 
-    def _stack(self, tensors: list[torch.Tensor]) -> torch.Tensor:
-        shapes = {tuple(t.shape) for t in tensors}
+    def _preprocess_batch(self, images: Sequence[np.ndarray]) -> torch.Tensor:
+        """Frames as the network sees them, ``B x 3 x H x W``: each cropped or resized as uint8, then normalised
+        together (:func:`normalize_batch`)."""
+        if self.preprocess_mode == "full":
+            frames = [full_frame(image, self.resize) for image in images]
+        else:
+            frames = [crop_frame(image, self.input_size) for image in images]
+        shapes = {f.shape[:2] for f in frames}
         if len(shapes) > 1:
             raise LocalizerError(f"unified: preprocess='full' needs equally sized images, got {sorted(shapes)}; "
                                  "pass resize=(H, W)")
-        return torch.stack(tensors)
+        return normalize_batch(np.stack(frames))
 
     @property
     def _resolution_key(self) -> str:
@@ -510,26 +541,35 @@ class UnifiedLocalizer(Localizer):
         return fp
 
     def _batches(self, database: Traverse, indices: Sequence[int], desc: str) -> Iterator[torch.Tensor]:
-        """Preprocessed batches of ``database[indices]``; the next batch is decoded and preprocessed in a
-        background thread while the caller runs the network on the current one (PIL releases the GIL).
-        Only that one thread reads the database, so frame sources need not be thread-safe."""
+        """Preprocessed batches of ``database[indices]``. When the forward leaves a core free (torch runs on
+        fewer threads than the process has cores), the next batch is decoded and preprocessed in a background
+        thread while the caller runs the network on the current one (PIL releases the GIL); otherwise one
+        after the other, since a third thread on the forward's cores slows every one of its parallel regions
+        (measured on 2 idle cores, 64 frames at 224 in memory, torch at 2 threads: 0.85 s with the background
+        thread, 0.74 s without, against 0.69 s for the bare forward; 64 JPEGs at 640 x 480: 1.06 s and 0.97 s).
+        Only one thread reads the database, so frame sources need not be thread-safe."""
         chunks = [list(indices[s:s + self.batch_size]) for s in range(0, len(indices), self.batch_size)]
 
         def load(chunk: list[int]) -> torch.Tensor:
-            return self._stack([self._preprocess(database[int(i)]) for i in chunk])
+            return self._preprocess_batch([database[int(i)] for i in chunk])
 
         bar = tqdm(total=len(indices), desc=desc, unit="img", disable=not self.progress, leave=False)
-        pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="unified-prefetch")
+        pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="unified-prefetch") \
+            if cpu_count() > torch.get_num_threads() else None
         try:
-            pending = pool.submit(load, chunks[0]) if chunks else None
+            pending = pool.submit(load, chunks[0]) if chunks and pool is not None else None
             for k, chunk in enumerate(chunks):
-                batch = pending.result()
-                pending = pool.submit(load, chunks[k + 1]) if k + 1 < len(chunks) else None
+                if pool is None:
+                    batch = load(chunk)
+                else:
+                    batch = pending.result()
+                    pending = pool.submit(load, chunks[k + 1]) if k + 1 < len(chunks) else None
                 yield batch.to(self.device)
                 self.extracted += len(chunk)
                 bar.update(len(chunk))
         finally:
-            pool.shutdown(wait=True, cancel_futures=True)
+            if pool is not None:
+                pool.shutdown(wait=True, cancel_futures=True)
             bar.close()
 
     def _cache_path(self, kind: str, *parts: object) -> Path:
@@ -660,7 +700,7 @@ class UnifiedLocalizer(Localizer):
                 bar = tqdm(total=len(indices), desc="unified: batchnorm statistics", unit="img",
                            disable=not self.progress, leave=False)
                 for chunk in chunks:
-                    x = self._stack([self._preprocess(database[int(i)]) for i in chunk]).to(self.device)
+                    x = self._preprocess_batch([database[int(i)] for i in chunk]).to(self.device)
                     try:
                         self.net(x, scenes=True, whiten=False)
                     except ValueError as exc:

@@ -42,6 +42,31 @@ def test_preprocess_resize_shorter_edge_then_centre_crop() -> None:
         preprocess(np.zeros((4, 4, 3), dtype=np.float32))
 
 
+def test_batched_preprocessing_gives_torchvisions_bits(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The batch path (crop as uint8, then one ToTensor + Normalize pass over the batch) must feed the network
+    exactly what torchvision's per-frame to_tensor + normalize gave, or cached descriptors would change."""
+    from PIL import Image
+    from torchvision.transforms import InterpolationMode
+    from torchvision.transforms import functional as TF
+
+    from baselines.unified.localizer import IMAGENET_MEAN, IMAGENET_STD, preprocess_full
+
+    imgs = np.random.default_rng(3).integers(0, 256, size=(5, 37, 61, 3), dtype=np.uint8)
+    for img in imgs:
+        pil = TF.center_crop(TF.resize(Image.fromarray(img), 32, interpolation=InterpolationMode.BILINEAR), [32, 32])
+        reference = TF.normalize(TF.to_tensor(pil), IMAGENET_MEAN, IMAGENET_STD)
+        assert torch.equal(preprocess(img, 32), reference)
+        assert torch.equal(preprocess_full(img), TF.normalize(TF.to_tensor(Image.fromarray(img)), IMAGENET_MEAN,
+                                                              IMAGENET_STD))
+    loc = UnifiedLocalizer(weights="random", input_size=32, cache=False, progress=False)
+    batch = loc._preprocess_batch(list(imgs))
+    assert batch.shape == (5, 3, 32, 32)
+    assert all(torch.equal(batch[i], preprocess(imgs[i], 32)) for i in range(5))
+    full = UnifiedLocalizer(weights="random", preprocess="full", cache=False, progress=False)
+    with pytest.raises(LocalizerError, match="equally sized images"):
+        full._preprocess_batch([imgs[0], imgs[0][:20]])
+
+
 def test_registered_as_unified() -> None:
     assert "unified" in available_localizers()
     loc = create_localizer("unified", **SMALL)
