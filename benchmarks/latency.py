@@ -138,26 +138,15 @@ def make_localizer(name: str, **overrides: Any) -> Any:
 def part_functions(loc: Any) -> list[tuple[str, Callable[[Any], Any], int]]:
     """``[(part, fn(previous output) -> output, database bytes)]``: the localizer's parts as separate calls
     (the same code ``localize()`` runs, split where it times its parts)."""
-    import torch
 
     from baselines.global_descriptor import GlobalDescriptorLocalizer, _top_k
     from baselines.unified.localizer import UnifiedLocalizer
 
-    if isinstance(loc, UnifiedLocalizer):
-        def network(x: Any) -> np.ndarray:
-            with torch.inference_mode():
-                out = loc._forward(x, scenes=loc.report_scenes)
-            if out.logits is not None:
-                loc._scenes(out.logits[0])
-            return out.descriptor[0].float().cpu().numpy()
-
-        def matching(found: tuple[np.ndarray, np.ndarray]) -> Any:
-            return loc._matcher.step(found[0], 1.0 / np.maximum(found[1], 1e-12))
-
+    if isinstance(loc, UnifiedLocalizer):  # localize()'s own part methods
         return [("preprocess", lambda img: loc._preprocess(img).unsqueeze(0), 0),
-                ("network", network, 0),
-                ("search", lambda q: loc._index.search(q, loc.top_k), loc._index_bytes),
-                ("matching", matching, 0)]
+                ("network", loc._describe, 0),
+                ("search", lambda out: (*loc._search(out[0]), out[1]), loc._index_bytes),
+                ("matching", lambda found: loc._decide(*found), 0)]
     if isinstance(loc, GlobalDescriptorLocalizer):
         def search(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
             cos = loc._db @ q

@@ -113,7 +113,12 @@ def section_lines(lat: dict[str, Any], number: int = 7) -> list[str]:
         "back** over the same frames (all the preprocessing, then every forward, every search, every matching "
         "step), each with the thread sizes `localize()` gives it (`baselines.threads.OnlineThreads`: torch at 1 "
         "thread for preprocessing and matching; the forward on every core the other processes leave free; the "
-        "search on 1 BLAS thread and 1 faiss thread). *Parts* is the sum of the four parts' own p50 (p90). "
+        "search on 1 BLAS thread and 1 faiss thread, and `unified`'s exact scan on torch's pool at the forward's "
+        "count, `ExactIndex(scan=\"torch\")`). Every torch localizer runs with glibc's allocator keeping large "
+        "freed blocks (`baselines.allocator`: without it a batched forward maps and faults in every large "
+        "activation anew). The parts alone run with warm caches; inside a step the network's forward has just "
+        "evicted the database and the matcher's state, which is most of what the step costs above its parts. "
+        "*Parts* is the sum of the four parts' own p50 (p90). "
         "Beside a busy process (a Python `while True` loop in a child process), the parts alone are timed at "
         "1 thread and at every core and the faster is kept (goal b's \"best of its parts\").",
         "",
@@ -138,9 +143,10 @@ def section_lines(lat: dict[str, Any], number: int = 7) -> list[str]:
         "(goal b: p50). *load*: the 1-minute load average when that row started (the busy process adds about 1).",
         "",
         "**Database extraction (goal c: >= 0.9x).** The localizer's own batched extraction from decoded uint8 "
-        "frames in memory (preprocessing, forward, normalisation; the unified localizer preprocesses batch i+1 in a "
-        "background thread during the forward of batch i) against the bare batched forward of the same network on "
-        "batches preprocessed beforehand, interleaved, best of the rounds:",
+        "frames in memory (preprocessing, forward, normalisation; `unified` crops each frame as uint8 and "
+        "normalises the batch in one pass, and preprocesses the next batch in a background thread only when the "
+        "forward leaves a core free) against the bare batched forward of the same network on batches "
+        "preprocessed beforehand, interleaved, best of the rounds:",
         "",
         "| localizer | images | batch | extraction img/s | bare forward img/s | ratio | load |",
         "|---|---|---|---|---|---|---|",

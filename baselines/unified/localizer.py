@@ -429,26 +429,41 @@ class UnifiedLocalizer(Localizer):
             with threads.part("preprocess"):
                 x = self._preprocess(observation["image"]).unsqueeze(0).to(self.device)
             with threads.part("network"):
-                with torch.inference_mode():
-                    out = self._forward(x, scenes=self.report_scenes)
-                descriptor = out.descriptor[0].float().cpu().numpy()
-                scenes = self._scenes(out.logits[0]) if out.logits is not None else None
+                descriptor, scenes = self._describe(x)
             with threads.part("search", database_bytes=self._index_bytes):
-                ranking, distances = self._index.search(descriptor, max(self.ranking_k, self.top_k))
+                ranking, distances = self._search(descriptor)
             with threads.part("matching"):
-                if ranking.size and ranking[-1] < 0:  # an approximate index found fewer rows than asked for
-                    found = ranking >= 0
-                    ranking, distances = ranking[found], distances[found]
-                indices, distances = ranking[:self.top_k], distances[:self.top_k]  # the cone sees the top K only
-                ranking = ranking[:self.ranking_k]
-                similarity = 1.0 / np.maximum(distances, 1e-12)
-                if self.sequence:
-                    best, ratio = self._matcher.step(indices, similarity)
-                    match = best if ratio > self.mu else None
-                    return Answer(match, float(ratio), ranking=ranking, scenes=scenes)
-                if not indices.size:  # an approximate index found nothing: no answer for this frame
-                    return Answer(None, 0.0, ranking=ranking, scenes=scenes)
-                return Answer(int(indices[0]), float(similarity[0]), ranking=ranking, scenes=scenes)
+                return self._decide(ranking, distances, scenes)
+
+    # the parts of one step (benchmarks.latency times each alone with exactly this code)
+    def _describe(self, x: torch.Tensor) -> tuple[np.ndarray, list[str] | None]:
+        """The network part: one preprocessed frame ``[1, 3, H, W]`` -> (descriptor, scene guesses or None)."""
+        with torch.inference_mode():
+            out = self._forward(x, scenes=self.report_scenes)
+        descriptor = out.descriptor[0].float().cpu().numpy()
+        return descriptor, (self._scenes(out.logits[0]) if out.logits is not None else None)
+
+    def _search(self, descriptor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The search part: the ranking (``max(ranking_k, top_k)`` rows) and its L2 distances."""
+        assert self._index is not None
+        return self._index.search(descriptor, max(self.ranking_k, self.top_k))
+
+    def _decide(self, ranking: np.ndarray, distances: np.ndarray, scenes: list[str] | None) -> Answer:
+        """The matching part: the cone matcher's step on the top K and the answer."""
+        if ranking.size and ranking[-1] < 0:  # an approximate index found fewer rows than asked for
+            found = ranking >= 0
+            ranking, distances = ranking[found], distances[found]
+        indices, distances = ranking[:self.top_k], distances[:self.top_k]  # the cone sees the top K only
+        ranking = ranking[:self.ranking_k]
+        similarity = 1.0 / np.maximum(distances, 1e-12)
+        if self.sequence:
+            assert self._matcher is not None
+            best, ratio = self._matcher.step(indices, similarity)
+            match = best if ratio > self.mu else None
+            return Answer(match, float(ratio), ranking=ranking, scenes=scenes)
+        if not indices.size:  # an approximate index found nothing: no answer for this frame
+            return Answer(None, 0.0, ranking=ranking, scenes=scenes)
+        return Answer(int(indices[0]), float(similarity[0]), ranking=ranking, scenes=scenes)
 
     def last_timings(self) -> Mapping[str, float]:
         """Wall seconds of the last ``localize()``'s parts: preprocess, network, search, matching (the
