@@ -541,24 +541,25 @@ def _exact_sq_of(db: np.ndarray, rows: np.ndarray, q: np.ndarray) -> np.ndarray:
     in the core's cache, and no temporary grows with the number of candidates. Each row's sum is the same
     pairwise float64 sum of the same differences, so the result equals the reference exactly. Measured in an
     online step of ``unified`` (111 x 20,480 database, about 20 candidates, right after the network's forward
-    has evicted the caches): 0.5 ms against 1.0 ms for gathering every candidate first."""
+    has evicted the caches): 0.5 ms against 1.0 ms for gathering every candidate first; 440 against 550 us
+    warm."""
     m, dim = len(rows), q.shape[0]
     step = max(1, _RERANK_ELEMENTS // max(dim, 1))
-    if m <= step:
-        return _exact_sq(db[rows], q)
     out = np.empty(m, dtype=np.float64)
-    buf = np.empty((step, dim), dtype=np.float64)
-    if step == 1:  # wide rows: a view of each row, no gathered copy
+    buf = np.empty((min(step, m), dim), dtype=np.float64)
+    if step == 1:  # wide rows: each row converted straight from the database, no gathered copy
         row = buf[0]
         for j, i in enumerate(rows.tolist()):
-            np.subtract(db[i], q, out=row)
+            row[...] = db[i]  # float32 -> float64 is exact; then same-dtype loops, faster than a mixed subtract
+            row -= q
             np.square(row, out=row)
             out[j] = row.sum()
         return out
     for start in range(0, m, step):
         block = rows[start:start + step]
         diff = buf[: len(block)]
-        np.subtract(db[block], q, out=diff)
+        diff[...] = db[block]
+        diff -= q
         np.square(diff, out=diff)
         diff.sum(axis=1, out=out[start:start + len(block)])
     return out
