@@ -309,14 +309,23 @@ class GlobalDescriptorLocalizer(Localizer):
             with threads.part("network"):
                 q = self._describe_batch(batch)[0]
             with threads.part("search", database_bytes=self._db.nbytes):
-                if self._index is None:
-                    cos = self._db @ q
-                    ranking = _top_k(cos, self.ranking_k)
-                    hits = _top_k(cos, self.top_k) if self.sequence else None
-                else:
-                    found, d = self._index.search(q, max(self.ranking_k, self.top_k))
+                found = self._search(q)
             with threads.part("matching"):
-                return self._answer(ranking, cos, hits) if self._index is None else self._answer_index(found, d)
+                return self._decide(found)
+
+    # the search and matching parts of one step (benchmarks.latency times each alone with exactly this code)
+    def _search(self, q: np.ndarray) -> tuple[Any, ...]:
+        """The search part: ``(ranking, cosines, matcher hits or None)`` of the exact cosine scan, or
+        ``(rows, L2 distances)`` of the retrieval index."""
+        assert self._db is not None
+        if self._index is None:
+            cos = self._db @ q
+            return _top_k(cos, self.ranking_k), cos, (_top_k(cos, self.top_k) if self.sequence else None)
+        return self._index.search(q, max(self.ranking_k, self.top_k))
+
+    def _decide(self, found: tuple[Any, ...]) -> Answer:
+        """The matching part: the answer from :meth:`_search`'s result."""
+        return self._answer(*found) if self._index is None else self._answer_index(*found)
 
     def _answer(self, ranking: np.ndarray, cos: np.ndarray, hits: np.ndarray | None) -> Answer:
         """The answer from an exact cosine scan (``hits``: the sequence matcher's top_k, when matching)."""

@@ -139,7 +139,7 @@ def part_functions(loc: Any) -> list[tuple[str, Callable[[Any], Any], int]]:
     """``[(part, fn(previous output) -> output, database bytes)]``: the localizer's parts as separate calls
     (the same code ``localize()`` runs, split where it times its parts)."""
 
-    from baselines.global_descriptor import GlobalDescriptorLocalizer, _top_k
+    from baselines.global_descriptor import GlobalDescriptorLocalizer
     from baselines.unified.localizer import UnifiedLocalizer
 
     if isinstance(loc, UnifiedLocalizer):  # localize()'s own part methods
@@ -148,14 +148,10 @@ def part_functions(loc: Any) -> list[tuple[str, Callable[[Any], Any], int]]:
                 ("search", lambda out: (*loc._search(out[0]), out[1]), loc._index_bytes),
                 ("matching", lambda found: loc._decide(*found), 0)]
     if isinstance(loc, GlobalDescriptorLocalizer):
-        def search(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-            cos = loc._db @ q
-            return _top_k(cos, loc.ranking_k), cos, (_top_k(cos, loc.top_k) if loc.sequence else None)
-
         return [("preprocess", lambda img: loc._network_input([img]), 0),
                 ("network", lambda b: loc._describe_batch(b)[0], 0),
-                ("search", search, int(loc._db.nbytes)),
-                ("matching", lambda r: loc._answer(*r), 0)]
+                ("search", loc._search, int(loc._db.nbytes)),
+                ("matching", loc._decide, 0)]
     raise TypeError(f"no part split for {type(loc).__name__}")
 
 
