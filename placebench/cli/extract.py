@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     from placebench.sweep.extraction import extract_sharded
     from placebench.sweep.spec import check_cells
 
-    ray_module()  # say how to install Ray before anything slow is done
+    ray_module(args.address)  # say how to install Ray before anything slow is done
     cell = Cell(localizer=args.localizer, args=parse_pairs(args.args, "--arg"), env=args.env,
                 env_args=parse_pairs(args.env_args, "--env-arg"))
     check_cells([cell], source="placebench extract")

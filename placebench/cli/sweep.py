@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     from placebench.sweep.spec import load_spec
 
     spec = load_spec(args.spec)
-    ray_module()  # say how to install Ray before anything else is done
+    ray_module(args.address)  # say how to install Ray before anything else is done
     config = EngineConfig(address=args.address, num_cpus=args.num_cpus, cpus_per_cell=args.cpus_per_cell,
                           max_parallel=args.max_parallel, max_retries=args.max_retries)
     try:

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import logging
 import math
+import os
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,8 +38,12 @@ class SweepEngineError(PlacebenchError, RuntimeError):
     """The engine cannot start or be reached (bad address, resources the cluster does not have)."""
 
 
-def ray_module() -> Any:
-    """``import ray``, or :class:`RayNotInstalledError` with the install command."""
+def ray_module(address: str | None = None) -> Any:
+    """``import ray``, or :class:`RayNotInstalledError` with the install command. Give the ``address`` the
+    sweep will connect to when this is the first import: a Ray Client address may need the token mode set
+    first (:func:`_client_auth`), which Ray reads once, at import."""
+    if address is not None and address not in _AUTH and "ray" not in sys.modules:
+        _AUTH[address] = _client_auth(address)
     try:
         import ray
     except ImportError:
@@ -77,9 +83,57 @@ class EngineConfig:
             raise SweepEngineError("num_cpus sizes a local Ray instance; it cannot be given with an address")
 
 
+#: where Ray looks for the cluster's authentication token (Ray >= 2.5x token authentication)
+TOKEN_ENV, TOKEN_PATH_ENV, AUTH_MODE_ENV = "RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH", "RAY_AUTH_MODE"
+#: per Ray Client address, what :func:`_client_auth` decided before Ray was imported
+_AUTH: dict[str, str | None] = {}
+
+
+def _token_source() -> str | None:
+    """Where this machine holds a Ray authentication token (``RAY_AUTH_TOKEN``, the file named by
+    ``RAY_AUTH_TOKEN_PATH``, or ``~/.ray/auth_token``), or ``None``."""
+    if os.environ.get(TOKEN_ENV):
+        return TOKEN_ENV
+    path = os.environ.get(TOKEN_PATH_ENV) or os.path.join(os.path.expanduser("~"), ".ray", "auth_token")
+    try:
+        if os.path.getsize(path) > 0:
+            return path
+    except OSError:
+        pass
+    return None
+
+
+def _client_auth(address: str | None) -> str | None:
+    """For a Ray Client address (``ray://``): a cluster started by Ray 2.60 requires its token, which ``ray.init``
+    sends to a Ray Client server only with ``RAY_AUTH_MODE=token`` (a local ``ray.init`` finds the token by
+    itself, a client does not: it waits and times out). When the mode is unset and a token is at hand, the
+    driver sets the mode (before importing Ray, which reads it once) so that the connection carries the token;
+    returns what was decided, for ``sweep.json``."""
+    if address is None or not address.startswith("ray://"):
+        return None
+    mode = os.environ.get(AUTH_MODE_ENV)
+    if mode is not None:
+        return f"{AUTH_MODE_ENV}={mode} (set by the user)"
+    source = _token_source()
+    if source is None:
+        return "no token found (RAY_AUTH_TOKEN, RAY_AUTH_TOKEN_PATH, ~/.ray/auth_token)"
+    os.environ[AUTH_MODE_ENV] = "token"
+    return f"token from {source}"
+
+
+def _connection_hint(address: str | None, exc: BaseException) -> str:
+    """What to check when a Ray Client connection failed (most often: no token for a token-auth cluster)."""
+    if address is None or not address.startswith("ray://") or "timeout" not in str(exc).lower():
+        return ""
+    return ("; a Ray Client that times out is most often refused for want of the cluster's token: copy it from "
+            "the head node (`ray get-auth-token`) into ~/.ray/auth_token or RAY_AUTH_TOKEN, or check that the "
+            "port is reachable")
+
+
 def start_engine(config: EngineConfig) -> dict[str, Any]:
     """Connect to Ray as ``config`` says; return the engine record for ``sweep.json``."""
-    ray = ray_module()
+    ray = ray_module(config.address)
+    auth = _AUTH.get(config.address) if config.address is not None else None
     if not ray.is_initialized():
         kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
                                   "logging_level": logging.WARNING}
@@ -91,7 +145,8 @@ def start_engine(config: EngineConfig) -> dict[str, Any]:
             ray.init(**kwargs)
         except (ConnectionError, ValueError, RuntimeError) as exc:
             where = config.address or "a local instance"
-            raise SweepEngineError(f"cannot start Ray on {where}: {exc}") from exc
+            raise SweepEngineError(f"cannot start Ray on {where}: {exc}{_connection_hint(config.address, exc)}") \
+                from exc
         address = config.address or "local"
     else:
         address = "existing"
@@ -106,7 +161,8 @@ def start_engine(config: EngineConfig) -> dict[str, Any]:
     parallel = config.max_parallel or max(1, math.floor(cpus / config.cpus_per_cell))
     return {"name": "ray", "ray_version": ray.__version__, "address": address,
             "gcs_address": gcs_address, "resources": resources,
-            "nodes": len([n for n in ray.nodes() if n.get("Alive")]), "cpus_per_cell": config.cpus_per_cell,
+            "nodes": len([n for n in ray.nodes() if n.get("Alive")]), "client_auth": auth,
+            "cpus_per_cell": config.cpus_per_cell,
             "max_parallel": parallel, "max_retries": config.max_retries}
 
 
