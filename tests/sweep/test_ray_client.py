@@ -28,7 +28,8 @@ import placebench.sweep.engine as engine
 @pytest.fixture
 def clean_auth_env(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Path:
     for name in (engine.AUTH_MODE_ENV, engine.TOKEN_ENV, engine.TOKEN_PATH_ENV):
-        monkeypatch.delenv(name, raising=False)
+        monkeypatch.setenv(name, "")  # recorded, so that whatever the code under test sets is undone after it
+        monkeypatch.delenv(name)
     monkeypatch.setenv("HOME", str(tmp_path))
     return tmp_path
 
