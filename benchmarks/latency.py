@@ -68,6 +68,10 @@ class LatencyResult:
     ratio_p50: float
     ratio_p90: float
     round_ratios_p50: list[float] = field(default_factory=list)
+    #: each part's p50 / p90 *inside* the steps (the localizer's own ``last_timings()``): where the step's
+    #: time above its parts alone goes
+    step_parts_p50: dict[str, float] = field(default_factory=dict)
+    step_parts_p90: dict[str, float] = field(default_factory=dict)
     part_threads: dict[str, int] = field(default_factory=dict)
     thread_settings: dict[str, Any] = field(default_factory=dict)
     load_before: float = float("nan")
@@ -200,6 +204,7 @@ def measure(name: str, database: Any, frames: Sequence[np.ndarray], *, dataset: 
     loc_times: list[float] = []
     part_times: dict[str, list[float]] = {}
     round_ratios: list[float] = []
+    inside: dict[str, list[float]] = {}
     used: dict[str, int] = {}
     with busy_process() if busy else contextlib.nullcontext():
         load0 = os.getloadavg()[0]
@@ -212,6 +217,8 @@ def measure(name: str, database: Any, frames: Sequence[np.ndarray], *, dataset: 
                 t0 = time.perf_counter()
                 loc.localize({"image": frame})
                 these.append(time.perf_counter() - t0)
+                for k, v in loc.last_timings().items():
+                    inside.setdefault(k, []).append(v)
             parts, used = _time_parts(loc, frames, counts)
             loc_times += these
             for k, v in parts.items():
@@ -223,8 +230,10 @@ def measure(name: str, database: Any, frames: Sequence[np.ndarray], *, dataset: 
     p90 = {k: float(np.percentile(v, 90) * ms) for k, v in part_times.items()}
     l50, l90 = float(np.percentile(loc_times, 50) * ms), float(np.percentile(loc_times, 90) * ms)
     s50, s90 = sum(p50.values()), sum(p90.values())
+    in50 = {k: float(np.percentile(v, 50) * ms) for k, v in inside.items()}
+    in90 = {k: float(np.percentile(v, 90) * ms) for k, v in inside.items()}
     return LatencyResult(name, dataset, busy, len(frames), rounds, l50, l90, p50, p90, s50, s90, l50 / s50,
-                         l90 / s90, round_ratios, used, loc.thread_settings(), load0, load1)
+                         l90 / s90, round_ratios, in50, in90, used, loc.thread_settings(), load0, load1)
 
 
 def extraction_functions(loc: Any, database: Any) -> tuple[Callable[[], Any], list[Any], Callable[[Any], Any]]:
@@ -288,7 +297,7 @@ def measure_extraction(loc: Any, database: Any, *, rounds: int = 3) -> dict[str,
 def run_all(*, quick: bool = False, names: Sequence[str] = tuple(LOCALIZERS),
             busy_modes: Sequence[bool] = (False, True), progress: bool = True) -> list[LatencyResult]:
     """Every localizer of ``names`` on the synthetic route at 224 and on a 120x160 image tree, idle and busy."""
-    n_db, n_q, rounds = (40, 12, 2) if quick else (111, 24, 3)
+    n_db, n_q, rounds = (40, 12, 2) if quick else (111, 24, 5)
     results = []
     with tempfile.TemporaryDirectory(prefix="placebench-latency-") as tmp:
         datasets = {"synthetic 224x224": synthetic_episode(n_db, n_q),

@@ -125,22 +125,26 @@ def section_lines(lat: dict[str, Any], number: int = 7) -> list[str]:
         "![step latency against its parts](perf_latency.png)",
         "",
         "| dataset | localizer | load | step p50 ms | parts p50 ms | x (a/b) | step p90 ms | parts p90 ms | x p90 |"
-        " network threads | preprocess / network / search / matching p50 ms |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        " network threads | preprocess / network / search / matching p50 ms, alone | the same inside the step |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in lat["steps"]:
         goal = GOAL_B if r["busy"] else GOAL_A
         parts = " / ".join(f"{r['parts_p50'].get(p, float('nan')):.2f}" for p in PARTS)
+        inside = " / ".join(f"{(r.get('step_parts_p50') or {}).get(p, float('nan')):.2f}" for p in PARTS)
         lines.append(
             f"| {r['dataset']} | {r['localizer']} | {'busy' if r['busy'] else 'idle'} ({r['load_before']:.1f}) | "
             f"{r['localize_p50']:.2f} | {r['sum_p50']:.2f} | {_fmt_ratio(r['ratio_p50'], goal)} | "
             f"{r['localize_p90']:.2f} | {r['sum_p90']:.2f} | "
             f"{_fmt_ratio(r['ratio_p90'], goal) if not r['busy'] else format(r['ratio_p90'], '.2f')} | "
-            f"{r['part_threads'].get('network', '')} | {parts} |")
+            f"{r['part_threads'].get('network', '')} | {parts} | {inside} |")
     lines += [
         "",
         "*x (a/b)*: step p50 / parts p50, against 1.15 idle (goal a: p50 and p90) and 1.3 beside the busy process "
-        "(goal b: p50). *load*: the 1-minute load average when that row started (the busy process adds about 1).",
+        "(goal b: p50). *load*: the 1-minute load average when that row started (the busy process adds about 1; "
+        "the benchmark's own two threads add up to 2). *Inside the step*: each part's p50 as `localize()` itself "
+        "timed it (`last_timings()`); in the plot the step's bar is stacked from them, its top grey part the time "
+        "outside the four parts.",
         "",
         "**Database extraction (goal c: >= 0.9x).** The localizer's own batched extraction from decoded uint8 "
         "frames in memory (preprocessing, forward, normalisation; `unified` crops each frame as uint8 and "
@@ -217,13 +221,22 @@ def plot(lat: dict[str, Any], out: Path) -> str:
                           and r["busy"] == busy), None)
                 if r is None:
                     continue
-                ax.bar(x, r["localize_p50"], width=0.38, color="#444444", label="localize() p50" if x == 0 else None,
+                inside = r.get("step_parts_p50") or {}
+                ax.bar(x, r["localize_p50"], width=0.38, color="#444444",
+                       label="localize() p50 (above its parts: outside them)" if x == 0 else None,
                        hatch="//" if busy else None, edgecolor="white")
+                low = 0.0
+                for p in PARTS if inside else ():  # the step's own parts, as it timed them
+                    v = min(inside.get(p, 0.0), max(r["localize_p50"] - low, 0.0))
+                    ax.bar(x, v, bottom=low, width=0.38, color=colours[p], alpha=0.75,
+                           hatch="//" if busy else None, edgecolor="white")
+                    low += v
                 bottom = 0.0
                 for p in PARTS:
                     v = r["parts_p50"].get(p, 0.0)
                     ax.bar(x + 0.4, v, bottom=bottom, width=0.38, color=colours[p],
-                           label=f"{p} alone p50" if x == 0 else None, hatch="//" if busy else None,
+                           label=f"{p} p50 (left: inside the step; right: alone)" if x == 0 else None,
+                           hatch="//" if busy else None,
                            edgecolor="white")
                     bottom += v
                 ax.text(x + 0.2, max(r["localize_p50"], bottom) * 1.02, f"{r['ratio_p50']:.2f}x", ha="center",
@@ -236,8 +249,8 @@ def plot(lat: dict[str, Any], out: Path) -> str:
         ax.set_ylabel("ms per frame (p50)")
         ax.set_title(f"{ds}: step vs sum of its parts (hatched: beside a busy process)", fontsize=9)
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=5, fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
     path = out / "perf_latency.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
