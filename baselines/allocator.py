@@ -39,6 +39,7 @@ TRIM_THRESHOLD = (1 << 31) - 1
 OPT_OUT = "PLACEBENCH_MALLOC"
 
 _M_TRIM_THRESHOLD = -1  # glibc <malloc.h>
+_OLD_GLIBC_MAX_MMAP = 32 << 20  # HEAP_MAX_SIZE / 2 on 64-bit: where some glibc versions cap M_MMAP_THRESHOLD
 _M_MMAP_THRESHOLD = -3
 _USER_MALLOC_ENV = ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_", "MALLOC_TOP_PAD_", "MALLOC_MMAP_MAX_",
                     "MALLOC_ARENA_MAX")
@@ -80,15 +81,17 @@ def tune_allocator() -> dict[str, Any]:
         if reason is None:
             try:
                 libc = ctypes.CDLL(None)  # the C library this process already runs on
-                ok_mmap = libc.mallopt(_M_MMAP_THRESHOLD, ctypes.c_int(MMAP_THRESHOLD)) == 1
-                ok_trim = libc.mallopt(_M_TRIM_THRESHOLD, ctypes.c_int(TRIM_THRESHOLD)) == 1
+                # some glibc versions refuse mmap thresholds above 32 MiB: then the largest they take
+                mmap = next((v for v in (MMAP_THRESHOLD, _OLD_GLIBC_MAX_MMAP)
+                             if libc.mallopt(_M_MMAP_THRESHOLD, ctypes.c_int(v)) == 1), None)
+                ok_trim = mmap is not None and libc.mallopt(_M_TRIM_THRESHOLD, ctypes.c_int(TRIM_THRESHOLD)) == 1
             except (OSError, AttributeError) as exc:
                 reason = f"mallopt unavailable ({exc})"
             else:
-                if ok_mmap and ok_trim:
-                    state.update(tuned=True, mmap_threshold=MMAP_THRESHOLD, trim_threshold=TRIM_THRESHOLD)
+                if mmap is not None and ok_trim:
+                    state.update(tuned=True, mmap_threshold=mmap, trim_threshold=TRIM_THRESHOLD)
                 else:
-                    reason = f"mallopt refused (M_MMAP_THRESHOLD: {ok_mmap}, M_TRIM_THRESHOLD: {ok_trim})"
+                    reason = f"mallopt refused (M_MMAP_THRESHOLD: {mmap is not None}, M_TRIM_THRESHOLD: {ok_trim})"
         if reason is not None:
             state["left_alone"] = reason
         _state = state

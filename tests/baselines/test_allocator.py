@@ -72,6 +72,24 @@ def test_the_allocator_is_left_alone_when_the_user_chose_otherwise(monkeypatch: 
     assert allocator.allocator_state() == state
 
 
+def test_a_glibc_that_caps_the_mmap_threshold_gets_the_largest_it_takes(monkeypatch: pytest.MonkeyPatch) -> None:
+    calls: list[tuple[int, int]] = []
+
+    class CappedLibc:
+        def mallopt(self, param: int, value) -> int:
+            calls.append((param, value.value))
+            return 0 if param == allocator._M_MMAP_THRESHOLD and value.value > 32 << 20 else 1
+
+    monkeypatch.setattr(allocator, "_state", None)
+    monkeypatch.setattr(allocator.platform, "libc_ver", lambda: ("glibc", "2.31"))
+    monkeypatch.setattr(allocator, "_reason_not_to", lambda: None)
+    monkeypatch.setattr(allocator.ctypes, "CDLL", lambda _: CappedLibc())
+    state = allocator.tune_allocator()
+    assert state == {"library": "glibc 2.31", "tuned": True, "mmap_threshold": 32 << 20,
+                     "trim_threshold": allocator.TRIM_THRESHOLD}
+    assert calls[0] == (allocator._M_MMAP_THRESHOLD, allocator.MMAP_THRESHOLD)
+
+
 def test_other_c_libraries_are_left_alone(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(allocator, "_state", None)
     monkeypatch.delenv("PLACEBENCH_MALLOC", raising=False)
