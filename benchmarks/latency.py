@@ -3,7 +3,8 @@
 For each localizer (``unified`` random weights, ``unified-imagenet``, ``gem-lite0``, ``alexnet-fc6`` random
 weights), built on a small database, every round times
 
-* ``localize()`` on every query frame in turn (a fresh episode), then
+* ``localize()`` on the round's query frames in turn (the page: 24 rounds of the next 6 of 24 frames, one
+  episode going on; ``block=None``: every frame, a fresh episode each round), then
 * each of its parts **alone, back to back** over the same frames: all the preprocessing, then every
   network forward, then every search, then every matching step (the parts' inputs are computed before
   the timed loop), each in the thread sizes ``localize()`` gives that part (:class:`baselines.threads.
@@ -192,9 +193,11 @@ def _time_parts(loc: Any, frames: Sequence[np.ndarray], thread_counts: Sequence[
 
 def measure(name: str, database: Any, frames: Sequence[np.ndarray], *, dataset: str, rounds: int = 3,
             busy: bool = False, best_threads: bool = False, localizer: Any = None,
-            build: bool = True) -> LatencyResult:
+            build: bool = True, block: int | None = None) -> LatencyResult:
     """Interleaved rounds of ``localize()`` and its parts alone (module docstring); ``build=False``: the
-    given ``localizer`` is already built on ``database``."""
+    given ``localizer`` is already built on ``database``. ``block``: frames per round (default: all of them),
+    the next ``block`` frames in turn each round: short rounds interleave the two sides finely, so a drift of
+    the shared machine's speed (measured here: +-15% over tens of seconds) falls on both alike."""
     from placebench.threads import cpu_count
 
     loc = localizer if localizer is not None else make_localizer(name)
@@ -210,16 +213,19 @@ def measure(name: str, database: Any, frames: Sequence[np.ndarray], *, dataset: 
         load0 = os.getloadavg()[0]
         for frame in frames[:3]:  # warm-up: allocator, oneDNN kernels, the spare-core sampler
             loc.localize({"image": frame})
-        for _ in range(rounds):
-            loc.reset()
+        size = len(frames) if block is None else max(1, min(int(block), len(frames)))
+        for r in range(rounds):
+            chunk = [frames[(r * size + j) % len(frames)] for j in range(size)]
+            if block is None:
+                loc.reset()
             these = []
-            for frame in frames:
+            for frame in chunk:
                 t0 = time.perf_counter()
                 loc.localize({"image": frame})
                 these.append(time.perf_counter() - t0)
                 for k, v in loc.last_timings().items():
                     inside.setdefault(k, []).append(v)
-            parts, used = _time_parts(loc, frames, counts)
+            parts, used = _time_parts(loc, chunk, counts)
             loc_times += these
             for k, v in parts.items():
                 part_times.setdefault(k, []).extend(v)
@@ -297,7 +303,7 @@ def measure_extraction(loc: Any, database: Any, *, rounds: int = 3) -> dict[str,
 def run_all(*, quick: bool = False, names: Sequence[str] = tuple(LOCALIZERS),
             busy_modes: Sequence[bool] = (False, True), progress: bool = True) -> list[LatencyResult]:
     """Every localizer of ``names`` on the synthetic route at 224 and on a 120x160 image tree, idle and busy."""
-    n_db, n_q, rounds = (40, 12, 2) if quick else (111, 24, 5)
+    n_db, n_q, rounds, block = (40, 12, 2, None) if quick else (111, 24, 24, 6)
     results = []
     with tempfile.TemporaryDirectory(prefix="placebench-latency-") as tmp:
         datasets = {"synthetic 224x224": synthetic_episode(n_db, n_q),
@@ -307,7 +313,7 @@ def run_all(*, quick: bool = False, names: Sequence[str] = tuple(LOCALIZERS),
                 loc = make_localizer(name)
                 loc.build(database)
                 for busy in busy_modes:
-                    r = measure(name, database, frames, dataset=dataset, rounds=rounds, busy=busy,
+                    r = measure(name, database, frames, dataset=dataset, rounds=rounds, block=block, busy=busy,
                                 best_threads=busy, localizer=loc, build=False)
                     results.append(r)
                     if progress:
