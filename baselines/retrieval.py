@@ -23,9 +23,8 @@ loop on one core while the other core idles: about 8-9 ms at 10,000 x 2560, vers
 OpenBLAS ``sgemv`` (two threads, memory-bandwidth bound). :class:`ExactIndex` therefore computes
 ``||d||^2 - 2 q.d`` with one BLAS mat-vec over the (contiguous, float32) database with ``||d||^2``
 precomputed, selects candidates with ``argpartition``-style selection, and re-ranks the few candidates
-exactly. On an oversubscribed machine (load average >= cores) a threaded sgemv waits for a descheduled
-OpenBLAS worker, so the single-query scan of a small (<= 32 MiB) database then runs single-threaded
-(``blas_threads="auto"``). See
+exactly. When other processes hold a core a threaded sgemv waits for a descheduled OpenBLAS worker, so the
+single-query scan of a small (<= 32 MiB) database then runs single-threaded (``blas_threads="auto"``). See
 docs/performance.md for the measurements.
 """
 
@@ -36,7 +35,6 @@ import inspect
 import math
 import numbers
 import os
-import time
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, Literal
@@ -45,6 +43,7 @@ import numpy as np
 
 from placebench.atomic import atomic_path
 from placebench.errors import MissingDependencyError, RetrievalInputError
+from placebench.threads import cpu_count, spare_cores
 
 __all__ = [
     "STORAGES",
@@ -204,10 +203,11 @@ class ExactIndex:
         blas_threads: the single-query mat-vec of the exact float32 pass: ``"all"`` (one OpenBLAS sgemv,
             threaded: fastest on an idle machine, the scan is memory-bandwidth bound), ``"one"`` (row blocks
             small enough for OpenBLAS to run each on one thread: never waits for another core) or ``"auto"``
-            (default: ``"one"`` for a database of at most 32 MiB while the 1-minute load average is at least
-            the number of cores, checked at most once a second, else ``"all"``). Measured on the shared 2-core
-            machine at load 13-17: a threaded sgemv over 1,000-3,000 x 2560 (10-31 MB) took 20-52 ms (its
-            worker thread waits for a core), single-threaded 1.2-2.1 ms; from about 50 MB on (10,000 x 1280
+            (default: ``"one"`` for a database of at most 32 MiB while other processes hold more than half a
+            core, :func:`placebench.threads.spare_cores`, sampled at most once a second, else ``"all"``).
+            Measured on the shared 2-core machine at load 13-17: a threaded sgemv over 1,000-3,000 x 2560
+            (10-31 MB) took 20-52 ms (its worker thread waits for a core), single-threaded 1.2-2.1 ms; from
+            about 50 MB on (10,000 x 1280
             and larger) the threaded scan was as fast or faster even under that load (the wait is a fixed cost,
             the scan time grows with the database). The answer is the same either way (the exactness bound
             holds for any summation order).
@@ -249,7 +249,6 @@ class ExactIndex:
         if blas_threads not in ("auto", "all", "one"):
             raise RetrievalInputError(f"blas_threads must be 'auto', 'all' or 'one', got {blas_threads!r}")
         self.blas_threads: str = blas_threads
-        self._load_checked = (-1.0, False)  # (monotonic time, oversubscribed) of the last load-average check
         if storage not in STORAGES:
             raise RetrievalInputError(f"unknown storage {storage!r}; expected one of {', '.join(STORAGES)}")
         if chunk_rows is not None and (isinstance(chunk_rows, bool) or int(chunk_rows) < 1):
@@ -420,15 +419,9 @@ class ExactIndex:
             return self.blas_threads == "one"
         if self._db.nbytes > _ONE_THREAD_MAX_BYTES:
             return False
-        now = time.monotonic()
-        checked, busy = self._load_checked
-        if now - checked >= 1.0:
-            try:
-                busy = os.getloadavg()[0] >= (os.cpu_count() or 1)
-            except OSError:  # no load average on this platform
-                busy = False
-            self._load_checked = (now, busy)
-        return busy
+        # the cores the *other* processes leave (this process's own threads do not count, unlike in the load
+        # average, which also lags a minute behind): sampled at most once a second
+        return spare_cores() < cpu_count() - 0.5
 
     def _tau(self, q: np.ndarray, qq: float | None = None, terms: int | None = None) -> float:
         """Bound on |a_i - (e_i - ||q||^2)| for every row i (see the class docstring); ``qq``: ``q @ q``;

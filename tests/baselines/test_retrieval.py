@@ -331,12 +331,13 @@ def test_blas_threads_choices_give_the_same_exact_answer(
             assert_same(results[-1], tied_db, q, 5)
     assert ExactIndex(tied_db, blas_threads="one")._one_blas_thread()
     assert not ExactIndex(tied_db, blas_threads="all")._one_blas_thread()
-    monkeypatch.setattr(retrieval.os, "getloadavg", lambda: (1e6, 0.0, 0.0))
-    assert ExactIndex(tied_db)._one_blas_thread()  # auto: an oversubscribed machine
+    monkeypatch.setattr(retrieval, "cpu_count", lambda: 2)
+    monkeypatch.setattr(retrieval, "spare_cores", lambda: 1.0)
+    assert ExactIndex(tied_db)._one_blas_thread()  # auto: another process holds a core
     monkeypatch.setattr(retrieval, "_ONE_THREAD_MAX_BYTES", tied_db.nbytes - 1)
     assert not ExactIndex(tied_db)._one_blas_thread()  # ... but a database too large to gain from one thread
     monkeypatch.setattr(retrieval, "_ONE_THREAD_MAX_BYTES", tied_db.nbytes)
-    monkeypatch.setattr(retrieval.os, "getloadavg", lambda: (0.0, 0.0, 0.0))
+    monkeypatch.setattr(retrieval, "spare_cores", lambda: 1.8)  # this process's own threads do not count
     assert not ExactIndex(tied_db)._one_blas_thread()
     with pytest.raises(RetrievalInputError, match="blas_threads"):
         ExactIndex(tied_db, blas_threads="two")
