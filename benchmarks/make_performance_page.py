@@ -800,7 +800,8 @@ def _plots(results: dict, out: Path) -> None:
     _plot_approximate(results["approximate"], results["single"], out, results["compressed_kind"], n)
 
 
-def run_latency(out: Path, *, quick: bool, quickstart: bool, parts: tuple[str, ...] | None = None) -> dict:
+def run_latency(out: Path, *, quick: bool, quickstart: bool, parts: tuple[str, ...] | None = None,
+                exact_max_gib: float = 1.0) -> dict:
     """The end-to-end section only (issue 15; :mod:`benchmarks.latency_page`); writes ``<out>/{LATENCY_JSON}``."""
     from benchmarks.latency_page import measure_section
     from placebench.atomic import atomic_write
@@ -811,7 +812,7 @@ def run_latency(out: Path, *, quick: bool, quickstart: bool, parts: tuple[str, .
         atomic_write(out / LATENCY_JSON, json.dumps(partial, indent=1, default=float).encode())
 
     previous = json.loads((out / LATENCY_JSON).read_text()) if parts and (out / LATENCY_JSON).is_file() else None
-    lat = measure_section(quick=quick, quickstart=quickstart, checkpoint=save,
+    lat = measure_section(quick=quick, quickstart=quickstart, checkpoint=save, max_gib=exact_max_gib,
                           **({"parts": parts, "previous": previous} if parts else {}))
     save(lat)
     return lat
@@ -931,6 +932,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--latency-parts", default=None, metavar="PART[,PART...]",
                         help="with --section latency: measure only these of steps, extraction, exact, quickstart and "
                              "keep the others (dated) from <out>/performance_latency.json")
+    parser.add_argument("--exact-max-gib", type=float, default=1.0, metavar="GIB",
+                        help="with --section latency: the largest float32 database of the ExactIndex-vs-mat-vec part "
+                             "(default 1; 8 also runs 100,000 x 4096 and 100,000 x 20,480, about 3 more minutes)")
     parser.add_argument("--no-quickstart", action="store_true",
                         help="skip the quick start's cold and warm runs (about 2 minutes on idle cores)")
     parser.add_argument(
@@ -956,7 +960,8 @@ def main(argv: list[str] | None = None) -> int:
             if parts and not set(parts) <= set(SECTION_PARTS):
                 parser.error(f"--latency-parts: unknown part(s) {sorted(set(parts) - set(SECTION_PARTS))}; known: "
                              f"{', '.join(SECTION_PARTS)}")
-            run_latency(out, quick=args.quick, quickstart=not args.no_quickstart, parts=parts)
+            run_latency(out, quick=args.quick, quickstart=not args.no_quickstart, parts=parts,
+                        exact_max_gib=args.exact_max_gib)
         if previous.parent != out:
             (out / "performance.json").write_text(previous.read_text())
         _plots(results, out)
