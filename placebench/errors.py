@@ -131,6 +131,29 @@ class FolderLockedError(PlacebenchError, BlockingIOError):
     """Another process is writing the same result folder (a report directory) right now; nothing was written."""
 
 
+class ReportSaveError(PlacebenchError, OSError):
+    """A finished report could not be saved into its folder (disk full, folder unwritable or locked by another
+    writer). Raised by :func:`placebench.report_rescue.save_report` after it saved the report into a fallback
+    folder instead: ``rescued`` is that folder (``None`` when no fallback accepted it either), ``target`` the
+    folder that refused it, ``summary_json`` the headline figures as one line of JSON."""
+
+    def __init__(self, message: str, *, target: object = None, rescued: object = None,
+                 summary_json: str = "") -> None:
+        super().__init__(message)
+        self.target, self.rescued, self.summary_json = target, rescued, summary_json
+
+    def __str__(self) -> str:  # OSError would format a 1-tuple of args oddly otherwise
+        return str(self.args[0]) if self.args else ""
+
+    def __reduce__(self) -> tuple[object, ...]:
+        """Picklable (Ray workers) although ``__init__`` takes keywords."""
+        return (_rebuild_save_error, (str(self), self.target, self.rescued, self.summary_json))
+
+
+def _rebuild_save_error(message: str, target: object, rescued: object, summary_json: str) -> ReportSaveError:
+    return ReportSaveError(message, target=target, rescued=rescued, summary_json=summary_json)
+
+
 class UnwritablePathError(PlacebenchError, OSError):
     """An output path cannot be written (its folder is a file, read-only, or not creatable); checked up front."""
 

@@ -10,8 +10,9 @@ Errors are reported here, for every command, in one line on stderr (``placebench
 any notes the command attached to the exception (PEP 678 ``__notes__``); ``--debug`` (before or after the
 command name) adds the traceback. Exit status: 0 success, 2 bad input (a
 :class:`~placebench.errors.PlacebenchError`, or an argparse usage error), 1 a run stopped by its
-localizer or environment (:class:`~placebench.errors.EvaluationInterrupted`) or any other unexpected
-exception (a plugin's bug), 130 Ctrl-C.
+localizer or environment (:class:`~placebench.errors.EvaluationInterrupted`), a finished run whose report
+its folder refused (:class:`~placebench.errors.ReportSaveError`: saved elsewhere, the message says where) or
+any other unexpected exception (a plugin's bug), 130 Ctrl-C.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import warnings
 from collections.abc import Callable, Iterator, Sequence
 from importlib.metadata import EntryPoint, entry_points
 
-from placebench.errors import EvaluationInterrupted, MissingDependencyError, PlacebenchError
+from placebench.errors import EvaluationInterrupted, MissingDependencyError, PlacebenchError, ReportSaveError
 from placebench.extras import is_missing_dependency, missing_module_error
 
 CORE_COMMANDS: dict[str, str] = {
@@ -180,6 +181,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INTERRUPTED
     except EvaluationInterrupted as exc:
         report_error(args.command, exc, debug=debug, headline=f"error: {exc}{hint}")
+        return EXIT_FAILED
+    except ReportSaveError as exc:  # the work is done and kept elsewhere: a failure, not bad input
+        report_error(args.command, exc, debug=debug, headline=f"error: {exc}")
         return EXIT_FAILED
     except PlacebenchError as exc:
         report_error(args.command, exc, debug=debug, headline=f"error: {exc}")

@@ -14,7 +14,10 @@ refused, naming the key, instead of silently becoming a string.
 ``--out`` is checked before anything is built: it must be creatable and writable, and must not hold a
 report unless ``--overwrite`` is given. A run that stops early (its localizer raised, or Ctrl-C) saves
 the frames scored so far there as a partial report marked incomplete; with ``--overwrite``, an earlier
-report in ``--out`` is kept and the partial report goes to ``DIR.incomplete`` beside it.
+report in ``--out`` is kept and the partial report goes to ``DIR.incomplete`` beside it. A report that
+``--out`` refuses when the run ends (disk full, folder made read-only, locked by another writer) is saved
+into a fallback folder instead (:func:`placebench.report_rescue.save_report`): one line says where and how
+to move it, the exit status is 1, and if no fallback takes it the summary is printed on stdout as JSON.
 """
 
 from __future__ import annotations
@@ -169,6 +172,8 @@ def add_note(exc: BaseException, note: str) -> None:
 def _keep_partial(exc: Any, out: Path, had_report: bool, loc_kwargs: dict[str, Any]) -> None:
     """Save a stopped run's partial report (if it scored any frame) and say where, as a note on ``exc``."""
     from placebench.cli.output import holds_report
+    from placebench.errors import ReportSaveError
+    from placebench.report_rescue import save_report
 
     report = exc.partial_report
     if report is None:
@@ -189,10 +194,11 @@ def _keep_partial(exc: Any, out: Path, had_report: bool, loc_kwargs: dict[str, A
                 pass
     report.metadata["localizer"]["args"] = json.loads(json.dumps(loc_kwargs))
     try:
-        report.save(target)
-    except Exception as save_error:
-        add_note(exc, f"the {len(report)} frames scored could not be saved to {target}: "
-                      f"{type(save_error).__name__}: {save_error}")
+        save_report(report, target)
+    except ReportSaveError as save_error:
+        add_note(exc, f"{len(report)} frames were scored before it, but {save_error}")
+        if save_error.rescued is None:
+            print(save_error.summary_json)
         return
     kept = f"; {out} keeps its earlier report" if had_report else ""
     add_note(exc, f"the {len(report)} frames scored before it were saved to {target} as a partial report "
@@ -201,9 +207,10 @@ def _keep_partial(exc: Any, out: Path, had_report: bool, loc_kwargs: dict[str, A
 
 def run(args: argparse.Namespace) -> int:
     from placebench.cli.output import check_report_dir, holds_report
-    from placebench.errors import EvaluationCancelled, EvaluationInterrupted
+    from placebench.errors import EvaluationCancelled, EvaluationInterrupted, ReportSaveError
     from placebench.evaluation import evaluate, resolve_env_id
     from placebench.registry import create_localizer
+    from placebench.report_rescue import save_report
 
     env_kwargs = parse_pairs(args.env_args, "--env-arg")
     if args.sealed:
@@ -223,11 +230,16 @@ def run(args: argparse.Namespace) -> int:
         _keep_partial(exc, out, had_report, loc_kwargs)
         raise
     report.metadata["localizer"]["args"] = json.loads(json.dumps(loc_kwargs))
-    path = report.save(out)
     s = report.summary
     print(f"{args.localizer} on {args.env} ({args.protocol}, {args.episodes} episode(s), {len(report)} frames): "
           f"precision {s['precision']:.3f}  recall {s['recall']:.3f}  recall_paper {s['recall_paper']:.3f}  "
-          f"max_f1 {s['max_f1']:.3f}  auprc {s['auprc']:.3f}")
+          f"max_f1 {s['max_f1']:.3f}  auprc {s['auprc']:.3f}", flush=True)
+    try:
+        path = save_report(report, out)  # a refused save goes to a fallback folder, never lost
+    except ReportSaveError as exc:
+        if exc.rescued is None:  # nowhere to save it: the figures at least survive on stdout
+            print(exc.summary_json, flush=True)
+        raise
     print(f"report written to {path}")
     return 0
 

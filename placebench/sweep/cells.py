@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from placebench.errors import LocalizerError, PlacebenchError, ReportError
+from placebench.errors import LocalizerError, ReportError
 
 __all__ = ["Cell", "cell_is_done", "check_localizer_args", "localizer_factory_for", "make_localizer", "run_cell"]
 
@@ -143,12 +143,18 @@ def cell_is_done(cell: Cell, directory: str | Path) -> tuple[bool, str]:
 def run_cell(cell: Cell, directory: str | Path, *, threads: int | None = None) -> dict[str, Any]:
     """Run one cell and save its report to ``directory`` (atomically, :meth:`Report.save`).
 
+    A report ``directory`` refuses (disk full, locked) is saved into a fallback folder and the cell fails
+    with :class:`placebench.errors.ReportSaveError` saying where it is and how to move it
+    (:func:`placebench.report_rescue.save_report`): moved into place, the next run of the sweep finds the
+    cell done.
+
     ``threads``: the CPU threads this cell may use (its Ray ``num_cpus``); set with
     :func:`placebench.threads.configure_threads` before the localizer is built. Returns the cell's
     timings and headline metrics for ``sweep.json``. Errors propagate (the engine records them).
     """
     from placebench.errors import EvaluationInterrupted, LocalizerError
     from placebench.evaluation import evaluate
+    from placebench.report_rescue import save_report
 
     t0 = time.perf_counter()
     if threads is not None:
@@ -165,12 +171,7 @@ def run_cell(cell: Cell, directory: str | Path, *, threads: int | None = None) -
     report.metadata["localizer"]["args"] = json.loads(_canonical(cell.args))
     report.metadata["sweep"] = {"cell": cell.id, "spec": cell.to_dict()}
     evaluated = time.perf_counter()
-    try:
-        report.save(directory)
-    except PlacebenchError:
-        raise
-    except OSError as exc:
-        raise ReportError(f"{directory}: cannot write the report ({exc})") from exc
+    save_report(report, directory)  # refused: saved elsewhere, and the cell fails saying where (ReportSaveError)
     done = time.perf_counter()
     summary = {k: report.summary.get(k) for k in ("precision", "recall", "max_f1", "auprc")}
     return {"timings": {"construct_s": built - t0, "evaluate_s": evaluated - built, "save_s": done - evaluated,

@@ -245,3 +245,115 @@ def test_oracle_needs_only_the_env(tmp_path):
     report = Report.load(out)
     assert report.summary["precision"] == 1.0 and report.summary["recall"] == 1.0 and len(report) == 8
     assert report.metadata["localizer"]["bound_environment"] is True
+
+
+# --- 4. the finished run's report is never lost when --out refuses the save ------------------------------
+def _refuse_writes(monkeypatch: pytest.MonkeyPatch, *folders: Path, everywhere: bool = False) -> None:
+    """Make every atomic write into ``folders`` (or into any folder) fail with ENOSPC (a full disk)."""
+    import errno
+
+    from placebench import atomic
+
+    real = atomic.atomic_write
+    refused = {f.resolve() for f in folders}
+
+    def write(path, data):
+        folder = Path(path).resolve().parent
+        if everywhere or any(f == folder or f in folder.parents for f in refused):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+        return real(path, data)
+
+    monkeypatch.setattr(atomic, "atomic_write", write)
+
+
+@pytest.fixture
+def system_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """The system temp folder of the test: where the fallback folder goes."""
+    import tempfile
+
+    folder = tmp_path / "system-tmp"
+    folder.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(folder))
+    return folder
+
+
+def _fallbacks(folder: Path) -> list[Path]:
+    return sorted(p for p in folder.iterdir() if "placebench-unsaved-" in p.name)
+
+
+def test_a_full_disk_at_the_end_saves_the_report_elsewhere(tmp_path, capsys, flaky, monkeypatch, system_tmp):
+    import json
+    import subprocess
+
+    expected = tmp_path / "expected"
+    assert main(["run", "flaky", *SYNTH, "--arg", "fail_at=99", "--out", str(expected)]) == 0
+    capsys.readouterr()
+    out = tmp_path / "run"
+    _refuse_writes(monkeypatch, out)
+    assert main(["run", "flaky", *SYNTH, "--arg", "fail_at=99", "--out", str(out)]) == 1
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    [fallback] = _fallbacks(system_tmp)
+    assert len(lines) == 1 and "Traceback" not in captured.err, lines
+    assert lines[0].startswith(f"placebench run: error: the report could not be saved to {out} (ENOSPC: No space "
+                               f"left on device ({out / 'queries.csv'})); it was saved instead to {fallback} "), lines
+    assert "precision" in captured.out  # the figures are printed whatever happens to the save
+    assert not (out / "summary.json").exists()
+    rescued = Report.load(fallback)
+    want = Report.load(expected)
+    assert json.dumps(rescued.summary, sort_keys=True) == json.dumps(want.summary, sort_keys=True)  # NaN == NaN
+    assert rescued.undefined == want.undefined and len(rescued) == len(want) and rescued.complete
+    assert rescued.metadata["localizer"]["args"] == {"fail_at": 99}
+    monkeypatch.undo()  # the disk has room again: the printed command moves the report into place
+    move = lines[0].split("move it there with: ", 1)[1]
+    subprocess.run(move, shell=True, check=True)
+    assert Report.load(out) == rescued
+
+
+def test_a_folder_locked_by_another_writer_saves_the_report_elsewhere(tmp_path, capsys, flaky, system_tmp):
+    from placebench.atomic import folder_lock
+
+    out = tmp_path / "run"
+    with folder_lock(out):  # another writer holds --out while the run ends
+        assert main(["run", "flaky", *SYNTH, "--arg", "fail_at=99", "--out", str(out)]) == 1
+    lines = _err_lines(capsys)
+    [fallback] = _fallbacks(system_tmp)
+    assert len(lines) == 1 and "FolderLockedError" in lines[0] and f"saved instead to {fallback}" in lines[0]
+    assert len(Report.load(fallback)) == 21
+
+
+def test_the_report_goes_beside_out_when_the_temp_folder_refuses_it_too(tmp_path, capsys, flaky, monkeypatch,
+                                                                         system_tmp):
+    out = tmp_path / "run"
+    _refuse_writes(monkeypatch, out, system_tmp)
+    assert main(["run", "flaky", *SYNTH, "--arg", "fail_at=99", "--out", str(out)]) == 1
+    [fallback] = _fallbacks(tmp_path)
+    assert fallback.name.startswith("run.placebench-unsaved-") and _fallbacks(system_tmp) == []
+    assert f"saved instead to {fallback}" in _err_lines(capsys)[0] and len(Report.load(fallback)) == 21
+
+
+def test_when_no_folder_takes_the_report_its_summary_is_printed(tmp_path, capsys, flaky, monkeypatch, system_tmp):
+    import json
+
+    out = tmp_path / "run"
+    _refuse_writes(monkeypatch, everywhere=True)
+    assert main(["run", "flaky", *SYNTH, "--arg", "fail_at=99", "--out", str(out)]) == 1
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and "nor to a fallback folder" in lines[0] and "summary follows on stdout" in lines[0]
+    summary = json.loads(captured.out.strip().splitlines()[-1])
+    assert summary["localizer"] == "flaky" and summary["n_rows"] == 21 and set(summary["metrics"]) >= {"max_f1"}
+    assert _fallbacks(system_tmp) == [] and _fallbacks(tmp_path) == []  # no empty fallback folder left behind
+
+
+def test_a_partial_report_that_out_refuses_is_saved_elsewhere(tmp_path, capsys, flaky, monkeypatch, system_tmp):
+    out = tmp_path / "run"
+    _refuse_writes(monkeypatch, out)
+    assert main(["run", "flaky", *SYNTH, "--arg", "fail_at=5", "--out", str(out)]) == 1
+    lines = _err_lines(capsys)
+    [fallback] = _fallbacks(system_tmp)
+    assert lines[0].startswith("placebench run: error: flaky raised ValueError at episode 0, frame 5: boom")
+    assert lines[1].startswith("placebench run: 5 frames were scored before it, but the report could not be saved "
+                               f"to {out} (ENOSPC") and f"saved instead to {fallback}" in lines[1]
+    partial = Report.load(fallback)
+    assert len(partial) == 5 and not partial.complete
