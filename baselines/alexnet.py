@@ -27,6 +27,7 @@ import torch
 from torch import nn
 
 from baselines.global_descriptor import GlobalDescriptorLocalizer, find_checkpoint, load_state_dict
+from placebench.arguments import check_choice
 from placebench.errors import CheckpointError
 
 ALEXNET_WEIGHTS_FILE = "alexnet-owt-7be5be79.pth"
@@ -95,8 +96,8 @@ class AlexNetLocalizer(GlobalDescriptorLocalizer):
 
     def __init__(self, layer: str = "fc6", *, weights: str | os.PathLike[str] | None = None,
                  random_init: bool = False, **kwargs: Any) -> None:
+        self.layer = check_choice(layer, "layer", LAYERS, who="alexnet-fc6")  # before anything is built
         super().__init__(**kwargs)
-        self.layer = str(layer)
         self.weights = None if weights is None else os.fspath(weights)
         self.random_init = bool(random_init) and weights is None
         self.net = AlexNetTrunk(build_alexnet(weights=weights, random_init=random_init), self.layer)

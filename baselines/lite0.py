@@ -26,6 +26,7 @@ import torch
 from torch import nn
 
 from baselines.global_descriptor import GlobalDescriptorLocalizer, load_state_dict
+from placebench.arguments import check_number
 from placebench.errors import CheckpointError, WeightsNotFoundError
 
 TIMM_ARCH = "tf_efficientnet_lite0"
@@ -134,10 +135,9 @@ class Lite0GeMLocalizer(GlobalDescriptorLocalizer):
 
     def __init__(self, *, p: float = 3.0, weights: str | os.PathLike[str] | None = None,
                  random_init: bool = False, **kwargs: Any) -> None:
+        p = check_number(p, "p (the GeM exponent)", above=0, who="gem-lite0")  # before anything is built
         super().__init__(**kwargs)
-        if not p > 0:
-            raise ValueError(f"gem-lite0: the GeM exponent p must be > 0, got {p}")
-        self.p = float(p)
+        self.p = p
         self.weights = None if weights is None else os.fspath(weights)
         self.random_init = bool(random_init) and weights is None
         self.net = build_lite0(weights=weights, random_init=random_init).to(self.device)

@@ -21,8 +21,10 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
+from baselines.image_input import check_image
 from placebench import Answer, EpisodeData, Localizer, Traverse
-from placebench.errors import LocalizerArgumentError, LocalizerError, PlacebenchError
+from placebench.arguments import check_int, check_ints, check_number
+from placebench.errors import LocalizerArgumentError, LocalizerError, LocalizerInputError, PlacebenchError
 
 __all__ = ["OracleLocalizer", "PixelNNLocalizer", "RandomLocalizer", "pixel_descriptor", "pixel_descriptors"]
 
@@ -30,12 +32,13 @@ __all__ = ["OracleLocalizer", "PixelNNLocalizer", "RandomLocalizer", "pixel_desc
 # --------------------------------------------------------------------------------------------------------
 # pixel descriptors
 # --------------------------------------------------------------------------------------------------------
-def pixel_descriptor(image: np.ndarray, size: tuple[int, int] = (32, 64), patch: int = 8) -> np.ndarray:
+def pixel_descriptor(image: np.ndarray, size: tuple[int, int] = (32, 64), patch: int = 8, *,
+                     who: str = "pixel_descriptor", what: str = "image") -> np.ndarray:
     """A downsampled, patch-normalised, unit-length grey-level descriptor of one image.
 
     Steps (SeqSLAM's image pre-processing, Milford & Wyeth 2012):
 
-    1. grey level ``g = mean(R, G, B)`` (a 2-D image is taken as grey already);
+    1. grey level ``g = mean(R, G, B)`` (a 2-D or ``H x W x 1`` image is taken as grey already);
     2. area-average downsampling (Pillow ``BOX``) to ``size = (H, W)``;
     3. patch normalisation: the image is cut into non-overlapping ``patch x patch`` blocks (the last
        row/column of blocks may be smaller) and each block is mapped to ``(g - mean) / std``; a flat block
@@ -44,26 +47,26 @@ def pixel_descriptor(image: np.ndarray, size: tuple[int, int] = (32, 64), patch:
        product of two descriptors is their cosine similarity.
 
     Args:
-        image: ``H x W x 3`` (or ``H x W``) array, any numeric dtype (uint8 0..255 expected).
+        image: ``H x W x 3``, ``H x W x 1`` or ``H x W`` array of integers or finite floats (uint8 0..255
+            expected), of any size (it is resampled to ``size``).
         size: ``(H, W)`` after downsampling.
         patch: side of the normalisation blocks in downsampled pixels (``patch >= 1``).
+        who, what: how errors name the caller and the image.
 
     Returns:
         float32 array of length ``H * W``.
+
+    Raises:
+        LocalizerInputError: an image of another shape (RGBA included), empty, of a non-numeric dtype or
+            with NaN/inf pixels (:func:`baselines.image_input.check_image`).
+        LocalizerArgumentError: ``size`` is not two integers >= 1 or ``patch`` not an integer >= 1.
     """
-    arr = np.asarray(image)
-    if arr.ndim == 3:
-        grey = arr.astype(np.float32).mean(axis=2)
-    elif arr.ndim == 2:
-        grey = arr.astype(np.float32)
-    else:
-        raise ValueError(f"pixel_descriptor expects an H x W x C or H x W image, got shape {arr.shape}")
-    h, w = int(size[0]), int(size[1])
-    if h <= 0 or w <= 0 or int(patch) <= 0:
-        raise ValueError(f"pixel_descriptor: size and patch must be positive, got size={size}, patch={patch}")
+    h, w = check_ints(size, "size", count=2, minimum=1, who=who)
+    p = check_int(patch, "patch", minimum=1, who=who)
+    arr = check_image(image, who, what)
+    grey = arr.astype(np.float32).mean(axis=2) if arr.ndim == 3 else arr.astype(np.float32)
     small = np.asarray(Image.fromarray(grey, mode="F").resize((w, h), Image.Resampling.BOX), dtype=np.float32)
     out = np.empty_like(small)
-    p = int(patch)
     for y in range(0, h, p):
         for x in range(0, w, p):
             block = small[y:y + p, x:x + p]
@@ -75,14 +78,18 @@ def pixel_descriptor(image: np.ndarray, size: tuple[int, int] = (32, 64), patch:
 
 
 def pixel_descriptors(images: Iterable[np.ndarray], size: tuple[int, int] = (32, 64), patch: int = 8,
-                      *, total: int | None = None, progress: bool = False) -> np.ndarray:
-    """:func:`pixel_descriptor` of every image, stacked into a float32 ``[N, H * W]`` matrix."""
+                      *, total: int | None = None, progress: bool = False, who: str = "pixel_descriptors",
+                      what: str = "image") -> np.ndarray:
+    """:func:`pixel_descriptor` of every image, stacked into a float32 ``[N, H * W]`` matrix (an error names
+    the image by its index: ``"WHAT 3"``)."""
     from tqdm.auto import tqdm
 
-    rows = [pixel_descriptor(img, size, patch)
-            for img in tqdm(images, total=total, desc="pixel descriptors", disable=not progress, leave=False)]
+    h, w = check_ints(size, "size", count=2, minimum=1, who=who)
+    rows = [pixel_descriptor(img, (h, w), patch, who=who, what=f"{what} {i}")
+            for i, img in enumerate(tqdm(images, total=total, desc="pixel descriptors", disable=not progress,
+                                         leave=False))]
     if not rows:
-        return np.zeros((0, int(size[0]) * int(size[1])), dtype=np.float32)
+        return np.zeros((0, h * w), dtype=np.float32)
     return np.stack(rows).astype(np.float32, copy=False)
 
 
@@ -99,18 +106,6 @@ def _top_k(scores: np.ndarray, k: int) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------------
 # localizers
 # --------------------------------------------------------------------------------------------------------
-def _positive_ints(name: str, value: Any, count: int) -> tuple[int, ...]:
-    """``value`` as ``count`` positive integers, else a ValueError naming ``name`` (checked at construction,
-    so a bad argument fails before any image is read)."""
-    items = list(value) if isinstance(value, (list, tuple, np.ndarray)) else None
-    ok = (items is not None and len(items) == count
-          and all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v > 0 for v in items))
-    if not ok:
-        shape = "a positive integer" if count == 1 else f"{count} positive integers"
-        raise ValueError(f"{name} must be {shape}, got {value!r}")
-    return tuple(int(v) for v in items)  # type: ignore[union-attr]
-
-
 class PixelNNLocalizer(Localizer):
     """Nearest neighbour on :func:`pixel_descriptor`; always answers, confidence = cosine similarity.
 
@@ -124,19 +119,23 @@ class PixelNNLocalizer(Localizer):
     version = "1"
 
     def __init__(self, size: Sequence[int] = (32, 64), patch: int = 8, ranking_k: int = 20) -> None:
-        self.size = _positive_ints("size", size, 2)
-        self.patch = _positive_ints("patch", [patch], 1)[0]
-        self.ranking_k = _positive_ints("ranking_k", [ranking_k], 1)[0]
+        h, w = check_ints(size, "size", count=2, minimum=1, who=self.name)
+        self.size = (h, w)
+        self.patch = check_int(patch, "patch", minimum=1, who=self.name)
+        self.ranking_k = check_int(ranking_k, "ranking_k", minimum=1, who=self.name)
         self._db: np.ndarray | None = None
 
     def build(self, database: Traverse) -> None:
-        self._db = pixel_descriptors(database, self.size, self.patch, total=len(database),
-                                     progress=len(database) > 500)
+        db = pixel_descriptors(database, self.size, self.patch, total=len(database), progress=len(database) > 500,
+                               who=self.name, what="database image")
+        if len(db) == 0:
+            raise LocalizerInputError(f"{self.name}: the database holds no image; expected at least one")
+        self._db = db
 
     def localize(self, observation: Mapping[str, np.ndarray]) -> Answer:
         if self._db is None:
             raise LocalizerError("pixel-nn: localize() called before build()")
-        q = pixel_descriptor(observation["image"], self.size, self.patch)
+        q = pixel_descriptor(observation["image"], self.size, self.patch, who=self.name, what="the query image")
         sims = self._db @ q
         ranking = _top_k(sims, self.ranking_k)
         best = int(ranking[0])
@@ -159,17 +158,9 @@ class RandomLocalizer(Localizer):
 
     def __init__(self, seed: int = 0, abstain_rate: float = 0.0, ranking_k: int = 20) -> None:
         # checked here, naming the argument: ranking_k=0 was an IndexError at the first frame
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise LocalizerArgumentError(f"random: seed must be an integer >= 0, got {seed!r}")
-        if (isinstance(abstain_rate, bool) or not isinstance(abstain_rate, (int, float, np.number))
-                or not 0.0 <= float(abstain_rate) <= 1.0):
-            raise LocalizerArgumentError(f"random: abstain_rate must be a number in [0, 1], got {abstain_rate!r}")
-        try:
-            self.ranking_k = _positive_ints("ranking_k", [ranking_k], 1)[0]
-        except ValueError as exc:
-            raise LocalizerArgumentError(f"random: {exc}") from None
-        self.seed = int(seed)
-        self.abstain_rate = float(abstain_rate)
+        self.seed = check_int(seed, "seed", minimum=0, who=self.name)
+        self.abstain_rate = check_number(abstain_rate, "abstain_rate", minimum=0, maximum=1, who=self.name)
+        self.ranking_k = check_int(ranking_k, "ranking_k", minimum=1, who=self.name)
         self._n_db = 0
         self._rng = np.random.default_rng(self.seed)
 
@@ -231,10 +222,7 @@ class OracleLocalizer(Localizer):
         self.env_id = env
         self.env_kwargs = dict(env_kwargs or {})
         self.episode_data = episode_data
-        try:
-            self.ranking_k = _positive_ints("ranking_k", [ranking_k], 1)[0]
-        except ValueError as exc:
-            raise LocalizerArgumentError(f"oracle: {exc}") from None
+        self.ranking_k = check_int(ranking_k, "ranking_k", minimum=1, who=self.name)
         self._table: dict[bytes, tuple[np.ndarray, list[int]]] | None = None
         self._n_db = 0
 

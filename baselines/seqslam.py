@@ -53,22 +53,26 @@ from typing import Any, ClassVar
 import numpy as np
 from PIL import Image
 
-from placebench.errors import InvalidActionError, LocalizerError
+from baselines.image_input import check_image
+from placebench.arguments import check_int, check_number, check_numbers
+from placebench.errors import LocalizerArgumentError, LocalizerError
 from placebench.localizer import Answer, Localizer
 from placebench.traverse import Traverse
 
 DEFAULT_VELOCITIES: tuple[float, ...] = (0.8, 0.9, 1.0, 1.1, 1.2)
 
 
-def preprocess(image: np.ndarray, *, width: int = 64, height: int = 32, patch: int = 8) -> np.ndarray:
+def preprocess(image: np.ndarray, *, width: int = 64, height: int = 32, patch: int = 8,
+               what: str = "image") -> np.ndarray:
     """Grey, downsampled, patch-normalised image as a flat ``float32`` vector of ``height * width`` values.
 
-    ``image`` is ``H x W x 3`` (or ``H x W``) uint8. ``width`` and ``height`` must be multiples of ``patch``.
+    ``image`` is ``H x W x 3``, ``H x W x 1`` or ``H x W`` uint8 (any size; other shapes, dtypes and NaN
+    pixels raise :class:`~placebench.errors.LocalizerInputError` naming ``what``:
+    :func:`baselines.image_input.check_image`). ``width`` and ``height`` must be multiples of ``patch``.
     """
-    arr = np.asarray(image)
-    if arr.ndim not in (2, 3) or (arr.ndim == 3 and arr.shape[2] not in (1, 3)):
-        raise InvalidActionError(f"seqslam: expected an H x W x 3 or H x W image, got shape {arr.shape}")
-    pil = Image.fromarray(arr.astype(np.uint8).squeeze())
+    arr = check_image(image, "seqslam", what)
+    pil = Image.fromarray(arr.astype(np.uint8).squeeze(axis=2) if arr.ndim == 3 and arr.shape[2] == 1
+                          else arr.astype(np.uint8))
     small = np.asarray(pil.convert("L").resize((width, height), Image.Resampling.BOX), dtype=np.float32)
     return patch_normalise(small, patch).ravel()
 
@@ -173,6 +177,11 @@ class SeqSLAMLocalizer(Localizer):
         uniqueness_window: the window around the best match excluded when taking the runner-up.
         min_uniqueness: abstain when the confidence (runner-up / best) is below this; ``None`` = always answer.
         num_candidates: length of the ranked candidate list in each answer.
+
+    Every argument is checked here (:mod:`placebench.arguments`): an integer argument must be an integer
+    (``2.5``, ``True`` or ``"3"`` are refused, never truncated), velocities finite and ``> 0``,
+    ``min_uniqueness`` a finite number ``>= 0``; a bad one raises
+    :class:`~placebench.errors.LocalizerArgumentError` naming it, the value and what is expected.
     """
 
     name: ClassVar[str] = "seqslam"
@@ -182,33 +191,32 @@ class SeqSLAMLocalizer(Localizer):
                  velocities: Sequence[float] = DEFAULT_VELOCITIES, contrast_window: int = 10,
                  uniqueness_window: int = 10, min_uniqueness: float | None = None,
                  num_candidates: int = 20) -> None:
-        if width <= 0 or height <= 0 or patch <= 0 or width % patch or height % patch:
-            raise ValueError(f"seqslam: width={width} and height={height} must be positive multiples of "
-                             f"patch={patch}")
-        if sequence_length < 1:
-            raise ValueError(f"seqslam: sequence_length must be >= 1, got {sequence_length}")
-        if not velocities or any(not np.isfinite(v) or v < 0 for v in velocities):
-            raise ValueError(f"seqslam: velocities must be a non-empty list of finite values >= 0, got {velocities}")
-        if contrast_window < 1 or uniqueness_window < 0 or num_candidates < 1:
-            raise ValueError("seqslam: contrast_window and num_candidates must be >= 1, uniqueness_window >= 0")
-        self.width, self.height, self.patch = int(width), int(height), int(patch)
-        self.sequence_length = int(sequence_length)
-        self.velocities = tuple(float(v) for v in velocities)
-        self.contrast_window = int(contrast_window)
-        self.uniqueness_window = int(uniqueness_window)
-        self.min_uniqueness = None if min_uniqueness is None else float(min_uniqueness)
-        self.num_candidates = int(num_candidates)
+        who = "seqslam"
+        self.width = check_int(width, "width", minimum=1, who=who)
+        self.height = check_int(height, "height", minimum=1, who=who)
+        self.patch = check_int(patch, "patch", minimum=1, who=who)
+        if self.width % self.patch or self.height % self.patch:
+            raise LocalizerArgumentError(f"seqslam: width={width} and height={height} must be multiples of "
+                                         f"patch={patch}")
+        self.sequence_length = check_int(sequence_length, "sequence_length", minimum=1, who=who)
+        self.velocities = check_numbers(velocities, "velocities", above=0, who=who)
+        self.contrast_window = check_int(contrast_window, "contrast_window", minimum=1, who=who)
+        self.uniqueness_window = check_int(uniqueness_window, "uniqueness_window", minimum=0, who=who)
+        self.min_uniqueness = (None if min_uniqueness is None else
+                               check_number(min_uniqueness, "min_uniqueness", minimum=0, who=who))
+        self.num_candidates = check_int(num_candidates, "num_candidates", minimum=1, who=who)
         self._db: np.ndarray | None = None
         self._history: list[np.ndarray] = []
 
-    def _prep(self, image: np.ndarray) -> np.ndarray:
-        return preprocess(image, width=self.width, height=self.height, patch=self.patch)
+    def _prep(self, image: np.ndarray, what: str = "the query image") -> np.ndarray:
+        return preprocess(image, width=self.width, height=self.height, patch=self.patch, what=what)
 
     def build(self, database: Traverse) -> None:
         from tqdm.auto import tqdm
 
-        rows = [self._prep(img) for img in tqdm(database, total=len(database), desc="seqslam: database",
-                                                 leave=False, disable=len(database) < 500)]
+        rows = [self._prep(img, f"database image {i}")
+                for i, img in enumerate(tqdm(database, total=len(database), desc="seqslam: database", leave=False,
+                                             disable=len(database) < 500))]
         self._db = np.stack(rows).astype(np.float32)
         self._history = []
 

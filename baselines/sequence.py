@@ -44,6 +44,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from placebench.arguments import check_int, check_number
 from placebench.errors import MatcherInputError
 
 __all__ = ["ConeMatcher", "ConeResult", "cone_match", "decide", "uniqueness_ratio"]
@@ -69,19 +70,16 @@ class _Params:
 
 
 def _check_params(n_db: int, n_q: int, v_min: float, v_max: float, window: int) -> _Params:
-    def _int(name: str, value: object, minimum: int) -> int:
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or int(value) < minimum:
-            raise MatcherInputError(f"cone matching: {name} must be an integer >= {minimum}, got {value!r}")
-        return int(value)
-
-    n_db, n_q, window = _int("n_db", n_db, 1), _int("n_q", n_q, 1), _int("window", window, 0)
-    try:
-        v_min, v_max = float(v_min), float(v_max)
-    except (TypeError, ValueError) as exc:
-        raise MatcherInputError(f"cone matching: v_min/v_max must be numbers, got {v_min!r}, {v_max!r}") from exc
-    if not (np.isfinite(v_min) and np.isfinite(v_max) and 0.0 <= v_min <= v_max):
-        raise MatcherInputError(
-            f"cone matching: speeds must satisfy 0 <= v_min <= v_max < inf, got v_min={v_min}, v_max={v_max}")
+    """The matcher's parameters checked (:mod:`placebench.arguments`): integers exactly (``2.5``, ``True`` and
+    ``"3"`` are refused, never truncated), speeds finite numbers with ``0 <= v_min <= v_max``."""
+    who, err = "cone matching", MatcherInputError
+    n_db = check_int(n_db, "n_db", minimum=1, who=who, error=err)
+    n_q = check_int(n_q, "n_q", minimum=1, who=who, error=err)
+    window = check_int(window, "window", minimum=0, who=who, error=err)
+    v_min = check_number(v_min, "v_min", minimum=0, who=who, error=err)
+    v_max = check_number(v_max, "v_max", minimum=0, who=who, error=err)
+    if v_min > v_max:
+        raise MatcherInputError(f"cone matching: speeds must satisfy v_min <= v_max, got v_min={v_min}, v_max={v_max}")
     return _Params(n_db, n_q, v_min, v_max, window)
 
 

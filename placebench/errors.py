@@ -77,6 +77,12 @@ class LocalizerError(PlacebenchError, RuntimeError):
     """A localizer broke the localizer protocol (found by ``placebench.testing.check_localizer``)."""
 
 
+class LocalizerInputError(LocalizerError, ValueError):
+    """A localizer was handed an image it cannot use (a query observation or a database image of the wrong
+    shape, channel count or dtype, empty, or with NaN/inf pixels); the message names the localizer, which
+    image, what it is and what is expected."""
+
+
 class LocalizerArgumentError(LocalizerError, ValueError):
     """A localizer's constructor was given an argument of the wrong type or out of range; raised at
     construction, before anything is built (or at ``build`` for what only building reveals, such as an

@@ -126,6 +126,10 @@ def test_weights_load_strictly_from_a_path_and_from_the_torch_cache(tmp_path, mo
 def test_bad_arguments_and_order() -> None:
     with pytest.raises(ValueError, match="layer must be one of"):
         AlexNetLocalizer("fc7", random_init=True)
+    from placebench.errors import LocalizerArgumentError
+
+    with pytest.raises(LocalizerArgumentError, match="alexnet-fc6: layer must be one of 'conv3', 'fc6', got int 6"):
+        AlexNetLocalizer(6, random_init=True)  # was str(6), refused only after the network was built
     loc = AlexNetLocalizer(random_init=True, resize=64, crop=64)
     with pytest.raises(LocalizerError, match="before build"):
         loc.localize({"image": _frames(1)[0]})

@@ -87,6 +87,19 @@ def test_bad_weights_are_reported(tmp_path) -> None:
         Lite0GeMLocalizer(random_init=True, p=0)
 
 
+@pytest.mark.parametrize(("p", "needle"), [
+    ("3", "gem-lite0: p (the GeM exponent) must be a finite number > 0, got str '3'"),  # was a bare TypeError
+    (True, "gem-lite0: p (the GeM exponent) must be a finite number > 0, got bool True"),  # was p = 1.0
+    (float("inf"), "gem-lite0: p (the GeM exponent) must be a finite number > 0, got float inf"),
+])
+def test_the_gem_exponent_is_checked_before_anything_is_built(p, needle) -> None:
+    from placebench.errors import LocalizerArgumentError
+
+    with pytest.raises(LocalizerArgumentError) as err:
+        Lite0GeMLocalizer(random_init=True, p=p)
+    assert str(err.value) == needle
+
+
 def test_missing_package_says_how_to_install(monkeypatch) -> None:
     import sys
 

@@ -54,7 +54,7 @@ def test_pixel_descriptor_is_unit_length_and_contrast_invariant():
 def test_pixel_descriptor_rejects_bad_input():
     with pytest.raises(ValueError, match="H x W"):
         pixel_descriptor(np.zeros(5))
-    with pytest.raises(ValueError, match="positive"):
+    with pytest.raises(ValueError, match=r"size must be 2 integers >= 1, got tuple \(0, 4\)"):
         pixel_descriptor(np.zeros((8, 8, 3)), size=(0, 4))
 
 
@@ -108,7 +108,7 @@ def test_oracle_checks_its_arguments_at_construction():
                           ({"env_kwargs": [1, 2]}, "env_kwargs must be a mapping"),
                           ({"env_kwargs": {"": 1}}, "env_kwargs must be"),
                           ({"episode_data": "sanity"}, "episode_data must be a placebench.EpisodeData"),
-                          ({"ranking_k": 0}, "ranking_k must be a positive integer"),
+                          ({"ranking_k": 0}, "oracle: ranking_k must be an integer >= 1, got int 0"),
                           ({"ranking_k": "abc"}, "ranking_k must be")):
         with pytest.raises(LocalizerArgumentError, match=match):
             OracleLocalizer(**kwargs)
@@ -128,17 +128,98 @@ def test_oracle_refuses_an_environment_it_cannot_read():
         OracleLocalizer(env="CartPole-v1", env_kwargs={"bogus": 1}).build(db)
 
 
-def test_pixel_nn_checks_its_arguments_at_construction():
-    for kwargs in ({"size": [0, 0]}, {"size": 16}, {"size": [32, 64, 3]}, {"patch": 0}, {"ranking_k": True}):
-        with pytest.raises(ValueError, match="must be"):
-            PixelNNLocalizer(**kwargs)
+@pytest.mark.parametrize(("kwargs", "needle"), [
+    ({"size": [0, 0]}, "pixel-nn: size must be 2 integers >= 1, got list [0, 0]"),
+    ({"size": 16}, "pixel-nn: size must be 2 integers >= 1, got int 16"),
+    ({"size": [32, 64, 3]}, "pixel-nn: size must be 2 integers >= 1, got list [32, 64, 3]"),
+    ({"size": [32.5, 64]}, "pixel-nn: size must be 2 integers >= 1, got list [32.5, 64]"),
+    ({"size": "32x64"}, "pixel-nn: size must be 2 integers >= 1, got str '32x64'"),
+    ({"patch": 0}, "pixel-nn: patch must be an integer >= 1, got int 0"),
+    ({"patch": 4.5}, "pixel-nn: patch must be an integer >= 1, got float 4.5"),
+    ({"ranking_k": True}, "pixel-nn: ranking_k must be an integer >= 1, got bool True"),
+    ({"ranking_k": 5.0}, "pixel-nn: ranking_k must be an integer >= 1, got float 5.0"),
+])
+def test_pixel_nn_checks_its_arguments_at_construction(kwargs, needle):
+    with pytest.raises(LocalizerArgumentError) as err:
+        PixelNNLocalizer(**kwargs)
+    assert str(err.value) == needle
+
+
+def _database(n=4, shape=(24, 32, 3)):
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 256, (n, *shape)).astype(np.uint8)
+    return Traverse.from_function(n, lambda i: frames[i], fingerprint_source=f"db{shape}", name="db")
+
+
+@pytest.mark.parametrize(("image", "needle"), [
+    (np.zeros((24, 32, 4), np.uint8), "pixel-nn: the query image has shape (24, 32, 4) (drop the alpha channel: "
+                                      "image[..., :3]); expected an H x W x 3 (RGB), H x W x 1 or H x W (grey) array"),
+    (np.zeros((24, 32, 2), np.uint8), "pixel-nn: the query image has shape (24, 32, 2); expected an H x W x 3"),
+    (np.zeros((24, 32, 0), np.uint8), "pixel-nn: the query image has shape (24, 32, 0); expected"),
+    (np.zeros((0, 32, 3), np.uint8), "pixel-nn: the query image is empty (shape (0, 32, 3)); expected"),
+    (np.zeros(5, np.uint8), "pixel-nn: the query image has shape (5,); expected"),
+    (None, "pixel-nn: the query image has shape (); expected"),
+    (np.full((24, 32, 3), "a"), "pixel-nn: the query image has dtype <U1; expected"),
+    (np.ones((24, 32, 3), complex), "pixel-nn: the query image has dtype complex128; expected"),
+    (np.ones((24, 32, 3), bool), "pixel-nn: the query image has dtype bool; expected"),
+    (np.where(np.eye(24, 32)[..., None] > 0, np.nan, 1.0) * np.ones(3),
+     "pixel-nn: the query image has a NaN, infinite or float32-overflowing pixel (first at row 0, column 0: "
+     "[nan, nan, nan])"),
+    (np.full((24, 32, 3), 1e300), "pixel-nn: the query image has a NaN, infinite or float32-overflowing pixel"),
+])
+def test_pixel_nn_refuses_an_unusable_query_image_by_name(image, needle):
+    """These were silently averaged (RGBA, 2 channels), resampled into zeros (empty), turned into NaN
+    descriptors (NaN, 1e300 overflowing float32) or bare numpy ValueErrors (strings, 1-D)."""
+    from placebench.errors import LocalizerInputError
+
+    loc = PixelNNLocalizer(size=(8, 16), patch=4)
+    loc.build(_database())
+    with pytest.raises(LocalizerInputError) as err:
+        loc.localize({"image": image})
+    assert str(err.value).startswith(needle), str(err.value)
+
+
+def test_pixel_nn_accepts_any_frame_size_and_grey_frames():
+    loc = PixelNNLocalizer(size=(8, 16), patch=4, ranking_k=3)
+    loc.build(_database())
+    for image in (np.zeros((5, 7, 3), np.uint8), np.zeros((1, 1, 3), np.uint8), np.zeros((24, 32), np.uint8),
+                  np.zeros((24, 32, 1), np.uint8), np.zeros((24, 32, 3), np.float64)):
+        answer = loc.localize({"image": image})
+        assert len(answer.ranking) == 3
+
+
+def test_pixel_nn_names_the_database_image_it_cannot_use():
+    from placebench.errors import LocalizerInputError
+
+    frames = [np.zeros((24, 32, 3), np.uint8), np.zeros((24, 32, 4), np.uint8)]
+    db = Traverse.from_function(2, lambda i: frames[i], fingerprint_source="rgba-db", name="db")
+    with pytest.raises(LocalizerInputError, match=r"pixel-nn: database image 1 has shape \(24, 32, 4\)"):
+        PixelNNLocalizer(size=(8, 16), patch=4).build(db)
+
+
+def test_a_bad_query_image_stops_a_run_in_one_line(tmp_path):
+    """Through placebench.evaluate the clear error is the run's one-line stop message."""
+    from placebench.errors import EvaluationInterrupted, LocalizerInputError
+    from placebench.evaluation import evaluate
+
+    class RGBA(PixelNNLocalizer):
+        def localize(self, observation):
+            return super().localize({"image": np.dstack([observation["image"], observation["image"][..., :1]])})
+
+    with pytest.raises(EvaluationInterrupted, match="raised LocalizerInputError at episode 0, frame 0: pixel-nn: "
+                                                    r"the query image has shape \(24, 32, 4\)") as err:
+        evaluate(RGBA(size=(8, 16), patch=4), "placebench/Synthetic-v0", progress=False, num_frames=12,
+                 image_size=(24, 32))
+    assert isinstance(err.value.cause, LocalizerInputError)
 
 
 def test_random_checks_its_arguments_at_construction():
     """Issue 14 item 12: ``--arg ranking_k=0`` stopped the run with an IndexError at the first frame."""
-    for kwargs, match in (({"ranking_k": 0}, "ranking_k must be a positive integer"), ({"ranking_k": 2.5}, "ranking_k"),
+    for kwargs, match in (({"ranking_k": 0}, "random: ranking_k must be an integer >= 1, got int 0"),
+                          ({"ranking_k": 2.5}, "ranking_k must be an integer >= 1, got float 2.5"),
                           ({"seed": -1}, "seed must be an integer >= 0"), ({"seed": 1.5}, "seed"),
-                          ({"abstain_rate": 1.5}, r"abstain_rate must be a number in \[0, 1\]"),
+                          ({"abstain_rate": 1.5}, "abstain_rate must be a finite number >= 0 and <= 1, got float 1.5"),
+                          ({"abstain_rate": float("nan")}, "abstain_rate must be a finite number"),
                           ({"abstain_rate": "x"}, "abstain_rate"), ({"abstain_rate": True}, "abstain_rate")):
         with pytest.raises(LocalizerArgumentError, match=match):
             RandomLocalizer(**kwargs)

@@ -198,3 +198,52 @@ def test_passes_check_localizer_on_the_synthetic_route() -> None:
     route = synthetic(preset="hard", seed=0, num_frames=16, image_size=(32, 64))
     facts = check_localizer(SeqSLAMLocalizer(), route, episodes=1)
     assert facts["frames"] == len(route.query)
+
+
+@pytest.mark.parametrize(("kwargs", "needle"), [
+    ({"sequence_length": 2.5}, "seqslam: sequence_length must be an integer >= 1, got float 2.5"),
+    ({"sequence_length": 2.0}, "seqslam: sequence_length must be an integer >= 1, got float 2.0"),
+    ({"sequence_length": True}, "seqslam: sequence_length must be an integer >= 1, got bool True"),
+    ({"sequence_length": "3"}, "seqslam: sequence_length must be an integer >= 1, got str '3'"),
+    ({"sequence_length": 0}, "seqslam: sequence_length must be an integer >= 1, got int 0"),
+    ({"width": 63.9}, "seqslam: width must be an integer >= 1, got float 63.9"),
+    ({"patch": False}, "seqslam: patch must be an integer >= 1, got bool False"),
+    ({"contrast_window": 9.5}, "seqslam: contrast_window must be an integer >= 1, got float 9.5"),
+    ({"uniqueness_window": -1}, "seqslam: uniqueness_window must be an integer >= 0, got int -1"),
+    ({"num_candidates": 19.99}, "seqslam: num_candidates must be an integer >= 1, got float 19.99"),
+    ({"velocities": ()}, "seqslam: velocities must be a non-empty list of finite numbers > 0, got tuple ()"),
+    ({"velocities": 1.0}, "seqslam: velocities must be a non-empty list of finite numbers > 0, got float 1.0"),
+    ({"velocities": "1.0"}, "seqslam: velocities must be a non-empty list of finite numbers > 0, got str '1.0'"),
+    ({"velocities": [1.0, 0.0]}, "seqslam: velocities[1] must be a finite number > 0, got float 0.0"),
+    ({"velocities": [1.0, float("nan")]}, "seqslam: velocities[1] must be a finite number > 0, got float nan"),
+    ({"velocities": [float("inf")]}, "seqslam: velocities[0] must be a finite number > 0, got float inf"),
+    ({"velocities": [True]}, "seqslam: velocities[0] must be a finite number > 0, got bool True"),
+    ({"min_uniqueness": "1.1"}, "seqslam: min_uniqueness must be a finite number >= 0, got str '1.1'"),
+    ({"min_uniqueness": float("nan")}, "seqslam: min_uniqueness must be a finite number >= 0, got float nan"),
+    ({"min_uniqueness": -0.5}, "seqslam: min_uniqueness must be a finite number >= 0, got float -0.5"),
+    ({"width": 30, "patch": 8}, "seqslam: width=30 and height=32 must be multiples of patch=8"),
+])
+def test_arguments_are_refused_never_truncated(kwargs: dict, needle: str) -> None:
+    from placebench.errors import LocalizerArgumentError
+
+    with pytest.raises(LocalizerArgumentError) as err:
+        SeqSLAMLocalizer(**kwargs)
+    assert str(err.value) == needle
+
+
+def test_numpy_integers_and_arrays_are_accepted() -> None:
+    loc = SeqSLAMLocalizer(sequence_length=np.int64(4), velocities=np.array([0.9, 1.1]), min_uniqueness=1)
+    assert loc.sequence_length == 4 and type(loc.sequence_length) is int
+    assert loc.velocities == (0.9, 1.1) and loc.min_uniqueness == 1.0
+
+
+def test_a_float_argument_on_the_command_line_is_one_line_and_exit_2(tmp_path, capsys) -> None:
+    from placebench.cli.main import main
+
+    out = tmp_path / "run"
+    rc = main(["run", "seqslam", "--env-arg", "num_frames=12", "--arg", "sequence_length=2.5", "--no-progress",
+               "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and err == ["placebench run: error: seqslam: sequence_length must be an integer >= 1, got "
+                               "float 2.5"]
+    assert not out.exists()

@@ -215,6 +215,21 @@ def test_bad_parameters(kwargs: dict) -> None:
         ConeMatcher(10, **kwargs)
 
 
+@pytest.mark.parametrize(("kwargs", "needle"), [
+    (dict(v_min="0.5"), "cone matching: v_min must be a finite number >= 0, got str '0.5'"),
+    (dict(v_max=True), "cone matching: v_max must be a finite number >= 0, got bool True"),
+    (dict(v_min=math.nan), "cone matching: v_min must be a finite number >= 0, got float nan"),
+    (dict(n_q=True), "cone matching: n_q must be an integer >= 1, got bool True"),
+    (dict(n_q=10.0), "cone matching: n_q must be an integer >= 1, got float 10.0"),
+    (dict(window="3"), "cone matching: window must be an integer >= 0, got str '3'"),
+])
+def test_parameters_of_another_type_are_refused_never_converted(kwargs: dict, needle: str) -> None:
+    """``v_min="0.5"`` and ``v_max=True`` were silently converted by ``float()`` (True became speed 1)."""
+    with pytest.raises(MatcherInputError) as err:
+        ConeMatcher(10, **kwargs)
+    assert str(err.value) == needle
+
+
 def test_bad_inputs() -> None:
     with pytest.raises(MatcherInputError, match="2-D"):
         cone_match(np.zeros(5))
