@@ -28,15 +28,6 @@ from placebench.sweep.spec import load_spec, parse_spec  # noqa: E402
 from placebench.sweep.state import SweepState  # noqa: E402
 
 TINY = {"num_frames": 20, "image_size": [32, 32]}
-GRID = """
-[fixed]
-env = "placebench/Synthetic-v0"
-env_args = { num_frames = 20, image_size = [32, 32] }
-[axes]
-localizer = ["random", "pixel-nn"]
-"env_args.preset" = ["easy", "hard"]
-seed = [0, 1]
-"""
 TESTING = "placebench.sweep.testing"
 
 
@@ -62,9 +53,9 @@ def sweep(spec_text: str, out: Path, **kwargs):
     return run_sweep(load_spec(spec_path), out, EngineConfig(), progress=False, **kwargs)
 
 
-def test_eight_cell_sweep_writes_every_report_the_state_and_the_leaderboard(tmp_path: Path) -> None:
+def test_eight_cell_sweep_writes_every_report_the_state_and_the_leaderboard(grid: str, tmp_path: Path) -> None:
     out = tmp_path / "grid"
-    result = sweep(GRID, out)
+    result = sweep(grid, out)
     assert result.ok and len(result.ran) == 8 and result.resumed == []
     state = json.loads((out / "sweep.json").read_text())
     assert state["counts"] == {"done": 8, "failed": 0, "running": 0, "pending": 0}
@@ -80,9 +71,9 @@ def test_eight_cell_sweep_writes_every_report_the_state_and_the_leaderboard(tmp_
     assert (out / "leaderboard.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_resume_reruns_only_the_missing_partial_or_incomplete_reports(tmp_path: Path) -> None:
+def test_resume_reruns_only_the_missing_partial_or_incomplete_reports(grid: str, tmp_path: Path) -> None:
     out = tmp_path / "grid"
-    first = sweep(GRID, out)
+    first = sweep(grid, out)
     ids = [c.id for c in load_spec(out.parent / "grid.toml").cells]
     assert sorted(first.ran) == sorted(ids)
     deleted, torn, incomplete = ids[1], ids[4], ids[6]
@@ -94,7 +85,7 @@ def test_resume_reruns_only_the_missing_partial_or_incomplete_reports(tmp_path: 
     report.metadata["complete"] = False  # a run that says it did not finish
     report.save(out / incomplete)
     untouched = {i: files_stat(out / i) for i in ids if i not in (deleted, torn, incomplete)}
-    second = sweep(GRID, out)
+    second = sweep(grid, out)
     assert sorted(second.ran) == sorted([deleted, torn, incomplete])
     assert sorted(second.resumed) == sorted(untouched)
     for cell_id, before in untouched.items():

@@ -12,16 +12,6 @@ from placebench.errors import PlacebenchError
 from placebench.sweep.cells import Cell
 from placebench.sweep.spec import SweepSpecError, check_cells, load_spec, parse_spec
 
-GRID = """
-[fixed]
-env = "placebench/Synthetic-v0"
-env_args = { num_frames = 20, image_size = [32, 32] }
-[axes]
-localizer = ["random", "pixel-nn"]
-"env_args.preset" = ["easy", "hard"]
-seed = [0, 1]
-"""
-
 
 def write(tmp_path: Path, text: str) -> Path:
     path = tmp_path / "spec.toml"
@@ -29,8 +19,8 @@ def write(tmp_path: Path, text: str) -> Path:
     return path
 
 
-def test_grid_is_the_cartesian_product_with_defaults_filled(tmp_path: Path) -> None:
-    spec = load_spec(write(tmp_path, GRID))
+def test_grid_is_the_cartesian_product_with_defaults_filled(grid: str, tmp_path: Path) -> None:
+    spec = load_spec(write(tmp_path, grid))
     assert len(spec.cells) == 8
     first = spec.cells[0]
     assert first == Cell(localizer="random", args={}, env="placebench/Synthetic-v0",
@@ -101,10 +91,11 @@ def test_cli_refuses_a_bad_spec_before_any_cell_runs(tmp_path: Path, capsys: pyt
     assert "axes.episodes[1] = 'x'" in err and not out.exists()
 
 
-def test_without_ray_the_command_says_how_to_install_it(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+def test_without_ray_the_command_says_how_to_install_it(grid: str, tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture[str],
                                                         monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
-    spec = write(tmp_path, GRID)
+    spec = write(tmp_path, grid)
     assert main(["sweep", str(spec), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "pip install 'placebench[ray]'" in err
@@ -122,10 +113,10 @@ def test_core_sweep_modules_import_neither_ray_nor_torch() -> None:
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
-def test_plot_labels_name_the_axis_values_of_each_cell(tmp_path: Path) -> None:
+def test_plot_labels_name_the_axis_values_of_each_cell(grid: str, tmp_path: Path) -> None:
     from placebench.sweep.plot import cell_labels
 
-    spec = load_spec(write(tmp_path, GRID))
+    spec = load_spec(write(tmp_path, grid))
     labels = cell_labels(spec.cells, list(spec.axes))
     assert labels[spec.cells[0].id] == "random preset=easy seed=0"
     assert len(set(labels.values())) == 8
