@@ -160,6 +160,16 @@ def test_recall_beyond_a_shallow_ranking_is_a_dash_with_the_reason_not_a_copy(tm
     assert "recall_at_10_with_positive" in only.columns and only["recall_at_10_with_positive"].isna().all()
 
 
+def test_metrics_without_the_default_sort_column_rank_by_the_first_one(two_runs, capsys):
+    """``--metrics precision,recall`` without ``--sort`` failed with "unknown sort column 'max_f1'"."""
+    root, (_, good), (_, bad) = two_runs
+    assert main(["leaderboard", str(root), "--metrics", "recall,precision", "--format", "csv"]) == 0
+    rows = capsys.readouterr().out.splitlines()[1:]
+    assert [r.split(",")[2] for r in rows] == ["good", "bad"] and good.summary["recall"] > bad.summary["recall"]
+    assert main(["leaderboard", str(root), "--metrics", "precision,max_f1", "--format", "csv"]) == 0  # max_f1 shown
+    assert capsys.readouterr().out.count("\n") == 3
+
+
 def test_to_markdown_formats_and_escapes():
     text = LB.to_markdown(pd.DataFrame({"name": ["a|b", "c"], "x": [0.5, math.nan], "n": [1, 2]}))
     lines = text.splitlines()

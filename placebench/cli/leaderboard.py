@@ -21,8 +21,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                     "fingerprint, ground-truth rule and protocol (column 'group'; 'note' says what differs).")
     p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="report directories, or folders holding them")
     p.add_argument("--format", choices=("markdown", "csv"), default="markdown", help="output format (markdown)")
-    p.add_argument("--sort", default=DEFAULT_SORT, metavar="COLUMN",
-                   help=f"column to rank by within each group (default {DEFAULT_SORT})")
+    p.add_argument("--sort", default=None, metavar="COLUMN",
+                   help=f"column to rank by within each group (default {DEFAULT_SORT}, or the first of --metrics "
+                        f"when {DEFAULT_SORT} is not among them)")
     p.add_argument("--metrics", default=None, metavar="NAME[,NAME...]",
                    help="comma-separated metric names to show (default: the standard set); also latency "
                         "columns in ms: step_ms_p50, step_ms_p90 and <part>_ms_p50/_p90 for the parts "
@@ -45,10 +46,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 def run(args: argparse.Namespace) -> int:
     from placebench.atomic import check_writable_target
     from placebench.errors import InvalidRunError
-    from placebench.leaderboard import build_table, load_runs, to_markdown
+    from placebench.leaderboard import DEFAULT_SORT, build_table, load_runs, to_markdown
     from placebench.metrics import get_metric
 
     metrics = [m.strip() for m in args.metrics.split(",") if m.strip()] if args.metrics else None
+    if args.sort is None:  # rank by a column that is shown: --metrics precision,recall sorts by precision
+        args.sort = metrics[0] if metrics and DEFAULT_SORT not in metrics else DEFAULT_SORT
     for option, path in (("--output", args.output), ("--plot", args.plot)):  # before any work is lost
         if path is not None:
             check_writable_target(path, what=option)
