@@ -50,7 +50,13 @@ def _describe(exc: BaseException) -> str:
 def fallback_folders(target: Path) -> list[Path]:
     """Where a report that ``target`` refused may go, in order of preference (see the module docstring);
     the folders are not created."""
-    return [Path(tempfile.gettempdir()), target.absolute().parent]
+    folders = []
+    try:
+        folders.append(Path(tempfile.gettempdir()))
+    except OSError:  # no usable temp folder at all (gettempdir raises FileNotFoundError then)
+        pass
+    folders.append(target.absolute().parent)
+    return list(dict.fromkeys(folders))
 
 
 def _fresh_folder(parent: Path, target: Path) -> Path:
