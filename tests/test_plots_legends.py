@@ -1,4 +1,5 @@
-"""The leaderboard figure keeps every legend inside the image and off every plot, however long the labels."""
+"""The leaderboard and sweep figures keep every legend inside the image and off every plot, however long the
+labels."""
 
 from __future__ import annotations
 
@@ -46,11 +47,19 @@ def _overlap(a, b) -> bool:
     return a.x0 < b.x1 - 0.5 and b.x0 < a.x1 - 0.5 and a.y0 < b.y1 - 0.5 and b.y0 < a.y1 - 0.5
 
 
+def _sweep_figure(runs, table):
+    from placebench.sweep.plot import build_sweep_figure
+
+    labels = {d.name: f"{r.localizer} seed={k} preset=some-long-preset-name-{k}" for k, (d, r) in enumerate(runs)}
+    return build_sweep_figure(runs, table, labels)
+
+
+@pytest.mark.parametrize("build", [build_leaderboard_figure, _sweep_figure], ids=["leaderboard", "sweep"])
 @pytest.mark.parametrize(("n_groups", "n_runs", "long"), [(1, 10, True), (2, 10, True), (3, 10, True),
                                                           (1, 2, False), (2, 6, False)])
-def test_legends_lie_inside_the_figure_and_cover_no_plot(tmp_path, n_groups, n_runs, long):
+def test_legends_lie_inside_the_figure_and_cover_no_plot(tmp_path, n_groups, n_runs, long, build):
     runs, table = _runs(tmp_path, n_groups, n_runs, long)
-    fig = build_leaderboard_figure(runs, table)
+    fig = build(runs, table)
     renderer = fig.canvas.get_renderer()
     fig.draw(renderer)  # the constrained layout is computed on draw
     page = fig.bbox
@@ -68,8 +77,9 @@ def test_legends_lie_inside_the_figure_and_cover_no_plot(tmp_path, n_groups, n_r
         for b in plots:
             if a is not b:
                 assert not _overlap(a.get_window_extent(renderer), b.get_window_extent(renderer))
-    png = leaderboard_figure(runs, table, tmp_path / "lb.png")
-    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    if build is build_leaderboard_figure:
+        png = leaderboard_figure(runs, table, tmp_path / "lb.png")
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_long_labels_are_wrapped_then_shortened_in_the_middle_and_stay_distinct():
