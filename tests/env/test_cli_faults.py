@@ -201,7 +201,7 @@ def test_the_leaderboard_refuses_incomplete_runs_unless_asked(tmp_path, capsys, 
 # --- 6. constructor and argument errors are one line ------------------------------------------------------
 @pytest.mark.parametrize(("argv", "needle"), [
     (["pixel-nn", *SYNTH, "--arg", "size=[0,0]"],
-     "localizer 'pixel-nn' rejected its arguments {'size': [0, 0]}: ValueError: size must be 2 positive integers"),
+     "pixel-nn: size must be 2 integers >= 1, got list [0, 0]"),
     (["pixel-nn", *SYNTH, "--arg", "size=[32, 64"], "--arg size: '[32, 64' is neither JSON"),
     (["random", "--env", "placebench/Synthetic-v0", "--env-arg", "image_size=16"],
      "image_size must be (H, W), two integers, got int 16"),
@@ -248,8 +248,10 @@ def test_oracle_needs_only_the_env(tmp_path):
 
 
 # --- 4. the finished run's report is never lost when --out refuses the save ------------------------------
-def _refuse_writes(monkeypatch: pytest.MonkeyPatch, *folders: Path, everywhere: bool = False) -> None:
-    """Make every atomic write into ``folders`` (or into any folder) fail with ENOSPC (a full disk)."""
+def _refuse_writes(monkeypatch: pytest.MonkeyPatch, *folders: Path, everywhere: bool = False,
+                   code: str = "ENOSPC") -> None:
+    """Make every atomic write into ``folders`` (or into any folder) fail with ``errno.<code>`` (ENOSPC: a
+    full disk; EACCES / EROFS: a folder made read-only after the run started)."""
     import errno
 
     from placebench import atomic
@@ -260,7 +262,7 @@ def _refuse_writes(monkeypatch: pytest.MonkeyPatch, *folders: Path, everywhere: 
     def write(path, data):
         folder = Path(path).resolve().parent
         if everywhere or any(f == folder or f in folder.parents for f in refused):
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+            raise OSError(getattr(errno, code), os.strerror(getattr(errno, code)), str(path))
         return real(path, data)
 
     monkeypatch.setattr(atomic, "atomic_write", write)
@@ -308,6 +310,18 @@ def test_a_full_disk_at_the_end_saves_the_report_elsewhere(tmp_path, capsys, fla
     move = lines[0].split("move it there with: ", 1)[1]
     subprocess.run(move, shell=True, check=True)
     assert Report.load(out) == rescued
+
+
+@pytest.mark.parametrize(("code", "text"), [("EACCES", "Permission denied"), ("EROFS", "Read-only file system")])
+def test_a_folder_made_unwritable_saves_the_report_elsewhere(tmp_path, capsys, flaky, monkeypatch, system_tmp,
+                                                             code, text):
+    out = tmp_path / "run"
+    _refuse_writes(monkeypatch, out, code=code)
+    assert main(["run", "flaky", *SYNTH, "--arg", "fail_at=99", "--out", str(out)]) == 1
+    [line] = _err_lines(capsys)
+    [fallback] = _fallbacks(system_tmp)
+    assert f"could not be saved to {out} ({code}: {text}" in line and f"saved instead to {fallback}" in line
+    assert len(Report.load(fallback)) == 21
 
 
 def test_a_folder_locked_by_another_writer_saves_the_report_elsewhere(tmp_path, capsys, flaky, system_tmp):
