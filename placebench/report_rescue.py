@@ -12,9 +12,9 @@ read-only or was removed, or another process is writing into it (:class:`~placeb
 that accepts it, and raises :class:`~placebench.errors.ReportSaveError` saying what failed, where the report
 is now (``.rescued``) and how to move it into place. When no fallback accepts it either, ``.rescued`` is
 ``None`` and ``.summary_json`` holds the headline figures (``placebench run`` prints them on stdout), so
-they survive the run at least on the terminal. The fallback report is byte-for-byte the report that would
-have been saved (``Report.load`` of it equals the report), so it can be moved, ranked where it lies by
-``placebench leaderboard``, or loaded as is.
+they survive the run at least on the terminal. The fallback folder holds the very report that was to be
+saved (``Report.load`` of it ``==`` the report: same rows, metadata and metrics), so it can be moved into
+place, ranked where it lies by ``placebench leaderboard``, or loaded as is.
 """
 
 from __future__ import annotations
