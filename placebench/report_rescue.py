@@ -41,6 +41,8 @@ FALLBACK_PREFIX = "placebench-unsaved-"
 
 def _describe(exc: BaseException) -> str:
     """``ENOSPC: No space left on device (path)`` for an OS error, else ``Type: message``."""
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted by Ctrl-C"
     if isinstance(exc, OSError) and exc.errno is not None and exc.strerror:
         code = errno.errorcode.get(exc.errno, type(exc).__name__)
         return f"{code}: {exc.strerror}" + (f" ({exc.filename})" if exc.filename else "")
@@ -81,14 +83,40 @@ def save_report(report: Report, directory: str | os.PathLike[str]) -> Path:
     :class:`~placebench.errors.ReportSaveError` (``.target``, ``.rescued``, ``.summary_json``).
 
     Any exception of the save (``OSError`` such as ``ENOSPC`` or ``EACCES``,
-    :class:`~placebench.errors.FolderLockedError`, a bug) is caught; ``KeyboardInterrupt`` is not. The
-    target keeps what it held before (:meth:`Report.save` is all-or-nothing). Returns the target folder.
+    :class:`~placebench.errors.FolderLockedError`, a bug) is caught. A Ctrl-C during the save stops the
+    save, not the rescue: the report is saved into a fallback folder all the same and a
+    ``KeyboardInterrupt`` is raised with a note (PEP 678) saying where it is. The target keeps what it held
+    before (:meth:`Report.save` is all-or-nothing). Returns the target folder.
     """
     target = Path(directory)
+    interrupted = False
     try:
         return report.save(target)
+    except KeyboardInterrupt as exc:
+        failure: BaseException = exc
+        interrupted = True
     except Exception as exc:
         failure = exc
+    rescued, attempts = _rescue(report, target)
+    if interrupted:
+        stop = KeyboardInterrupt(f"interrupted (Ctrl-C) while saving the report to {target}")
+        note = (_message(target, failure, rescued) if rescued is not None else
+                f"the report could not be saved anywhere ({'; '.join(attempts)}); its summary: "
+                f"{summary_json(report)}")
+        stop.__notes__ = [note]  # what placebench.cli.main prints under the error line
+        raise stop from None
+    if rescued is not None:
+        raise ReportSaveError(_message(target, failure, rescued), target=target, rescued=rescued,
+                              summary_json=summary_json(report)) from failure
+    raise ReportSaveError(f"the report could not be saved to {target} ({_describe(failure)}), nor to a fallback "
+                          f"folder ({'; '.join(attempts)}); its summary follows on stdout as JSON, the per-query "
+                          "results are lost", target=target, rescued=None,
+                          summary_json=summary_json(report)) from failure
+
+
+def _rescue(report: Report, target: Path) -> tuple[Path | None, list[str]]:
+    """Save ``report`` into the first fallback folder that takes it: ``(folder or None, why each failed)``;
+    a fallback folder that did not take it is removed."""
     attempts: list[str] = []
     for parent in fallback_folders(target):
         folder: Path | None = None
@@ -100,12 +128,8 @@ def save_report(report: Report, directory: str | os.PathLike[str]) -> Path:
             if folder is not None:
                 shutil.rmtree(folder, ignore_errors=True)
             continue
-        raise ReportSaveError(_message(target, failure, folder), target=target, rescued=folder,
-                              summary_json=summary_json(report)) from failure
-    raise ReportSaveError(f"the report could not be saved to {target} ({_describe(failure)}), nor to a fallback "
-                          f"folder ({'; '.join(attempts)}); its summary follows on stdout as JSON, the per-query "
-                          "results are lost", target=target, rescued=None,
-                          summary_json=summary_json(report)) from failure
+        return folder, attempts
+    return None, attempts
 
 
 def _message(target: Path, failure: BaseException, rescued: Path) -> str:

@@ -371,3 +371,24 @@ def test_a_partial_report_that_out_refuses_is_saved_elsewhere(tmp_path, capsys, 
                                f"to {out} (ENOSPC") and f"saved instead to {fallback}" in lines[1]
     partial = Report.load(fallback)
     assert len(partial) == 5 and not partial.complete
+
+
+def test_ctrl_c_during_the_final_save_still_keeps_the_report(tmp_path, capsys, flaky, monkeypatch, system_tmp):
+    from placebench import atomic
+
+    out = tmp_path / "run"
+    real = atomic.atomic_write
+
+    def interrupted(path, data):
+        if Path(path).resolve().parent == out.resolve():
+            raise KeyboardInterrupt
+        return real(path, data)
+
+    monkeypatch.setattr(atomic, "atomic_write", interrupted)
+    assert main(["run", "flaky", *SYNTH, "--arg", "fail_at=99", "--out", str(out)]) == 130
+    lines = _err_lines(capsys)
+    [fallback] = _fallbacks(system_tmp)
+    assert lines[0] == f"placebench run: interrupted (Ctrl-C) while saving the report to {out}"
+    assert lines[1].startswith(f"placebench run: the report could not be saved to {out} (interrupted by Ctrl-C); "
+                               f"it was saved instead to {fallback}")
+    assert len(Report.load(fallback)) == 21 and not (out / "summary.json").exists()
