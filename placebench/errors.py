@@ -77,6 +77,12 @@ class LocalizerError(PlacebenchError, RuntimeError):
     """A localizer broke the localizer protocol (found by ``placebench.testing.check_localizer``)."""
 
 
+class LocalizerInputError(LocalizerError, ValueError):
+    """A localizer was handed an image it cannot use (a query observation or a database image of the wrong
+    shape, channel count or dtype, empty, or with NaN/inf pixels); the message names the localizer, which
+    image, what it is and what is expected."""
+
+
 class LocalizerArgumentError(LocalizerError, ValueError):
     """A localizer's constructor was given an argument of the wrong type or out of range; raised at
     construction, before anything is built (or at ``build`` for what only building reveals, such as an
@@ -129,6 +135,29 @@ class SyntheticConfigError(PlacebenchError, ValueError):
 
 class FolderLockedError(PlacebenchError, BlockingIOError):
     """Another process is writing the same result folder (a report directory) right now; nothing was written."""
+
+
+class ReportSaveError(PlacebenchError, OSError):
+    """A finished report could not be saved into its folder (disk full, folder unwritable or locked by another
+    writer). Raised by :func:`placebench.report_rescue.save_report` after it saved the report into a fallback
+    folder instead: ``rescued`` is that folder (``None`` when no fallback accepted it either), ``target`` the
+    folder that refused it, ``summary_json`` the headline figures as one line of JSON."""
+
+    def __init__(self, message: str, *, target: object = None, rescued: object = None,
+                 summary_json: str = "") -> None:
+        super().__init__(message)
+        self.target, self.rescued, self.summary_json = target, rescued, summary_json
+
+    def __str__(self) -> str:  # OSError would format a 1-tuple of args oddly otherwise
+        return str(self.args[0]) if self.args else ""
+
+    def __reduce__(self) -> tuple[object, ...]:
+        """Picklable (Ray workers) although ``__init__`` takes keywords."""
+        return (_rebuild_save_error, (str(self), self.target, self.rescued, self.summary_json))
+
+
+def _rebuild_save_error(message: str, target: object, rescued: object, summary_json: str) -> ReportSaveError:
+    return ReportSaveError(message, target=target, rescued=rescued, summary_json=summary_json)
 
 
 class UnwritablePathError(PlacebenchError, OSError):
