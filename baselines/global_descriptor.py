@@ -31,7 +31,14 @@ import torch
 from baselines.precision import autocast, check_precision, prepare_input, prepare_module
 from baselines.threads import OnlineThreads
 from placebench import Answer, Localizer, Traverse
-from placebench.errors import InvalidActionError, LocalizerError, PlacebenchError, WeightsNotFoundError
+from placebench.arguments import check_int, check_number
+from placebench.errors import (
+    InvalidActionError,
+    LocalizerArgumentError,
+    LocalizerError,
+    PlacebenchError,
+    WeightsNotFoundError,
+)
 
 IMAGENET_MEAN: tuple[float, float, float] = (0.485, 0.456, 0.406)
 IMAGENET_STD: tuple[float, float, float] = (0.229, 0.224, 0.225)
@@ -132,16 +139,24 @@ class GlobalDescriptorLocalizer(Localizer):
                  n_q: int = 10, v_min: float = 0.4, v_max: float = 2.5, window: int = 10,
                  mu: float | None = None, cache: bool = False, cache_dir: str | os.PathLike[str] | None = None,
                  precision: str = "fp32", threads: int | str = "auto") -> None:
-        if batch_size < 1 or ranking_k < 1 or top_k < 1:
-            raise ValueError(f"{self.name}: batch_size, ranking_k and top_k must be >= 1")
-        self.batch_size, self.device = int(batch_size), str(device)
-        self.resize = None if resize is None else int(resize)
-        self.crop = None if crop is None else int(crop)
-        self.ranking_k = int(ranking_k)
+        who = self.name
+        self.batch_size, self.device = check_int(batch_size, "batch_size", minimum=1, who=who), str(device)
+        self.resize = None if resize is None else check_int(resize, "resize", minimum=1, who=who)
+        self.crop = None if crop is None else check_int(crop, "crop", minimum=1, who=who)
+        self.ranking_k = check_int(ranking_k, "ranking_k", minimum=1, who=who)
+        if not isinstance(sequence, (bool, np.bool_)):
+            raise LocalizerArgumentError(f"{who}: sequence must be true or false, got {type(sequence).__name__} "
+                                         f"{sequence!r}")
         self.sequence = bool(sequence)
-        self.top_k, self.n_q, self.v_min, self.v_max, self.window = int(top_k), int(n_q), float(v_min), \
-            float(v_max), int(window)
-        self.mu = None if mu is None else float(mu)
+        self.top_k = check_int(top_k, "top_k", minimum=1, who=who)
+        self.n_q = check_int(n_q, "n_q", minimum=1, who=who)
+        self.window = check_int(window, "window", minimum=0, who=who)
+        self.v_min = check_number(v_min, "v_min", minimum=0, who=who)
+        self.v_max = check_number(v_max, "v_max", minimum=0, who=who)
+        if self.v_min > self.v_max:
+            raise LocalizerArgumentError(f"{who}: speeds must satisfy v_min <= v_max, got v_min={self.v_min}, "
+                                         f"v_max={self.v_max}")
+        self.mu = None if mu is None else check_number(mu, "mu", who=who)
         self.index = index
         self.index_params: dict[str, Any] = {}
         if index is not None:

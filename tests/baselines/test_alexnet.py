@@ -180,3 +180,21 @@ def test_index_option_ranks_like_the_cosine_scan() -> None:
         AlexNetLocalizer(index_params={"candidates": 5}, **kw)
     with pytest.raises(LocalizerError, match="takes no parameter"):
         AlexNetLocalizer(index="HNSW32,Flat", index_params={"candidates": 5}, **kw)
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"n_q": 2.5}, "n_q must be an integer >= 1, got float 2.5"),
+    ({"top_k": True}, "top_k must be an integer >= 1, got bool True"),
+    ({"window": "3"}, "window must be an integer >= 0, got str '3'"),
+    ({"batch_size": 0}, "batch_size must be an integer >= 1, got int 0"),
+    ({"v_min": float("nan")}, "v_min must be"),
+    ({"v_min": 3.0, "v_max": 2.0}, "v_min <= v_max"),
+    ({"sequence": "yes"}, "sequence must be true or false"),
+    ({"mu": "1.2"}, "mu must be"),
+])
+def test_global_descriptor_arguments_are_refused_never_truncated(kwargs: dict, match: str) -> None:
+    """The shared GlobalDescriptorLocalizer options (alexnet-fc6, gem-lite0): n_q=2.5 used to become 2."""
+    from placebench.errors import LocalizerArgumentError
+
+    with pytest.raises(LocalizerArgumentError, match=match):
+        AlexNetLocalizer(random_init=True, **kwargs)
