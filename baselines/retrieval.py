@@ -298,10 +298,7 @@ class ExactIndex:
             q = query.astype(np.float64)
             qq = float(q @ q)
             if math.isfinite(qq):
-                kk = min(k, self.n)
-                approx, terms = self._approx_sq_single(query)
-                cand = self._tighten(q, query, self._exact_candidates(q, approx, kk, qq, terms), kk, terms, qq)
-                return self._rerank(q, cand, kk)
+                return self._search_direct(q, query, min(k, self.n), qq)
         q, single = self._check_query(query)
         kk = min(k, self.n)
         if single and self._refine is not None and kk < self.candidates < self.n:
@@ -314,9 +311,7 @@ class ExactIndex:
             raw = np.asarray(query)
             q32 = raw if raw.dtype == np.float32 and raw.flags.c_contiguous else q.astype(np.float32)
             if self._direct:
-                approx, terms = self._approx_sq_single(q32)
-                cand = self._tighten(q, q32, self._exact_candidates(q, approx, kk, None, terms), kk, terms)
-                return self._rerank(q, cand, kk)
+                return self._search_direct(q, q32, kk)
             approx = self._approx_sq(q32[None, :])[0]
             return self._rerank(q, self._exact_candidates(q, approx, kk), kk)
         q2 = q[None, :] if single else q
@@ -371,6 +366,14 @@ class ExactIndex:
             stop = min(self.n, start + self._chunk_rows)
             yield start, stop, np.asarray(self._db[start:stop], dtype=np.float32)
 
+    def _search_direct(self, q: np.ndarray, q32: np.ndarray, k: int, qq: float | None = None
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """One query (float64 ``q``, its float32 ``q32``) over the in-memory float32 database: scan, candidates
+        within the bound, narrowed when many, exact re-rank; ``qq``: ``q @ q`` when known."""
+        approx, terms = self._approx_sq_single(q32)
+        cand = self._tighten(q, q32, self._exact_candidates(q, approx, k, qq, terms), k, terms, qq)
+        return self._rerank(q, cand, k)
+
     def _approx_sq_single(self, q32: np.ndarray) -> tuple[np.ndarray, int]:
         """One query over the in-memory float32 database: ``(a, terms)``, ``a_i = ||d_i||^2 - 2 q . d_i`` with the
         dot product as float32 BLAS partial sums over at most :data:`_DOT_COLUMNS` columns each, accumulated
@@ -386,11 +389,7 @@ class ExactIndex:
             # large databases: one contiguous scan (column blocks are strided BLAS calls, measured 2-11x slower
             # at 10,000 x 2560 and 1,000 x 20,480), where the scan, not the few re-ranked rows, dominates
             return self._approx_sq(q32[None, :])[0], self.dim
-        one = self._one_blas_thread()
-        dots = np.zeros(self.n, dtype=np.float64)
-        for start in range(0, self.dim, _DOT_COLUMNS):
-            cols, qs = self._db[:, start:start + _DOT_COLUMNS], q32[start:start + _DOT_COLUMNS]
-            dots += _blocked_matvec(cols, qs) if one else cols @ qs
+        dots = _partial_dots(self._db, q32, one_thread=self._one_blas_thread())
         dots *= -2.0
         dots += self._sqnorms
         return dots, _DOT_COLUMNS
@@ -455,11 +454,7 @@ class ExactIndex:
         candidate rows, far less than re-ranking them in float64."""
         if terms <= _DOT_COLUMNS or len(cand) <= k + 8:
             return cand
-        rows = self._db[cand]
-        dots = np.zeros(len(cand), dtype=np.float64)
-        for start in range(0, self.dim, _DOT_COLUMNS):
-            dots += rows[:, start:start + _DOT_COLUMNS] @ q32[start:start + _DOT_COLUMNS]
-        approx = self._sqnorms[cand] - 2.0 * dots
+        approx = self._sqnorms[cand] - 2.0 * _partial_dots(self._db[cand], q32)
         kth = float(np.partition(approx, k - 1)[k - 1])
         return cand[approx <= kth + 2.0 * self._tau(q, qq, _DOT_COLUMNS)]
 
@@ -510,6 +505,17 @@ def _torch_matvec(db: Any, q32: np.ndarray) -> np.ndarray:
     return torch.mv(db, torch.from_numpy(query)).numpy()
 
 
+def _partial_dots(rows: np.ndarray, q32: np.ndarray, *, one_thread: bool = False) -> np.ndarray:
+    """``rows @ q32`` as float32 BLAS partial sums over :data:`_DOT_COLUMNS` columns each, accumulated in
+    float64 (the error bound of one partial sum: gamma_2048); ``one_thread``: each partial product as
+    single-threaded row blocks (:func:`_blocked_matvec`)."""
+    dots = np.zeros(rows.shape[0], dtype=np.float64)
+    for start in range(0, rows.shape[1], _DOT_COLUMNS):
+        cols, qs = rows[:, start:start + _DOT_COLUMNS], q32[start:start + _DOT_COLUMNS]
+        dots += _blocked_matvec(cols, qs) if one_thread else cols @ qs
+    return dots
+
+
 def _blocked_matvec(rows: np.ndarray, q: np.ndarray) -> np.ndarray:
     """``rows @ q`` as single-threaded BLAS calls on row blocks (see ``_SINGLE_THREAD_ELEMENTS``)."""
     step = max(1, _SINGLE_THREAD_ELEMENTS // max(rows.shape[1], 1))
@@ -521,15 +527,9 @@ def _blocked_matvec(rows: np.ndarray, q: np.ndarray) -> np.ndarray:
     return out
 
 
-def _exact_sq(rows: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """``((d - q) ** 2).sum(axis=1)`` in float64 (numpy's pairwise sum): the reference squared distance."""
-    diff = np.subtract(rows, q, dtype=np.float64)
-    np.square(diff, out=diff)
-    return diff.sum(axis=1)
-
-
 def _exact_sq_of(db: np.ndarray, rows: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """``_exact_sq(db[rows], q)``, bit for bit, a block of rows at a time in one float64 buffer of at most
+    """The reference squared distances ``((db[rows] - q) ** 2).sum(axis=1)`` in float64 (numpy's pairwise sum),
+    bit for bit, a block of rows at a time in one float64 buffer of at most
     :data:`_RERANK_ELEMENTS`: the rows are gathered, converted, differenced, squared and summed while they stay
     in the core's cache, and no temporary grows with the number of candidates. Each row's sum is the same
     pairwise float64 sum of the same differences, so the result equals the reference exactly. Measured in an

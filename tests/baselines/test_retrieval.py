@@ -501,9 +501,10 @@ def test_make_index_by_name(rng: np.random.Generator) -> None:
 def test_the_blocked_rerank_equals_the_gathered_reference_bit_for_bit(rng: np.random.Generator, dim: int) -> None:
     """The re-rank works a cache-sized block of rows at a time (one row at a time for wide rows); every row's
     float64 sum must stay the reference's own, or near-ties could come out in another order than brute force."""
-    from baselines.retrieval import _exact_sq, _exact_sq_of
+    from baselines.retrieval import _exact_sq_of
 
     db = rng.standard_normal((60, dim)).astype(np.float32)
     q = rng.standard_normal(dim)
     for rows in (np.array([7]), np.arange(0, 60, 3), np.arange(60)):
-        np.testing.assert_array_equal(_exact_sq_of(db, rows, q), _exact_sq(db[rows], q))
+        reference = ((np.asarray(db[rows], dtype=np.float64) - q) ** 2).sum(axis=1)
+        np.testing.assert_array_equal(_exact_sq_of(db, rows, q), reference)
