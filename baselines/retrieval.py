@@ -380,14 +380,10 @@ class ExactIndex:
         and combined in float64; ``terms``: the length of one float32 partial sum (for the error bound).
         With ``scan="torch"``: one full-length float32 ``torch.mv`` (``terms = dim``; :meth:`_tighten` narrows
         a wide database's candidates afterwards)."""
-        if self._torch_db is not None:
-            dots = _torch_matvec(self._torch_db, q32)
-            dots *= -2.0
-            dots += self._sqnorms32
-            return dots, self.dim
-        if self.dim <= _DOT_COLUMNS or self._db.nbytes > _ONE_THREAD_MAX_BYTES:
-            # large databases: one contiguous scan (column blocks are strided BLAS calls, measured 2-11x slower
-            # at 10,000 x 2560 and 1,000 x 20,480), where the scan, not the few re-ranked rows, dominates
+        if self._torch_db is not None or self.dim <= _DOT_COLUMNS or self._db.nbytes > _ONE_THREAD_MAX_BYTES:
+            # torch's scan (then _tighten), or large databases: one contiguous scan (column blocks are strided
+            # BLAS calls, measured 2-11x slower at 10,000 x 2560 and 1,000 x 20,480), where the scan, not the
+            # few re-ranked rows, dominates
             return self._approx_sq(q32[None, :])[0], self.dim
         dots = _partial_dots(self._db, q32, one_thread=self._one_blas_thread())
         dots *= -2.0
@@ -395,11 +391,14 @@ class ExactIndex:
         return dots, _DOT_COLUMNS
 
     def _approx_sq(self, q32: np.ndarray) -> np.ndarray:
-        """a[r, i] = fl32(||d_i||^2 - 2 q_r . d_i), shape (m, n), float32 (one BLAS scan, then in place)."""
+        """a[r, i] = fl32(||d_i||^2 - 2 q_r . d_i), shape (m, n), float32 (one BLAS scan, or ``torch.mv`` for one
+        query with ``scan="torch"``, then in place)."""
         m = q32.shape[0]
         if self._direct:
             if m > 1:
                 dots = q32 @ self._db.T
+            elif self._torch_db is not None:
+                dots = _torch_matvec(self._torch_db, q32[0])[None, :]
             elif self._one_blas_thread():
                 dots = _blocked_matvec(self._db, q32[0])[None, :]
             else:
