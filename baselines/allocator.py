@@ -49,11 +49,10 @@ _state: dict[str, Any] | None = None
 _lock = threading.Lock()
 
 
-def _reason_not_to() -> str | None:
-    """Why the allocator is left alone in this process, or ``None``."""
+def _reason_not_to(libc: str) -> str | None:
+    """Why the allocator is left alone in this process (its C library ``libc``), or ``None``."""
     if os.environ.get(OPT_OUT, "").strip().lower() in ("off", "0", "false", "no"):
         return f"{OPT_OUT}={os.environ[OPT_OUT]}"
-    libc, _ = platform.libc_ver()
     if libc != "glibc":
         return f"C library {libc or 'unknown'} (not glibc)"
     preload = os.environ.get("LD_PRELOAD", "")
@@ -75,9 +74,9 @@ def tune_allocator() -> dict[str, Any]:
     with _lock:
         if _state is not None:
             return dict(_state)
-        libc_name, version = platform.libc_ver()
+        libc_name, version = platform.libc_ver()  # reads the interpreter's binary: once
         state: dict[str, Any] = {"library": f"{libc_name} {version}".strip() or None, "tuned": False}
-        reason = _reason_not_to()
+        reason = _reason_not_to(libc_name)
         if reason is None:
             try:
                 libc = ctypes.CDLL(None)  # the C library this process already runs on

@@ -110,14 +110,10 @@ class OnlineThreads:
     def part(self, name: str, *, database_bytes: int = 0) -> Iterator[None]:
         """Run one part with its thread sizes; its wall time goes to :meth:`last_timings`."""
         blas: int | None = None
-        if name == "network":
-            n = self.network_threads()
-        elif name == "search":
-            n = self.network_threads()
+        n = self.network_threads() if name in ("network", "search") else 1
+        if name == "search":
             threaded = database_bytes > THREADED_SCAN_BYTES and spare_cores() >= 1.5
             blas = None if threaded else 1
-        else:
-            n = 1
         if torch.get_num_threads() != n:
             torch.set_num_threads(n)
         self._used[name][n if name != "search" else (blas or 0)] += 1

@@ -82,7 +82,7 @@ def test_a_glibc_that_caps_the_mmap_threshold_gets_the_largest_it_takes(monkeypa
 
     monkeypatch.setattr(allocator, "_state", None)
     monkeypatch.setattr(allocator.platform, "libc_ver", lambda: ("glibc", "2.31"))
-    monkeypatch.setattr(allocator, "_reason_not_to", lambda: None)
+    monkeypatch.setattr(allocator, "_reason_not_to", lambda libc: None)
     monkeypatch.setattr(allocator.ctypes, "CDLL", lambda _: CappedLibc())
     state = allocator.tune_allocator()
     assert state == {"library": "glibc 2.31", "tuned": True, "mmap_threshold": 32 << 20,
