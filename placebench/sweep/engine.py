@@ -89,6 +89,11 @@ TOKEN_ENV, TOKEN_PATH_ENV, AUTH_MODE_ENV = "RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PAT
 _AUTH: dict[str, str | None] = {}
 
 
+def _is_client(address: str | None) -> bool:
+    """Whether ``address`` is a Ray Client address (``ray://host:port``)."""
+    return address is not None and address.startswith("ray://")
+
+
 def _token_source() -> str | None:
     """Where this machine holds a Ray authentication token (``RAY_AUTH_TOKEN``, the file named by
     ``RAY_AUTH_TOKEN_PATH``, or ``~/.ray/auth_token``), or ``None``."""
@@ -109,7 +114,7 @@ def _client_auth(address: str | None) -> str | None:
     itself, a client does not: it waits and times out). When the mode is unset and a token is at hand, the
     driver sets the mode (before importing Ray, which reads it once) so that the connection carries the token;
     returns what was decided, for ``sweep.json``."""
-    if address is None or not address.startswith("ray://"):
+    if not _is_client(address):
         return None
     mode = os.environ.get(AUTH_MODE_ENV)
     if mode is not None:
@@ -123,7 +128,7 @@ def _client_auth(address: str | None) -> str | None:
 
 def _connection_hint(address: str | None, exc: BaseException) -> str:
     """What to check when a Ray Client connection failed (most often: no token for a token-auth cluster)."""
-    if address is None or not address.startswith("ray://") or "timeout" not in str(exc).lower():
+    if not _is_client(address) or "timeout" not in str(exc).lower():
         return ""
     return ("; a Ray Client that times out is most often refused for want of the cluster's token: copy it from "
             "the head node (`ray get-auth-token`) into ~/.ray/auth_token or RAY_AUTH_TOKEN, or check that the "
