@@ -232,12 +232,13 @@ def measure(name: str, database: Any, frames: Sequence[np.ndarray], *, dataset: 
             round_ratios.append(float(np.median(these) / sum(np.median(v) for v in parts.values())))
         load1 = os.getloadavg()[0]
     ms = 1e3
-    p50 = {k: float(np.percentile(v, 50) * ms) for k, v in part_times.items()}
-    p90 = {k: float(np.percentile(v, 90) * ms) for k, v in part_times.items()}
+    def percentiles(times: dict[str, list[float]], q: float) -> dict[str, float]:
+        return {k: float(np.percentile(v, q) * ms) for k, v in times.items()}
+
+    p50, p90 = percentiles(part_times, 50), percentiles(part_times, 90)
     l50, l90 = float(np.percentile(loc_times, 50) * ms), float(np.percentile(loc_times, 90) * ms)
     s50, s90 = sum(p50.values()), sum(p90.values())
-    in50 = {k: float(np.percentile(v, 50) * ms) for k, v in inside.items()}
-    in90 = {k: float(np.percentile(v, 90) * ms) for k, v in inside.items()}
+    in50, in90 = percentiles(inside, 50), percentiles(inside, 90)
     return LatencyResult(name, dataset, busy, len(frames), rounds, l50, l90, p50, p90, s50, s90, l50 / s50,
                          l90 / s90, round_ratios, in50, in90, used, loc.thread_settings(), load0, load1)
 
