@@ -95,9 +95,13 @@ def test_a_sweep_through_ray_client_runs_every_cell_on_the_cluster(tmp_path: Pat
             with socket.socket() as s:
                 if s.connect_ex(("127.0.0.1", client)) == 0:
                     break
-            if time.monotonic() > deadline or head.poll() is not None:
-                pytest.fail(f"the Ray head did not start within 60 s: {(tmp_path / 'head.log').read_text()[-2000:]}")
-            time.sleep(0.5)
+            try:  # wait on the head itself between tries: its death ends the wait at once
+                head.wait(timeout=0.5)
+            except subprocess.TimeoutExpired:
+                if time.monotonic() < deadline:
+                    continue
+            pytest.fail(f"the Ray head did not start within 60 s (exit status {head.poll()}): "
+                        f"{(tmp_path / 'head.log').read_text()[-2000:]}")
         spec = tmp_path / "grid.toml"
         spec.write_text('[fixed]\nenv = "placebench/Synthetic-v0"\n'
                         'env_args = { num_frames = 20, image_size = [32, 32] }\n'
