@@ -27,7 +27,7 @@ import torch
 from torch import nn
 
 from baselines.global_descriptor import GlobalDescriptorLocalizer, find_checkpoint, load_state_dict
-from placebench.arguments import check_choice
+from placebench.checks import check_choice
 from placebench.errors import CheckpointError
 
 ALEXNET_WEIGHTS_FILE = "alexnet-owt-7be5be79.pth"

@@ -31,7 +31,7 @@ import torch
 from baselines.precision import autocast, check_precision, prepare_input, prepare_module
 from baselines.threads import OnlineThreads
 from placebench import Answer, Localizer, Traverse
-from placebench.arguments import check_int, check_number
+from placebench.checks import check_int, check_number
 from placebench.errors import (
     InvalidActionError,
     LocalizerArgumentError,
@@ -236,7 +236,7 @@ class GlobalDescriptorLocalizer(Localizer):
 
             self._matcher = ConeMatcher(n, n_q=self.n_q, v_min=self.v_min, v_max=self.v_max, window=self.window)
 
-    # --- descriptor cache and sharded extraction (placebench.sweep.extraction) -----------------------
+    # --- descriptor cache and sharded extraction (placebench.sharded_extraction) -----------------------
     def _extract_rows(self, database: Traverse, indices: Sequence[int], *, progress: bool = False) -> np.ndarray:
         from tqdm.auto import tqdm
 

@@ -26,7 +26,7 @@ import torch
 from torch import nn
 
 from baselines.global_descriptor import GlobalDescriptorLocalizer, load_state_dict
-from placebench.arguments import check_number
+from placebench.checks import check_number
 from placebench.errors import CheckpointError, WeightsNotFoundError
 
 TIMM_ARCH = "tf_efficientnet_lite0"

@@ -43,7 +43,7 @@ import numpy as np
 
 from placebench.atomic import atomic_path
 from placebench.errors import MissingDependencyError, RetrievalInputError
-from placebench.threads import cpu_count, spare_cores
+from placebench.thread_pools import cpu_count, spare_cores
 
 __all__ = [
     "STORAGES",
@@ -204,7 +204,7 @@ class ExactIndex:
             threaded: fastest on an idle machine, the scan is memory-bandwidth bound), ``"one"`` (row blocks
             small enough for OpenBLAS to run each on one thread: never waits for another core) or ``"auto"``
             (default: ``"one"`` for a database of at most 32 MiB while other processes hold more than half a
-            core, :func:`placebench.threads.spare_cores`, sampled at most once a second, else ``"all"``).
+            core, :func:`placebench.thread_pools.spare_cores`, sampled at most once a second, else ``"all"``).
             Measured on the shared 2-core machine at load 13-17: a threaded sgemv over 1,000-3,000 x 2560
             (10-31 MB) took 20-52 ms (its worker thread waits for a core), single-threaded 1.2-2.1 ms; from
             about 50 MB on (10,000 x 1280

@@ -23,7 +23,7 @@ from PIL import Image
 
 from baselines.image_input import check_image
 from placebench import Answer, EpisodeData, Localizer, Traverse
-from placebench.arguments import check_int, check_ints, check_number
+from placebench.checks import check_int, check_ints, check_number
 from placebench.errors import LocalizerArgumentError, LocalizerError, LocalizerInputError, PlacebenchError
 
 __all__ = ["OracleLocalizer", "PixelNNLocalizer", "RandomLocalizer", "pixel_descriptor", "pixel_descriptors"]

@@ -54,7 +54,7 @@ import numpy as np
 from PIL import Image
 
 from baselines.image_input import check_image
-from placebench.arguments import check_int, check_number, check_numbers
+from placebench.checks import check_int, check_number, check_numbers
 from placebench.errors import LocalizerArgumentError, LocalizerError
 from placebench.localizer import Answer, Localizer
 from placebench.traverse import Traverse
@@ -178,7 +178,7 @@ class SeqSLAMLocalizer(Localizer):
         min_uniqueness: abstain when the confidence (runner-up / best) is below this; ``None`` = always answer.
         num_candidates: length of the ranked candidate list in each answer.
 
-    Every argument is checked here (:mod:`placebench.arguments`): an integer argument must be an integer
+    Every argument is checked here (:mod:`placebench.checks`): an integer argument must be an integer
     (``2.5``, ``True`` or ``"3"`` are refused, never truncated), velocities finite and ``> 0``,
     ``min_uniqueness`` a finite number ``>= 0``; a bad one raises
     :class:`~placebench.errors.LocalizerArgumentError` naming it, the value and what is expected.

@@ -44,7 +44,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from placebench.arguments import check_int, check_number
+from placebench.checks import check_int, check_number
 from placebench.errors import MatcherInputError
 
 __all__ = ["ConeMatcher", "ConeResult", "cone_match", "decide", "uniqueness_ratio"]
@@ -70,7 +70,7 @@ class _Params:
 
 
 def _check_params(n_db: int, n_q: int, v_min: float, v_max: float, window: int) -> _Params:
-    """The matcher's parameters checked (:mod:`placebench.arguments`): integers exactly (``2.5``, ``True`` and
+    """The matcher's parameters checked (:mod:`placebench.checks`): integers exactly (``2.5``, ``True`` and
     ``"3"`` are refused, never truncated), speeds finite numbers with ``0 <= v_min <= v_max``."""
     who, err = "cone matching", MatcherInputError
     n_db = check_int(n_db, "n_db", minimum=1, who=who, error=err)

@@ -10,7 +10,7 @@ therefore sizes each part of ``localize()`` on its own:
 * ``preprocess``: torch at 1 thread (a 3 x 224 x 224 normalisation is too small to gain from a second one);
 * ``network``: torch at ``threads`` (default ``"auto"``: torch's own thread count outside the step, which
   is every core unless the caller or :func:`configure_threads` lowered it, but never more than the cores
-  the other processes leave free, at least 1: :func:`placebench.threads.spare_cores`, sampled once a
+  the other processes leave free, at least 1: :func:`placebench.thread_pools.spare_cores`, sampled once a
   second; an integer fixes it);
 * ``search``: torch at the network's count (the exact index scans with ``torch.mv`` on the pool the forward
   has just woken: :class:`baselines.retrieval.ExactIndex` ``scan="torch"``), every BLAS pool at 1 thread (a
@@ -27,9 +27,9 @@ batched extraction runs at the network's count too (:meth:`OnlineThreads.batched
 machine, fewer when other processes hold them. OpenMP's wait policy (``OMP_WAIT_POLICY``, ``GOMP_SPINCOUNT``) is read
 once when the runtime loads and cannot be changed from Python; with the pools sized as above no pool
 is left spinning on a core another part needs, so nothing here depends on it (``KMP_BLOCKTIME`` belongs to
-Intel's OpenMP, which neither torch's nor faiss's wheel loads: :func:`placebench.threads.thread_info`).
+Intel's OpenMP, which neither torch's nor faiss's wheel loads: :func:`placebench.thread_pools.thread_info`).
 
-:func:`configure_threads` (:func:`placebench.threads.configure_threads`, re-exported here) sets every pool
+:func:`configure_threads` (:func:`placebench.thread_pools.configure_threads`, re-exported here) sets every pool
 of the process at once (torch intra-op, every BLAS and OpenMP pool, faiss): for worker processes that are
 given a fixed share of the cores (Ray workers).
 """
@@ -47,7 +47,7 @@ import torch
 
 from baselines.allocator import allocator_state, tune_allocator
 from placebench.errors import LocalizerError
-from placebench.threads import blas_limit, configure_threads, cpu_count, spare_cores
+from placebench.thread_pools import blas_limit, configure_threads, cpu_count, spare_cores
 
 __all__ = ["PARTS", "THREADED_SCAN_BYTES", "OnlineThreads", "check_threads", "configure_threads"]
 

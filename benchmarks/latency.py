@@ -198,7 +198,7 @@ def measure(name: str, database: Any, frames: Sequence[np.ndarray], *, dataset: 
     given ``localizer`` is already built on ``database``. ``block``: frames per round (default: all of them),
     the next ``block`` frames in turn each round: short rounds interleave the two sides finely, so a drift of
     the shared machine's speed (measured here: +-15% over tens of seconds) falls on both alike."""
-    from placebench.threads import cpu_count
+    from placebench.thread_pools import cpu_count
 
     loc = localizer if localizer is not None else make_localizer(name)
     if build or localizer is None:

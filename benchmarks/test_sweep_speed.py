@@ -32,7 +32,7 @@ ray = pytest.importorskip("ray")
 from placebench.sweep.cells import Cell, run_cell  # noqa: E402
 from placebench.sweep.engine import EngineConfig, run_cells, start_engine  # noqa: E402
 from placebench.sweep.state import SweepState  # noqa: E402
-from placebench.threads import configure_threads  # noqa: E402
+from placebench.thread_pools import configure_threads  # noqa: E402
 
 TINY = {"num_frames": 20, "image_size": [32, 32]}
 OVERHEAD_TARGET_S, SPEEDUP_TARGET = 1.0, 0.6

@@ -142,11 +142,11 @@ def _step_timings(parts: Sequence[Mapping[str, float]]) -> dict[str, dict[str, f
 
 
 def _threads_meta(localizer: Any, *, partial: bool = False) -> dict[str, Any]:
-    """The thread pools loaded now (:func:`placebench.threads.thread_info`) and the localizer's own report.
+    """The thread pools loaded now (:func:`placebench.thread_pools.thread_info`) and the localizer's own report.
 
     ``partial``: for the report of a run that stopped early, whose localizer may be the thing that is broken:
     an exception of its ``thread_settings()`` leaves that entry out instead of losing the frames scored."""
-    from placebench.threads import thread_info
+    from placebench.thread_pools import thread_info
 
     out: dict[str, Any] = thread_info()
     method = getattr(localizer, "thread_settings", None)

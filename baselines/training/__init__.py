@@ -9,7 +9,7 @@ Modules, one job each:
 - :mod:`~baselines.training.clusters`: NetVLAD cluster initialisation (faiss k-means on local features);
 - :mod:`~baselines.training.mining` / :mod:`~baselines.training.triplets`: hard-negative mining over a
   descriptor cache, and the triplet ranking loss;
-- :mod:`~baselines.training.netvlad`: the description-branch training loop (early stopping on Recall@5);
+- :mod:`~baselines.training.description_branch`: the description-branch training loop (early stopping on Recall@5);
 - :mod:`~baselines.training.pca`: the PCA-whitening fit;
 - :mod:`~baselines.training.state` / :mod:`~baselines.training.metrics_log`: resumable state, CSV + curve;
 - :mod:`~baselines.training.model`: the glue to :class:`baselines.unified.UnifiedNet` (parts, checkpoints);

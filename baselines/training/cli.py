@@ -308,7 +308,7 @@ def run_clusters(args: argparse.Namespace) -> int:
 def run_netvlad(args: argparse.Namespace) -> int:
     from baselines.training import model as m
     from baselines.training.data import TripletData
-    from baselines.training.netvlad import NetVLADConfig, RetrievalData, train_netvlad
+    from baselines.training.description_branch import NetVLADConfig, RetrievalData, train_netvlad
 
     _seed(args)
     episodes = place_episodes(args)

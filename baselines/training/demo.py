@@ -106,9 +106,9 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
     from baselines.training import model as m
     from baselines.training.clusters import init_clusters
     from baselines.training.data import TripletData, scenes_from_traverses
+    from baselines.training.description_branch import NetVLADConfig, RetrievalData, evaluate_retrieval, train_netvlad
     from baselines.training.loaders import plain_transform, resolve_device
     from baselines.training.metrics_log import split_timing
-    from baselines.training.netvlad import NetVLADConfig, RetrievalData, evaluate_retrieval, train_netvlad
     from baselines.training.pca import describe_sample, fit_pca, sample_indices
     from baselines.training.scene import SceneConfig, chance_top1, evaluate_scene, train_scene
     from baselines.training.state import seed_everything
@@ -194,7 +194,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig) -> dict[str, Any]:
     rcfg = dict(transform=plain_transform(None), batch_size=64, device=device)
     descr = m.PlaceHead(net)
 
-    from baselines.training.netvlad import DescriptorNet
+    from baselines.training.description_branch import DescriptorNet
 
     dnet = DescriptorNet(net.base, descr).to(device)
     clustered = {"joint": evaluate_retrieval(dnet, test, **rcfg),

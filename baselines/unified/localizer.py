@@ -80,7 +80,7 @@ from baselines.unified.netvlad import INIT_VARIANTS, kmeans_centroids, sample_lo
 from placebench.atomic import atomic_path, atomic_write
 from placebench.errors import EnvStateError, LocalizerError, PlacebenchError, TrainingDataError
 from placebench.localizer import Answer, Localizer
-from placebench.threads import cpu_count
+from placebench.thread_pools import cpu_count
 from placebench.traverse import Traverse
 
 __all__ = ["IMAGENET_MEAN", "IMAGENET_STD", "PREPROCESS_MODES", "UnifiedLocalizer", "crop_frame", "default_cache_dir",
@@ -382,7 +382,7 @@ class UnifiedLocalizer(Localizer):
         self._fingerprint = self._model_fingerprint()
         return db_fp
 
-    # --- sharded extraction (placebench.sweep.extraction) -------------------------------------------
+    # --- sharded extraction (placebench.sharded_extraction) -------------------------------------------
     def extract(self, database: Traverse, indices: Sequence[int]) -> np.ndarray:
         """The descriptors ``build(database)`` computes for ``database[indices]``, float32 ``[len(indices), D]``
         (an untrained network is fitted on the whole database first, through the cache; ``indices=[]`` does

@@ -1,7 +1,7 @@
 """``placebench extract LOCALIZER --env ID [--env-arg K=V]... [--arg K=V]... --shards N``.
 
 Extracts one database's descriptors as N Ray tasks and stores them in the localizer's descriptor cache (the
-protocol: :mod:`placebench.sweep.extraction`), so a later ``placebench run`` / sweep cell with the same
+protocol: :mod:`placebench.sharded_extraction`), so a later ``placebench run`` / sweep cell with the same
 localizer configuration and database extracts nothing.
 """
 
@@ -35,9 +35,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 def run(args: argparse.Namespace) -> int:
     from placebench.cli.run import parse_pairs
+    from placebench.sharded_extraction import extract_sharded
     from placebench.sweep.cells import Cell
     from placebench.sweep.engine import EngineConfig, ray_module, start_engine
-    from placebench.sweep.extraction import extract_sharded
     from placebench.sweep.spec import check_cells
 
     ray_module(args.address)  # say how to install Ray before anything slow is done

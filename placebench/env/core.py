@@ -280,7 +280,7 @@ class PlaceRecognitionEnv(gymnasium.Env):
         """``rgb_array``: the query, the answered database image and a true match side by side."""
         if self.render_mode is None:
             return None
-        from placebench.env.render import render_answer
+        from placebench.env.answer_view import render_answer
 
         if self._t < 0:
             raise EnvStateError("render() called before reset()")

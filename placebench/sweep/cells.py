@@ -149,7 +149,7 @@ def run_cell(cell: Cell, directory: str | Path, *, threads: int | None = None) -
     cell done.
 
     ``threads``: the CPU threads this cell may use (its Ray ``num_cpus``); set with
-    :func:`placebench.threads.configure_threads` before the localizer is built. Returns the cell's
+    :func:`placebench.thread_pools.configure_threads` before the localizer is built. Returns the cell's
     timings and headline metrics for ``sweep.json``. Errors propagate (the engine records them).
     """
     from placebench.errors import EvaluationInterrupted, LocalizerError
@@ -158,7 +158,7 @@ def run_cell(cell: Cell, directory: str | Path, *, threads: int | None = None) -
 
     t0 = time.perf_counter()
     if threads is not None:
-        from placebench.threads import configure_threads
+        from placebench.thread_pools import configure_threads
 
         configure_threads(threads)
     localizer = make_localizer(cell.localizer, cell.args)

@@ -5,7 +5,7 @@ to install it. :func:`start_engine` connects (``address=None``: a new local inst
 ``"auto"`` or ``"ray://host:port"``: an existing cluster; a Ray already initialised in this process is used
 as it is). :func:`run_cells` submits the cells, at most ``max_parallel`` at a time, each as a task asking
 for ``cpus_per_cell`` CPUs whose worker limits its thread pools to that count
-(:func:`placebench.threads.configure_threads`). Ray retries a task whose worker process dies (killed,
+(:func:`placebench.thread_pools.configure_threads`). Ray retries a task whose worker process dies (killed,
 out of memory, node lost) up to ``max_retries`` times; an exception raised by the cell's own code is not
 retried (it would fail again) and marks the cell failed.
 """

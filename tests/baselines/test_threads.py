@@ -69,7 +69,7 @@ def test_bad_thread_settings() -> None:
 def test_configure_threads_sizes_torch_blas_and_faiss(monkeypatch) -> None:
     import faiss
 
-    from placebench.threads import THREAD_VARIABLES
+    from placebench.thread_pools import THREAD_VARIABLES
 
     for name in THREAD_VARIABLES:  # configure_threads sets them for runtimes loaded later: undone after
         monkeypatch.setenv(name, os.environ[name]) if name in os.environ else monkeypatch.delenv(name, raising=False)

@@ -107,7 +107,7 @@ def test_core_sweep_modules_import_neither_ray_nor_torch() -> None:
     import subprocess
 
     code = ("import sys, placebench.cli.main as m; m.build_parser(); import placebench.sweep.runner, "
-            "placebench.sweep.extraction, placebench.sweep.spec; "
+            "placebench.sharded_extraction, placebench.sweep.spec; "
             "bad = [x for x in ('ray', 'torch') if x in sys.modules]; print(bad); sys.exit(bool(bad))")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -128,7 +128,7 @@ def _bn_head():
 
 @pytest.mark.parametrize("bn_mode", ["train", "eval"])
 def test_descriptor_net_branch_bn_mode(bn_mode):
-    from baselines.training.netvlad import DescriptorNet
+    from baselines.training.description_branch import DescriptorNet
 
     frozen_bn = torch.nn.BatchNorm2d(3)
     head = _bn_head()
@@ -148,7 +148,7 @@ def test_descriptor_net_branch_bn_mode(bn_mode):
 
 
 def test_descriptor_net_rejects_unknown_bn_mode():
-    from baselines.training.netvlad import DescriptorNet
+    from baselines.training.description_branch import DescriptorNet
 
     with pytest.raises(ValueError, match="bn_mode"):
         DescriptorNet(torch.nn.Identity(), _bn_head(), bn_mode="frozen")

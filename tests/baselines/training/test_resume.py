@@ -8,7 +8,7 @@ import torch
 from torch import nn
 
 from baselines.training.data import SceneData, TripletData
-from baselines.training.netvlad import NetVLADConfig, RetrievalData, train_netvlad
+from baselines.training.description_branch import NetVLADConfig, RetrievalData, train_netvlad
 from baselines.training.scene import SceneConfig, train_scene
 from baselines.training.state import load_state
 from placebench import Traverse
@@ -130,8 +130,8 @@ def test_resume_refuses_changed_settings(tmp_path):
 
 
 def test_describe_images_with_workers_matches_in_process():
+    from baselines.training.description_branch import DescriptorNet, describe_images
     from baselines.training.loaders import plain_transform
-    from baselines.training.netvlad import DescriptorNet, describe_images
 
     frozen, trained = _nets()
     net = DescriptorNet(frozen, trained)

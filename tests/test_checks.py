@@ -1,4 +1,4 @@
-"""placebench.arguments: constructor arguments are the type asked for, or a named error; never converted."""
+"""placebench.checks: constructor arguments are the type asked for, or a named error; never converted."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from placebench.arguments import check_choice, check_int, check_ints, check_number, check_numbers
+from placebench.checks import check_choice, check_int, check_ints, check_number, check_numbers
 from placebench.errors import LocalizerArgumentError, MatcherInputError
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import threadpoolctl
 
-from placebench import threads
+from placebench import thread_pools as threads
 
 
 def _blas_threads() -> list[int]:

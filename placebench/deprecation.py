@@ -1,0 +1,71 @@
+"""Old import paths that keep working after a rename, each with a :class:`DeprecationWarning`.
+
+Two kinds of alias, both pointing at the one real module (nothing is copied, so ``old.X is new.X``):
+
+* :func:`alias_module` is the whole body of a file left at the old path (``placebench/threads.py``): it warns
+  once, when the old name is imported, and puts the new module in its place in :data:`sys.modules`, so
+  ``import placebench.threads`` gives :mod:`placebench.thread_pools` itself (monkeypatching either name
+  patches both).
+* :func:`lazy_alias` makes a module object for an old path that must not exist as a file because the
+  package attribute of that name is something else: ``placebench.leaderboard`` is the function, so the old
+  module of that name (now :mod:`placebench.leaderboard_table`) is registered in :data:`sys.modules` only,
+  and warns when one of its attributes is read (``from placebench.leaderboard import build_table``).
+
+:data:`MOVED` lists every alias (old name -> new name); ``tests/test_deprecation.py`` checks each one and
+that no code in the repository imports an old name.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+import types
+import warnings
+from typing import Any
+
+__all__ = ["MOVED", "alias_module", "lazy_alias"]
+
+#: deprecated module path -> the module that now holds its contents (issue 23's renames)
+MOVED: dict[str, str] = {
+    "placebench.threads": "placebench.thread_pools",
+    "placebench.env.render": "placebench.env.answer_view",
+    "placebench.arguments": "placebench.checks",
+    "placebench.sweep.extraction": "placebench.sharded_extraction",
+    "placebench.leaderboard": "placebench.leaderboard_table",
+    "baselines.training.netvlad": "baselines.training.description_branch",
+}
+
+
+def _message(old: str, new: str) -> str:
+    return f"{old} is deprecated: it was renamed {new}; import {new} instead (the old name will be removed)"
+
+
+def alias_module(old: str, new: str) -> types.ModuleType:
+    """Warn that ``old`` is deprecated and make ``sys.modules[old]`` the module ``new``; returns it.
+
+    Call it as the body of the module at the old path, with ``__name__``: the import system then hands the
+    new module to whoever imported the old name (it reads :data:`sys.modules` back after running the file).
+    """
+    warnings.warn(_message(old, new), DeprecationWarning, stacklevel=3)
+    module = importlib.import_module(new)
+    sys.modules[old] = module
+    return module
+
+
+def lazy_alias(old: str, new: str) -> types.ModuleType:
+    """A module named ``old`` whose every attribute is read from module ``new`` (imported on first use),
+    warning with :class:`DeprecationWarning` each time; register it in :data:`sys.modules` yourself."""
+    alias = types.ModuleType(old, f"Deprecated alias of :mod:`{new}`: {_message(old, new)}.")
+
+    def __getattr__(name: str) -> Any:
+        if name.startswith("__") and name.endswith("__"):
+            raise AttributeError(name)  # the import machinery's own probes (__path__, __file__, ...) warn nothing
+        warnings.warn(_message(old, new), DeprecationWarning, stacklevel=2)
+        return getattr(importlib.import_module(new), name)
+
+    def __dir__() -> list[str]:
+        return dir(importlib.import_module(new))
+
+    alias.__getattr__ = __getattr__  # type: ignore[method-assign]  # PEP 562: read from the module's dict
+    alias.__dir__ = __dir__  # type: ignore[method-assign]
+    return alias
