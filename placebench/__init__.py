@@ -6,6 +6,7 @@ The public API is imported lazily, so ``import placebench`` stays cheap (and nev
 from __future__ import annotations
 
 import importlib
+import sys
 from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
@@ -27,7 +28,9 @@ _EXPORTS: dict[str, str] = {
     "make_env": "placebench.env.core",
     "evaluate": "placebench.evaluation",
     "Report": "placebench.report",
-    "leaderboard": "placebench.leaderboard",
+    "leaderboard": "placebench.leaderboard_table",
+    "check_localizer": "placebench.testing",
+    "create_localizer": "placebench.registry",
 }
 
 __all__ = ["__version__", *sorted(_EXPORTS)]
@@ -42,6 +45,12 @@ def __getattr__(name: str) -> Any:
 def __dir__() -> list[str]:
     return __all__
 
+
+# ``placebench.leaderboard`` is the function; the module of that name was renamed ``leaderboard_table``. Its old
+# path stays importable as a warning alias that exists only in sys.modules (a file of that name would rebind
+# the package attribute to itself when imported): ``from placebench.leaderboard import build_table`` warns.
+sys.modules.setdefault("placebench.leaderboard", importlib.import_module("placebench.deprecation").lazy_alias(
+    "placebench.leaderboard", "placebench.leaderboard_table"))
 
 # Register the placebench/... Gymnasium ids (imports gymnasium only, not the environment or pandas), so that
 # ``gymnasium.make("placebench/Synthetic-v0")`` works after ``import placebench``.

@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from placebench import leaderboard as LB
+from placebench import leaderboard_table as LB
 from placebench.cli.main import main
 from placebench.errors import MetricSelectionError, ReportError, UnknownNameError
 from placebench.report import Report

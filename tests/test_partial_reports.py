@@ -8,7 +8,7 @@ import json
 import pytest
 
 from placebench.errors import ReportError
-from placebench.leaderboard import build_table
+from placebench.leaderboard_table import build_table
 from placebench.report import Report
 
 RECORDS = [{"episode": 0, "query": i, "answer": i, "confidence": 1.0, "positives": [i]} for i in range(4)]

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from placebench import leaderboard as LB
+from placebench import leaderboard_table as LB
 from placebench.plots import build_leaderboard_figure, fit_label, fit_labels, leaderboard_figure
 from placebench.report import Report
 

@@ -250,7 +250,7 @@ def test_helpers():
 
 
 def test_core_modules_do_not_import_torch():
-    code = ("import sys, placebench.metrics, placebench.report, placebench.leaderboard, placebench.plots, "
+    code = ("import sys, placebench.metrics, placebench.report, placebench.leaderboard_table, placebench.plots, "
             "placebench.cli.leaderboard; from placebench.report import machine_info; machine_info(); "
             "assert 'torch' not in sys.modules, 'torch imported'")
     subprocess.run([sys.executable, "-c", code], check=True)

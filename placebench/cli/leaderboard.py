@@ -12,7 +12,7 @@ import warnings
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    from placebench.leaderboard import DEFAULT_SORT
+    from placebench.leaderboard_table import DEFAULT_SORT
 
     p = subparsers.add_parser(
         "leaderboard", help="merge saved runs into one ranked table (and plots)",
@@ -46,7 +46,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 def run(args: argparse.Namespace) -> int:
     from placebench.atomic import check_writable_target
     from placebench.errors import InvalidRunError
-    from placebench.leaderboard import DEFAULT_SORT, build_table, load_runs, to_markdown
+    from placebench.leaderboard_table import DEFAULT_SORT, build_table, load_runs, to_markdown
     from placebench.metrics import get_metric
 
     metrics = [m.strip() for m in args.metrics.split(",") if m.strip()] if args.metrics else None

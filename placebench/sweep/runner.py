@@ -6,11 +6,11 @@ Order of work (each step's output is durable before the next starts):
 2. each cell whose report in ``DIR/<cell id>/`` loads, validates and is not marked ``complete: false`` is
    done already (``resumed``) unless ``overwrite``; the others are to run;
 3. ``DIR/sweep.json`` lists every cell; with ``shards``, databases are extracted first as sharded Ray tasks
-   (:func:`placebench.sweep.extraction.extract_sharded`, one per distinct localizer x database);
+   (:func:`placebench.sharded_extraction.extract_sharded`, one per distinct localizer x database);
 4. cells run as Ray tasks (:func:`placebench.sweep.engine.run_cells`); ``sweep.json`` is rewritten as each
    one starts and ends, a tqdm bar counts them;
 5. ``DIR/leaderboard.md`` and ``DIR/leaderboard.png`` (PR curves per comparable group and a bar chart) are
-   written from the done cells' reports (:mod:`placebench.leaderboard`, :mod:`placebench.plots`).
+   written from the done cells' reports (:mod:`placebench.leaderboard_table`, :mod:`placebench.plots`).
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ def write_leaderboard(out: Path, cells: list[Cell], axes: list[str]) -> tuple[Pa
     """``leaderboard.md`` and ``leaderboard.png`` (:func:`placebench.sweep.plot.sweep_figure`) of the given
     (done) cells' reports; ``(None, None)`` when there is none."""
     from placebench.atomic import atomic_write
-    from placebench.leaderboard import build_table, load_runs, to_markdown
+    from placebench.leaderboard_table import build_table, load_runs, to_markdown
     from placebench.sweep.plot import cell_labels, sweep_figure
 
     if not cells:
@@ -90,7 +90,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, config: EngineConfig, *, overwri
     state.save()
     result = SweepResult(state=state, resumed=[c.id for c in resumed])
     if shards and todo:
-        from placebench.sweep.extraction import extract_for_cells
+        from placebench.sharded_extraction import extract_for_cells
 
         result.extraction = extract_for_cells(todo, shards=shards, engine=engine, progress=progress)
     bar = tqdm(total=len(cells), initial=len(resumed), desc="sweep", unit="cell", disable=not progress,

@@ -15,7 +15,7 @@ import pytest
 
 from placebench import Answer, Localizer, registry
 from placebench.cli.main import main
-from placebench.leaderboard import leaderboard
+from placebench.leaderboard_table import leaderboard
 from placebench.report import Report
 
 SYNTH = ["--env", "placebench/Synthetic-v0", "--env-arg", "num_frames=12", "--env-arg", "image_size=[24, 32]",

@@ -6,6 +6,10 @@ within their group (column ``rank``), and every row whose dataset also appears u
 ``note`` saying what differs, so numbers scored against different ground truth are never ranked in one
 column silently. A partial report (a run that stopped early, :attr:`Report.complete` false) is refused
 unless ``include_incomplete=True`` (``--include-incomplete``): its metrics cover only the frames scored.
+
+The function :func:`leaderboard` is ``placebench.leaderboard``; this module was ``placebench.leaderboard``
+until issue 23 (that name now resolves to the function, and importing names from it is a deprecated alias of
+this module: :mod:`placebench.deprecation`).
 """
 
 from __future__ import annotations
@@ -13,8 +17,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import sys
-import types
 import warnings
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -290,19 +292,6 @@ def to_markdown(table: pd.DataFrame, *, floatfmt: str = ".3f") -> str:
     lines += ["| " + " | ".join(r) + " |" for r in body]
     return "\n".join(lines) + "\n"
 
-
-class _CallableModule(types.ModuleType):
-    """``placebench.leaderboard`` is both this module and the function :func:`leaderboard`.
-
-    Importing the submodule rebinds the package attribute ``placebench.leaderboard`` to the module, so the
-    module itself is made callable: ``placebench.leaderboard(paths)`` works whatever was imported first.
-    """
-
-    def __call__(self, paths: Iterable[str | os.PathLike[str]], **kwargs: Any) -> pd.DataFrame:
-        return leaderboard(paths, **kwargs)
-
-
-sys.modules[__name__].__class__ = _CallableModule
 
 __all__ = ["DEFAULT_METRICS", "DEFAULT_SORT", "SkippedRunWarning", "build_table", "check_complete",
            "check_metric_selection", "find_runs",
