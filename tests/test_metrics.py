@@ -256,9 +256,9 @@ def test_rates_over_empty_sets_are_zero_and_say_so():
     assert s["precision"] == s["recall"] == s["recall_paper"] == s["f1"] == 0.0 and s["n_answered"] == 0
     assert M.recall_at_k(rankings=[[0, 1, 2]], positives=[[]], ks=(1,), n_db=3)["recall_at_1_with_positive"] == 0.0
     assert M.scene_precision_at_k(guesses=[["a"]], labels=[[]], ks=(1,))["scene_precision_at_1"] == 0.0
-    # ... as sklearn's zero_division=0, which every rate's docstring and the README's metrics section state
+    # ... as sklearn's zero_division=0, which every rate's docstring and docs/reports.md's metrics section state
     for fn in (M.localization_summary, M.operating_point, M.pr_curve, M.recall_at_k, M.scene_precision_at_k):
         assert "zero_division=0" in " ".join(fn.__doc__.split()), fn.__name__
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
-    metrics_section = readme[readme.index("**Metrics**"):readme.index("## Training")]
+    page = (Path(__file__).resolve().parents[1] / "docs" / "reports.md").read_text(encoding="utf-8")
+    metrics_section = page[page.index("## Metrics"):]
     assert "zero_division=0" in metrics_section

@@ -1,4 +1,4 @@
-"""The README's Datasets section: its runnable example runs, and its `placebench data` commands exist."""
+"""docs/datasets.md: its runnable example runs, and its `placebench data` commands exist."""
 
 from __future__ import annotations
 
@@ -8,21 +8,18 @@ from pathlib import Path
 
 import pytest
 
-README = Path(__file__).resolve().parents[2] / "README.md"
+PAGE = Path(__file__).resolve().parents[2] / "docs" / "datasets.md"
 
 
 def _section() -> str:
-    text = README.read_text(encoding="utf-8")
-    start = text.index("## Datasets")
-    end = text.index("\n## ", start + 1)
-    return text[start:end]
+    return PAGE.read_text(encoding="utf-8")
 
 
 def test_runnable_example(capsys):
     section = _section()
     marker = section.index("This runs as written")
     code = re.search(r"```python\n(.*?)```", section[marker:], re.S).group(1)
-    exec(compile(code, "README.md (Datasets example)", "exec"), {"__name__": "__readme__"})
+    exec(compile(code, "docs/datasets.md (example)", "exec"), {"__name__": "__readme__"})
     assert capsys.readouterr().out.split() == ["3", "3", "(32,", "48,", "3)", "[1", "2]"]
 
 
