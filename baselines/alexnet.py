@@ -3,7 +3,7 @@
 Sünderhauf, Shirazi, Dayoub, Upcroft and Milford, "On the performance of ConvNet features for place
 recognition" (IROS 2015): a whole image described by one layer of an ImageNet AlexNet, matched by
 nearest neighbour; mid layers (conv3) are robust to appearance change, fc6 more robust to viewpoint
-change. ALGORITHMS.md section 9 fixes the details:
+change. docs/algorithms.md section 9 fixes the details:
 
 - network: torchvision's AlexNet (the "one weird trick" variant, weights ``alexnet-owt-7be5be79.pth``) at
   224 x 224, ImageNet mean/std (the original used Caffe's reference AlexNet at 227 with mean subtraction);

@@ -6,8 +6,8 @@ each query either
 
 - by **single-image nearest neighbour** (the default): descriptors are L2-normalised, so the cosine
   similarity to database image ``j`` is ``c_j = <q, d_j>``; the match is ``argmax_j c_j`` (first index on
-  ties) and the confidence is that best cosine similarity (ALGORITHMS.md section 9); or
-- by **online cone sequence matching** (``sequence=True``, ALGORITHMS.md sections 5-7): the top ``top_k``
+  ties) and the confidence is that best cosine similarity (docs/algorithms.md section 9); or
+- by **online cone sequence matching** (``sequence=True``, docs/algorithms.md sections 5-7): the top ``top_k``
   database hits of each frame get the similarity ``1 / max(||q - d_x||_2, 1e-12)`` (for unit vectors
   ``||q - d_x||^2 = 2 - 2 c_x``), they are fed to the shared :class:`baselines.sequence.ConeMatcher`, the
   match is the cone's best index and the confidence its uniqueness ratio; with ``mu`` set, the localizer
@@ -46,7 +46,7 @@ IMAGENET_STD: tuple[float, float, float] = (0.229, 0.224, 0.225)
 
 def to_network_input(images: Sequence[np.ndarray], *, resize: int | None = 224, crop: int | None = 224,
                      mean: Sequence[float] = IMAGENET_MEAN, std: Sequence[float] = IMAGENET_STD) -> torch.Tensor:
-    """RGB uint8 frames -> a normalised float batch ``[B, 3, H, W]`` (ALGORITHMS.md section 1.3).
+    """RGB uint8 frames -> a normalised float batch ``[B, 3, H, W]`` (docs/algorithms.md section 1.3).
 
     Each frame is resized so that its *smaller* edge is ``resize`` (bilinear, antialiased, aspect kept),
     centre-cropped to ``crop x crop``, scaled to [0, 1] and normalised with ``mean``/``std``. ``None``
@@ -117,7 +117,7 @@ class GlobalDescriptorLocalizer(Localizer):
             the L2-normalised descriptors, whose L2 order is the cosine order (``cos = 1 - d^2 / 2``); rows an
             approximate index does not find are left out of the ranking.
         sequence: use online cone sequence matching instead of single-image NN.
-        top_k, n_q, v_min, v_max, window, mu: sequence-matching parameters (ALGORITHMS.md sections 5-7);
+        top_k, n_q, v_min, v_max, window, mu: sequence-matching parameters (docs/algorithms.md sections 5-7);
             ``mu=None`` always answers (the PR sweep thresholds the ratio).
         cache: keep the database descriptors on disk (off by default), keyed by the class, the
             preprocessing, a digest of the network's weights and the database (fingerprint + sample images),

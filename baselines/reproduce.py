@@ -8,7 +8,7 @@
     placebench reproduce west-lake     --root DIR --checkpoint UNIFIED.pt
         [--out DIR] [--device cpu|cuda] [--skip-missing] [--no-progress]
 
-What each target runs (the numbers it prints beside ours are ALGORITHMS.md section 10, i.e. Cheng et al.,
+What each target runs (the numbers it prints beside ours are docs/algorithms.md section 10, i.e. Cheng et al.,
 IEEE Access 2020):
 
 - ``gardens-point`` (Table 11): query ``day_left`` vs database ``day_right``, scored at tolerance 5 and
@@ -17,12 +17,13 @@ IEEE Access 2020):
   precision, paper recall ``TP/(TP+FN)`` and paper F1 at the paper's operating point ``mu = 1.2`` (read
   off those answers by keeping ``ratio > 1.2``: exactly a ``mu = 1.2`` run), plus the best F1 of the sweep
   over *every* ratio. "Sünderhauf (fc6)" = ``alexnet-fc6`` (needs ``alexnet-owt-7be5be79.pth``): the best F1 over
-  the cosine-similarity sweep (ALGORITHMS 9). "Multi-level" is printed from the paper only (not implemented).
+  the cosine-similarity sweep (docs/algorithms.md section 9). "Multi-level" is printed from the paper only (not
+  implemented).
 - ``pittsburgh30k`` (Tables 6 and 7): every checkpoint, without sequence matching, on the val and test
   splits: Recall@1/5/10 over queries with a positive within 25 m (NetVLAD's "Recall@N", the paper's "P@K"),
   each frame fed whole at the resolution the checkpoint was trained and whitened at (``preprocess="full"``,
-  ALGORITHMS 1.3 / 11.5; the checkpoint's ``meta["resolution"]``), never the 224 centre crop. The paper row
-  is chosen from what the checkpoint records it is (:class:`baselines.unified.checkpoint.Provenance`):
+  docs/algorithms.md sections 1.3 / 11.5; the checkpoint's ``meta["resolution"]``), never the 224 centre crop. The
+  paper row is chosen from what the checkpoint records it is (:class:`baselines.unified.checkpoint.Provenance`):
   backbone, branch volume, init (scene-trained = MbV2, ImageNet = MbV2*, also ``--imagenet-checkpoint``),
   whether its PCA is fitted (Table 7) or not (Table 6, 20,480-d) and its output dimension. Rankings are 10
   rows deep (``ranking_k``; a recall the rankings cannot decide is printed as undefined).
@@ -94,7 +95,7 @@ PAPER_TABLE9: dict[str, tuple[int, int, int, int]] = {
     "red": (44, 31, 38, 39), "yellow": (58, 44, 48, 52), "blue": (54, 35, 42, 44)}
 
 WEST_LAKE_ROUTES = ("red", "yellow", "blue")
-#: the paper's operating point (ALGORITHMS 7): answer j* when the uniqueness ratio exceeds it
+#: the paper's operating point (docs/algorithms.md section 7): answer j* when the uniqueness ratio exceeds it
 PAPER_MU = 1.2
 #: sequence runs answer every frame (mu = 0) so the PR sweep covers every ratio; PAPER_MU is read off them
 SWEEP_MU = 0.0
@@ -286,7 +287,7 @@ def paper_pittsburgh_row(info: Any, *, imagenet: bool = False) -> PaperRow:
 
 def pittsburgh_resolution(info: Any) -> tuple[list[int] | None, str]:
     """``(resize, note)``: the frame size the checkpoint's description branch was trained and whitened at
-    (ALGORITHMS 1.3 and 11.5: Pittsburgh runs at full resolution, no crop), read from the place stages'
+    (docs/algorithms.md sections 1.3 and 11.5: Pittsburgh runs at full resolution, no crop), read from the place stages'
     ``meta["resolution"]`` (the ``pca`` stage's for a whitened network, else the ``netvlad`` stage's);
     ``None`` = the frames as decoded (640 x 480), also the reading for checkpoints without the record."""
     res = info.meta.get("resolution")
@@ -326,7 +327,7 @@ def plan_pittsburgh(args: argparse.Namespace) -> Plan:
                               "table": row.table, "note": "; ".join(n for n in (row.note, resolution) if n),
                               "localizer": localizer, "env": "placebench/Pittsburgh30k-v0",
                               "env_kwargs": {"root": args.root, "split": split},
-                              # the resolution it was trained and whitened at, not the 224 crop (ALGORITHMS 1.3)
+                              # the resolution it was trained and whitened at, not the 224 crop (docs/algorithms.md 1.3)
                               "kwargs": {"checkpoint": path, "sequence": False, "preprocess": "full",
                                          "resize": resize, "device": args.device,
                                          "ranking_k": max(PITTSBURGH_KS), "progress": args.progress}})

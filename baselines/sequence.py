@@ -1,4 +1,4 @@
-"""Online cone sequence matching and windowed uniqueness (ALGORITHMS.md sections 6 and 7), numpy only.
+"""Online cone sequence matching and windowed uniqueness (docs/algorithms.md sections 6 and 7), numpy only.
 
 Descriptor-agnostic: the input is a similarity (higher = more alike, non-negative, 0 = "not retrieved")
 between each query frame and each database frame, either as a dense ``[n_queries, n_db]`` array
@@ -105,7 +105,7 @@ def _range_tables(p: _Params) -> tuple[np.ndarray, np.ndarray]:
 
 
 class ConeMatcher:
-    """Online cone sequence matcher over a database of ``n_db`` frames (ALGORITHMS 6 and 7).
+    """Online cone sequence matcher over a database of ``n_db`` frames (docs/algorithms.md sections 6 and 7).
 
     Call :meth:`reset` at the start of an episode and :meth:`step` once per query frame with that frame's
     nonzero similarities (e.g. the retrieval top-K: database indices and ``1 / distance``). It keeps the
@@ -290,7 +290,7 @@ def cone_match(similarity: np.ndarray, *, n_q: int = 10, v_min: float = 0.4, v_m
 
 
 def uniqueness_ratio(scores: np.ndarray, *, window: int = 10) -> tuple[int, float]:
-    """ALGORITHMS 7 on one dense score row: ``(best, ratio)`` with the first-index argmax ``best``.
+    """docs/algorithms.md section 7 on one dense score row: ``(best, ratio)`` with the first-index argmax ``best``.
 
     Useful for matchers that produce dense scores themselves; same conventions as :func:`cone_match`.
     """

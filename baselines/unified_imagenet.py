@@ -1,7 +1,7 @@
 """``unified-imagenet``: the unified pipeline whose description branch starts from ImageNet (Table 6, MbV2*).
 
 The paper's ablation "MobileNet V2*" trains the description branch (Branch-2 + NetVLAD) on Pittsburgh 30k
-starting from torchvision's ImageNet MobileNetV2 instead of the Places365 scene network (ALGORITHMS.md
+starting from torchvision's ImageNet MobileNetV2 instead of the Places365 scene network (docs/algorithms.md
 section 3.2, last paragraph; Table 6 rows MbV2*). This localizer is the ``unified`` pipeline of
 :mod:`baselines.unified.localizer` (a 20-row ranking, its top 5 for the 1/d similarity, online cone
 matching, windowed uniqueness with mu = 1.2) with that network, from one of two sources:
@@ -10,7 +10,7 @@ matching, windowed uniqueness with mu = 1.2) with that network, from one of two 
   checkpoint's recorded provenance is reported in :meth:`config`.
 * no checkpoint: the ImageNet MobileNetV2 itself, untrained for places. Branch-2 is ImageNet's
   ``features[18-n..17]`` and the NetVLAD clusters are initialised at :meth:`build` from the *database*
-  images by the recipe of ALGORITHMS.md section 2 (k-means with faiss on channel-normalised local
+  images by the recipe of docs/algorithms.md section 2 (k-means with faiss on channel-normalised local
   features, Eq. 3 initialisation) - unsupervised, it needs no query and no label. No PCA (the descriptor
   is the 20,480-d NetVLAD vector) and no scene guesses (an ImageNet head knows no Places365 classes).
 

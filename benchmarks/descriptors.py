@@ -4,7 +4,7 @@ PCA-whitened like the unified network's 2560-d output).
 Route-shaped descriptors mimic what the unified localizer produces on a walked route: consecutive frames look
 alike (a smooth latent trajectory), the query traverse revisits the database places at a different speed and
 under a different condition (a shared appearance shift plus per-frame noise), and the final vectors are
-PCA-whitened with the paper's exponent (component k scaled by sigma_k^(-1/2), ALGORITHMS.md section 4) and
+PCA-whitened with the paper's exponent (component k scaled by sigma_k^(-1/2), docs/algorithms.md section 4) and
 L2-normalised. :func:`netvlad_route_descriptors` in :mod:`benchmarks.real_descriptors` replaces them by real
 NetVLAD vectors of synthetic-route images when those parts of the project are available.
 """

@@ -11,8 +11,8 @@ hold, so that the answer is a table rather than one number::
 Both methods see the same frames. ``pixel-nn`` is :class:`baselines.sanity.PixelNNLocalizer`'s descriptor;
 NetVLAD is the unified network's description branch with the ImageNet weights
 (:func:`baselines.unified_imagenet.imagenet_unified_net`; ``--layer`` taps an earlier MobileNetV2 block
-instead), preprocessed as ALGORITHMS 1.3 (smaller-edge resize, centre crop, ImageNet mean/std) and its
-clusters fitted by ALGORITHMS 2 on the database (k-means on channel-normalised local features, Eq. 3
+instead), preprocessed as docs/algorithms.md section 1.3 (smaller-edge resize, centre crop, ImageNet mean/std) and its
+clusters fitted by docs/algorithms.md section 2 on the database (k-means on channel-normalised local features, Eq. 3
 initialisation), exactly as ``unified-imagenet`` does at ``build``. Also reported: mean-pooled normalised
 local features (no clusters), the flattened map (spatial layout kept), optional PCA-whitening fitted on the
 database descriptors, and each descriptor through the shared online cone sequence matcher (top-5, similarity
@@ -170,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--num-frames", type=int, default=80)
     parser.add_argument("--image-size", type=_ints, default=[224, 224], help="H,W of the rendered frames")
-    parser.add_argument("--sizes", type=_ints, default=[224], help="network input sizes (ALGORITHMS 1.3)")
+    parser.add_argument("--sizes", type=_ints, default=[224], help="network input sizes (docs/algorithms.md 1.3)")
     parser.add_argument("--clusters", type=_ints, default=[8, 16, 64], help="NetVLAD K values")
     parser.add_argument("--pca", type=_ints, default=[], help="PCA-whitening dimensions (fitted on the database)")
     parser.add_argument("--layer", type=int, default=18,

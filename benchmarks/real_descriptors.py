@@ -5,7 +5,7 @@ No trained unified network exists on this machine, so the network is issue 6's `
 on the database images, by that localizer's own recipe) at a small input size; its raw 64 x 320 = 20,480-d
 NetVLAD vectors are then PCA-whitened to 2,560 dimensions with the paper's exponent (component k scaled by
 s_k^(-1/2), ``baselines.unified.pca.whitening_matrix(variant="code")``) and L2-normalised. The PCA is fitted on
-``fit_rows`` database descriptors (ALGORITHMS.md section 4 uses 10,000 Pitts30k images; fewer here, to fit the
+``fit_rows`` database descriptors (docs/algorithms.md section 4 uses 10,000 Pitts30k images; fewer here, to fit the
 2-core machine: the fit is an eigendecomposition of the ``fit_rows x fit_rows`` Gram matrix).
 
 Database = the synthetic route's database traverse (``preset="hard"``); queries = evenly spaced frames of its

@@ -7,7 +7,7 @@ query descriptors once, then score on the same descriptors
 * ``single``: the retrieval top-1, confidence ``1 / d`` (``sequence=False``);
 * ``seq``: exact top-5 -> sparse ``1 / d`` -> online cone matching, answer when the uniqueness ratio > mu
   (1.2, the paper's operating point), confidence the ratio; ``seq max F1 (mu>=1)``: the same with every best
-  match answered, so the PR sweep covers every ratio (ALGORITHMS 7: mu swept from 1.0 up);
+  match answered, so the PR sweep covers every ratio (docs/algorithms.md section 7: mu swept from 1.0 up);
 
 under the route's hard ground truth (``radius``, 3 m on ``hard`` = +-2 frames) and its soft one
 (``soft_radius``, 6 m). Also reported: Recall@1 against chance (the mean positive-set size / database size),

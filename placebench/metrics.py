@@ -13,7 +13,7 @@ Inputs, per query ``i`` (one row per step; a query index may repeat across episo
   in the database");
 - optionally ``rankings[i]``: ranked candidate database indices, best first (for Recall@K).
 
-Outcomes follow the paper's Table 10 (ALGORITHMS.md section 8):
+Outcomes follow the paper's Table 10 (docs/algorithms.md section 8):
 
 ======================  ==================  ==================
 \\                       query has positive  no positive

@@ -1,4 +1,4 @@
-"""Training the unified network (ALGORITHMS.md sections 2-4): the paper's whole recipe, resumable.
+"""Training the unified network (docs/algorithms.md sections 2-4): the paper's whole recipe, resumable.
 
 Modules, one job each:
 

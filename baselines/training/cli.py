@@ -227,8 +227,8 @@ def _seed(args: argparse.Namespace) -> None:
 
 def _resolution(meta: dict[str, Any], stage: str, args: argparse.Namespace) -> dict[str, Any]:
     """``meta["resolution"]`` after a place stage: per stage the frame size its images were fed at, ``[H, W]``
-    (``--image-size``) or ``"native"`` (as decoded: full-resolution Pittsburgh, ALGORITHMS 1.3). The localizer
-    evaluates a checkpoint at this size (``placebench reproduce pittsburgh30k``)."""
+    (``--image-size``) or ``"native"`` (as decoded: full-resolution Pittsburgh, docs/algorithms.md section 1.3). The
+    localizer evaluates a checkpoint at this size (``placebench reproduce pittsburgh30k``)."""
     prior = meta.get("resolution")
     out = dict(prior) if isinstance(prior, dict) else {}
     out[stage] = list(args.image_size) if args.image_size else "native"
@@ -389,7 +389,7 @@ def run_pca(args: argparse.Namespace) -> int:
 
 
 def _scene_parser(sub: Any) -> argparse.ArgumentParser:
-    p = sub.add_parser("scene", help="train BaseNet + the scene branch (Places365 recipe, ALGORITHMS 3.1)")
+    p = sub.add_parser("scene", help="train BaseNet + the scene branch (Places365 recipe, docs/algorithms.md 3.1)")
     g = p.add_argument_group("scene data (one of --synthetic / --imagefolder / --places365-list)")
     g.add_argument("--synthetic", metavar="PRESET")
     g.add_argument("--seeds", type=_ints, default=[0, 1, 2])
@@ -423,13 +423,13 @@ def _scene_parser(sub: Any) -> argparse.ArgumentParser:
 
 
 def _clusters_parser(sub: Any) -> argparse.ArgumentParser:
-    p = sub.add_parser("clusters", help="NetVLAD cluster initialisation (faiss k-means, ALGORITHMS 2)")
+    p = sub.add_parser("clusters", help="NetVLAD cluster initialisation (faiss k-means, docs/algorithms.md section 2)")
     _add_place_data(p, val=False)
     _add_model_source(p, allow_init=True)
     p.add_argument("--images", type=int, default=500, help="database images sampled (500)")
     p.add_argument("--per-image", type=int, default=100, help="local features per image (100)")
     p.add_argument("--niter", type=int, default=100)
-    p.add_argument("--variant", choices=("eq3", "code"), default="eq3", help="alpha/bias form (ALGORITHMS 2)")
+    p.add_argument("--variant", choices=("eq3", "code"), default="eq3", help="alpha/bias form (docs/algorithms.md 2)")
     p.add_argument("--batch-size", type=int, default=16)
     p.add_argument("--input-size", type=int, default=224,
                    help="with --init: the square crop the localizer feeds the network (recorded in the checkpoint)")
@@ -440,7 +440,7 @@ def _clusters_parser(sub: Any) -> argparse.ArgumentParser:
 
 
 def _netvlad_parser(sub: Any) -> argparse.ArgumentParser:
-    p = sub.add_parser("netvlad", help="triplet training of Branch-2 + NetVLAD (ALGORITHMS 3.2)")
+    p = sub.add_parser("netvlad", help="triplet training of Branch-2 + NetVLAD (docs/algorithms.md section 3.2)")
     _add_place_data(p, val=True)
     _add_model_source(p, allow_init=False)
     t = p.add_argument_group("tuples")
@@ -467,7 +467,7 @@ def _netvlad_parser(sub: Any) -> argparse.ArgumentParser:
 
 
 def _pca_parser(sub: Any) -> argparse.ArgumentParser:
-    p = sub.add_parser("pca", help="fit the PCA-whitening layer (ALGORITHMS 4)")
+    p = sub.add_parser("pca", help="fit the PCA-whitening layer (docs/algorithms.md section 4)")
     _add_place_data(p, val=False)
     _add_model_source(p, allow_init=False)
     p.add_argument("--samples", type=int, default=10000, help="images sampled with replacement (10000)")

@@ -1,4 +1,4 @@
-"""NetVLAD cluster initialisation (ALGORITHMS.md section 2): k-means on sampled local features.
+"""NetVLAD cluster initialisation (docs/algorithms.md section 2): k-means on sampled local features.
 
 1. Run the encoder (BaseNet + Branch-2, i.e. MobileNetV2 ``features[0..17]``) in eval mode on
    ``n_images`` (500) database images drawn without replacement, at their own resolution;

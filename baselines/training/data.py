@@ -1,6 +1,6 @@
 """Training inputs: labelled scene images and place-recognition tuples, checked before any training starts.
 
-Two kinds of data feed the recipes of ALGORITHMS.md section 3:
+Two kinds of data feed the recipes of docs/algorithms.md section 3:
 
 - :class:`SceneData` (scene branch, §3.1): images with one class index each, built from a class-folder tree
   (``ImageFolder`` layout), a Places365 file list (``relative/path.jpg label`` per line) or the scene labels
@@ -309,7 +309,7 @@ def materialize_episode(episode: EpisodeData, *, progress: bool = False) -> Epis
 
 @dataclass
 class TripletData:
-    """Training tuples for the description branch (ALGORITHMS 3.2).
+    """Training tuples for the description branch (docs/algorithms.md section 3.2).
 
     Attributes:
         database, queries: the images; descriptors of both are cached (the reference caches all training

@@ -1,4 +1,4 @@
-"""Description-branch training (ALGORITHMS.md section 3.2): Branch-2 + NetVLAD with the triplet ranking loss.
+"""Description-branch training (docs/algorithms.md section 3.2): Branch-2 + NetVLAD with the triplet ranking loss.
 
 BaseNet is frozen (``requires_grad=False``) and kept in eval mode (its batch-norm statistics stay the
 scene-trained ones, so it is truly shared). Each epoch shuffles the training queries, splits them into

@@ -1,6 +1,6 @@
 """torch glue: preprocessing transforms and Datasets over placebench traverses.
 
-Normalisation is ImageNet's (ALGORITHMS 1.3). Scene training uses ``RandomResizedCrop`` + flip and
+Normalisation is ImageNet's (docs/algorithms.md section 1.3). Scene training uses ``RandomResizedCrop`` + flip and
 validation ``Resize(s * 256 / 224)`` + ``CenterCrop(s)`` (§3.1); the description branch, clustering and PCA
 feed the images at their own resolution (§1.3: full-resolution Pittsburgh), optionally resized.
 """

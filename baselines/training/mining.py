@@ -1,4 +1,4 @@
-"""Hard-negative mining over a descriptor cache (ALGORITHMS.md section 3.2).
+"""Hard-negative mining over a descriptor cache (docs/algorithms.md section 3.2).
 
 For query ``q`` with cached descriptor ``x_q`` (distances are Euclidean, not squared):
 

@@ -1,8 +1,8 @@
-"""PCA-whitening fit on a sample of NetVLAD descriptors (ALGORITHMS.md section 4).
+"""PCA-whitening fit on a sample of NetVLAD descriptors (docs/algorithms.md section 4).
 
 With the samples as the rows of ``X`` (``[n, D]``, L2-normalised NetVLAD vectors), mean ``mu`` and centred
 ``Xc = X - mu = A diag(s) B^T`` (thin SVD, singular values ``s`` descending), the fit keeps the first ``d``
-right singular vectors ``B_d`` (``[D, d]``, ALGORITHMS' ``U_d``) and ``s_d``. The projection is
+right singular vectors ``B_d`` (``[D, d]``, docs/algorithms.md's ``U_d``) and ``s_d``. The projection is
 
     y = W (x - mu),   W = diag(1 / sqrt(s_d + 1e-9)) B_d^T          (whitening="code", the default)
                       W = diag(1 / sqrt(lambda_d + eps)) B_d^T,  lambda = s^2 / (n - 1)   ("standard")
@@ -52,8 +52,8 @@ class PCAFit:
         return self.singular_values.astype(np.float64) ** 2 / max(1, self.n_samples - 1)
 
     def whitening_matrix(self, whitening: str = "code", eps: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
-        """``(W [d, D], bias [d])`` with ``y = W x + bias = W (x - mean)`` (the 1x1 conv of ALGORITHMS 4.7);
-        the formulas are :func:`baselines.unified.pca.whitening_matrix`'s, the layer's own."""
+        """``(W [d, D], bias [d])`` with ``y = W x + bias = W (x - mean)`` (the 1x1 conv of docs/algorithms.md
+        section 4, step 7); the formulas are :func:`baselines.unified.pca.whitening_matrix`'s, the layer's own."""
         from baselines.unified.pca import whitening_matrix
 
         return whitening_matrix(self.mean, self.components, self.singular_values, variant=whitening,

@@ -1,4 +1,4 @@
-"""Scene-branch training (ALGORITHMS.md section 3.1): BaseNet + Branch-1 as a classifier.
+"""Scene-branch training (docs/algorithms.md section 3.1): BaseNet + Branch-1 as a classifier.
 
 Cross-entropy on ``RandomResizedCrop`` + flip crops; SGD (lr 0.01, momentum 0.9, weight decay 1e-4), the
 learning rate multiplied by 0.1 every 30 epochs (``StepLR(30, 0.1)`` stepped after each epoch); validation

@@ -1,4 +1,4 @@
-"""The weakly supervised triplet ranking loss of ALGORITHMS.md section 3.2.
+"""The weakly supervised triplet ranking loss of docs/algorithms.md section 3.2.
 
 ``L = (1 / sum_t N_t) * sum_t sum_{n in negatives(t)} max(0, ||q_t - p_t||_2 - ||q_t - n||_2 + m)``
 

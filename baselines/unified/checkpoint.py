@@ -48,7 +48,7 @@ CHECKPOINT_FORMAT = "placebench.unified"
 FORMAT_VERSION = 1
 _MAX_LISTED = 8
 
-#: the training stages, in the recipe's order (ALGORITHMS 3.1, 2, 3.2, 4)
+#: the training stages, in the recipe's order (docs/algorithms.md sections 3.1, 2, 3.2, 4)
 STAGES = ("scene", "clusters", "netvlad", "pca")
 #: what a fresh network is built from
 WEIGHTS = ("imagenet", "random")

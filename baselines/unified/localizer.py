@@ -1,6 +1,6 @@
 """The ``unified`` localizer: UnifiedNet descriptors, exact top-K retrieval, online cone sequence matching.
 
-Per episode (ALGORITHMS.md sections 1.3 and 5-7)::
+Per episode (docs/algorithms.md sections 1.3 and 5-7)::
 
     build(database):  preprocess every database image, run BaseNet + Branch-2 + NetVLAD (+ PCA), batched;
                       cache the descriptors on disk under a key of (model fingerprint, Traverse.fingerprint(),
@@ -30,8 +30,8 @@ confidence its similarity ``1 / d``.
   (:func:`baselines.unified.weights.find_weights_file`; never downloaded; a missing file raises
   ``WeightsNotFoundError`` saying how to get it), or
   ``weights="random"``: a seeded random initialisation, only when asked for explicitly. Neither has trained
-  NetVLAD clusters, so ``build`` initialises them from the *database* images by the recipe of ALGORITHMS 2
-  (local Branch-2 features at random positions of up to ``cluster_images`` images, k-means, Eq. 3 init),
+  NetVLAD clusters, so ``build`` initialises them from the *database* images by the recipe of docs/algorithms.md
+  section 2 (local Branch-2 features at random positions of up to ``cluster_images`` images, k-means, Eq. 3 init),
   and there is no PCA (the descriptor is the raw K*D NetVLAD vector). A random network's placeholder
   BatchNorm statistics are first re-estimated on the same images (otherwise its activations vanish, about
   1e-9 at the NetVLAD input, and the descriptors are numerically unstable). The fit is cached too.
@@ -132,20 +132,21 @@ def normalize_batch(frames: np.ndarray) -> torch.Tensor:
 
 
 def preprocess(image: np.ndarray, size: int = 224) -> torch.Tensor:
-    """ALGORITHMS 1.3: ``Resize(size)`` of the smaller edge (PIL bilinear, aspect kept), ``CenterCrop(size)``,
-    ``ToTensor``, ImageNet ``Normalize``. ``image``: RGB uint8 ``H x W x 3``; returns ``[3, size, size]``."""
+    """docs/algorithms.md section 1.3: ``Resize(size)`` of the smaller edge (PIL bilinear, aspect kept),
+    ``CenterCrop(size)``, ``ToTensor``, ImageNet ``Normalize``. ``image``: RGB uint8 ``H x W x 3``; returns
+    ``[3, size, size]``."""
     return normalize_batch(crop_frame(image, size)[None])[0]
 
 
-#: the preprocessings a network may be run with (ALGORITHMS 1.3): ``crop`` = Resize + CenterCrop to
+#: the preprocessings a network may be run with (docs/algorithms.md section 1.3): ``crop`` = Resize + CenterCrop to
 #: ``input_size`` (West Lake, Gardens Point); ``full`` = the image as given, ToTensor + Normalize only (optionally
 #: an exact resize to ``resize = (H, W)``): Pittsburgh, where training, clusters and PCA see full frames
 PREPROCESS_MODES = ("crop", "full")
 
 
 def preprocess_full(image: np.ndarray, resize: Sequence[int] | None = None) -> torch.Tensor:
-    """ALGORITHMS 1.3 (Pittsburgh): ``ToTensor`` + ImageNet ``Normalize`` of the whole frame, after an exact
-    ``Resize((H, W))`` (PIL bilinear) when ``resize`` is given. ``image``: RGB uint8 ``H x W x 3``."""
+    """docs/algorithms.md section 1.3 (Pittsburgh): ``ToTensor`` + ImageNet ``Normalize`` of the whole frame, after an
+    exact ``Resize((H, W))`` (PIL bilinear) when ``resize`` is given. ``image``: RGB uint8 ``H x W x 3``."""
     return normalize_batch(full_frame(image, resize)[None])[0]
 
 
@@ -173,8 +174,8 @@ class UnifiedLocalizer(Localizer):
         input_size: square crop of the preprocessing (default: the network's, 224).
         preprocess: ``"crop"`` (Resize + CenterCrop to ``input_size``, the default: West Lake, Gardens Point) or
             ``"full"`` (the whole frame, ToTensor + Normalize: the resolution Pittsburgh training, clusters and
-            PCA run at, ALGORITHMS 1.3); ``resize`` = ``(H, W)``: with ``"full"``, an exact resize first (the
-            size the checkpoint was trained at when its images were resized).
+            PCA run at, docs/algorithms.md section 1.3); ``resize`` = ``(H, W)``: with ``"full"``, an exact resize first
+            (the size the checkpoint was trained at when its images were resized).
         batch_size: database extraction batch size.
         top_k: the sparse similarity's support K (the paper's 5): how many retrieved rows the cone sees.
         ranking_k: the length of the ranking in each answer (Recall@K); default 20, the largest K a report
@@ -190,8 +191,8 @@ class UnifiedLocalizer(Localizer):
             trained scene classes) and ``scene_vocabulary`` (``"database"``/``"model"``, see the module doc).
         cache_dir: descriptor cache folder (default :func:`default_cache_dir`); ``cache=False`` disables it.
         cluster_images, cluster_per_image, cluster_iterations, init_variant: the database cluster fit used
-            when the network has no trained NetVLAD (ALGORITHMS 2: 500 images, 100 positions, 100 k-means
-            iterations, ``"eq3"`` or ``"code"`` initialisation).
+            when the network has no trained NetVLAD (docs/algorithms.md section 2: 500 images, 100 positions, 100
+            k-means iterations, ``"eq3"`` or ``"code"`` initialisation).
         calibrate_batchnorm: re-estimate BatchNorm statistics on those database images before clustering
             (default: only for ``weights="random"``, whose placeholder statistics make features vanish).
         device: torch device for the network.
@@ -640,7 +641,7 @@ class UnifiedLocalizer(Localizer):
         features are degenerate and numerically unstable. ``calibrate_batchnorm`` (default: on for
         ``weights="random"``) first re-estimates every BatchNorm's running statistics on the chosen database
         images (cumulative average over batches, as in SWA's ``update_bn``); then the cluster recipe of
-        ALGORITHMS 2 runs on the same images. Both results are cached under the untouched network's
+        docs/algorithms.md section 2 runs on the same images. Both results are cached under the untouched network's
         fingerprint and the database fingerprint.
         """
         if self._pristine is not None:

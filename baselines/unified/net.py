@@ -1,4 +1,4 @@
-"""The unified network (ALGORITHMS.md section 1): one BaseNet, a scene branch and a place branch.
+"""The unified network (docs/algorithms.md section 1): one BaseNet, a scene branch and a place branch.
 
 ::
 
@@ -12,7 +12,7 @@
   ``features[18-n .. 18]`` then mean pool, ``Dropout(0.2)``, ``Linear(1280 -> classes)``. n = 11 gives a
   28x28x32 BaseNet output at 224 input.
 * ShuffleNetV2 x1.0 (16 blocks: stage2 4, stage3 8, stage4 4): BaseNet = ``conv1``, ``maxpool`` (kept, unlike
-  the authors' code, ALGORITHMS 12) and the first 16-n blocks; Branch-2 = the last n blocks (D = 464);
+  the authors' code, docs/algorithms.md section 12) and the first 16-n blocks; Branch-2 = the last n blocks (D = 464);
   Branch-1 = those blocks, ``conv5``, mean pool, ``fc``.
 
 One :meth:`UnifiedNet.forward` computes BaseNet once and returns both outputs. The backbones are data
@@ -161,7 +161,7 @@ class UnifiedNet(nn.Module):
             (:func:`~baselines.unified.weights.find_torchvision_weights`; never downloaded);
             both branches start from the same backbone weights, the scene classifier is re-initialised when
             the class count differs from ImageNet's 1000.
-        whitening: ``"code"`` or ``"standard"`` (ALGORITHMS 4), the variant a PCA fit is turned into.
+        whitening: ``"code"`` or ``"standard"`` (docs/algorithms.md section 4), the variant a PCA fit is turned into.
         input_size: the square crop preprocessing produces (recorded for the localizer).
     """
 
@@ -209,7 +209,7 @@ class UnifiedNet(nn.Module):
 
     # --- training helpers ---------------------------------------------------------------------------
     def freeze_base(self, frozen: bool = True) -> UnifiedNet:
-        """Freeze BaseNet: no gradients and eval-mode batch norm even under ``train()`` (ALGORITHMS 3.2)."""
+        """Freeze BaseNet: no gradients and eval-mode batch norm even under ``train()`` (docs/algorithms.md 3.2)."""
         self._base_frozen = bool(frozen)
         self.base.requires_grad_(not frozen)
         if frozen:

@@ -1,4 +1,4 @@
-"""The NetVLAD aggregation layer (ALGORITHMS.md section 2) and its initialisation from k-means centroids.
+"""The NetVLAD aggregation layer (docs/algorithms.md section 2) and its initialisation from k-means centroids.
 
 For a feature map ``F`` ``[B, D, H, W]`` with columns ``f_i`` (one per spatial position ``i``)::
 
@@ -15,7 +15,7 @@ NetVLAD paper's Eq. 3, ``a_k(x) = exp(-alpha ||x - c_k||^2) / sum_k' exp(-alpha 
 ``b_k = -alpha ||c_k||^2``. ``alpha`` is chosen so that, on average, a descriptor's second-nearest centroid
 gets 1/100 of the weight of its nearest: ``alpha = -ln(0.01) / mean_x(d_2(x)^2 - d_1(x)^2)``, with ``d_1, d_2``
 the (Euclidean) distances of descriptor ``x`` to its two nearest centroids. That is ``variant="eq3"``, the
-default (ALGORITHMS 2, recommendation). ``variant="code"`` reproduces the authors' released code instead:
+default (docs/algorithms.md section 2). ``variant="code"`` reproduces the authors' released code instead:
 ``delta_1, delta_2`` are the *fourth powers* of the distances from each centroid to its two nearest training
 descriptors (faiss squared distances squared again), ``alpha = -ln(0.01) / mean_k(delta_2 - delta_1)`` and
 ``b_k = -alpha ||c_k||`` (not squared). Training adapts ``w`` and ``b`` either way.
@@ -135,7 +135,7 @@ def sample_local_features(feature_maps: torch.Tensor, per_image: int = 100,
     """Channel-L2-normalised local features at ``per_image`` random positions of each map ``[B, D, H, W]``.
 
     Positions are drawn without replacement per image (all positions when the map has fewer); returns
-    ``[n, D]``. This is steps 1 and 3 of the cluster recipe of ALGORITHMS 2.
+    ``[n, D]``. This is steps 1 and 3 of the cluster recipe of docs/algorithms.md section 2.
     """
     if feature_maps.dim() != 4:
         raise ValueError(f"sample_local_features expects [B, D, H, W], got {list(feature_maps.shape)}")
@@ -151,7 +151,7 @@ def sample_local_features(feature_maps: torch.Tensor, per_image: int = 100,
 
 def kmeans_centroids(descriptors: np.ndarray | torch.Tensor, num_clusters: int, *, niter: int = 100,
                      seed: int = 0) -> np.ndarray:
-    """k-means centroids ``[K, D]`` of ``descriptors`` ``[n, D]`` with ``faiss.Kmeans`` (ALGORITHMS 2 step 4).
+    """k-means centroids ``[K, D]`` of ``descriptors`` ``[n, D]`` with ``faiss.Kmeans`` (docs/algorithms.md 2, step 4).
 
     Raises :class:`TrainingDataError` when there are fewer descriptors than clusters.
     """

@@ -1,4 +1,4 @@
-"""The PCA-whitening layer of the unified network (ALGORITHMS.md section 4).
+"""The PCA-whitening layer of the unified network (docs/algorithms.md section 4).
 
 ``y = W (x - mu)``, ``y <- y / ||y||``, implemented as one ``nn.Linear`` with weight ``W`` ``[d, D]`` and bias
 ``-W mu`` (the reference code's 1x1 convolution, on the flattened vector). With ``components`` ``U_d^T``

@@ -13,7 +13,7 @@ import numpy as np
 
 from placebench.errors import SyntheticConfigError
 
-#: the ratio range a sequence matcher is told to expect (ALGORITHMS: v_min, v_max)
+#: the ratio range a sequence matcher is told to expect (docs/algorithms.md section 6: v_min, v_max)
 RATIO_LIMITS = (0.4, 2.5)
 
 

@@ -1,4 +1,4 @@
-"""NetVLAD against a direct numpy evaluation of ALGORITHMS.md section 2, and its centroid initialisation."""
+"""NetVLAD against a direct numpy evaluation of docs/algorithms.md section 2, and its centroid initialisation."""
 
 from __future__ import annotations
 

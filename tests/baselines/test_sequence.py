@@ -1,4 +1,4 @@
-"""The cone sequence matcher against a literal transcription of ALGORITHMS.md sections 6 and 7."""
+"""The cone sequence matcher against a literal transcription of docs/algorithms.md sections 6 and 7."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from placebench.errors import MatcherInputError, PlacebenchError
 
 
 def brute_force(S: np.ndarray, n_q: int = 10, v_min: float = 0.4, v_max: float = 2.5, window: int = 10):
-    """ALGORITHMS 6 and 7 written out loop by loop (scores, best, ratio)."""
+    """docs/algorithms.md sections 6 and 7 written out loop by loop (scores, best, ratio)."""
     n, N = S.shape
     scores = np.zeros((n, N))
     best = np.zeros(n, dtype=np.int64)

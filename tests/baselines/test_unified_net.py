@@ -1,4 +1,5 @@
-"""UnifiedNet: the split of ALGORITHMS 1.1/1.2, descriptor sizes, one BaseNet pass, PCA-whitening (section 4)."""
+"""UnifiedNet: the split of docs/algorithms.md sections 1.1/1.2, descriptor sizes, one BaseNet pass, PCA-whitening
+(section 4)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from baselines.unified.net import BACKBONES, UnifiedConfig, UnifiedNet
 from baselines.unified.pca import PCAWhitening, whitening_matrix
 from placebench.errors import CheckpointError, ModelStateError, UnknownNameError
 
-# ALGORITHMS 1.1 table (MobileNetV2) and 1.2 (ShuffleNetV2 keeps its max-pool: stage3 runs at /16)
+# docs/algorithms.md section 1.1 table (MobileNetV2) and 1.2 (ShuffleNetV2 keeps its max-pool: stage3 runs at /16)
 BASE_SHAPES = {
     ("mobilenet_v2", 5): (96, 14, 14),
     ("mobilenet_v2", 7): (64, 14, 14),
