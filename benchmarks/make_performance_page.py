@@ -505,7 +505,7 @@ def write_page(results: dict, out: Path, pytest_json: Path | None = None) -> Pat
     lines += [
         "Regenerate this page (tables, plots, numbers) with one command from the repository root:",
         "",
-        "```",
+        "```bash",
         "nice -n 5 python -m benchmarks.make_performance_page          # 8-13 minutes on 2 cores (load 4-15)",
         "python -m benchmarks.make_performance_page --section latency  # only section 7 (end to end): minutes",
         "python -m benchmarks.make_performance_page --quick            # a few minutes: checks the script",
