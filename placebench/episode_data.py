@@ -24,7 +24,8 @@ class EpisodeData:
         scene_classes: the scene-label vocabulary (class names; index = class id in actions).
         name: a short identifier used in reports.
         frame_aligned: query frame i corresponds to database frame i (Gardens Point): under the ``full``
-            protocol the step count alone is the answer; see the README's "Benchmark integrity".
+            protocol the step count alone is the answer; see docs/environment.md, "Protocols and benchmark
+            integrity".
         tolerance: the frame tolerance the ground truth was built with, if any.
         info: free-form provenance (manifest name, options, citation).
     """

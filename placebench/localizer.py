@@ -9,7 +9,8 @@ frames of the past and the present::
     answer = localizer.localize(obs)   # obs = {"image": uint8 H x W x 3}; returns an Answer
     localizer.last_timings()           # optional: {"preprocess": s, "network": s, "search": s, "matching": s}
 
-Register a localizer under the entry-point group ``placebench.localizers`` (see the README).
+Register a localizer under the entry-point group ``placebench.localizers`` (README.md, "Writing a plugin";
+docs/localizers.md).
 
 One optional hook, for test localizers that must know the environment a run uses (the sanity ``oracle``
 reads its ground truth; a real method never needs this): a localizer that defines

@@ -13,7 +13,7 @@ on which every figure is measured, from still others, so nothing is measured on 
    the database by the localizer itself) and, when the ImageNet weights are cached, ``weights=IMAGENET1K_V1``.
 
 Writes ``OUT/demo.json`` (all figures), the per-stage CSVs and curves, ``OUT/training_curves.png`` (both
-stages side by side: the README's figure) and the checkpoints.
+stages side by side: docs/training.md's figure) and the checkpoints.
 """
 
 from __future__ import annotations
