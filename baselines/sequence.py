@@ -4,9 +4,16 @@ Descriptor-agnostic: the input is a similarity (higher = more alike, non-negativ
 between each query frame and each database frame, either as a dense ``[n_queries, n_db]`` array
 (:func:`cone_match`) or one sparse row per frame (:class:`ConeMatcher`, e.g. the top-K retrieval hits).
 
+**Hits.** Of each query row ``k`` the cone counts only its ``cone_hits`` strongest entries, ``H(k)`` (the
+row's largest similarities, ties to the lower database index; ``cone_hits=None`` keeps every nonzero).
+The default is 1, as the authors' OMPR code counts one top-1 hit per query: summing all K = 5 retrieval
+hits lets the wrong places' hits outvote the true track, and the backward cone of a later ``j`` covers more
+of a hit cluster, which pulls ``best`` ahead of the true place (``benchmarks/cone_hits_study.py`` shows
+both). ``cone_hits = 5`` on top-5 rows is the earlier behaviour exactly.
+
 **Cone score** (Eq. 5 of the paper). When query ``i`` arrives, for every database index ``j``::
 
-    s[i, j] = (1 / n_q) * sum_{k = max(0, i - n_q + 1)}^{i}  sum_{x in I(i - k, j)}  S[k, x]
+    s[i, j] = (1 / n_q) * sum_{k = max(0, i - n_q + 1)}^{i}  sum_{x in I(i - k, j) & H(k)}  S[k, x]
     I(0, j) = {j}
     I(d, j) = {x : max(0, T(j - d * v_max)) <= x <= T(j - d * v_min)}   for d >= 1   (empty if hi < lo)
 
@@ -38,6 +45,7 @@ same contributing entries share bit-identical scores (so structural ties go to t
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -48,6 +56,11 @@ from placebench.arguments import check_int, check_number
 from placebench.errors import MatcherInputError
 
 __all__ = ["ConeMatcher", "ConeResult", "cone_match", "decide", "uniqueness_ratio"]
+
+#: A window of at most this many entries is evaluated in plain Python (:meth:`ConeMatcher._evaluate_small`),
+#: and a row of at most this many is checked in plain Python (:meth:`ConeMatcher._row_small`).
+_SMALL_WINDOW = 32
+_SMALL_ROW = 32
 
 _EMPTY_INT = np.zeros(0, dtype=np.int64)
 _EMPTY_FLOAT = np.zeros(0, dtype=np.float64)
@@ -67,20 +80,37 @@ class _Params:
     v_min: float
     v_max: float
     window: int
+    cone_hits: int | None
 
 
-def _check_params(n_db: int, n_q: int, v_min: float, v_max: float, window: int) -> _Params:
+def _check_params(n_db: int, n_q: int, v_min: float, v_max: float, window: int,
+                  cone_hits: int | None) -> _Params:
     """The matcher's parameters checked (:mod:`placebench.arguments`): integers exactly (``2.5``, ``True`` and
-    ``"3"`` are refused, never truncated), speeds finite numbers with ``0 <= v_min <= v_max``."""
+    ``"3"`` are refused, never truncated), speeds finite numbers with ``0 <= v_min <= v_max``, ``cone_hits``
+    an integer ``>= 1`` or ``None`` (every hit)."""
     who, err = "cone matching", MatcherInputError
     n_db = check_int(n_db, "n_db", minimum=1, who=who, error=err)
     n_q = check_int(n_q, "n_q", minimum=1, who=who, error=err)
     window = check_int(window, "window", minimum=0, who=who, error=err)
     v_min = check_number(v_min, "v_min", minimum=0, who=who, error=err)
     v_max = check_number(v_max, "v_max", minimum=0, who=who, error=err)
+    if cone_hits is not None:
+        cone_hits = check_int(cone_hits, "cone_hits", minimum=1, who=who, error=err)
     if v_min > v_max:
         raise MatcherInputError(f"cone matching: speeds must satisfy v_min <= v_max, got v_min={v_min}, v_max={v_max}")
-    return _Params(n_db, n_q, v_min, v_max, window)
+    return _Params(n_db, n_q, v_min, v_max, window, cone_hits)
+
+
+def _strongest(x: np.ndarray, v: np.ndarray, hits: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """The ``hits`` largest entries of one row whose indices ``x`` are sorted ascending (ties to the lower
+    index), still sorted by index; the whole row when ``hits`` is ``None`` or the row is no longer."""
+    if hits is None or x.size <= hits:
+        return x, v
+    if hits == 1:
+        i = int(np.argmax(v))  # the first maximum: the lowest index among equal similarities
+        return x[i:i + 1], v[i:i + 1]
+    keep = np.sort(np.argsort(-v, kind="stable")[:hits])
+    return x[keep], v[keep]
 
 
 def _range_tables(p: _Params) -> tuple[np.ndarray, np.ndarray]:
@@ -108,16 +138,19 @@ class ConeMatcher:
     """Online cone sequence matcher over a database of ``n_db`` frames (ALGORITHMS 6 and 7).
 
     Call :meth:`reset` at the start of an episode and :meth:`step` once per query frame with that frame's
-    nonzero similarities (e.g. the retrieval top-K: database indices and ``1 / distance``). It keeps the
-    last ``n_q`` rows only. ``step`` returns :class:`ConeResult` ``(best, ratio)``; see the module
+    nonzero similarities (e.g. the retrieval top-K: database indices and ``1 / distance``). Of each row it
+    keeps the ``cone_hits`` strongest entries (default 1, the authors' top-1 hit; ``None`` = all), and it
+    keeps the last ``n_q`` rows only. ``step`` returns :class:`ConeResult` ``(best, ratio)``; see the module
     docstring for the formulas and :func:`decide` for the answer rule.
     """
 
     def __init__(self, n_db: int, *, n_q: int = 10, v_min: float = 0.4, v_max: float = 2.5,
-                 window: int = 10) -> None:
-        self._p = _check_params(n_db, n_q, v_min, v_max, window)
+                 window: int = 10, cone_hits: int | None = 1) -> None:
+        self._p = _check_params(n_db, n_q, v_min, v_max, window, cone_hits)
         self._ja, self._jb = _range_tables(self._p)
-        self._rows: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=self._p.n_q)
+        # each row as arrays (the numpy form) and as lists (the plain-Python form), and its entry count
+        self._rows: deque[tuple[np.ndarray, np.ndarray, list[int], list[float]]] = deque(maxlen=self._p.n_q)
+        self._entries: deque[int] = deque(maxlen=self._p.n_q)
         self._segments: tuple[np.ndarray, np.ndarray] = (np.zeros(0, np.int64), np.zeros(0))
         self.steps = 0
 
@@ -142,12 +175,18 @@ class ConeMatcher:
     def window(self) -> int:
         return self._p.window
 
-    def config(self) -> dict[str, float | int]:
-        return {"n_q": self.n_q, "v_min": self.v_min, "v_max": self.v_max, "window": self.window}
+    @property
+    def cone_hits(self) -> int | None:
+        return self._p.cone_hits
+
+    def config(self) -> dict[str, float | int | None]:
+        return {"n_q": self.n_q, "v_min": self.v_min, "v_max": self.v_max, "window": self.window,
+                "cone_hits": self.cone_hits}
 
     def reset(self) -> None:
         """Forget all past rows (a new episode starts)."""
         self._rows.clear()
+        self._entries.clear()
         self._segments = (np.zeros(0, np.int64), np.zeros(0))
         self.steps = 0
 
@@ -156,36 +195,152 @@ class ConeMatcher:
         """Add the current frame's sparse similarity row and return ``(best, ratio)`` for it.
 
         ``indices``: distinct database indices in ``[0, n_db)``; ``similarities``: their values, finite
-        and ``>= 0`` (zeros are ignored). Any order; an empty row is allowed.
+        and ``>= 0`` (zeros are ignored). Any order; an empty row is allowed. Only the row's ``cone_hits``
+        strongest entries enter the cone (all of them are checked).
         """
         x = np.asarray(indices)
         v = np.asarray(similarities, dtype=np.float64)
         if x.ndim != 1 or v.ndim != 1 or x.shape != v.shape:
             raise MatcherInputError(f"ConeMatcher.step: indices and similarities must be 1-D of equal length, "
                                     f"got shapes {x.shape} and {v.shape}")
-        if x.size:
-            if x.dtype.kind not in "iu":
-                raise MatcherInputError(f"ConeMatcher.step: indices must be integers, got dtype {x.dtype}")
-            order = x.argsort(kind="stable")
-            x, v = x[order].astype(np.int64, copy=False), v[order]
-            if x[0] < 0 or x[-1] >= self._p.n_db:
-                raise MatcherInputError(f"ConeMatcher.step: database index out of range [0, {self._p.n_db}): "
-                                        f"min {int(x[0])}, max {int(x[-1])}")
-            if not np.isfinite(v).all() or v.min() < 0:
-                raise MatcherInputError("ConeMatcher.step: similarities must be finite and >= 0, got "
-                                        f"min {v.min()!r}, max {v.max()!r}")
-            if x.size > 1 and (x[1:] == x[:-1]).any():
-                raise MatcherInputError("ConeMatcher.step: duplicate database indices in one row: "
-                                        f"{np.unique(x[1:][x[1:] == x[:-1]])[:5].tolist()}")
-            keep = v > 0
-            if not keep.all():
-                x, v = x[keep], v[keep]
+        if x.size and x.dtype.kind not in "iu":
+            raise MatcherInputError(f"ConeMatcher.step: indices must be integers, got dtype {x.dtype}")
+        if x.size <= _SMALL_ROW:
+            xl, vl = self._row_small(x.tolist(), v.tolist())
+            x, v = np.array(xl, dtype=np.int64), np.array(vl, dtype=np.float64)
         else:
-            x = _EMPTY_INT
-            v = _EMPTY_FLOAT
-        self._rows.append((x, v))
+            x, v = self._row(x, v)
+            xl, vl = x.tolist(), v.tolist()
+        self._rows.append((x, v, xl, vl))
+        self._entries.append(len(xl))
         self.steps += 1
+        if sum(self._entries) <= _SMALL_WINDOW:
+            result = self._evaluate_small()
+            if result is not None:
+                return result
         return self._evaluate()
+
+    def _bad_row(self, x: np.ndarray, v: np.ndarray) -> MatcherInputError | None:
+        """The error for a row sorted by index, or ``None`` when it is valid."""
+        if x.size == 0:
+            return None
+        if x[0] < 0 or x[-1] >= self._p.n_db:
+            return MatcherInputError(f"ConeMatcher.step: database index out of range [0, {self._p.n_db}): "
+                                     f"min {int(x[0])}, max {int(x[-1])}")
+        if not np.isfinite(v).all() or v.min() < 0:
+            return MatcherInputError("ConeMatcher.step: similarities must be finite and >= 0, got "
+                                     f"min {v.min()!r}, max {v.max()!r}")
+        if x.size > 1 and (x[1:] == x[:-1]).any():
+            return MatcherInputError("ConeMatcher.step: duplicate database indices in one row: "
+                                     f"{np.unique(x[1:][x[1:] == x[:-1]])[:5].tolist()}")
+        return None
+
+    def _row(self, x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One row checked, sorted by index, its zeros dropped and cut to its ``cone_hits`` strongest."""
+        if x.size == 0:
+            return _EMPTY_INT, _EMPTY_FLOAT
+        order = x.argsort(kind="stable")
+        x, v = x[order].astype(np.int64, copy=False), v[order]
+        error = self._bad_row(x, v)
+        if error is not None:
+            raise error
+        keep = v > 0
+        if not keep.all():
+            x, v = x[keep], v[keep]
+        return _strongest(x, v, self._p.cone_hits)
+
+    def _row_small(self, xl: list[int], vl: list[float]) -> tuple[list[int], list[float]]:
+        """:meth:`_row` in plain Python for a short row (the retrieval top-K): the same checks and errors,
+        the same entries kept."""
+        order = sorted(range(len(xl)), key=xl.__getitem__)
+        xs = [xl[i] for i in order]
+        vs = [vl[i] for i in order]
+        if xs and (xs[0] < 0 or xs[-1] >= self._p.n_db or not all(0.0 <= w < math.inf for w in vs)
+                   or any(a == b for a, b in zip(xs, xs[1:]))):
+            raise self._bad_row(np.array(xs, dtype=np.int64), np.array(vs, dtype=np.float64))  # type: ignore[misc]
+        if not all(vs):
+            kept = [(a, w) for a, w in zip(xs, vs) if w > 0.0]
+            xs, vs = [a for a, _ in kept], [w for _, w in kept]
+        hits = self._p.cone_hits
+        if hits is not None and len(xs) > hits:
+            if hits == 1:
+                i = vs.index(max(vs))  # the first maximum: the lowest index among equal similarities
+                return xs[i:i + 1], vs[i:i + 1]
+            keep = sorted(sorted(range(len(vs)), key=lambda i: -vs[i])[:hits])
+            return [xs[i] for i in keep], [vs[i] for i in keep]
+        return xs, vs
+
+    def _evaluate_small(self) -> ConeResult | None:
+        """:meth:`_evaluate` in plain Python for a window of few entries (one or two hits per row), where
+        numpy's per-call cost dominates; the same events in the same order with the same float additions,
+        so the result is bit for bit :meth:`_evaluate`'s (``tests/baselines/test_sequence.py`` checks it).
+
+        ``np.add.reduceat`` sums a group of events as ``first + (second + third + ...)``, left to right
+        while the group has at most 8 events; a larger group (many ranges starting at one index) returns
+        ``None`` and the numpy form decides.
+        """
+        p = self._p
+        ja_of, jb_of = self._ja.item, self._jb.item
+        pos: list[int] = []
+        ends: list[int] = []
+        vals: list[float] = []
+        age = len(self._rows)
+        for _, _, xr, vr in self._rows:  # oldest first, each row in ascending index order, as np.concatenate
+            age -= 1
+            for x, v in zip(xr, vr):
+                a, b = ja_of(age, x), jb_of(age, x)
+                if a <= b:
+                    pos.append(a)
+                    ends.append(b + 1)
+                    vals.append(v)
+        m = len(vals)
+        if m == 0:
+            self._segments = (_EMPTY_INT, _EMPTY_FLOAT)
+            return ConeResult(0, 0.0)
+        pos += ends
+        weight = vals + [-v for v in vals]
+        order = sorted(range(2 * m), key=pos.__getitem__)  # stable, as argsort(kind="stable")
+        seg_start: list[int] = []
+        values: list[float] = []
+        total = 0.0
+        coverage = 0
+        t, n_events = 0, 2 * m
+        while t < n_events:
+            e = order[t]
+            at = pos[e]
+            u = t + 1
+            while u < n_events and pos[order[u]] == at:
+                u += 1
+            if u - t > 8:
+                return None
+            rest = 0.0
+            for k in range(t + 1, u):
+                rest += weight[order[k]]
+                coverage += 1 if order[k] < m else -1
+            coverage += 1 if e < m else -1
+            group = weight[e] + rest if u - t > 1 else weight[e]
+            total = group if t == 0 else total + group
+            if at < p.n_db:
+                seg_start.append(at)
+                values.append(total if coverage else 0.0)
+            t = u
+        self._segments = (np.asarray(seg_start, dtype=np.int64), np.asarray(values, dtype=np.float64))
+        s_best = max(values)
+        best_seg = values.index(s_best)
+        if s_best <= 0.0:
+            return ConeResult(0, 0.0)
+        best = seg_start[best_seg]
+        lo, hi = best - p.window // 2, best + p.window // 2
+        s2 = 0.0
+        found = False
+        last = len(seg_start) - 1
+        for t, (start, value) in enumerate(zip(seg_start, values)):
+            end = seg_start[t + 1] - 1 if t < last else p.n_db - 1
+            if start < lo or end > hi:
+                s2 = value if not found or value > s2 else s2
+                found = True
+        ratio = s_best / s2 if s2 > 0.0 else math.inf
+        return ConeResult(best, ratio)
 
     def _evaluate(self) -> ConeResult:
         p = self._p
@@ -262,10 +417,11 @@ def _check_similarity(similarity: np.ndarray) -> np.ndarray:
 
 
 def cone_match(similarity: np.ndarray, *, n_q: int = 10, v_min: float = 0.4, v_max: float = 2.5,
-               window: int = 10, return_scores: bool = False
+               window: int = 10, cone_hits: int | None = 1, return_scores: bool = False
                ) -> tuple[np.ndarray, np.ndarray] | tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Cone-match every row of a dense ``[n_queries, n_db]`` similarity array, online (row ``i`` uses rows
-    ``<= i`` only).
+    ``<= i`` only), counting each row's ``cone_hits`` strongest entries (default 1; ``None`` = every
+    nonzero, e.g. a top-K row used whole).
 
     Returns ``best`` (int64 ``[n_queries]``, the first-index argmax of the cone scores) and ``ratio``
     (float64, the windowed uniqueness ratio: ``inf`` when nothing scores outside ``best +- window // 2``,
@@ -274,7 +430,7 @@ def cone_match(similarity: np.ndarray, *, n_q: int = 10, v_min: float = 0.4, v_m
     Bit-identical to feeding each row's nonzeros to :meth:`ConeMatcher.step`.
     """
     s = _check_similarity(similarity)
-    matcher = ConeMatcher(s.shape[1], n_q=n_q, v_min=v_min, v_max=v_max, window=window)
+    matcher = ConeMatcher(s.shape[1], n_q=n_q, v_min=v_min, v_max=v_max, window=window, cone_hits=cone_hits)
     n = s.shape[0]
     best = np.zeros(n, dtype=np.int64)
     ratio = np.zeros(n, dtype=np.float64)
