@@ -11,7 +11,7 @@ each query either
   database hits of each frame get the similarity ``1 / max(||q - d_x||_2, 1e-12)`` (for unit vectors
   ``||q - d_x||^2 = 2 - 2 c_x``), they are fed to the shared :class:`baselines.sequence.ConeMatcher`, the
   match is the cone's best index and the confidence its uniqueness ratio; with ``mu`` set, the localizer
-  abstains when the ratio is ``<= mu``.
+  abstains when the ratio is ``<= mu``. The cone counts each frame's top ``cone_hits`` hits (default 1).
 
 Weights are never downloaded: :func:`find_checkpoint` looks in the local torch hub cache and otherwise
 raises :class:`~placebench.errors.WeightsNotFoundError` saying how to get the file.
@@ -117,8 +117,9 @@ class GlobalDescriptorLocalizer(Localizer):
             the L2-normalised descriptors, whose L2 order is the cosine order (``cos = 1 - d^2 / 2``); rows an
             approximate index does not find are left out of the ranking.
         sequence: use online cone sequence matching instead of single-image NN.
-        top_k, n_q, v_min, v_max, window, mu: sequence-matching parameters (ALGORITHMS.md sections 5-7);
-            ``mu=None`` always answers (the PR sweep thresholds the ratio).
+        top_k, n_q, v_min, v_max, window, mu, cone_hits: sequence-matching parameters (ALGORITHMS.md
+            sections 5-7); ``mu=None`` always answers (the PR sweep thresholds the ratio); ``cone_hits`` of the
+            ``top_k`` hits of each frame enter the cone (default 1; ``None``: all of them).
         cache: keep the database descriptors on disk (off by default), keyed by the class, the
             preprocessing, a digest of the network's weights and the database (fingerprint + sample images),
             so a second build on the same database runs the network on no image; concurrent builds on one
@@ -137,7 +138,7 @@ class GlobalDescriptorLocalizer(Localizer):
                  crop: int | None = 224, ranking_k: int = 20, index: str | None = None,
                  index_params: Mapping[str, Any] | None = None, sequence: bool = False, top_k: int = 5,
                  n_q: int = 10, v_min: float = 0.4, v_max: float = 2.5, window: int = 10,
-                 mu: float | None = None, cache: bool = False, cache_dir: str | os.PathLike[str] | None = None,
+                 mu: float | None = None, cone_hits: int | None = 1, cache: bool = False, cache_dir: str | os.PathLike[str] | None = None,
                  precision: str = "fp32", threads: int | str = "auto") -> None:
         who = self.name
         self.batch_size, self.device = check_int(batch_size, "batch_size", minimum=1, who=who), str(device)
@@ -157,6 +158,7 @@ class GlobalDescriptorLocalizer(Localizer):
             raise LocalizerArgumentError(f"{who}: speeds must satisfy v_min <= v_max, got v_min={self.v_min}, "
                                          f"v_max={self.v_max}")
         self.mu = None if mu is None else check_number(mu, "mu", who=who)
+        self.cone_hits = None if cone_hits is None else check_int(cone_hits, "cone_hits", minimum=1, who=who)
         self.index = index
         self.index_params: dict[str, Any] = {}
         if index is not None:
@@ -234,7 +236,8 @@ class GlobalDescriptorLocalizer(Localizer):
         if self.sequence:
             from baselines.sequence import ConeMatcher
 
-            self._matcher = ConeMatcher(n, n_q=self.n_q, v_min=self.v_min, v_max=self.v_max, window=self.window)
+            self._matcher = ConeMatcher(n, n_q=self.n_q, v_min=self.v_min, v_max=self.v_max, window=self.window,
+                                        cone_hits=self.cone_hits)
 
     # --- descriptor cache and sharded extraction (placebench.sweep.extraction) -----------------------
     def _extract_rows(self, database: Traverse, indices: Sequence[int], *, progress: bool = False) -> np.ndarray:
@@ -383,5 +386,5 @@ class GlobalDescriptorLocalizer(Localizer):
             cfg.update(index=self.index, index_params=self.index_params)
         if self.sequence:
             cfg.update(top_k=self.top_k, n_q=self.n_q, v_min=self.v_min, v_max=self.v_max, window=self.window,
-                       mu=self.mu)
+                       mu=self.mu, cone_hits=self.cone_hits)
         return cfg

@@ -8,7 +8,8 @@ Per episode (ALGORITHMS.md sections 1.3 and 5-7)::
     localize(frame):  one forward (BaseNet once: descriptor and scene logits)
                       exact L2 retrieval of max(ranking_k, K) rows; the top K = 5 give the sparse similarity
                       S[i, x] = 1 / max(d, 1e-12)
-                      cone matching over the last n_q = 10 rows (v_min 0.4, v_max 2.5) -> best j*, ratio
+                      cone matching over the last n_q = 10 rows (v_min 0.4, v_max 2.5), each row counting its
+                      top cone_hits = 1 hit (the authors' counting) -> best j*, ratio
                       answer j* if ratio > mu (1.2), else abstain; confidence = ratio (inf when unique)
                       ranking = the retrieval top ranking_k (default 20, the deepest Recall@K a report
                       states; the cone still sees only the top K = 5); scenes = the top-5 scene classes
@@ -186,6 +187,9 @@ class UnifiedLocalizer(Localizer):
             databases; approximate indexes may return fewer than ``top_k`` rows, which are then dropped.
         sequence: cone sequence matching (``False``: answer the retrieval top-1).
         n_q, v_min, v_max, window, mu: sequence length, speed bounds, uniqueness window, ratio threshold.
+        cone_hits: how many of each frame's top-K hits the cone counts (default 1, the authors' top-1 hit;
+            ``5`` is the earlier sum of all five, ``None`` every retrieved hit); see :mod:`baselines.sequence`.
+            It changes no descriptor, so it is in :meth:`config` but not in the cache keys.
         num_scenes: scene guesses per frame (5); ``report_scenes`` (default: when the network has named,
             trained scene classes) and ``scene_vocabulary`` (``"database"``/``"model"``, see the module doc).
         cache_dir: descriptor cache folder (default :func:`default_cache_dir`); ``cache=False`` disables it.
@@ -215,7 +219,8 @@ class UnifiedLocalizer(Localizer):
                  top_k: int = 5, ranking_k: int = 20, index: str = "float32",
                  index_params: Mapping[str, Any] | None = None,
                  sequence: bool = True, n_q: int = 10, v_min: float = 0.4, v_max: float = 2.5,
-                 window: int = 10, mu: float = 1.2, num_scenes: int = 5, report_scenes: bool | None = None,
+                 window: int = 10, mu: float = 1.2, cone_hits: int | None = 1, num_scenes: int = 5,
+                 report_scenes: bool | None = None,
                  scene_vocabulary: str = "database", cache_dir: str | os.PathLike[str] | None = None,
                  cache: bool = True, cluster_images: int = 500, cluster_per_image: int = 100,
                  cluster_iterations: int = 100, init_variant: str = "eq3",
@@ -265,7 +270,8 @@ class UnifiedLocalizer(Localizer):
         except PlacebenchError as exc:
             raise LocalizerError(f"unified: {exc}") from exc
         self.index = index
-        self.matcher_params = {"n_q": n_q, "v_min": v_min, "v_max": v_max, "window": window}
+        self.matcher_params = {"n_q": n_q, "v_min": v_min, "v_max": v_max, "window": window,
+                               "cone_hits": cone_hits}
         ConeMatcher(1, **self.matcher_params)  # validate now, not at build time
         self.mu, self.num_scenes = float(mu), int(num_scenes)
         names = self.net.class_names
