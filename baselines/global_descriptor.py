@@ -138,7 +138,8 @@ class GlobalDescriptorLocalizer(Localizer):
                  crop: int | None = 224, ranking_k: int = 20, index: str | None = None,
                  index_params: Mapping[str, Any] | None = None, sequence: bool = False, top_k: int = 5,
                  n_q: int = 10, v_min: float = 0.4, v_max: float = 2.5, window: int = 10,
-                 mu: float | None = None, cone_hits: int | None = 1, cache: bool = False, cache_dir: str | os.PathLike[str] | None = None,
+                 mu: float | None = None, cone_hits: int | None = 1, cache: bool = False,
+                 cache_dir: str | os.PathLike[str] | None = None,
                  precision: str = "fp32", threads: int | str = "auto") -> None:
         who = self.name
         self.batch_size, self.device = check_int(batch_size, "batch_size", minimum=1, who=who), str(device)

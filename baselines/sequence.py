@@ -48,6 +48,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from itertools import pairwise
 from typing import NamedTuple
 
 import numpy as np
@@ -256,7 +257,7 @@ class ConeMatcher:
         xs = [xl[i] for i in order]
         vs = [vl[i] for i in order]
         if xs and (xs[0] < 0 or xs[-1] >= self._p.n_db or not all(0.0 <= w < math.inf for w in vs)
-                   or any(a == b for a, b in zip(xs, xs[1:]))):
+                   or any(a == b for a, b in pairwise(xs))):
             raise self._bad_row(np.array(xs, dtype=np.int64), np.array(vs, dtype=np.float64))  # type: ignore[misc]
         if not all(vs):
             kept = [(a, w) for a, w in zip(xs, vs) if w > 0.0]

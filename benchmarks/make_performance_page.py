@@ -19,7 +19,8 @@ Measures, in one process and one run (so the ratios compare like with like on a 
    sum of its parts, idle and beside a busy process; database extraction against the bare forward;
    ``ExactIndex`` against a numpy mat-vec from 100 to 100,000 rows; the quick start's cold and warm runs.
    ``--section latency`` reruns only this section (minutes) and rewrites the page with the other sections'
-   last results (``<out>/performance.json``), ``--no-quickstart`` skips the quick start;
+   last results (``<out>/performance.json``), ``--no-quickstart`` skips the quick start (``--section
+   sequence`` does the same for section 5);
 8. the pytest-benchmark suite's results, if ``--pytest-json FILE`` (default ``docs/benchmarks.json``) exists.
 
 Options: ``--quick`` (small sizes, for checking the script; writes to /tmp/placebench-performance-quick unless
@@ -156,9 +157,12 @@ def sweep_sizes(sizes: list[int], dims: list[int], n_for_dims: int, queries: int
     return rows
 
 
-def sequence_rate(n_db: int = 10_000, steps: int = 3000) -> dict | None:
-    """Steps per second of issue 6's incremental ConeMatcher with K = 5 hits per frame and n_q = 10
-    (the same inputs as benchmarks/test_sequence_speed.py: the true place plus 4 distinct distractors)."""
+def sequence_rate(n_db: int = 10_000, steps: int = 3000, hits: tuple[int, ...] = (1, 2, 5),
+                  rounds: int = 5) -> dict | None:
+    """Steps per second of issue 6's incremental ConeMatcher with K = 5 hits per frame and n_q = 10 (the same
+    inputs as benchmarks/test_sequence_speed.py: the true place plus 4 distinct distractors), for each
+    ``cone_hits`` in ``hits`` (issue 26: 1 is the default). The variants take turns over ``rounds`` rounds
+    and each keeps its best round, so the machine's drift falls on all of them alike."""
     try:
         from baselines.sequence import ConeMatcher
     except ImportError:
@@ -166,25 +170,37 @@ def sequence_rate(n_db: int = 10_000, steps: int = 3000) -> dict | None:
     rng = np.random.default_rng(0)
     true = np.minimum(np.arange(steps) * n_db // steps, n_db - 1)
     offsets = np.array([rng.choice(np.arange(1, n_db), size=4, replace=False) for _ in range(steps)])
-    hits = np.column_stack([true, (true[:, None] + offsets) % n_db])  # distinct per row
+    hit_rows = np.column_stack([true, (true[:, None] + offsets) % n_db])  # distinct per row
     sims = np.sort(rng.uniform(0.5, 2.0, size=(steps, 5)), axis=1)[:, ::-1].copy()
-    matcher = ConeMatcher(n_db, n_q=10)
-    for i in range(10):
-        matcher.step(hits[i], sims[i])
-    c0 = time.process_time()
-    t0 = time.perf_counter()
-    for i in range(10, steps):
-        matcher.step(hits[i], sims[i])
-    dt = time.perf_counter() - t0
-    dc = time.process_time() - c0
+    best: dict[int, tuple[float, float]] = {h: (0.0, 0.0) for h in hits}
+    for _ in range(rounds):
+        for h in hits:
+            matcher = ConeMatcher(n_db, n_q=10, cone_hits=h)
+            for i in range(10):
+                matcher.step(hit_rows[i], sims[i])
+            c0 = time.process_time()
+            t0 = time.perf_counter()
+            for i in range(10, steps):
+                matcher.step(hit_rows[i], sims[i])
+            wall = (steps - 10) / (time.perf_counter() - t0)
+            cpu = (steps - 10) / max(time.process_time() - c0, 1e-9)
+            best[h] = (max(best[h][0], wall), max(best[h][1], cpu))
+    by_hits = {str(h): {"steps_per_s": w, "cpu_steps_per_s": c} for h, (w, c) in best.items()}
+    default = by_hits.get("1", next(iter(by_hits.values())))
     return {
         "n_db": n_db,
         "K": 5,
         "n_q": 10,
         "steps": steps - 10,
-        "steps_per_s": (steps - 10) / dt,
-        "cpu_steps_per_s": (steps - 10) / max(dc, 1e-9),
+        "rounds": rounds,
+        "cone_hits": by_hits,
+        "steps_per_s": default["steps_per_s"],
+        "cpu_steps_per_s": default["cpu_steps_per_s"],
     }
+
+
+#: Issue 26's goal for the default matcher (one hit per frame); issue 6's was 10,000 with all five.
+SEQUENCE_GOAL = 30_000
 
 
 def _plot_sizes(rows: list[dict], n_dims: int, out: Path) -> str:
@@ -478,13 +494,15 @@ def write_page(results: dict, out: Path, pytest_json: Path | None = None) -> Pat
             }
         )
     if seq:
+        goal = SEQUENCE_GOAL if "cone_hits" in seq else 10_000  # results of before issue 26: all five hits
+        what = "cone_hits = 1" if "cone_hits" in seq else "every hit"
         goals.append(
             {
-                "goal": f"(c) sequence matcher steps/s at {seq['n_db']:,} db, K = 5, n_q = 10",
-                "target": ">= 10,000",
-                "wall": f"{seq['steps_per_s']:,.0f} ({seq['steps_per_s'] / 1e4:.1f}x the goal)",
+                "goal": f"(c) sequence matcher steps/s at {seq['n_db']:,} db, K = 5, n_q = 10, {what}",
+                "target": f">= {goal:,}",
+                "wall": f"{seq['steps_per_s']:,.0f} ({seq['steps_per_s'] / goal:.1f}x the goal)",
                 "cpu": f"{seq['cpu_steps_per_s']:,.0f}",
-                "holds": f"wall {_holds(seq['steps_per_s'] >= 1e4)}, CPU {_holds(seq['cpu_steps_per_s'] >= 1e4)}",
+                "holds": f"wall {_holds(seq['steps_per_s'] >= goal)}, CPU {_holds(seq['cpu_steps_per_s'] >= goal)}",
             }
         )
     if large:
@@ -508,6 +526,7 @@ def write_page(results: dict, out: Path, pytest_json: Path | None = None) -> Pat
         "```",
         "nice -n 5 python -m benchmarks.make_performance_page          # 8-13 minutes on 2 cores (load 4-15)",
         "python -m benchmarks.make_performance_page --section latency  # only section 7 (end to end): minutes",
+        "python -m benchmarks.make_performance_page --section sequence # only section 5 (sequence matcher): seconds",
         "python -m benchmarks.make_performance_page --quick            # a few minutes: checks the script",
         "python -m benchmarks.make_performance_page --replot           # redraw from docs/performance.json",
         "```",
@@ -737,7 +756,24 @@ def write_page(results: dict, out: Path, pytest_json: Path | None = None) -> Pat
             ],
         ),
     ]
-    if seq:
+    if seq and "cone_hits" in seq:
+        lines += [
+            "## 5. Sequence matcher",
+            "",
+            f"`baselines.sequence.ConeMatcher.step` at {seq['n_db']:,} database images, K = {seq['K']} retrieved "
+            f"hits per frame (the true place + 4 distinct distractors), n_q = {seq['n_q']}, {seq['steps']:,} "
+            f"steps, the best of {seq['rounds']} interleaved rounds per setting. The cone counts each frame's top "
+            "`cone_hits` hits (issue 26; default 1, the authors' counting); with few entries in its window it "
+            "runs in plain Python, bit for bit the numpy form, since numpy's per-call cost dominates there. "
+            f"Goal: {SEQUENCE_GOAL:,} steps/s with the default; the paper: 40 frames/s.",
+            "",
+            "| cone_hits | steps/s (wall) | per CPU-second |",
+            "|---|---|---|",
+            *(f"| {h}{' (default)' if h == '1' else ''} | {r['steps_per_s']:,.0f} | {r['cpu_steps_per_s']:,.0f} |"
+              for h, r in seq["cone_hits"].items()),
+            "",
+        ]
+    elif seq:
         lines += [
             "## 5. Sequence matcher",
             "",
@@ -926,9 +962,10 @@ def main(argv: list[str] | None = None) -> int:
         help="folder of benchmarks.real_descriptors' cache (NetVLAD route descriptors)",
     )
     parser.add_argument("--no-large", action="store_true", help="skip the 100k-row and 10240/20480-d sizes")
-    parser.add_argument("--section", choices=("all", "latency"), default="all",
-                        help="'latency': rerun only the end-to-end section (a few minutes) and rewrite the page "
-                             "with the other sections' last results from <out>/performance.json")
+    parser.add_argument("--section", choices=("all", "latency", "sequence"), default="all",
+                        help="'latency': rerun only the end-to-end section (a few minutes), 'sequence': only the "
+                             "sequence matcher (seconds); either rewrites the page with the other sections' last "
+                             "results from <out>/performance.json")
     parser.add_argument("--latency-parts", default=None, metavar="PART[,PART...]",
                         help="with --section latency: measure only these of steps, extraction, exact, quickstart and "
                              "keep the others (dated) from <out>/performance_latency.json")
@@ -945,11 +982,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     out = args.out or (Path("/tmp/placebench-performance-quick") if args.quick else ROOT / "docs")
-    if args.replot or args.section == "latency":
+    if args.replot or args.section in ("latency", "sequence"):
         previous = out / "performance.json"
         if not previous.is_file():
             source = ROOT / "docs" / "performance.json"
-            if args.section != "latency" or not source.is_file():
+            if args.section == "all" or not source.is_file():
                 parser.error(f"{previous} does not exist: run the whole page once first")
             previous = source
         results = json.loads(previous.read_text())
@@ -964,6 +1001,9 @@ def main(argv: list[str] | None = None) -> int:
                         exact_max_gib=args.exact_max_gib)
         if previous.parent != out:
             (out / "performance.json").write_text(previous.read_text())
+        if args.section == "sequence" and not args.replot:
+            results["sequence"] = sequence_rate(2_000 if args.quick else 10_000, 500 if args.quick else 5000)
+            (out / "performance.json").write_text(json.dumps(results, indent=1, default=float))
         _plots(results, out)
         write_page(results, out, args.pytest_json)
     else:

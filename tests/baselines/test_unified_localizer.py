@@ -114,13 +114,17 @@ def test_changed_frames_behind_an_unchanged_fingerprint_are_extracted_again(tmp_
     assert loc.extracted == 0 and sorted(loc.cache_hits) == ["clusters", "descriptors"]
 
 
-def test_localize_is_retrieval_plus_cone_matching(tmp_path: Path) -> None:
+@pytest.mark.parametrize("cone_hits", [1, 5])
+def test_localize_is_retrieval_plus_cone_matching(tmp_path: Path, cone_hits: int) -> None:
+    """The cone counts the top ``cone_hits`` of the 5 retrieved rows (default 1; 5 is the earlier rule)."""
     db, imgs = random_traverse(15, 2, "db-c")
-    loc = UnifiedLocalizer(cache_dir=tmp_path, **SMALL)
+    loc = UnifiedLocalizer(cache_dir=tmp_path, **SMALL) if cone_hits == 1 else UnifiedLocalizer(
+        cache_dir=tmp_path, cone_hits=cone_hits, **SMALL)
+    assert loc.config()["cone_hits"] == cone_hits and loc.config()["top_k"] == 5
     loc.build(db)
     loc.reset()
     index = ExactIndex(np.asarray(loc._index.descriptors))
-    matcher = ConeMatcher(15)
+    matcher = ConeMatcher(15, cone_hits=cone_hits)
     queries = [imgs[i] for i in (3, 4, 5, 6)]
     for img in queries:
         answer = loc.localize({"image": img})
@@ -292,10 +296,10 @@ def test_changed_weights_invalidate_the_cache(tmp_path: Path) -> None:
 @pytest.mark.slow
 @pytest.mark.weights
 def test_sequence_matching_on_hard_with_imagenet_features(tmp_path: Path) -> None:
-    """With informative descriptors (ImageNet MobileNetV2 + database k-means NetVLAD, 160 px), cone matching at
-    mu = 1.2 beats the same descriptors' single-image top-1 in F1 on the hard route, under its hard (3 m) and
-    soft (6 m) ground truth, averaged over three route seeds (about 45 s; `python -m
-    benchmarks.sequence_study` prints the per-seed table of the note)."""
+    """With informative descriptors (ImageNet MobileNetV2 + database k-means NetVLAD, 160 px), the default cone
+    (one hit per frame) beats the same descriptors' single-image top-1 in max-F1 on the hard route, under its
+    hard (3 m) and soft (6 m) ground truth, and in precision with every frame answered, averaged over three
+    route seeds (about 45 s; `python -m benchmarks.sequence_study` prints the per-seed table of the note)."""
     study = pytest.importorskip("benchmarks.sequence_study")
     from baselines.unified_imagenet import imagenet_mobilenet_v2_path
     from placebench.errors import WeightsNotFoundError
@@ -305,11 +309,13 @@ def test_sequence_matching_on_hard_with_imagenet_features(tmp_path: Path) -> Non
     except WeightsNotFoundError as exc:
         pytest.skip(f"no ImageNet MobileNetV2 weights here: {exc}")
     rows = [study.study(preset="hard", seed=seed, num_frames=100, image_size=(120, 160), weights="imagenet",
-                        input_size=160, clusters=32, cache_dir=str(tmp_path)) for seed in (0, 1, 2)]
-    mean = {k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k.endswith("_f1")}
-    assert all(r["hard_recall1"] > 2 * r["hard_chance"] for r in rows)  # the descriptors carry signal
-    assert mean["hard_seq_f1"] >= mean["hard_single_f1"], rows
-    assert mean["soft_seq_f1"] >= mean["soft_single_f1"], rows
+                        input_size=160, clusters=32, hits=(1,), cache_dir=str(tmp_path)) for seed in (0, 1, 2)]
+    mean = {k: float(np.mean([r[k] for r in rows])) for k in rows[0] if "F1" in k or "P all" in k}
+    assert all(r["hard R@1"] > 2 * r["hard chance"] for r in rows)  # the descriptors carry signal
+    # the default cone (one hit per frame) gains over single-image retrieval of the same descriptors
+    for gt in ("hard", "soft"):
+        assert mean[f"{gt} cone 1 max F1"] > mean[f"{gt} single max F1"], rows
+    assert mean["hard cone 1 P all"] > mean["hard single P all"], rows
 
 
 def test_index_choice(tmp_path: Path) -> None:

@@ -4,7 +4,8 @@ over past frames recovers Recall@1 on `hard` (issue 5's "Must show").
 Protocol (the same as the issue-5 note's table): Recall@1 over the queries that have a positive
 (``placebench.metrics.recall_at_k`` -> ``recall_at_1_with_positive``) of ``pixel-nn``'s descriptor
 (``baselines.sanity.pixel_descriptor``, nearest neighbour by cosine); the sequence figure feeds each query's
-top-1 hit to ``baselines.sequence.cone_match`` (n_q=10, v 0.4..2.5: OMPR's single-hit input, the paper's
+top-5 hits to ``baselines.sequence.cone_match`` with its default ``cone_hits=1`` (the top-1 hit counts:
+OMPR's single-hit input; n_q=10, v 0.4..2.5, the paper's
 parameters). Targets are checked on the *mean over seeds 0, 1, 2* (one seed is one random route: a route
 that happens to be mostly arcades or parking lots moves a single figure by 0.1), on 160 database frames at
 64 x 64 (the note also gives the default 500 frames at 224 x 224, seeds 0..4).
@@ -37,9 +38,9 @@ def _recalls(preset: str, seed: int) -> tuple[float, float]:
     top = np.argmax(sim, axis=1)
     positives = ep.ground_truth.all_positives()
     single = recall_at_k(rankings=top[:, None], positives=positives, ks=[1], n_db=len(db))
+    top5 = np.argsort(-sim, axis=1, kind="stable")[:, :5]
     sparse = np.zeros_like(sim)
-    rows = np.arange(len(sim))
-    sparse[rows, top] = np.clip(sim[rows, top], 1e-6, None)
+    np.put_along_axis(sparse, top5, np.clip(np.take_along_axis(sim, top5, axis=1), 1e-6, None), axis=1)
     best, _ = sequence.cone_match(sparse, n_q=10, v_min=0.4, v_max=2.5, window=10)
     seq = recall_at_k(rankings=best[:, None], positives=positives, ks=[1], n_db=len(db))
     return single["recall_at_1_with_positive"], seq["recall_at_1_with_positive"]
