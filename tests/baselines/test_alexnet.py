@@ -10,7 +10,7 @@ from torchvision.models import alexnet
 
 from baselines.alexnet import ALEXNET_WEIGHTS_FILE, AlexNetLocalizer, AlexNetTrunk
 from placebench.episode_data import EpisodeData
-from placebench.errors import CheckpointError, LocalizerError, WeightsNotFoundError
+from placebench.errors import CheckpointError, LocalizerArgumentError, LocalizerError, WeightsNotFoundError
 from placebench.ground_truth import GroundTruth
 from placebench.testing import check_localizer
 from placebench.traverse import Traverse
@@ -89,7 +89,11 @@ def test_sequence_matching_option_uses_the_cone_matcher() -> None:
     answers = [loc.localize({"image": frames[i]}) for i in range(12)]
     assert [a.match for a in answers[5:]] == list(range(5, 12))
     assert all(a.confidence >= 1.0 for a in answers)
-    assert loc.config()["n_q"] == 10
+    assert loc.config()["n_q"] == 10 and loc.config()["cone_hits"] == 1
+    every_hit = AlexNetLocalizer(random_init=True, resize=64, crop=64, sequence=True, mu=1.0, cone_hits=None)
+    assert every_hit.config()["cone_hits"] is None
+    with pytest.raises(LocalizerArgumentError, match="cone_hits"):
+        AlexNetLocalizer(random_init=True, sequence=True, cone_hits=0)
 
 
 def test_missing_weights_say_how_to_get_them(tmp_path, monkeypatch) -> None:
