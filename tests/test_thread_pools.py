@@ -1,4 +1,4 @@
-"""placebench.threads: the loaded thread pools, BLAS pinning, and the spare-core estimate (no torch)."""
+"""placebench.thread_pools: the loaded thread pools, BLAS pinning, and the spare-core estimate (no torch)."""
 
 from __future__ import annotations
 
