@@ -54,14 +54,18 @@ def alias_module(old: str, new: str) -> types.ModuleType:
 
 def lazy_alias(old: str, new: str) -> types.ModuleType:
     """A module named ``old`` whose every attribute is read from module ``new`` (imported on first use),
-    warning with :class:`DeprecationWarning` each time; register it in :data:`sys.modules` yourself."""
+    warning with :class:`DeprecationWarning` each time one is found; register it in :data:`sys.modules` yourself."""
     alias = types.ModuleType(old, f"Deprecated alias of :mod:`{new}`: {_message(old, new)}.")
 
     def __getattr__(name: str) -> Any:
         if name.startswith("__") and name.endswith("__"):
             raise AttributeError(name)  # the import machinery's own probes (__path__, __file__, ...) warn nothing
+        try:
+            value = getattr(importlib.import_module(new), name)
+        except AttributeError:  # nothing to warn about (tools such as pickle probe modules for names)
+            raise AttributeError(f"module {old!r} has no attribute {name!r}") from None
         warnings.warn(_message(old, new), DeprecationWarning, stacklevel=2)
-        return getattr(importlib.import_module(new), name)
+        return value
 
     def __dir__() -> list[str]:
         return dir(importlib.import_module(new))

@@ -8,6 +8,7 @@ import re
 import subprocess
 import sys
 import types
+import warnings
 from pathlib import Path
 
 import pytest
@@ -40,8 +41,10 @@ def test_the_old_leaderboard_module_path_warns_and_forwards_to_leaderboard_table
     with pytest.warns(DeprecationWarning, match="placebench.leaderboard is deprecated"):
         from placebench.leaderboard import build_table  # the deprecated path under test
     assert build_table is leaderboard_table.build_table
-    with pytest.raises(AttributeError), pytest.warns(DeprecationWarning):
-        sys.modules["placebench.leaderboard"].no_such_name  # noqa: B018
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a name the module never had: an AttributeError, and no warning
+        with pytest.raises(AttributeError, match=re.escape("'placebench.leaderboard' has no attribute 'no_such_name'")):
+            sys.modules["placebench.leaderboard"].no_such_name  # noqa: B018
 
 
 def test_placebench_leaderboard_is_the_function_whatever_was_imported_first() -> None:
