@@ -364,7 +364,7 @@ class GlobalDescriptorLocalizer(Localizer):
         result = self._matcher.step(hits, 1.0 / np.maximum(dist, 1e-12))
         ratio = float(result.ratio)
         if self.mu is not None and not ratio > self.mu:
-            return Answer.abstain(ratio, ranking=ranking)
+            return Answer.abstain(ratio, ranking=ranking, candidate=int(result.best) if ratio > 0 else None)
         return Answer(int(result.best), ratio, ranking=ranking)
 
     def last_timings(self) -> Mapping[str, float]:

@@ -174,7 +174,7 @@ class RandomLocalizer(Localizer):
         ranking = self._rng.permutation(self._n_db)[: self.ranking_k].astype(np.int64)
         confidence = float(self._rng.random())
         if self._rng.random() < self.abstain_rate:
-            return Answer(None, confidence, ranking=ranking)
+            return Answer(None, confidence, ranking=ranking, candidate=int(ranking[0]))
         return Answer(int(ranking[0]), confidence, ranking=ranking)
 
     def config(self) -> dict[str, Any]:

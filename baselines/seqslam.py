@@ -239,7 +239,7 @@ class SeqSLAMLocalizer(Localizer):
         if ranking[0] != best:  # more ties at the minimum than candidates: keep the first index first
             ranking = np.concatenate(([best], ranking[ranking != best]))[:k]
         if self.min_uniqueness is not None and confidence < self.min_uniqueness:
-            return Answer.abstain(confidence, ranking=ranking)
+            return Answer.abstain(confidence, ranking=ranking, candidate=int(best))
         return Answer(best, confidence, ranking=ranking)
 
     def config(self) -> dict[str, Any]:

@@ -69,7 +69,9 @@ def _canonical_guess(name: str) -> str:
 def answer_to_action(answer: Any, *, n_db: int, ranking_k: int, scene_classes: Sequence[str]) -> dict[str, Any]:
     """The environment action for a localizer's :class:`Answer`.
 
-    ``match=None`` becomes ``-1`` (abstain); the ranking is cut to ``ranking_k`` and padded with ``-1``;
+    ``match=None`` becomes ``-1`` (abstain); ``candidate`` (an abstention's best guess, see
+    :class:`Answer`) becomes the action's ``candidate`` (``-1`` = none; a candidate beside a match raises
+    :class:`LocalizerError`); the ranking is cut to ``ranking_k`` and padded with ``-1``;
     scene guesses given by name are mapped to class indices and cut to 5. Range checks are left to
     ``env.step`` (so a bad answer fails there, with the environment's error message); type errors that
     cannot be converted raise :class:`LocalizerError`.
@@ -80,6 +82,12 @@ def answer_to_action(answer: Any, *, n_db: int, ranking_k: int, scene_classes: S
                                  "placebench.Answer(match, confidence, ranking=None, scenes=None)")
     match = -1 if answer.match is None else answer.match
     action: dict[str, Any] = {"match": match, "confidence": answer.confidence}
+    candidate = getattr(answer, "candidate", None)
+    if candidate is not None:
+        if answer.match is not None:
+            raise LocalizerError(f"localize() returned match={answer.match!r} with candidate={candidate!r}; a "
+                                 "candidate is the guess of an abstention (give it only with match=None)")
+        action["candidate"] = candidate
     ranking = getattr(answer, "ranking", None)
     if ranking is not None:
         arr = np.asarray(ranking)
@@ -165,7 +173,7 @@ def _record(episode: int, info: Mapping[str, Any], latency: float, scored_rankin
             scored_scenes: bool, action: Mapping[str, Any]) -> dict[str, Any]:
     rec: dict[str, Any] = {
         "episode": episode, "step": int(info["step"]), "query": int(info["query_index"]),
-        "answer": int(info["answer"]), "confidence": float(info["confidence"]),
+        "answer": int(info["answer"]), "candidate": int(info["candidate"]), "confidence": float(info["confidence"]),
         "positives": [int(p) for p in info["positives"]], "centre": int(info["centre"]), "latency_s": latency,
     }
     if scored_ranking and "ranking" in action:
@@ -564,7 +572,8 @@ def _evaluate_vector(localizer: Any, venv: gymnasium.vector.VectorEnv, env_id: s
             parsed = [parse_action(a, n_db=n_db, ranking_k=ranking_k, n_classes=len(classes)) for a in actions]
             batched = {"match": np.array([p[0] for p in parsed], dtype=np.int64),
                        "confidence": np.array([p[1] for p in parsed], dtype=np.float64),
-                       "ranking": np.stack([p[2] for p in parsed]), "scenes": np.stack([p[3] for p in parsed])}
+                       "ranking": np.stack([p[2] for p in parsed]), "scenes": np.stack([p[3] for p in parsed]),
+                       "candidate": np.array([p[4] for p in parsed], dtype=np.int64)}
             obs, _, terms, truncs, infos = venv.step(batched)
             for k in range(n):
                 if autoreset[k]:  # this step reset sub-env k: its observation starts a new episode

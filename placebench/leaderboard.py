@@ -20,6 +20,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from placebench import metrics as M
@@ -42,7 +43,7 @@ LATENCY_COLUMNS: dict[str, tuple[str, str]] = {
     f"{part}_ms_{q}": (part, q) for part in ("step", *LATENCY_PARTS) for q in ("p50", "p90")}
 #: identity columns, in order, before the metrics
 ID_COLUMNS = ("group", "rank", "localizer", "dataset", "ground_truth", "protocol", "fingerprint")
-TAIL_COLUMNS = ("n_queries", "step_ms_p50", "run", "note")
+TAIL_COLUMNS = ("curve_complete", "n_queries", "step_ms_p50", "run", "note")
 
 
 def find_runs(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
@@ -152,6 +153,18 @@ def _incomplete_note(report: Report) -> str:
     return f"incomplete: {len(report)} frames, stopped{where} ({info.get('error') or info.get('reason', '?')})"
 
 
+def _curve_note(report: Report) -> str:
+    """Why a row's PR curve is not whole ("" when it is): see :attr:`Report.curve_complete`."""
+    if report.curve_complete:
+        return ""
+    n = int(report.summary.get("n_no_guess", 0))
+    if report.curve_complete is None:
+        return (f"curve unknown: a format-1 report whose {n} abstentions recorded no candidate, so its curve-based "
+                "metrics (max_f1, auprc, ...) may stop at the localizer's own threshold")
+    return (f"curve incomplete: {n} abstentions name no candidate, so the curve-based metrics (max_f1, auprc, ...) "
+            "stop at the localizer's own threshold and are not comparable with whole curves")
+
+
 def check_complete(runs: Sequence[tuple[Path | str, Report]]) -> None:
     """Raise :class:`ReportError` naming every partial report among ``runs`` (see :attr:`Report.complete`)."""
     partial = [f"{path} ({_incomplete_note(report)})" for path, report in runs if not report.complete]
@@ -190,6 +203,7 @@ def build_table(runs: Sequence[tuple[Path | str, Report]], *, metrics: Sequence[
         row = _identity(report)
         for name in names:
             row[name] = _latency(report, name) if name in LATENCY_COLUMNS else report.summary.get(name, math.nan)
+        row["curve_complete"] = report.curve_complete
         row["n_queries"] = report.summary.get("n_queries")
         row["step_ms_p50"] = _latency(report, "step_ms_p50")
         row["run"] = str(path)
@@ -218,6 +232,9 @@ def build_table(runs: Sequence[tuple[Path | str, Report]], *, metrics: Sequence[
             parts.append(f"{int(dup.sum())} runs of this localizer on this ground truth")
         if not runs[i][1].complete:
             parts.append(_incomplete_note(runs[i][1]))
+        curve_note = _curve_note(runs[i][1])
+        if curve_note:
+            parts.append(curve_note)
         shown = [n for n in undefined[i] if n in names]
         if shown:  # "-" in the table; the reason is in the run's summary.json "undefined"
             parts.append(f"undefined (reason in summary.json): {', '.join(shown)}")
@@ -265,10 +282,12 @@ def leaderboard(paths: Iterable[str | os.PathLike[str]], *, metrics: Sequence[st
     Columns: ``group`` (rows with the same group share dataset, fingerprint, ground-truth rule and
     protocol; only they are ranked against each other), ``rank`` (within the group), ``localizer``,
     ``dataset``, ``ground_truth``, ``protocol``, ``fingerprint`` (first 12 characters), the metrics,
-    ``n_queries``, ``step_ms_p50`` (median per-step latency, when recorded), ``run`` (directory) and
-    ``note`` (what differs from the dataset's other groups; duplicate runs; which shown metrics are
-    undefined for the run). An undefined metric (e.g. Recall@10 of a localizer that ranks 5 rows) is NaN
-    here and ``-`` in :func:`to_markdown`, never a stand-in value; its reason is in the report
+    ``curve_complete`` (:attr:`placebench.report.Report.curve_complete`: true when every abstention names a
+    candidate, so the curve-based metrics are whole; false when some names none; empty (``?`` in markdown)
+    when unknown, for format-1 reports), ``n_queries``, ``step_ms_p50`` (median per-step latency, when
+    recorded), ``run`` (directory) and ``note`` (what differs from the dataset's other groups; duplicate runs;
+    a curve that is not whole; which shown metrics are undefined for the run). An undefined metric (e.g.
+    Recall@10 of a localizer that ranks 5 rows) is NaN here and ``-`` in :func:`to_markdown`, never a stand-in value; its reason is in the report
     (:attr:`placebench.report.Report.undefined`, ``summary.json`` field ``undefined``).
     """
     return build_table(load_runs(paths, skip_invalid=skip_invalid), metrics=metrics, sort=sort, ascending=ascending,
@@ -278,6 +297,10 @@ def leaderboard(paths: Iterable[str | os.PathLike[str]], *, metrics: Sequence[st
 def to_markdown(table: pd.DataFrame, *, floatfmt: str = ".3f") -> str:
     """A GitHub-flavoured markdown table (no dependency on ``tabulate``); NaN prints as ``-``."""
     def cell(v: Any) -> str:
+        if v is None:
+            return "?"
+        if isinstance(v, (bool, np.bool_)):
+            return "yes" if v else "no"
         if isinstance(v, float):
             return "-" if math.isnan(v) else format(v, floatfmt)
         return str(v).replace("|", "\\|").replace("\n", " ")

@@ -27,6 +27,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from placebench.errors import LocalizerError
 from placebench.traverse import Traverse
 
 
@@ -54,16 +55,31 @@ class Answer:
         confidence: higher = surer; the PR curve thresholds it. Must be finite or ``+inf``.
         ranking: optional ranked database indices, best first (for Recall@K).
         scenes: optional ranked scene guesses, best first, as class indices or class names.
+        candidate: only with ``match=None``: the database index the localizer would have answered had it not
+            abstained (its best guess, e.g. the cone matcher's best match below its threshold ``mu``), with
+            ``confidence`` its confidence; ``None`` when there is no guess at all. The metrics sweep the
+            threshold over every answer that names a database index (the match, or this candidate), so a
+            localizer that abstains with its candidate gets the whole PR curve, while its own decisions
+            (``match``) give the operating point (docs/answers.md). A candidate together with a match is
+            refused (:class:`~placebench.errors.LocalizerError`): an answer is either a decision or an
+            abstention with a guess, never both.
     """
 
     match: int | None
     confidence: float = 0.0
     ranking: Sequence[int] | np.ndarray | None = None
     scenes: Sequence[int | str] | None = None
+    candidate: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.candidate is not None and self.match is not None:
+            raise LocalizerError(f"Answer(match={self.match!r}, candidate={self.candidate!r}): a candidate is the "
+                                 "guess of an abstention; give candidate= only with match=None")
 
     @classmethod
-    def abstain(cls, confidence: float = 0.0, **kwargs: Any) -> Answer:
-        return cls(None, confidence, **kwargs)
+    def abstain(cls, confidence: float = 0.0, candidate: int | None = None, **kwargs: Any) -> Answer:
+        """An abstention, optionally naming the ``candidate`` it would have answered (see :class:`Answer`)."""
+        return cls(None, confidence, candidate=candidate, **kwargs)
 
 
 class Localizer(abc.ABC):

@@ -7,6 +7,8 @@ keyword-only arguments so two conventions cannot be swapped by argument order.
 Inputs, per query ``i`` (one row per step; a query index may repeat across episodes):
 
 - ``answers[i]``: the database index the localizer answered, or ``-1`` for "abstain" (``ABSTAIN``);
+- optionally ``candidates[i]``: for an abstention, the database index it would have answered (its best
+  guess, :attr:`placebench.Answer.candidate`), ``-1`` for none; always ``-1`` where ``answers[i] >= 0``;
 - ``confidences[i]``: higher = surer; finite or ``+inf`` ("surest", e.g. the paper's uniqueness ratio
   when the second-best score is 0). ``NaN`` and ``-inf`` raise :class:`MetricInputError`;
 - ``positives[i]``: the database indices that count as the same place (possibly empty: "this place is not
@@ -40,11 +42,18 @@ when some query's ranking is shorter than ``min(K, n_db)`` and holds none of its
 :func:`recall_at_k`); :func:`recall_at_k_with_reasons` gives the reason, and reports store it beside the
 value.
 
-Operating points: the PR curve covers only the queries a localizer *answered* (an abstention carries no
-match, so no threshold can turn it into a prediction). To get the whole curve of a thresholded method, run
-it so that it always answers with its best match and its confidence (the unified pipeline with ``mu=0``),
-then read the paper's operating point off the same answers with :func:`operating_point`
-(``threshold=1.2``: exactly what the method would have answered with ``mu=1.2``).
+Curve and operating point: the *guess* of query ``i`` is ``g[i] = answers[i]`` when it answered, else
+``candidates[i]`` (``-1``: no guess). The PR curve and every number read off it (``max_f1``, ``auprc``,
+``recall_at_100p``, ``precision_at_top``, ``extended_precision`` and their ``_paper`` forms) sweep the
+confidence threshold over every query with a guess, so a thresholded localizer that abstains *with its
+candidate* (the unified pipeline at its default ``mu = 1.2``) gets the same whole curve as a run that
+answers everything (``mu = 0``). The localizer's own decisions (``answers``) are the **operating point**:
+``precision``, ``recall``, ``recall_paper``, ``f1``, ``f1_paper`` and the outcome counts, also reported
+under the names ``operating_precision``, ``operating_recall``, ``operating_recall_paper`` and
+``operating_f1`` so they read as the point beside the curve. An abstention with no candidate (``g[i] =
+-1``) can never become a prediction, so the curve then stops at the localizer's own threshold:
+``n_no_guess`` counts those abstentions, and a report's ``curve_complete`` is ``n_no_guess == 0``.
+:func:`operating_point` reads another point off the same guesses ("keep ``confidence > threshold``").
 """
 
 from __future__ import annotations
@@ -65,6 +74,8 @@ ABSTAIN = -1
 OUTCOMES = ("TP", "FP", "FN", "TN")
 
 DEFAULT_RECALL_KS = (1, 5, 10, 20)
+#: the operating-point numbers also reported as ``operating_<name>`` (see the module docstring)
+OPERATING_NAMES = ("precision", "recall", "recall_paper", "f1")
 DEFAULT_SCENE_KS = (1, 3, 5)
 
 
@@ -113,6 +124,29 @@ def _answers(answers: Any, n_db: int | None) -> np.ndarray:
         rng = f"[0, {n_db})" if n_db is not None else "[0, n_db)"
         raise MetricInputError(f"answers[{j}] = {int(a[j])} is neither -1 (abstain) nor a database index in {rng}")
     return a
+
+
+def _guesses(answers: np.ndarray, candidates: Any, n_db: int | None) -> np.ndarray:
+    """The guess per query: the answer where answered, else the candidate (``-1``: none); validates
+    ``candidates`` (``None`` = no query names one): one per answer, ``-1`` or a database index, and ``-1``
+    wherever the query was answered."""
+    if candidates is None:
+        return answers
+    c = _int_vector(candidates, "candidates")
+    if c.size != answers.size:
+        raise MetricInputError(f"candidates has {c.size} entries but answers has {answers.size}; expected one "
+                               "per query (-1 = no candidate)")
+    bad = np.flatnonzero((c < ABSTAIN) | ((c >= n_db) if n_db is not None else False))
+    if bad.size:
+        j = int(bad[0])
+        rng = f"[0, {n_db})" if n_db is not None else "[0, n_db)"
+        raise MetricInputError(f"candidates[{j}] = {int(c[j])} is neither -1 (none) nor a database index in {rng}")
+    both = np.flatnonzero((c >= 0) & (answers >= 0))
+    if both.size:
+        j = int(both[0])
+        raise MetricInputError(f"candidates[{j}] = {int(c[j])} but answers[{j}] = {int(answers[j])}: a candidate is "
+                               "the guess of an abstention; an answered query has candidate -1")
+    return np.where(answers >= 0, answers, c)
 
 
 def _confidences(confidences: Any, n: int) -> np.ndarray:
@@ -268,8 +302,9 @@ class PRCurve:
     """A precision-recall curve from thresholding the confidence (see :func:`pr_curve`).
 
     All arrays have one entry per point; point 0 is the anchor (nothing predicted) with ``threshold`` NaN,
-    precision 1 and both recalls 0. Point ``k >= 1`` predicts the answered queries with
-    ``confidence >= threshold[k]``; thresholds strictly decrease (``+inf`` may be the first).
+    precision 1 and both recalls 0. Point ``k >= 1`` predicts the queries with a guess (answered, or
+    abstained naming a candidate) whose ``confidence >= threshold[k]``; thresholds strictly decrease (``+inf``
+    may be the first).
     """
 
     thresholds: np.ndarray
@@ -349,14 +384,16 @@ def _curve(answers: np.ndarray, conf: np.ndarray, pos: _Ragged) -> PRCurve:
     return PRCurve(thresholds, precision, recall, recall_paper, tp, fp, fn, tn)
 
 
-def pr_curve(*, answers: Any, confidences: Any, positives: Sequence[Any], n_db: int | None = None) -> PRCurve:
-    """The precision-recall curve by thresholding the confidence.
+def pr_curve(*, answers: Any, confidences: Any, positives: Sequence[Any], n_db: int | None = None,
+             candidates: Any = None) -> PRCurve:
+    """The precision-recall curve by thresholding the confidence over every query's guess.
 
-    For every distinct confidence ``t`` among the *answered* queries (in decreasing order), the answered
-    queries with ``confidence >= t`` are predictions and all others abstain (queries tied at ``t`` move
-    together; a query the localizer abstained on never becomes a prediction: it has no match to predict,
-    so the curve of a localizer that abstains below its own threshold ``mu`` ends at ``mu``; run it with
-    ``mu = 0`` for the whole curve, see :func:`operating_point`). At each ``t``, with the outcomes of the
+    The guess of query ``i`` is ``answers[i]`` when it answered, else ``candidates[i]`` (``-1`` or
+    ``candidates=None``: no guess; see the module docstring). For every distinct confidence ``t`` among the
+    queries with a guess (in decreasing order), the guesses with ``confidence >= t`` are predictions and all
+    others abstain (queries tied at ``t`` move together). An abstention without a candidate never becomes a
+    prediction, so the curve of a localizer that abstains below its own threshold ``mu`` without naming its
+    candidate ends at ``mu``. At each ``t``, with the outcomes of the
     module docstring: ``P(t) = TP / (TP + FP)``, ``R(t) = TP / Q+`` (``Q+`` = queries with at least one
     positive) and ``R_paper(t) = TP / (TP + FN)``, a rate over an empty set reported as 0 (sklearn's
     ``zero_division=0``; e.g. ``R(t) = 0`` when no query has a positive). The curve starts at the anchor
@@ -368,9 +405,10 @@ def pr_curve(*, answers: Any, confidences: Any, positives: Sequence[Any], n_db: 
     """
     n_db = _check_n_db(n_db)
     a = _answers(answers, n_db)
+    g = _guesses(a, candidates, n_db)
     conf = _confidences(confidences, a.size)
     pos = _positives(positives, a.size, n_db)
-    return _curve(a, conf, pos)
+    return _curve(g, conf, pos)
 
 
 def _trapezoid(x: np.ndarray, y: np.ndarray) -> float:
@@ -418,22 +456,23 @@ def _point(answered: np.ndarray, correct: np.ndarray, has_pos: np.ndarray) -> di
 
 
 def operating_point(*, answers: Any, confidences: Any, positives: Sequence[Any], threshold: float,
-                    n_db: int | None = None) -> dict[str, float | int]:
-    """The operating point "answer only when ``confidence > threshold``" of one run's answers.
+                    n_db: int | None = None, candidates: Any = None) -> dict[str, float | int]:
+    """The operating point "answer only when ``confidence > threshold``" of one run's guesses.
 
-    Query ``i`` is predicted when ``answers[i] >= 0`` and ``confidences[i] > threshold`` (strictly: the
-    paper's rule "output j* if rho > mu"), and abstains otherwise. Then, exactly as in
+    With ``g[i]`` the guess (``answers[i]``, else ``candidates[i]``; see the module docstring), query ``i``
+    is predicted as ``g[i]`` when ``g[i] >= 0`` and ``confidences[i] > threshold`` (strictly: the paper's rule
+    "output j* if rho > mu"), and abstains otherwise. Then, exactly as in
     :func:`localization_summary`: ``precision = TP / (TP + FP)``, ``recall = TP / Q+``,
     ``recall_paper = TP / (TP + FN)``, ``f1`` and ``f1_paper`` the harmonic means, rates over empty sets
     reported as 0 (sklearn's ``zero_division=0``), plus the counts ``tp, fp, fn, tn, n_queries,
     n_with_positive, n_answered`` and ``threshold``.
 
-    For a localizer whose answer and confidence do not depend on its own threshold (the cone matcher's best
-    match and uniqueness ratio), this equals the summary of a run with ``mu = threshold``: run once with
-    ``mu = 0`` for the full PR curve and read the ``mu = 1.2`` point from it.
+    For a localizer whose guess and confidence do not depend on its own threshold (the cone matcher's best
+    match and uniqueness ratio), this equals the summary of a run with ``mu = threshold``, whichever ``mu``
+    the run itself used as long as its abstentions name their candidates (or it used ``mu = 0``).
     """
     n_db = _check_n_db(n_db)
-    a = _answers(answers, n_db)
+    a = _guesses(_answers(answers, n_db), candidates, n_db)
     conf = _confidences(confidences, a.size)
     pos = _positives(positives, a.size, n_db)
     try:
@@ -451,8 +490,11 @@ def operating_point(*, answers: Any, confidences: Any, positives: Sequence[Any],
 
 # --- the summary ----------------------------------------------------------------------------------------
 def localization_summary(*, answers: Any, confidences: Any, positives: Sequence[Any],
-                         n_db: int | None = None) -> dict[str, float | int]:
+                         n_db: int | None = None, candidates: Any = None) -> dict[str, float | int]:
     """Every localization metric of one run, at its operating point and over the confidence sweep.
+
+    The operating point is the localizer's own decisions (``answers``); the sweep covers every query's guess
+    (``answers``, else ``candidates``; see the module docstring).
 
     With TP/FP/FN/TN from :func:`outcomes`, ``Q`` queries and ``Q+`` of them with at least one positive
     (a rate over an empty set, ``0 / 0``, is reported as ``0``: sklearn's ``zero_division=0``; e.g.
@@ -462,7 +504,9 @@ def localization_summary(*, answers: Any, confidences: Any, positives: Sequence[
     - ``recall = TP / Q+`` (VPR literature: a wrong answer is a miss too);
     - ``recall_paper = TP / (TP + FN)`` (the paper's Eq. 6: only abstentions are misses);
     - ``f1 = 2 precision recall / (precision + recall)``; ``f1_paper`` the same with ``recall_paper``;
-    - from :func:`pr_curve` (points ``k = 0..m``, point 0 the anchor):
+    - ``operating_precision = precision``, ``operating_recall = recall``, ``operating_recall_paper =
+      recall_paper``, ``operating_f1 = f1``: the same numbers, named as the operating point beside the curve;
+    - from :func:`pr_curve` over the guesses (points ``k = 0..m``, point 0 the anchor):
       ``max_f1 = max_k F1_k`` (standard recall), ``max_f1_paper`` (paper recall);
       ``auprc = sum_k (R_k+1 - R_k) (P_k+1 + P_k) / 2`` (trapezoids over standard recall, anchor included;
       ``<= 1``), ``auprc_paper`` the same over ``R_paper``;
@@ -472,22 +516,31 @@ def localization_summary(*, answers: Any, confidences: Any, positives: Sequence[
       nothing is answered);
       ``extended_precision = (P_R0 + R_P100) / 2`` with ``R_P100 = recall_at_100p`` if ``P_R0 = 1`` else 0
       (VPR-Bench's EP);
-    - counts ``tp, fp, fn, tn``, ``n_queries = Q``, ``n_with_positive = Q+``, ``n_answered = TP + FP``.
+    - counts ``tp, fp, fn, tn``, ``n_queries = Q``, ``n_with_positive = Q+``, ``n_answered = TP + FP``,
+      ``n_candidates`` (abstentions that name a candidate) and ``n_no_guess`` (abstentions that name none:
+      the curve is whole exactly when this is 0).
 
     Args:
         answers: int per query, ``-1`` = abstain.
+        candidates: int per query, an abstention's best guess (``-1`` = none, and ``-1`` wherever answered);
+            ``None``: no query names one.
         confidences: float per query, higher = surer; finite or ``+inf``.
         positives: one array of positive database indices per query (may be empty).
         n_db: the database size; when given, answers and positives must lie in ``[0, n_db)``.
     """
     n_db = _check_n_db(n_db)
     a = _answers(answers, n_db)
+    g = _guesses(a, candidates, n_db)
     conf = _confidences(confidences, a.size)
     pos = _positives(positives, a.size, n_db)
     point = _point(a >= 0, _correct(a, pos), pos.lengths > 0)
     out = {k: point[k] for k in ("precision", "recall", "recall_paper", "f1", "f1_paper")}
-    out.update(curve_summary(_curve(a, conf, pos)))
+    out.update({f"operating_{k}": point[k] for k in OPERATING_NAMES})
+    out.update(curve_summary(_curve(g, conf, pos)))
     out.update({k: v for k, v in point.items() if k not in out})
+    abstained = a < 0
+    out["n_candidates"] = int(np.sum(abstained & (g >= 0)))
+    out["n_no_guess"] = int(np.sum(abstained & (g < 0)))
     return out
 
 
@@ -625,6 +678,10 @@ def _register() -> dict[str, Metric]:
         ("recall_paper", "TP / (TP + FN) (the paper's recall; can exceed precision)"),
         ("f1", "2 P R / (P + R) with the standard recall"),
         ("f1_paper", "2 P R / (P + R) with the paper recall"),
+        ("operating_precision", "precision of the localizer's own decisions (= precision)"),
+        ("operating_recall", "standard recall of the localizer's own decisions (= recall)"),
+        ("operating_recall_paper", "paper recall of the localizer's own decisions (= recall_paper)"),
+        ("operating_f1", "F1 of the localizer's own decisions (= f1)"),
         ("max_f1", "max F1 (standard recall) over the confidence sweep"),
         ("max_f1_paper", "max F1 (paper recall) over the confidence sweep"),
         ("auprc", "trapezoidal area under precision vs standard recall, from (0, 1)"),
@@ -636,7 +693,9 @@ def _register() -> dict[str, Metric]:
     ]
     counts = [("tp", "true positives"), ("fp", "false positives"), ("fn", "false negatives"),
               ("tn", "true negatives"), ("n_queries", "queries scored"),
-              ("n_with_positive", "queries with at least one positive"), ("n_answered", "queries answered")]
+              ("n_with_positive", "queries with at least one positive"), ("n_answered", "queries answered"),
+              ("n_candidates", "abstentions naming a candidate (swept by the curve)"),
+              ("n_no_guess", "abstentions naming no candidate (0: the curve is whole)")]
     reg: dict[str, Metric] = {}
     for name, desc in loc:
         reg[name] = Metric(name, desc, localization_summary, "answers")
@@ -677,7 +736,7 @@ def check_metric_names(names: Iterable[str]) -> list[str]:
 
 
 __all__ = [
-    "ABSTAIN", "DEFAULT_RECALL_KS", "DEFAULT_SCENE_KS", "METRICS", "OUTCOMES", "Metric", "PRCurve",
+    "ABSTAIN", "DEFAULT_RECALL_KS", "DEFAULT_SCENE_KS", "METRICS", "OPERATING_NAMES", "OUTCOMES", "Metric", "PRCurve",
     "check_metric_names", "curve_summary", "get_metric", "localization_summary", "operating_point", "outcomes",
     "pr_curve", "recall_at_k", "recall_at_k_with_reasons", "scene_precision_at_k",
 ]

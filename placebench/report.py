@@ -10,7 +10,17 @@ On disk (``Report.save(dir)`` / ``Report.load(dir)``)::
     dir/metadata.json   placebench version, env, dataset, localizer, timings, machine, protocol, ground truth
     dir/summary.json    format version, n_db, tolerance, the metrics, and the SHA-256 of the two files above;
                         an undefined metric is null under "metrics" and its reason under "undefined"
-                        ({"recall_at_10_with_positive": "37 of 40 queries rank fewer than ..."})
+                        ({"recall_at_10_with_positive": "37 of 40 queries rank fewer than ..."});
+                        "curve_complete" (true: every abstention names a candidate, so the PR curve is
+                        whole; false: some abstention names none; null: unknown) and "lacks" (what a
+                        report first written in an older format cannot say, and why)
+
+Format versions: 2 (this one) adds the ``candidate`` column (an abstention's best guess, ``-1`` = none;
+see docs/answers.md), the metrics ``operating_*``, ``n_candidates`` and ``n_no_guess``, and the fields
+``curve_complete`` and ``lacks``. Reports of format 1 still load: their abstentions name no candidate (the
+format had no column for one), their metrics are checked as format 1 stored them, and :attr:`Report.lacks`
+says so (``curve_complete`` is ``None``, unknown, when such a report abstains anywhere). Saved again, they
+are written as format 2 and keep saying what they lack.
 
 ``summary.json`` is written last and names the exact bytes of the other two, so a load never silently mixes
 two runs: a truncated, hand-edited or inconsistent file raises :class:`ReportError` naming the file and field.
@@ -64,7 +74,14 @@ from placebench.atomic import atomic_write, read_files, replace_files
 from placebench.errors import MetricInputError, ReportError
 
 FORMAT = "placebench-report"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: the format versions :meth:`Report.load` reads (see the module docstring)
+READABLE_VERSIONS = (1, 2)
+#: metrics format 1 did not store (a format-1 ``summary.json`` is checked without them)
+NEW_IN_VERSION_2 = frozenset({*(f"operating_{k}" for k in M.OPERATING_NAMES), "n_candidates", "n_no_guess"})
+#: why a format-1 report has no candidates (:attr:`Report.lacks`)
+_NO_CANDIDATES = ("written in report format 1, which has no candidate column: its abstentions name no candidate "
+                  "(their best guess was not recorded), so its PR curve covers only the answered queries")
 SUMMARY_FILE, QUERIES_FILE, METADATA_FILE = "summary.json", "queries.csv", "metadata.json"
 
 #: record key -> (required, kind); kinds: int, float, list (of ints), labels (ints or names)
@@ -72,6 +89,7 @@ RECORD_KEYS: dict[str, tuple[bool, str]] = {
     "episode": (True, "int"),
     "query": (True, "int"),
     "answer": (True, "int"),
+    "candidate": (False, "int"),
     "confidence": (True, "float"),
     "positives": (True, "list"),
     "ranking": (False, "list"),
@@ -82,10 +100,11 @@ RECORD_KEYS: dict[str, tuple[bool, str]] = {
     "latency_s": (False, "float"),
 }
 #: column order of the per-query table (``outcome`` is derived)
-COLUMNS = ("episode", "step", "query", "answer", "confidence", "ranking", "scenes", "positives",
+COLUMNS = ("episode", "step", "query", "answer", "candidate", "confidence", "ranking", "scenes", "positives",
            "scene_labels", "centre", "latency_s", "outcome")
 _LIST_COLUMNS = ("ranking", "scenes", "positives", "scene_labels")
 _ABSENT_CENTRE = -1
+_NO_CANDIDATE = -1
 
 
 # --- helpers the runner can use -------------------------------------------------------------------------
@@ -155,7 +174,8 @@ class Report:
 
     Attributes:
         queries: pandas DataFrame, one row per step, columns :data:`COLUMNS`. List cells are tuples;
-            ``answer == -1`` means abstain; ``centre == -1`` means no ground-truth centre (no positive, or
+            ``answer == -1`` means abstain; ``candidate`` is an abstention's best guess (``-1``: none; always
+            ``-1`` where answered); ``centre == -1`` means no ground-truth centre (no positive, or
             not tolerance-based); ``outcome`` is TP/FP/FN/TN (see :mod:`placebench.metrics`).
         n_db: database size (positives, answers and rankings lie in ``[0, n_db)``).
         tolerance: the frame tolerance the positives were built with, if tolerance-based.
@@ -163,16 +183,19 @@ class Report:
         summary: metric name -> value, from :meth:`metrics`; ``NaN`` where the data cannot decide the value.
         undefined: metric name -> one-line reason, for every ``NaN`` in ``summary`` (e.g. Recall@K beyond
             the localizer's ranking depth; see :func:`placebench.metrics.recall_at_k`).
+        candidates_recorded: ``False`` for a report first written in format 1 (no candidate column); see
+            :attr:`lacks` and :attr:`curve_complete`.
     """
 
     def __init__(self, queries: pd.DataFrame, *, n_db: int, metadata: Mapping[str, Any] | None = None,
-                 tolerance: int | None = None) -> None:
+                 tolerance: int | None = None, candidates_recorded: bool = True) -> None:
         if int(n_db) != n_db or int(n_db) <= 0:
             raise ReportError(f"n_db must be a positive integer, got {n_db!r}")
         if tolerance is not None and (int(tolerance) != tolerance or tolerance < 0):
             raise ReportError(f"tolerance must be a non-negative integer or None, got {tolerance!r}")
         self.n_db = int(n_db)
         self.tolerance = None if tolerance is None else int(tolerance)
+        self.candidates_recorded = bool(candidates_recorded)
         self.queries = self._normalise(queries)
         md = _jsonable(dict(metadata or {}), "metadata")
         _check_completeness(md, "metadata")
@@ -198,9 +221,10 @@ class Report:
 
         - ``episode`` (int), ``query`` (int: index in the query traverse), ``answer`` (int, ``-1`` = abstain),
           ``confidence`` (float, finite or ``+inf``), ``positives`` (list of int database indices);
-        - optional ``ranking`` (list of int, best first), ``scenes`` (ranked scene guesses: class indices or
-          names), ``scene_labels`` (the image's ground-truth scene set), ``step`` (position in the episode;
-          default: order of arrival within the episode), ``centre`` (int ground-truth centre for
+        - optional ``candidate`` (int: an abstention's best guess, ``-1`` = none, the default; must be ``-1``
+          where ``answer >= 0``), ``ranking`` (list of int, best first), ``scenes`` (ranked scene guesses:
+          class indices or names), ``scene_labels`` (the image's ground-truth scene set), ``step`` (position
+          in the episode; default: order of arrival within the episode), ``centre`` (int ground-truth centre for
           tolerance-based ground truth, ``-1`` = none: lets :meth:`recompute` rebuild positives at another
           tolerance), ``latency_s`` (seconds this step took).
 
@@ -335,7 +359,7 @@ class Report:
         answers = self.queries["answer"].to_numpy()
         out: dict[str, float | int] = dict(M.localization_summary(
             answers=answers, confidences=self.queries["confidence"].to_numpy(), positives=positives,
-            n_db=self.n_db))
+            n_db=self.n_db, candidates=self.queries["candidate"].to_numpy()))
         undefined: dict[str, str] = {}
         if any(len(r) for r in self.queries["ranking"]):
             values, undefined = M.recall_at_k_with_reasons(rankings=list(self.queries["ranking"]),
@@ -347,18 +371,20 @@ class Report:
         return out, undefined
 
     def operating_point(self, threshold: float, *, tolerance: int | None = None) -> dict[str, float | int]:
-        """Precision, recalls, F1s and counts of this run's answers kept only where ``confidence >
-        threshold`` (:func:`placebench.metrics.operating_point`): e.g. the paper's ``mu = 1.2`` point of a
-        ``unified`` run made with ``mu=0``, whose :meth:`pr_curve` covers every ratio."""
+        """Precision, recalls, F1s and counts of this run's guesses (answers, else candidates) kept only where
+        ``confidence > threshold`` (:func:`placebench.metrics.operating_point`): e.g. the paper's ``mu = 1.2``
+        point of a ``unified`` run, whose :meth:`pr_curve` covers every ratio when :attr:`curve_complete`."""
         return M.operating_point(answers=self.queries["answer"].to_numpy(),
                                  confidences=self.queries["confidence"].to_numpy(),
-                                 positives=self._positives(tolerance), threshold=threshold, n_db=self.n_db)
+                                 positives=self._positives(tolerance), threshold=threshold, n_db=self.n_db,
+                                 candidates=self.queries["candidate"].to_numpy())
 
     def pr_curve(self, *, tolerance: int | None = None) -> M.PRCurve:
         """The PR curve of this run (see :func:`placebench.metrics.pr_curve`)."""
         return M.pr_curve(answers=self.queries["answer"].to_numpy(),
                           confidences=self.queries["confidence"].to_numpy(),
-                          positives=self._positives(tolerance), n_db=self.n_db)
+                          positives=self._positives(tolerance), n_db=self.n_db,
+                          candidates=self.queries["candidate"].to_numpy())
 
     def recompute(self, *, tolerance: int) -> Report:
         """A new report scored at another frame tolerance, from the stored ground-truth centres alone."""
@@ -369,9 +395,31 @@ class Report:
         md = json.loads(json.dumps(self.metadata))
         md["ground_truth"] = {**md.get("ground_truth", {}), "rule": f"tolerance={int(tolerance)}",
                               "tolerance": int(tolerance), "recomputed_from": self.metadata.get("ground_truth")}
-        return Report(q, n_db=self.n_db, metadata=md, tolerance=int(tolerance))
+        return Report(q, n_db=self.n_db, metadata=md, tolerance=int(tolerance),
+                      candidates_recorded=self.candidates_recorded)
 
     # --- convenience ------------------------------------------------------------------------------------
+    @property
+    def curve_complete(self) -> bool | None:
+        """Whether the PR curve is whole: ``True`` when every abstention names a candidate (or nothing
+        abstained), so the sweep covers every query's guess whatever the localizer's own threshold;
+        ``False`` when some abstention names none (``summary["n_no_guess"] > 0``: the curve stops at the
+        localizer's threshold); ``None`` (unknown) for a format-1 report that abstains anywhere."""
+        if int(self.summary["n_no_guess"]) == 0:
+            return True
+        return False if self.candidates_recorded else None
+
+    @property
+    def lacks(self) -> dict[str, str]:
+        """What this report cannot say, field -> why (empty for a report written with candidates)."""
+        if self.candidates_recorded:
+            return {}
+        out = {"candidate": _NO_CANDIDATES}
+        if self.curve_complete is None:
+            out["curve_complete"] = ("unknown: the run abstained on some queries and format 1 did not record whether "
+                                     "those abstentions had a best guess")
+        return out
+
     @property
     def complete(self) -> bool:
         """``False`` for the partial report of a run that stopped early (``metadata["complete"] is False``;
@@ -393,6 +441,7 @@ class Report:
         if not isinstance(other, Report):
             return NotImplemented
         return (self.n_db == other.n_db and self.tolerance == other.tolerance and self.metadata == other.metadata
+                and self.candidates_recorded == other.candidates_recorded
                 and self.summary.keys() == other.summary.keys()
                 and all(_same_value(v, other.summary[k]) for k, v in self.summary.items())
                 and _frames_equal(self.queries, other.queries))
@@ -420,6 +469,7 @@ class Report:
             "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
             "metrics": _jsonable(self.summary, "metrics"),  # an undefined (NaN) value is written as null
             "undefined": dict(self.undefined),
+            "curve_complete": self.curve_complete, "lacks": self.lacks,
             "files": {QUERIES_FILE: {"sha256": _sha256(queries), "bytes": len(queries)},
                       METADATA_FILE: {"sha256": _sha256(metadata), "bytes": len(metadata)}},
         })
@@ -455,6 +505,7 @@ class Report:
             raise ReportError(f"{exc.filename or directory}: cannot be read ({exc.strerror or exc})") from None
         summary = _summary_fields(d, raw)
         n_db, tol, n_rows, stored = (summary[k] for k in ("n_db", "tolerance", "n_rows", "metrics"))
+        version = summary["format_version"]
         try:
             metadata = json.loads(raw[METADATA_FILE])  # type: ignore[arg-type]
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
@@ -462,15 +513,18 @@ class Report:
         if not isinstance(metadata, dict):
             raise ReportError(f"{d / METADATA_FILE}: expected a JSON object at the top level")
         _check_completeness(metadata, d / METADATA_FILE)
-        table = _read_queries(d / QUERIES_FILE, raw[QUERIES_FILE])  # type: ignore[arg-type]
+        table = _read_queries(d / QUERIES_FILE, raw[QUERIES_FILE], version)  # type: ignore[arg-type]
         if len(table) != n_rows:
             raise ReportError(f"{d / SUMMARY_FILE}: field n_rows = {n_rows} but {d / QUERIES_FILE} has "
                               f"{len(table)} rows")
         try:
-            report = cls(table, n_db=n_db, metadata=metadata, tolerance=tol)
+            report = cls(table, n_db=n_db, metadata=metadata, tolerance=tol,
+                         candidates_recorded=summary["candidates_recorded"])
         except MetricInputError as exc:
             raise ReportError(f"{d / QUERIES_FILE}: {exc}") from None
         for key, value in report.summary.items():
+            if version == 1 and key in NEW_IN_VERSION_2:
+                continue
             if key not in stored:
                 raise ReportError(f"{d / SUMMARY_FILE}: field metrics.{key} is missing")
             if isinstance(value, float) and math.isnan(value):
@@ -485,6 +539,9 @@ class Report:
         extra = set(stored) - set(report.summary)
         if extra:
             raise ReportError(f"{d / SUMMARY_FILE}: unknown field(s) metrics.{sorted(extra)[0]}")
+        if version >= 2 and summary["curve_complete"] is not report.curve_complete:
+            raise ReportError(f"{d / SUMMARY_FILE}: field curve_complete = {summary['curve_complete']!r} but the "
+                              f"per-query data in {QUERIES_FILE} give {report.curve_complete!r} (hand-edited?)")
         return report
 
 
@@ -512,6 +569,8 @@ def _default(key: str, rec: Mapping[str, Any], steps: Mapping[int, int]) -> Any:
         return steps.get(int(rec.get("episode", 0)), 0)
     if key == "centre":
         return _ABSENT_CENTRE
+    if key == "candidate":
+        return _NO_CANDIDATE
     if kind == "float":
         return math.nan
     return ()
@@ -608,9 +667,16 @@ def _summary_fields(d: Path, raw: Mapping[str, bytes | None]) -> dict[str, Any]:
     path = d / SUMMARY_FILE
     summary = _read_json(path, raw[SUMMARY_FILE])
     _field(summary, "format", str, path, lambda v: v == FORMAT, f"{FORMAT!r}")
-    _field(summary, "format_version", int, path, lambda v: v == FORMAT_VERSION,
-           f"{FORMAT_VERSION} (this placebench reads format {FORMAT_VERSION})")
+    readable = " or ".join(map(str, READABLE_VERSIONS))
+    version = _field(summary, "format_version", int, path, lambda v: v in READABLE_VERSIONS,
+                     f"{readable} (this placebench reads formats {readable})")
+    lacks = summary.get("lacks", {}) if version >= 2 else {"candidate": _NO_CANDIDATES}
+    if not isinstance(lacks, dict):
+        raise ReportError(f"{path}: field 'lacks' = {lacks!r}; expected an object")
     return {
+        "format_version": version,
+        "candidates_recorded": "candidate" not in lacks,
+        "curve_complete": summary.get("curve_complete"),
         "n_db": _field(summary, "n_db", int, path, lambda v: v > 0, "a positive integer"),
         "tolerance": _field(summary, "tolerance", (int, type(None)), path, lambda v: v is None or v >= 0,
                             "a non-negative integer or null"),
@@ -647,17 +713,19 @@ def _field(obj: Mapping[str, Any], key: str, types: Any, path: Path, ok: Any, ex
     return value
 
 
-def _read_queries(path: Path, data: bytes) -> pd.DataFrame:
-    """The per-query table parsed from ``data`` (the bytes of ``path`` that were hashed)."""
+def _read_queries(path: Path, data: bytes, version: int = FORMAT_VERSION) -> pd.DataFrame:
+    """The per-query table parsed from ``data`` (the bytes of ``path`` that were hashed); format 1 has no
+    ``candidate`` column (every row then names none)."""
     try:
         table = pd.read_csv(io.BytesIO(data), dtype=str, keep_default_na=False)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise ReportError(f"{path}: not a readable CSV table ({exc})") from None
-    missing = [c for c in COLUMNS if c not in table.columns]
+    columns = [c for c in COLUMNS if version >= 2 or c != "candidate"]
+    missing = [c for c in columns if c not in table.columns]
     if missing:
         raise ReportError(f"{path}: column(s) {missing} missing")
     out: dict[str, Any] = {}
-    for col in COLUMNS[:-1]:
+    for col in columns[:-1]:
         kind = RECORD_KEYS[col][1]
         cells = table[col].tolist()
         try:  # fast path: the whole column at once

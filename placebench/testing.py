@@ -56,6 +56,7 @@ def check_answer(answer: Any, *, n_db: int, ranking_k: int | None = None, scene_
     """Check one answer against the protocol; raise :class:`LocalizerError` naming what is wrong.
 
     Rules: an :class:`Answer`; ``match`` is ``None`` or an ``int`` (not bool/float) in ``[0, n_db)``;
+    ``candidate`` is ``None`` or, only when ``match`` is ``None``, an ``int`` in ``[0, n_db)``;
     ``confidence`` is a real number, not NaN and not ``-inf``; ``ranking`` (optional) a 1-D sequence of
     distinct ints in ``[0, n_db)``, at most ``ranking_k`` long when given; ``scenes`` (optional) distinct
     class indices in ``[0, len(scene_classes))`` or names from ``scene_classes``.
@@ -71,6 +72,17 @@ def check_answer(answer: Any, *, n_db: int, ranking_k: int | None = None, scene_
         if not 0 <= int(m) < n_db:
             raise LocalizerError(f"{where}: Answer.match = {int(m)} is out of range: the database has {n_db} "
                                  f"images (valid: 0..{n_db - 1}, or None to abstain)")
+    cand = getattr(answer, "candidate", None)
+    if cand is not None:
+        if m is not None:
+            raise LocalizerError(f"{where}: Answer.candidate = {cand!r} beside match = {m!r}; a candidate is the "
+                                 "best guess of an abstention (give it only with match=None)")
+        if isinstance(cand, (bool, np.bool_)) or not isinstance(cand, (int, np.integer)):
+            raise LocalizerError(f"{where}: Answer.candidate must be an int database index or None, got "
+                                 f"{type(cand).__name__} {cand!r}")
+        if not 0 <= int(cand) < n_db:
+            raise LocalizerError(f"{where}: Answer.candidate = {int(cand)} is out of range: the database has {n_db} "
+                                 f"images (valid: 0..{n_db - 1}, or None for no guess)")
     c = answer.confidence
     if isinstance(c, (bool, np.bool_)) or not isinstance(c, (int, float, np.integer, np.floating)):
         raise LocalizerError(f"{where}: Answer.confidence must be a real number, got {type(c).__name__} {c!r}")

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from placebench import metrics as M
 
 RATE_KEYS = [k for k, m in M.METRICS.items() if m.needs == "answers" and k not in
-             ("tp", "fp", "fn", "tn", "n_queries", "n_with_positive", "n_answered")]
+             ("tp", "fp", "fn", "tn", "n_queries", "n_with_positive", "n_answered", "n_candidates", "n_no_guess")]
 SETTINGS = settings(max_examples=60, deadline=None)
 
 

@@ -13,11 +13,10 @@ Per episode (ALGORITHMS.md sections 1.3 and 5-7)::
                       ranking = the retrieval top ranking_k (default 20, the deepest Recall@K a report
                       states; the cone still sees only the top K = 5); scenes = the top-5 scene classes
 
-The PR curve of a run covers only the frames it answered: with ``mu = 1.2`` the frames whose ratio is
-``<= 1.2`` abstain and carry no match, so no lower threshold can count them. For the whole curve (Fig. 9,
-max F1) run with ``mu=0`` (answer the cone's best match on every frame that scores at all, confidence = the
-ratio) and read the paper's operating point from the same answers with
-``Report.operating_point(1.2)``: the matcher never depends on ``mu``, so that equals a ``mu = 1.2`` run.
+An abstention (ratio ``<= mu``) names the cone's best match as its ``candidate``, so the PR curve of a
+default ``mu = 1.2`` run covers every ratio, the same curve as a ``mu=0`` run (Fig. 9, max F1), and its own
+decisions are the paper's operating point (``operating_precision``/``operating_recall_paper``; any other
+point: ``Report.operating_point(t)``). A frame that scores nothing (ratio 0) names no candidate.
 
 ``sequence=False`` (non-sequential data such as Pittsburgh): the answer is the retrieval top-1 and the
 confidence its similarity ``1 / d``.
@@ -460,7 +459,8 @@ class UnifiedLocalizer(Localizer):
             assert self._matcher is not None
             best, ratio = self._matcher.step(indices, similarity)
             match = best if ratio > self.mu else None
-            return Answer(match, float(ratio), ranking=ranking, scenes=scenes)
+            guess = int(best) if match is None and ratio > 0 else None  # ratio 0: nothing scored, no guess
+            return Answer(match, float(ratio), ranking=ranking, scenes=scenes, candidate=guess)
         if not indices.size:  # an approximate index found nothing: no answer for this frame
             return Answer(None, 0.0, ranking=ranking, scenes=scenes)
         return Answer(int(indices[0]), float(similarity[0]), ranking=ranking, scenes=scenes)

@@ -10,10 +10,15 @@ Spaces (``n_db`` database images, ``K = ranking_k``, ``C`` scene classes):
 - observation ``Dict(image=Box(0, 255, (H, W, 3), uint8))``; nothing else (the frame index would give the
   answer away on frame-aligned datasets);
 - action ``Dict(match=Discrete(n_db + 1, start=-1), confidence=Box(-inf, inf, (), float64),
-  ranking=Box(-1, n_db - 1, (K,), int64), scenes=Box(-1, C - 1, (5,), int64))``; ``match = -1`` abstains,
-  ``-1`` entries of ``ranking`` and ``scenes`` are padding and ignored. A plain int, or a dict with
-  ``match`` and any subset of the other keys, is accepted; everything else raises
-  :class:`~placebench.errors.InvalidActionError`.
+  ranking=Box(-1, n_db - 1, (K,), int64), scenes=Box(-1, C - 1, (5,), int64),
+  candidate=Discrete(n_db + 1, start=-1))``; ``match = -1`` abstains, ``-1`` entries of ``ranking`` and
+  ``scenes`` are padding and ignored; ``candidate`` (default ``-1``, none) is the database index an
+  abstention would have answered (:attr:`placebench.Answer.candidate`): it never changes the step's outcome
+  or reward, only lets the episode's PR curve sweep past the localizer's own threshold; with ``match >= 0``
+  it is ignored (recorded as -1: every point of the action space is a valid action, so a sampled action is
+  too; :class:`placebench.Answer` refuses a candidate beside a match before it becomes an action). A plain
+  int, or a dict with ``match`` and any subset of the other keys, is accepted; everything else raises
+  :class:`~placebench.errors.InvalidActionError`. A vector env's batched action dict has every key.
 
 Protocols (``protocol=`` keyword, or ``reset(options={"start": s, "length": n})`` for one episode):
 
@@ -28,7 +33,8 @@ for an abstention. ``terminated`` is true after the episode's last frame, whose 
 the episode's summary metrics (:func:`placebench.metrics.localization_summary`, Recall@K and scene
 precision). ``info`` never holds timings, so it is deterministic.
 
-Step ``info`` (revealed only after the answer): ``query_index``, ``step``, ``answer``, ``confidence``,
+Step ``info`` (revealed only after the answer): ``query_index``, ``step``, ``answer``, ``candidate`` (-1:
+none), ``confidence``,
 ``outcome`` (TP/FP/FN/TN, the paper's Table 10), ``correct``, ``positives`` (tuple of database indices),
 ``centre`` (the ground-truth centre for tolerance-based ground truth, else -1), ``error_frames`` (distance
 in frames from the answer to the centre, or to the nearest positive; -1 when abstaining or undefined),
@@ -53,7 +59,7 @@ from placebench.errors import EnvConfigError, EnvStateError, InvalidActionError
 from placebench.traverse import Traverse
 
 PROTOCOLS: tuple[str, ...] = ("full", "random-starts")
-ACTION_KEYS: tuple[str, ...] = ("match", "confidence", "ranking", "scenes")
+ACTION_KEYS: tuple[str, ...] = ("match", "confidence", "ranking", "scenes", "candidate")
 N_SCENE_GUESSES = 5
 DEFAULT_RANKING_K = 20
 
@@ -162,6 +168,7 @@ class PlaceRecognitionEnv(gymnasium.Env):
             "confidence": spaces.Box(-np.inf, np.inf, shape=(), dtype=np.float64),
             "ranking": spaces.Box(-1, self.n_db - 1, shape=(self.ranking_k,), dtype=np.int64),
             "scenes": spaces.Box(-1, n_classes - 1, shape=(N_SCENE_GUESSES,), dtype=np.int64),
+            "candidate": spaces.Discrete(self.n_db + 1, start=-1),
         })
         self._query_positions = self.query.positions
         self._db_positions = self.database.positions
@@ -223,8 +230,8 @@ class PlaceRecognitionEnv(gymnasium.Env):
         else:
             start = 0
         self._start, self._length, self._t = start, length, 0
-        self._history = {"answers": [], "confidences": [], "positives": [], "rankings": [], "scenes": [],
-                         "labels": []}
+        self._history = {"answers": [], "candidates": [], "confidences": [], "positives": [], "rankings": [],
+                         "scenes": [], "labels": []}
         self._last = None
         self._frame = self._observe(start)
         info = {"database": self.database, "n_db": self.n_db, "episode_length": length,
@@ -239,7 +246,7 @@ class PlaceRecognitionEnv(gymnasium.Env):
             raise EnvStateError("step() called before reset(); call env.reset() to start an episode")
         if self._t >= self._length:
             raise EnvStateError("step() called after the episode terminated; call env.reset() to start a new one")
-        match, confidence, ranking, scenes = self.parse_action(action)
+        match, confidence, ranking, scenes, candidate = self.parse_action(action)
         qi = self._start + self._t
         positives = np.array(self.episode_data.ground_truth.positives(qi), dtype=np.int64)
         outcome = step_outcome(match, positives)
@@ -248,6 +255,7 @@ class PlaceRecognitionEnv(gymnasium.Env):
 
         h = self._history
         h["answers"].append(match)
+        h["candidates"].append(candidate)
         h["confidences"].append(confidence)
         h["positives"].append(positives)
         h["rankings"].append(ranking[ranking >= 0])
@@ -258,6 +266,7 @@ class PlaceRecognitionEnv(gymnasium.Env):
             "query_index": qi,
             "step": self._t,
             "answer": match,
+            "candidate": candidate,
             "confidence": confidence,
             "outcome": outcome,
             "correct": outcome == "TP",
@@ -311,7 +320,7 @@ class PlaceRecognitionEnv(gymnasium.Env):
         return copy.deepcopy(self._dataset_info)
 
     # --- actions ------------------------------------------------------------------------------------
-    def parse_action(self, action: Any) -> tuple[int, float, np.ndarray, np.ndarray]:
+    def parse_action(self, action: Any) -> tuple[int, float, np.ndarray, np.ndarray, int]:
         """Validate an action for this environment (see :func:`parse_action`)."""
         return parse_action(action, n_db=self.n_db, ranking_k=self.ranking_k, n_classes=len(self.scene_classes))
 
@@ -351,7 +360,8 @@ class PlaceRecognitionEnv(gymnasium.Env):
         out: dict[str, Any] = {"start": self._start, "length": self._length, "protocol": self.protocol}
         out.update(metrics.localization_summary(answers=np.asarray(h["answers"], dtype=np.int64),
                                                 confidences=np.asarray(h["confidences"], dtype=np.float64),
-                                                positives=h["positives"], n_db=self.n_db))
+                                                positives=h["positives"], n_db=self.n_db,
+                                                candidates=np.asarray(h["candidates"], dtype=np.int64)))
         ks = tuple(k for k in metrics.DEFAULT_RECALL_KS if k <= self.ranking_k)
         if any(r.size for r in h["rankings"]):
             out.update(metrics.recall_at_k(rankings=h["rankings"], positives=h["positives"], ks=ks, n_db=self.n_db))
@@ -363,8 +373,9 @@ class PlaceRecognitionEnv(gymnasium.Env):
 
 
 def parse_action(action: Any, *, n_db: int, ranking_k: int, n_classes: int,
-                 ) -> tuple[int, float, np.ndarray, np.ndarray]:
-    """Validate an action; returns ``(match, confidence, ranking[K], scenes[5])`` (``-1`` padded).
+                 ) -> tuple[int, float, np.ndarray, np.ndarray, int]:
+    """Validate an action; returns ``(match, confidence, ranking[K], scenes[5], candidate)`` (``-1`` padded;
+    ``candidate`` -1 when none).
 
     ``K = ranking_k``; ``n_db`` database images; ``n_classes`` scene classes. Used by
     :meth:`PlaceRecognitionEnv.step` and by the runner (to check vector-env actions before batching).
@@ -374,6 +385,7 @@ def parse_action(action: Any, *, n_db: int, ranking_k: int, n_classes: int,
     ranking = np.full(ranking_k, -1, dtype=np.int64)
     scenes = np.full(N_SCENE_GUESSES, -1, dtype=np.int64)
     confidence = 0.0
+    candidate = -1
     if isinstance(action, Mapping):
         unknown = [k for k in action if k not in ACTION_KEYS]
         if unknown:
@@ -389,12 +401,19 @@ def parse_action(action: Any, *, n_db: int, ranking_k: int, n_classes: int,
             ranking = _action_indices(action["ranking"], "ranking", ranking_k, n_db)
         if "scenes" in action:
             scenes = _action_indices(action["scenes"], "scenes", N_SCENE_GUESSES, n_classes)
+        if "candidate" in action:
+            candidate = _action_int(action["candidate"], "action['candidate']")
     else:
         match = _action_int(action, "action")
     if not -1 <= match < n_db:
         raise InvalidActionError(f"match {match} is out of range: expected a database index in "
                                  f"[0, {n_db}) or -1 to abstain")
-    return match, confidence, ranking, scenes
+    if not -1 <= candidate < n_db:
+        raise InvalidActionError(f"candidate {candidate} is out of range: expected a database index in "
+                                 f"[0, {n_db}) or -1 (no candidate)")
+    if match >= 0:  # an answer is its match: a candidate means something only for an abstention
+        candidate = -1
+    return match, confidence, ranking, scenes, candidate
 
 
 def _action_int(value: Any, what: str) -> int:

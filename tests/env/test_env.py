@@ -24,8 +24,9 @@ def test_spaces_are_exactly_the_documented_ones(episode):
     assert env.observation_space == spaces.Dict({"image": spaces.Box(0, 255, (12, 16, 3), np.uint8)})
     n_db = len(episode.database)
     a = env.action_space
-    assert set(a.spaces) == {"match", "confidence", "ranking", "scenes"}
+    assert set(a.spaces) == {"match", "confidence", "ranking", "scenes", "candidate"}
     assert a["match"] == spaces.Discrete(n_db + 1, start=-1)
+    assert a["candidate"] == spaces.Discrete(n_db + 1, start=-1)
     assert a["confidence"] == spaces.Box(-np.inf, np.inf, (), np.float64)
     assert a["ranking"] == spaces.Box(-1, n_db - 1, (7,), np.int64)
     assert a["scenes"] == spaces.Box(-1, len(episode.scene_classes) - 1, (5,), np.int64)
@@ -285,7 +286,7 @@ def test_vector_envs_sync_and_async(episode_factory):
             assert obs["image"].shape == (2, 12, 16, 3)
             assert len(infos["database"][0]) == 12
             actions = {"match": np.array([0, -1]), "confidence": np.zeros(2), "ranking": np.full((2, 12), -1),
-                       "scenes": np.full((2, 5), -1)}
+                       "scenes": np.full((2, 5), -1), "candidate": np.array([-1, 3])}
             for _ in range(4):
                 obs, _rew, term, _trunc, infos = venv.step(actions)
             assert term.all() and infos["outcome"][1] == "FN"

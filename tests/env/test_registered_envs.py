@@ -149,7 +149,8 @@ def test_make_vec_sync_and_async_on_the_synthetic_route(mode):
         obs, infos = venv.reset(seed=0)
         assert obs["image"].shape == (2, 16, 24, 3) and len(infos["database"][1]) == 10
         actions = {"match": np.array([0, -1]), "confidence": np.zeros(2),
-                   "ranking": np.full((2, venv.get_attr("ranking_k")[0]), -1), "scenes": np.full((2, 5), -1)}
+                   "ranking": np.full((2, venv.get_attr("ranking_k")[0]), -1), "scenes": np.full((2, 5), -1),
+                   "candidate": np.full(2, -1)}
         for _ in range(3):
             obs, _, terminated, _, infos = venv.step(actions)
         assert terminated.all() and infos["outcome"][1] in ("FN", "TN")
