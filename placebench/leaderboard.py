@@ -288,7 +288,8 @@ def leaderboard(paths: Iterable[str | os.PathLike[str]], *, metrics: Sequence[st
     recorded), ``run`` (directory) and ``note`` (what differs from the dataset's other groups; duplicate runs;
     a curve that is not whole; which shown metrics are undefined for the run). An undefined metric (e.g.
     Recall@10 of a localizer that ranks 5 rows) is NaN here and ``-`` in :func:`to_markdown`, never a
-    stand-in value; its reason is in the report (:attr:`placebench.report.Report.undefined`, ``summary.json`` field ``undefined``).
+    stand-in value; its reason is in the report (:attr:`placebench.report.Report.undefined`,
+    ``summary.json`` field ``undefined``).
     """
     return build_table(load_runs(paths, skip_invalid=skip_invalid), metrics=metrics, sort=sort, ascending=ascending,
                        include_incomplete=include_incomplete)
