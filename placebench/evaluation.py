@@ -26,6 +26,7 @@ import copy
 import json
 import math
 import time
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -221,7 +222,10 @@ def _make(env_id: str, num_envs: int, vectorization_mode: str, kwargs: Mapping[s
         # gymnasium re-raises a creator's TypeError with the kwargs appended: show the original message
         original = exc.__cause__ if type(exc.__cause__) is type(exc) else exc
         hint = ""
-        if not env_id.startswith("placebench"):
+        if "seed" in kwargs and "seed" in str(original):
+            hint = (" (seed= is an environment argument: the synthetic route's seed; the seed of the first reset "
+                    "is evaluate(reset_seed=...) / placebench run --reset-seed)")
+        elif not env_id.startswith("placebench"):
             hint = f" (is it a placebench environment? placebench's: {', '.join(sorted(env_ids()))})"
         raise EnvConfigError(f"environment {env_id!r} could not be made with kwargs {dict(kwargs)}: "
                              f"{type(original).__name__}: {original}{hint}") from exc
@@ -241,7 +245,7 @@ def _run_environment(env: Any, env_id: str | None, kwargs: Mapping[str, Any] | N
 
 
 def evaluate(localizer: Any, env_or_id: str | gymnasium.Env | gymnasium.vector.VectorEnv = DEFAULT_ENV_ID, *,
-             protocol: str = "full", episodes: int = 1, seed: int = 0, progress: bool = True,
+             protocol: str = "full", episodes: int = 1, reset_seed: int | None = None, progress: bool = True,
              num_envs: int = 1, vectorization_mode: str = "sync", localizer_name: str | None = None,
              **env_kwargs: Any) -> Report:
     """Run ``localizer`` for ``episodes`` episodes and return the scored :class:`Report`.
@@ -255,8 +259,10 @@ def evaluate(localizer: Any, env_or_id: str | gymnasium.Env | gymnasium.vector.V
             ``"random-starts"`` (sub-sequences of ``episode_length`` frames at hidden random offsets; pass
             ``episode_length=`` among the env kwargs to choose it). A made environment must already use it.
         episodes: how many episodes to score (each frame of an episode is scored once).
-        seed: seeds the first reset (later resets continue the environment's generator, so a run is
-            reproducible; a vector env seeds sub-env ``k`` with ``seed + k``).
+        reset_seed: seeds the first ``env.reset`` (default 0): the hidden starts of ``random-starts``
+            episodes (later resets continue the environment's generator, so a run is reproducible; a vector
+            env seeds sub-env ``k`` with ``reset_seed + k``). Under ``full`` every episode starts at frame 0,
+            so it changes nothing there. It never chooses the route: that is the env kwarg ``seed``.
         progress: show a tqdm bar over the scored frames.
         num_envs, vectorization_mode: with an id and ``num_envs > 1``, run ``gymnasium.make_vec(id,
             num_envs, vectorization_mode)`` ("sync" or "async"). Each sub-env gets a deep copy of the built
@@ -264,12 +270,24 @@ def evaluate(localizer: Any, env_or_id: str | gymnasium.Env | gymnasium.vector.V
             is never scored.
         localizer_name: the name recorded in the report (default: ``localizer.name``).
         env_kwargs: keyword arguments for the environment (``image_size``, ``episode_length``, dataset
-            options...).
+            options...). ``seed=N`` is one of them: on ``placebench/Synthetic-v0`` it chooses the
+            synthetic route (``placebench.datasets.synthetic(seed=N)``), so two seeds are two samples of
+            the benchmark. (Deprecated: with a made environment, which has its route already, ``seed=``
+            still seeds the first reset, as it did before ``reset_seed`` existed, with a
+            ``FutureWarning``.)
     """
     if protocol not in PROTOCOLS:
         raise EnvConfigError(f"unknown protocol {protocol!r}; known: {', '.join(PROTOCOLS)}")
     episodes = _check_episodes(episodes)
-    seed = _check_int("seed", seed, 0)
+    if not isinstance(env_or_id, str) and "seed" in env_kwargs:  # the old spelling of the reset seed
+        if reset_seed is not None:
+            raise EnvConfigError("evaluate() got seed= and reset_seed= with a made environment; seed= is the "
+                                 "deprecated spelling of reset_seed= there: give reset_seed= alone")
+        warnings.warn("evaluate(env, seed=...) with a made environment seeds its first reset: use reset_seed= "
+                      "(seed= chooses the synthetic route when the environment is made from an id)",
+                      FutureWarning, stacklevel=2)
+        reset_seed = env_kwargs.pop("seed")
+    seed = _check_int("reset_seed", 0 if reset_seed is None else reset_seed, 0)
     num_envs = _check_int("num_envs", num_envs, 1)
     progress = show_progress(progress)
     for method in ("build", "localize"):
@@ -324,7 +342,7 @@ def _metadata(*, env_id: str | None, env_kwargs: Mapping[str, Any], dataset: Map
         "env": {"id": env_id, "kwargs": _json_safe({**env_kwargs, "protocol": protocol})},
         "dataset": _json_safe(dict(dataset)),
         "localizer": dict(localizer),
-        "protocol": {"name": protocol, "episodes": episodes, "episode_length": episode_length, "seed": seed,
+        "protocol": {"name": protocol, "episodes": episodes, "episode_length": episode_length, "reset_seed": seed,
                      "num_envs": num_envs, "frame_aligned": bool(dataset.get("frame_aligned"))},
         "timings": {"build_s": build_s, "localize_total_s": total, "wall_s": wall_s,
                     "images_per_s": (len(latencies) / total) if total > 0 else None,

@@ -3,11 +3,17 @@
 ::
 
     placebench run LOCALIZER --env ID [--env-arg KEY=VALUE]... [--arg KEY=VALUE]... --out DIR [--overwrite]
-                   [--protocol full|random-starts] [--episodes N] [--seed S]
+                   [--protocol full|random-starts] [--episodes N] [--reset-seed S]
                    [--num-envs N] [--vectorization-mode sync|async] [--no-progress] [--sealed] [--debug]
 
 ``--env-arg`` values go to the environment (``gymnasium.make(ID, **kwargs)``), ``--arg`` values to the
-localizer's constructor. Each VALUE is a JSON literal (``3``, ``0.5``, ``true``, ``null``, ``[64, 64]``,
+localizer's constructor.
+
+Two seeds, two meanings: ``--env-arg seed=N`` chooses the synthetic route (``placebench/Synthetic-v0``
+renders route ``N``: another world, database and query, so runs with different ``N`` are independent
+samples of the benchmark); ``--reset-seed S`` seeds the first ``env.reset`` only, i.e. the hidden starts of
+``random-starts`` episodes (under ``full`` every episode starts at frame 0, so it changes nothing).
+``--seed S`` is the deprecated spelling of ``--reset-seed S`` (it warns and does what it always did). Each VALUE is a JSON literal (``3``, ``0.5``, ``true``, ``null``, ``[64, 64]``,
 ``{"a": 1}``, ``"text"``) or a *bare word*, taken as a string (see :func:`parse_value`); anything else is
 refused, naming the key, instead of silently becoming a string.
 
@@ -128,14 +134,18 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                                    description="Evaluate a registered localizer on an environment id and write "
                                                "the Report (queries.csv, metadata.json, summary.json) to --out. "
                                                "A run that stops early keeps the frames scored so far there, "
-                                               "as a report marked incomplete.")
+                                               "as a report marked incomplete. Seeds: --env-arg seed=N chooses "
+                                               "the synthetic route (each N another route: a sample of the "
+                                               "benchmark); --reset-seed S only seeds the first reset (the "
+                                               "hidden starts of random-starts episodes).")
     parser.add_argument("localizer", metavar="LOCALIZER", help="a registered localizer name "
                                                                "(see 'placebench localizers list')")
     parser.add_argument("--env", default=DEFAULT_ENV_ID, metavar="ID",
                         help=f"a registered environment id (default {DEFAULT_ENV_ID})")
     parser.add_argument("--env-arg", action="append", metavar="KEY=VALUE", dest="env_args",
-                        help="an environment keyword argument (repeatable); VALUE is JSON or a bare word "
-                             "(a string of letters, digits and _.-/~:+@)")
+                        help="an environment keyword argument (repeatable), e.g. seed=3 (the synthetic route "
+                             "to render) or preset=hard; VALUE is JSON or a bare word (a string of letters, "
+                             "digits and _.-/~:+@)")
     parser.add_argument("--arg", action="append", metavar="KEY=VALUE", dest="args",
                         help="a localizer constructor argument (repeatable); VALUE as for --env-arg")
     parser.add_argument("--out", required=True, metavar="DIR", type=_directory,
@@ -146,8 +156,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                              "at hidden random offsets (set their length with --env-arg episode_length=N)")
     parser.add_argument("--episodes", type=_int_at_least(1), default=1, metavar="N",
                         help="episodes to score (default 1)")
-    parser.add_argument("--seed", type=_int_at_least(0), default=0, metavar="S",
-                        help="seed of the first reset, >= 0 (default 0)")
+    parser.add_argument("--reset-seed", type=_int_at_least(0), default=None, metavar="S",
+                        help="seed of the first env.reset, >= 0 (default 0): where random-starts episodes begin; "
+                             "it does not change the route (that is --env-arg seed=N, the synthetic route's "
+                             "seed) and changes nothing under --protocol full")
+    parser.add_argument("--seed", type=_int_at_least(0), default=None, metavar="S", dest="old_seed",
+                        help="deprecated spelling of --reset-seed (the route is --env-arg seed=N)")
     parser.add_argument("--num-envs", type=_int_at_least(1), default=1, metavar="N",
                         help="run N environments as one Gymnasium vector env (default 1)")
     parser.add_argument("--vectorization-mode", choices=("sync", "async"), default="sync",
@@ -205,6 +219,21 @@ def _keep_partial(exc: Any, out: Path, had_report: bool, loc_kwargs: dict[str, A
                   f"(marked incomplete; the leaderboard ranks it only with --include-incomplete){kept}")
 
 
+def _reset_seed(args: argparse.Namespace) -> int:
+    """``--reset-seed``, or the deprecated ``--seed`` (with a warning on stderr), default 0."""
+    old = getattr(args, "old_seed", None)
+    if old is None:
+        return 0 if args.reset_seed is None else args.reset_seed
+    if args.reset_seed is not None:
+        raise EnvConfigError("--seed is the deprecated spelling of --reset-seed; give --reset-seed alone")
+    import sys
+
+    print(f"placebench run: warning: --seed is deprecated: it seeds the first reset (where random-starts episodes "
+          f"begin), not the route; spell it --reset-seed {old}, and choose the synthetic route with --env-arg "
+          f"seed=N", file=sys.stderr)
+    return int(old)
+
+
 def run(args: argparse.Namespace) -> int:
     from placebench.cli.output import check_report_dir, holds_report
     from placebench.errors import EvaluationCancelled, EvaluationInterrupted, ReportSaveError
@@ -213,6 +242,7 @@ def run(args: argparse.Namespace) -> int:
     from placebench.report_rescue import save_report
 
     env_kwargs = parse_pairs(args.env_args, "--env-arg")
+    reset_seed = _reset_seed(args)
     if args.sealed:
         env_kwargs["sealed"] = True
     loc_kwargs = parse_pairs(args.args, "--arg")
@@ -223,7 +253,7 @@ def run(args: argparse.Namespace) -> int:
     resolve_env_id(args.env)  # fail fast, before a slow localizer is built
     localizer = create_localizer(args.localizer, **loc_kwargs)
     try:
-        report = evaluate(localizer, args.env, protocol=args.protocol, episodes=args.episodes, seed=args.seed,
+        report = evaluate(localizer, args.env, protocol=args.protocol, episodes=args.episodes, reset_seed=reset_seed,
                           progress=not args.no_progress, num_envs=args.num_envs,
                           vectorization_mode=args.vectorization_mode, localizer_name=args.localizer, **env_kwargs)
     except (EvaluationInterrupted, EvaluationCancelled) as exc:

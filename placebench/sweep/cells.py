@@ -1,4 +1,4 @@
-"""One cell of a sweep: one ``placebench run`` (localizer + args, env + env args, protocol, episodes, seed).
+"""One cell of a sweep: one ``placebench run`` (localizer + args, env + env args, protocol, episodes, reset seed).
 
 A cell's id is stable from its content: a readable prefix (localizer, env, seed) and the first 12 hex digits
 of the SHA-256 of its canonical JSON (keys sorted, no whitespace, every default filled in), so the same run
@@ -41,34 +41,44 @@ class Cell:
     env_args: dict[str, Any] = field(default_factory=dict)
     protocol: str = "full"
     episodes: int = 1
-    seed: int = 0
+    #: the seed of the first reset (``placebench run --reset-seed``); the route is ``env_args["seed"]``
+    reset_seed: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         """The cell as JSON data (what is hashed, recorded in ``sweep.json`` and in the report's metadata)."""
         return json.loads(_canonical({"localizer": self.localizer, "args": self.args, "env": self.env,
                                       "env_args": self.env_args, "protocol": self.protocol,
-                                      "episodes": self.episodes, "seed": self.seed}))
+                                      "episodes": self.episodes, "reset_seed": self.reset_seed}))
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Cell:
+        """The cell of :meth:`to_dict`'s data; ``seed``, the key's name before ``reset_seed``, is read as it."""
+        data = dict(data)
+        if "seed" in data and "reset_seed" not in data:
+            data["reset_seed"] = data.pop("seed")
         return cls(**data)
 
     @property
     def digest(self) -> str:
-        """SHA-256 of the canonical JSON of :meth:`to_dict`."""
-        return hashlib.sha256(_canonical(self.to_dict()).encode("ascii")).hexdigest()
+        """SHA-256 of the canonical JSON of :meth:`to_dict`, with ``reset_seed`` under its former key ``seed``
+        (so a cell's id, and the resume of a sweep, are the same as before the key was renamed)."""
+        data = self.to_dict()
+        data["seed"] = data.pop("reset_seed")
+        return hashlib.sha256(_canonical(data).encode("ascii")).hexdigest()
 
     @property
     def id(self) -> str:
-        """``<localizer>_<env>_s<seed>_<sha12>``, filesystem-safe: the cell's directory name."""
+        """``<localizer>_<env>[_seed<route seed>]_s<reset seed>_<sha12>``, filesystem-safe: the cell's directory
+        name (``_seed<N>`` when ``env_args`` sets the route seed)."""
         loc = self.localizer.rsplit(":", 1)[-1]
         env = self.env.rsplit("/", 1)[-1]
-        prefix = _UNSAFE.sub("-", f"{loc}_{env}_s{self.seed}").strip("-")[:60]
+        route = f"_seed{self.env_args['seed']}" if "seed" in self.env_args else ""
+        prefix = _UNSAFE.sub("-", f"{loc}_{env}{route}_s{self.reset_seed}").strip("-")[:60]
         return f"{prefix}_{self.digest[:12]}"
 
     def database_key(self) -> str:
         """What decides the database descriptors: the localizer configuration and the environment's data
-        (cells that share it can share one extraction; the protocol, episodes and seed do not enter)."""
+        (cells that share it can share one extraction; the protocol, episodes and reset seed do not enter)."""
         return hashlib.sha256(_canonical({"localizer": self.localizer, "args": self.args, "env": self.env,
                                           "env_args": self.env_args}).encode("ascii")).hexdigest()[:16]
 
@@ -164,7 +174,8 @@ def run_cell(cell: Cell, directory: str | Path, *, threads: int | None = None) -
     localizer = make_localizer(cell.localizer, cell.args)
     built = time.perf_counter()
     try:
-        report = evaluate(localizer, cell.env, protocol=cell.protocol, episodes=cell.episodes, seed=cell.seed,
+        report = evaluate(localizer, cell.env, protocol=cell.protocol, episodes=cell.episodes,
+                          reset_seed=cell.reset_seed,
                           progress=False, localizer_name=cell.localizer, **cell.env_args)
     except EvaluationInterrupted as exc:  # the one-line message; the cause (a plugin's class) may not unpickle
         raise LocalizerError(str(exc)) from None

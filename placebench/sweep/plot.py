@@ -22,7 +22,7 @@ __all__ = ["build_sweep_figure", "cell_labels", "sweep_figure"]
 
 def _value(cell: Cell, key: str) -> Any:
     head, _, field = key.partition(".")
-    value = getattr(cell, head)
+    value = getattr(cell, "reset_seed" if head == "seed" else head)  # "seed": reset_seed's deprecated spelling
     return value.get(field) if field else value
 
 

@@ -8,12 +8,15 @@
     [axes]                                   # lists of alternatives; the cells are their cartesian product
     localizer = ["random", "pixel-nn"]
     "env_args.preset" = ["easy", "hard"]     # a dotted key addresses one field of args / env_args
-    seed = [0, 1]
+    "env_args.seed" = [0, 1]                 # the synthetic route: two routes, two samples
 
 The keys are those of :data:`KEYS` (one ``placebench run`` each): ``localizer`` (a registered name, or
 ``module:attribute`` for a factory that is not registered as an entry point), ``args`` (the localizer's
-keyword arguments), ``env`` (a Gymnasium id), ``env_args`` (its keyword arguments), ``protocol``,
-``episodes`` and ``seed``. Everything is checked by :func:`parse_spec` before any cell runs: an unknown
+keyword arguments), ``env`` (a Gymnasium id), ``env_args`` (its keyword arguments, ``seed`` among them:
+the synthetic route, ``placebench run --env-arg seed=N``), ``protocol``, ``episodes`` and ``reset_seed``
+(the seed of the first reset, ``placebench run --reset-seed``: where ``random-starts`` episodes begin; it
+changes nothing under ``full``). ``seed`` is the deprecated spelling of ``reset_seed`` (accepted with a
+``FutureWarning``; it never chose the route, so cells that differ only by it are twins under ``full``). Everything is checked by :func:`parse_spec` before any cell runs: an unknown
 table or key, a value of the wrong type, an empty axis, a field given twice; :func:`check_cells` then
 checks that every localizer and environment exists and accepts its arguments. Errors are
 :class:`SweepSpecError` naming the file, the key and the value.
@@ -24,6 +27,7 @@ from __future__ import annotations
 import itertools
 import math
 import sys
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,13 +57,15 @@ KEYS: dict[str, tuple[tuple[type, ...], str]] = {
     "env_args": ((dict,), "a table of environment keyword arguments"),
     "protocol": ((str,), "a protocol name"),
     "episodes": ((int,), "an integer >= 1"),
-    "seed": ((int,), "an integer >= 0"),
+    "reset_seed": ((int,), "an integer >= 0"),
 }
+#: deprecated spellings of spec keys -> the key they mean (a FutureWarning says so)
+DEPRECATED_KEYS: dict[str, str] = {"seed": "reset_seed"}
 #: the keys whose fields a dotted axis key ("env_args.preset") may address
 TABLE_KEYS = ("args", "env_args")
 #: values of keys a spec leaves out (those of ``placebench run``)
 DEFAULTS: dict[str, Any] = {"args": {}, "env": "placebench/Synthetic-v0", "env_args": {}, "protocol": "full",
-                            "episodes": 1, "seed": 0}
+                            "episodes": 1, "reset_seed": 0}
 _TABLES = ("fixed", "axes")
 
 
@@ -103,7 +109,7 @@ def _check_value(key: str, value: Any, where: str) -> Any:
     types, expected = KEYS[key]
     if isinstance(value, bool) or not isinstance(value, types):
         raise SweepSpecError(f"{where} = {value!r} ({type(value).__name__}): expected {expected}")
-    if (key == "episodes" and value < 1) or (key == "seed" and value < 0):
+    if (key == "episodes" and value < 1) or (key == "reset_seed" and value < 0):
         raise SweepSpecError(f"{where} = {value!r}: expected {expected}")
     if key in ("localizer", "env", "protocol") and not value.strip():
         raise SweepSpecError(f"{where} is empty: expected {expected}")
@@ -116,6 +122,12 @@ def _check_value(key: str, value: Any, where: str) -> Any:
 
 def _split_key(key: str, where: str) -> tuple[str, str | None]:
     head, dot, field = key.partition(".")
+    if head in DEPRECATED_KEYS:
+        new = DEPRECATED_KEYS[head]
+        warnings.warn(f"{where}: the spec key {head!r} is deprecated: it is the seed of the first reset, spelled "
+                      f"{new!r} now (it never chose the synthetic route: vary \"env_args.seed\" for that)",
+                      FutureWarning, stacklevel=3)
+        head = new
     if head not in KEYS:
         raise SweepSpecError(f"{where}: unknown key {head!r}; known: {', '.join(KEYS)}")
     if not dot:
@@ -142,15 +154,20 @@ def parse_spec(data: Mapping[str, Any], *, source: str = "<spec>") -> SweepSpec:
         head, field = _split_key(key, where)
         if field is not None:
             raise SweepSpecError(f"{where}: in [fixed] give the whole table ({head} = {{ {field} = ... }})")
+        if head in fixed:
+            raise SweepSpecError(f"{where}: {head!r} is given twice (seed is the deprecated spelling of reset_seed)")
         fixed[head] = _check_value(head, value, where)
     axes: dict[str, list[Any]] = {}
+    split: dict[str, tuple[str, str | None]] = {}
     for key, values in axes_raw.items():
         where = f"{source}: axes.{key}"
-        head, field = _split_key(key, where)
+        head, field = split[key] = _split_key(key, where)
         if not isinstance(values, list) or not values:
             raise SweepSpecError(f"{where} = {values!r}: an axis is a non-empty array of alternatives")
         if field is None and head in fixed:
             raise SweepSpecError(f"{where}: {head!r} is also in [fixed]; give it in one place")
+        if field is None and sum(1 for h, f in split.values() if (h, f) == (head, None)) > 1:
+            raise SweepSpecError(f"{where}: {head!r} is given twice (seed is the deprecated spelling of reset_seed)")
         if field is not None and field in fixed.get(head, {}):
             raise SweepSpecError(f"{where}: field {field!r} is also set by fixed.{head}; give it in one place")
         if field is not None and head in axes_raw:
@@ -168,7 +185,7 @@ def parse_spec(data: Mapping[str, Any], *, source: str = "<spec>") -> SweepSpec:
         values = {k: (dict(v) if isinstance(v, dict) else v) for k, v in DEFAULTS.items()}
         values.update({k: (dict(v) if isinstance(v, dict) else v) for k, v in fixed.items()})
         for key, value in zip(axes, combo):
-            head, field = _split_key(key, source)
+            head, field = split[key]
             if field is None:
                 values[head] = dict(value) if isinstance(value, dict) else value
             else:

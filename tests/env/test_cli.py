@@ -34,7 +34,7 @@ def test_registry_entries_and_summaries():
 def test_run_writes_a_report(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["run", "pixel-nn", *SYNTH_ARGS, "--arg", "size=[12, 16]", "--arg", "patch=4",
-                 "--out", str(out), "--seed", "3", "--no-progress"]) == 0
+                 "--out", str(out), "--reset-seed", "3", "--no-progress"]) == 0
     printed = capsys.readouterr().out
     assert "report written to" in printed and "precision" in printed
     report = Report.load(out)
@@ -43,7 +43,7 @@ def test_run_writes_a_report(tmp_path, capsys):
     assert md["localizer"]["config"]["size"] == [12, 16]
     assert md["env"] == {"id": "placebench/Synthetic-v0",
                          "kwargs": {"num_frames": 12, "image_size": [24, 32], "protocol": "full"}}
-    assert md["protocol"]["name"] == "full" and md["protocol"]["seed"] == 3
+    assert md["protocol"]["name"] == "full" and md["protocol"]["reset_seed"] == 3
 
 
 def test_run_the_oracle_with_random_starts(tmp_path):

@@ -105,8 +105,8 @@ def test_an_existing_report_is_not_replaced_without_overwrite(tmp_path, capsys, 
     assert lines == [f"placebench run: error: --out {str(out)!r} already holds a report; pass --overwrite to "
                      "replace it, or choose another folder"]
     assert flaky.built == 0 and (out / "summary.json").read_bytes() == before
-    assert main(["run", "random", *SYNTH, "--seed", "4", "--out", str(out), "--overwrite"]) == 0
-    assert Report.load(out).metadata["protocol"]["seed"] == 4
+    assert main(["run", "random", *SYNTH, "--reset-seed", "4", "--out", str(out), "--overwrite"]) == 0
+    assert Report.load(out).metadata["protocol"]["reset_seed"] == 4
 
 
 # --- 3. a localizer that raises, sys.exit, Ctrl-C: one line, non-zero status, the frames kept -------------

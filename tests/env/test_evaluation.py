@@ -91,10 +91,10 @@ def test_step_counter_perfect_under_full_near_chance_under_random_starts(episode
     full = evaluate(StepCounter(), make_env(data), protocol="full", progress=False)
     assert full.summary["precision"] == 1.0 and full.summary["recall"] == 1.0
     rs = evaluate(StepCounter(), make_env(data, protocol="random-starts", episode_length=20),
-                  protocol="random-starts", episodes=20, seed=0, progress=False)
+                  protocol="random-starts", episodes=20, reset_seed=0, progress=False)
     assert len(rs) == 400
     assert rs.summary["precision"] < 0.1  # chance: (tolerance + 1) / 181 starts ~ 1.7 %
-    assert rs.metadata["protocol"] == {"name": "random-starts", "episodes": 20, "episode_length": 20, "seed": 0,
+    assert rs.metadata["protocol"] == {"name": "random-starts", "episodes": 20, "episode_length": 20, "reset_seed": 0,
                                        "num_envs": 1, "frame_aligned": True}
 
 
@@ -103,7 +103,7 @@ def test_same_seed_same_report(episode_factory):
 
     def run(seed):
         env = make_env(data, protocol="random-starts", episode_length=5)
-        return evaluate(StepCounter(), env, protocol="random-starts", episodes=4, seed=seed, progress=False)
+        return evaluate(StepCounter(), env, protocol="random-starts", episodes=4, reset_seed=seed, progress=False)
 
     a, b, c = run(1), run(1), run(2)
     cols = ["episode", "step", "query", "answer", "outcome"]
@@ -182,7 +182,7 @@ def test_vector_runner_never_scores_the_autoreset_step(episode_factory, mode):
     data = episode_factory(24)
     env_id = _register_tiny(data)
     try:
-        kwargs = dict(protocol="random-starts", episodes=5, seed=3, progress=False, episode_length=6)
+        kwargs = dict(protocol="random-starts", episodes=5, reset_seed=3, progress=False, episode_length=6)
         vec = evaluate(Oracle(data), env_id, num_envs=2, vectorization_mode=mode, **kwargs)
         single = evaluate(Oracle(data), env_id, **kwargs)
     finally:
@@ -298,8 +298,8 @@ def test_a_complete_report_says_so(episode):
 
 
 def test_bad_seed_and_num_envs_are_config_errors(episode):
-    with pytest.raises(EnvConfigError, match="seed must be an integer >= 0, got -1"):
-        evaluate(StepCounter(), make_env(episode), seed=-1, progress=False)
+    with pytest.raises(EnvConfigError, match="reset_seed must be an integer >= 0, got -1"):
+        evaluate(StepCounter(), make_env(episode), reset_seed=-1, progress=False)
     with pytest.raises(EnvConfigError, match="num_envs must be an integer >= 1, got 0"):
         evaluate(StepCounter(), "placebench/Synthetic-v0", num_envs=0, progress=False)
 

@@ -79,7 +79,7 @@ class RouteRegenerator:
 def _run(localizer, **env_kwargs) -> Report:
     env = gymnasium.make(ENV_ID, protocol="random-starts", **ROUTE, **env_kwargs)
     try:
-        return evaluate(localizer, env, protocol="random-starts", episodes=3, seed=1, progress=False)
+        return evaluate(localizer, env, protocol="random-starts", episodes=3, reset_seed=1, progress=False)
     finally:
         env.close()
 

@@ -25,8 +25,8 @@ def test_grid_is_the_cartesian_product_with_defaults_filled(grid: str, tmp_path:
     first = spec.cells[0]
     assert first == Cell(localizer="random", args={}, env="placebench/Synthetic-v0",
                          env_args={"num_frames": 20, "image_size": [32, 32], "preset": "easy"},
-                         protocol="full", episodes=1, seed=0)
-    assert spec.cells[1].seed == 1 and spec.cells[2].env_args["preset"] == "hard"
+                         protocol="full", episodes=1, reset_seed=0)
+    assert spec.cells[1].reset_seed == 1 and spec.cells[2].env_args["preset"] == "hard"
     assert spec.cells[0].env_args is not spec.cells[2].env_args  # no shared mutable table
     assert len({c.id for c in spec.cells}) == 8
     check_cells(spec.cells, source="grid")
@@ -120,5 +120,5 @@ def test_plot_labels_name_the_axis_values_of_each_cell(grid: str, tmp_path: Path
     labels = cell_labels(spec.cells, list(spec.axes))
     assert labels[spec.cells[0].id] == "random preset=easy seed=0"
     assert len(set(labels.values())) == 8
-    same = [Cell(localizer="random", seed=0), Cell(localizer="random", seed=1)]
+    same = [Cell(localizer="random", reset_seed=0), Cell(localizer="random", reset_seed=1)]
     assert cell_labels(same, []) == {c.id: f"random ({c.id})" for c in same}  # no axis tells them apart
