@@ -13,8 +13,9 @@ Two seeds, two meanings: ``--env-arg seed=N`` chooses the synthetic route (``pla
 renders route ``N``: another world, database and query, so runs with different ``N`` are independent
 samples of the benchmark); ``--reset-seed S`` seeds the first ``env.reset`` only, i.e. the hidden starts of
 ``random-starts`` episodes (under ``full`` every episode starts at frame 0, so it changes nothing).
-``--seed S`` is the deprecated spelling of ``--reset-seed S`` (it warns and does what it always did). Each VALUE is a JSON literal (``3``, ``0.5``, ``true``, ``null``, ``[64, 64]``,
-``{"a": 1}``, ``"text"``) or a *bare word*, taken as a string (see :func:`parse_value`); anything else is
+``--seed S`` is the deprecated spelling of ``--reset-seed S`` (it warns and does what it always did).
+
+Each VALUE is a JSON literal (``3``, ``0.5``, ``true``, ``null``, ``[64, 64]``, ``{"a": 1}``, ``"text"``) or a *bare word*, taken as a string (see :func:`parse_value`); anything else is
 refused, naming the key, instead of silently becoming a string.
 
 ``--out`` is checked before anything is built: it must be creatable and writable, and must not hold a

@@ -16,8 +16,9 @@ keyword arguments), ``env`` (a Gymnasium id), ``env_args`` (its keyword argument
 the synthetic route, ``placebench run --env-arg seed=N``), ``protocol``, ``episodes`` and ``reset_seed``
 (the seed of the first reset, ``placebench run --reset-seed``: where ``random-starts`` episodes begin; it
 changes nothing under ``full``). ``seed`` is the deprecated spelling of ``reset_seed`` (accepted with a
-``FutureWarning``; it never chose the route, so cells that differ only by it are twins under ``full``). Everything is checked by :func:`parse_spec` before any cell runs: an unknown
-table or key, a value of the wrong type, an empty axis, a field given twice; :func:`check_cells` then
+``FutureWarning``; it never chose the route, so cells that differ only by it are twins under ``full``).
+
+Everything is checked by :func:`parse_spec` before any cell runs: an unknown table or key, a value of the wrong type, an empty axis, a field given twice; :func:`check_cells` then
 checks that every localizer and environment exists and accepts its arguments. Errors are
 :class:`SweepSpecError` naming the file, the key and the value.
 """
