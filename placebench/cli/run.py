@@ -15,8 +15,9 @@ samples of the benchmark); ``--reset-seed S`` seeds the first ``env.reset`` only
 ``random-starts`` episodes (under ``full`` every episode starts at frame 0, so it changes nothing).
 ``--seed S`` is the deprecated spelling of ``--reset-seed S`` (it warns and does what it always did).
 
-Each VALUE is a JSON literal (``3``, ``0.5``, ``true``, ``null``, ``[64, 64]``, ``{"a": 1}``, ``"text"``) or a *bare word*, taken as a string (see :func:`parse_value`); anything else is
-refused, naming the key, instead of silently becoming a string.
+Each VALUE is a JSON literal (``3``, ``0.5``, ``true``, ``null``, ``[64, 64]``, ``{"a": 1}``, ``"text"``)
+or a *bare word*, taken as a string (see :func:`parse_value`); anything else is refused, naming the key,
+instead of silently becoming a string.
 
 ``--out`` is checked before anything is built: it must be creatable and writable, and must not hold a
 report unless ``--overwrite`` is given. A run that stops early (its localizer raised, or Ctrl-C) saves

@@ -18,9 +18,10 @@ the synthetic route, ``placebench run --env-arg seed=N``), ``protocol``, ``episo
 changes nothing under ``full``). ``seed`` is the deprecated spelling of ``reset_seed`` (accepted with a
 ``FutureWarning``; it never chose the route, so cells that differ only by it are twins under ``full``).
 
-Everything is checked by :func:`parse_spec` before any cell runs: an unknown table or key, a value of the wrong type, an empty axis, a field given twice; :func:`check_cells` then
-checks that every localizer and environment exists and accepts its arguments. Errors are
-:class:`SweepSpecError` naming the file, the key and the value.
+Everything is checked by :func:`parse_spec` before any cell runs: an unknown table or key, a value of the
+wrong type, an empty axis, a field given twice; :func:`check_cells` then checks that every localizer and
+environment exists and accepts its arguments. Errors are :class:`SweepSpecError` naming the file, the key
+and the value.
 """
 
 from __future__ import annotations
