@@ -100,6 +100,9 @@ PAPER_MU = 1.2
 SWEEP_MU = 0.0
 #: Tables 6/7 report Recall@N for these N; the rankings must be at least max(N) rows deep
 PITTSBURGH_KS = (1, 5, 10)
+#: what the paper's Tables 6/7 networks are (ALGORITHMS 2 and 4): K NetVLAD clusters, Table 7's whitening
+PAPER_NUM_CLUSTERS = 64
+PAPER_WHITENING = "code"
 _BACKBONE_LABEL = {"mobilenet_v2": "MbV2", "shufflenet_v2_x1_0": "ShV2"}
 
 
@@ -169,6 +172,14 @@ def _alexnet_weights(args: argparse.Namespace) -> str | None:
         return None
 
 
+def _one_checkpoint(args: argparse.Namespace, problems: list[str]) -> None:
+    """gardens-point and west-lake run one network: a second ``--checkpoint`` would be ignored, so it is refused."""
+    if args.checkpoint and len(args.checkpoint) > 1:
+        problems.append(f"{args.target} runs one network, but --checkpoint was given {len(args.checkpoint)} times "
+                        f"({', '.join(args.checkpoint)}); all but the first would be ignored: give one (only "
+                        "pittsburgh30k compares several)")
+
+
 def _fail_or_skip(args: argparse.Namespace, problems: list[str], plan: Plan) -> Plan:
     if problems:
         raise ReproduceInputError("placebench reproduce " + args.target + " cannot run:\n  - "
@@ -181,6 +192,7 @@ def plan_gardens_point(args: argparse.Namespace) -> Plan:
     problems: list[str] = []
     plan = Plan()
     _check_dataset("gardens_point", args.root, problems, tolerance=5)
+    _one_checkpoint(args, problems)
     unified_kw = {"sequence": True, "mu": SWEEP_MU, "device": args.device, "progress": args.progress}
     if not args.checkpoint:
         msg = "--checkpoint (the trained unified network) is required for the 'Ours' rows"
@@ -222,6 +234,7 @@ def rows_gardens_point(results: list[tuple[dict[str, Any], Any]]) -> list[Row]:
             if "operating_point" not in job:  # single-image NN: only the sweep of its confidence
                 rows.append(Row("Table 11", f"tol={tol}", job["label"], "max F1", paper.get("max F1"),
                                 s["max_f1_paper"], "best F1 of the confidence sweep"))
+                rows.append(_standard_max_f1("Table 11", f"tol={tol}", job["label"], s))
                 continue
             op = report.operating_point(job["operating_point"], tolerance=tol)
             at = f"at mu = {job['operating_point']:g} (answers with ratio > {job['operating_point']:g})"
@@ -229,7 +242,16 @@ def rows_gardens_point(results: list[tuple[dict[str, Any], Any]]) -> list[Row]:
                      for m, v in (("P", op["precision"]), ("R", op["recall_paper"]), ("F1", op["f1_paper"]))]
             rows.append(Row("Table 11", f"tol={tol}", job["label"], "max F1", paper.get("max F1"), s["max_f1_paper"],
                             "best F1 over every uniqueness ratio"))
+            rows.append(_standard_max_f1("Table 11", f"tol={tol}", job["label"], s))
     return rows
+
+
+def _standard_max_f1(table: str, setting: str, method: str, summary: dict[str, Any]) -> Row:
+    """The row printed under a "max F1" row: the same sweep's best F1 with the standard recall ``TP / Q+``
+    (a wrong answer is a miss too), where the paper's "max F1" uses its recall ``TP / (TP + FN)``."""
+    return Row(table, setting, method, "max F1 (standard recall)", None, summary["max_f1"],
+               "best F1 of the same sweep with recall = TP / queries with a positive (the paper's row above uses "
+               "TP / (TP + FN))")
 
 
 # --- pittsburgh 30k (Tables 6, 7) ---------------------------------------------------------------------------
@@ -252,11 +274,15 @@ def paper_pittsburgh_row(info: Any, *, imagenet: bool = False) -> PaperRow:
     MbV2 = scene-trained init (``places``), MbV2* = ``imagenet`` (or ``imagenet=True``: the
     ``--imagenet-checkpoint``, which must not contradict the record); the dimension is the fitted PCA's, else
     K x D. A network that never went through triplet training (no ``netvlad`` stage), or whose init is random
-    or unknown, is labelled so and compared with no paper row.
+    or unknown, is labelled so and compared with no paper row. A network printed beside a paper row it differs
+    from (K other than 64 NetVLAD clusters, a Table 7 row with a whitening other than the paper's ``code``
+    one, or an init not recorded and taken from ``--imagenet-checkpoint``) says so in its label
+    (``[differs from the paper row: ...]``) and note.
     """
     config, prov = info.config, info.provenance
     net = _BACKBONE_LABEL.get(str(config.get("backbone")), str(config.get("backbone")))
     init = prov.init
+    assumed_init = imagenet and init is None
     if imagenet:
         if init not in (None, "imagenet"):
             raise ReproduceInputError(f"{info.path}: given as --imagenet-checkpoint (MbV2*), but it records init "
@@ -278,10 +304,24 @@ def paper_pittsburgh_row(info: Any, *, imagenet: bool = False) -> PaperRow:
                         "(MbV2) or ImageNet (MbV2*)")
     note = "init and stages inferred: the checkpoint predates the record" if prov.inferred else ""
     if not prov.whitened and (net, volume) in PAPER_TABLE6:
-        return PaperRow(label, table, PAPER_TABLE6[(net, volume)], note)
-    if prov.whitened and net == "MbV2" and volume == 11 and dim in PAPER_TABLE7:
-        return PaperRow(label, table, PAPER_TABLE7[dim], note)
-    return PaperRow(label, table, (), note or "no paper row for this network")
+        values = PAPER_TABLE6[(net, volume)]
+    elif prov.whitened and net == "MbV2" and volume == 11 and dim in PAPER_TABLE7:
+        values = PAPER_TABLE7[dim]
+    else:
+        return PaperRow(label, table, (), note or "no paper row for this network")
+    differs = []
+    clusters = config.get("num_clusters")
+    if clusters != PAPER_NUM_CLUSTERS:
+        differs.append(f"K={clusters} NetVLAD clusters (paper K={PAPER_NUM_CLUSTERS})")
+    whitening = config.get("whitening", PAPER_WHITENING)
+    if prov.whitened and whitening != PAPER_WHITENING:
+        differs.append(f"whitening {whitening!r} (paper {PAPER_WHITENING!r}, sigma^-1/2)")
+    if assumed_init:
+        differs.append("init not recorded (taken as ImageNet because it was given as --imagenet-checkpoint)")
+    if differs:
+        label = f"{label} [differs from the paper row: {'; '.join(differs)}]"
+        note = "; ".join(filter(None, (note, "the paper's numbers are for another network: " + "; ".join(differs))))
+    return PaperRow(label, table, values, note)
 
 
 def pittsburgh_resolution(info: Any) -> tuple[list[int] | None, str]:
@@ -354,6 +394,7 @@ def plan_west_lake(args: argparse.Namespace) -> Plan:
     plan = Plan()
     for route in WEST_LAKE_ROUTES:
         _check_dataset("west_lake", args.root, problems, route=route)
+    _one_checkpoint(args, problems)
     if not args.checkpoint:
         problems.append("--checkpoint (the trained unified network, with its scene branch) is required")
     elif _checkpoint_info(args.checkpoint[0], problems) is not None:
@@ -381,14 +422,19 @@ def west_lake_scene_precision(job: dict[str, Any], args: argparse.Namespace) -> 
     return scene_precision_at_k(guesses=guesses, labels=labels, ks=(1, 3, 5))
 
 
-def precision_at_recall(report: Any, recall: float) -> float:
-    """The best precision among PR points whose paper recall is at least ``recall`` (0 if none).
+def precision_at_recall(report: Any, recall: float) -> tuple[float, str]:
+    """``(P, why)``: the best precision among PR points whose paper recall is at least ``recall``, and ``""``;
+    or ``(nan, reason)`` when no point of the curve reaches that recall (the value is undefined, not 0).
 
-    Over the whole curve only when the run answered every frame (``mu = 0``): a run that abstains at
-    ``ratio <= mu`` has no point below ``mu``."""
+    Over the whole curve when the run's curve is whole (:attr:`placebench.report.Report.curve_complete`:
+    it answered every frame, or its abstentions name their candidates)."""
     curve = report.pr_curve()
     ok = [p for p, r in zip(curve.precision[1:], curve.recall_paper[1:]) if r >= recall]
-    return float(max(ok)) if ok else 0.0
+    if ok:
+        return float(max(ok)), ""
+    top = float(curve.recall_paper.max())
+    return math.nan, (f"undefined: no point of the PR curve reaches paper recall {recall:g} (the highest is "
+                      f"{top:.3f}), so there is no precision at it")
 
 
 def rows_west_lake(results: list[tuple[dict[str, Any], Any]], args: argparse.Namespace) -> list[Row]:
@@ -406,11 +452,13 @@ def rows_west_lake(results: list[tuple[dict[str, Any], Any]], args: argparse.Nam
             rows += [Row("Fig. 9", f"{route} tol={tol}", "Ours", m, None, v,
                          f"at mu = {mu:g} (answers with ratio > {mu:g})")
                      for m, v in (("P", op["precision"]), ("R", op["recall_paper"]), ("F1", op["f1_paper"]))]
-        p60 = precision_at_recall(report, 0.6)
+        p60, why = precision_at_recall(report, 0.6)
         rows.append(Row("Fig. 9", f"{route} tol=5", "Ours", "P at R>=0.6", None, p60,
-                        "over every ratio; paper claims > 0.6 on every route"))
-        rows.append(Row("Fig. 9", f"{route} tol=5", "Ours", "max F1", None, report.metrics()["max_f1_paper"],
+                        "; ".join(filter(None, ("over every ratio; paper claims > 0.6 on every route", why)))))
+        summary = report.metrics()
+        rows.append(Row("Fig. 9", f"{route} tol=5", "Ours", "max F1", None, summary["max_f1_paper"],
                         "best F1 over every uniqueness ratio"))
+        rows.append(_standard_max_f1("Fig. 9", f"{route} tol=5", "Ours", summary))
         if route == "yellow":
             curve = report.pr_curve()
             rows.append(Row("Fig. 9", "yellow tol=5", "Ours", "min P over curve", 1.0,

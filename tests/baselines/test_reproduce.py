@@ -83,7 +83,7 @@ def test_gardens_point_table11_runs_and_prints_paper_beside_ours(tmp_path, capsy
     text = capsys.readouterr().out
     lines = [line for line in text.splitlines() if line.startswith("| Table 11")]
     ours = [line for line in lines if "| Ours |" in line]
-    assert len(ours) == 8  # P, R, F1, max F1 at tol 3 and 5
+    assert len(ours) == 10  # P, R, F1, max F1 (paper recall) and max F1 (standard recall) at tol 3 and 5
     assert any("| tol=3 | Ours | F1 | 0.870 |" in line for line in ours)
     assert any("| tol=5 | Ours | P | 0.935 |" in line for line in ours)
     assert any("Sünderhauf (fc6) | max F1 | 0.960 | — | skipped: no AlexNet weights" in line for line in lines)
@@ -102,6 +102,8 @@ def test_gardens_point_table11_runs_and_prints_paper_beside_ours(tmp_path, capsy
     assert f"| tol=3 | Ours | P | 0.775 | {op['precision']:.3f} |" in text
     full = report.metrics(tolerance=3)["max_f1_paper"]
     assert f"| tol=3 | Ours | max F1 | — | {full:.3f} | best F1 over every uniqueness ratio |" in text
+    standard = report.metrics(tolerance=3)["max_f1"]  # printed beside it: the same sweep, standard recall
+    assert f"| tol=3 | Ours | max F1 (standard recall) | — | {standard:.3f} | best F1 of the same sweep" in text
     assert report.metadata["operating_point"]["mu"] == 1.2
     assert report.metadata["operating_point"]["metrics"] == report.operating_point(1.2)
     assert (out / "gardens-point" / "comparison.csv").read_text().count("\n") == len(lines) + 1
@@ -206,3 +208,44 @@ def test_west_lake_table9_and_fig9_run_on_a_generated_tree(tmp_path, capsys, mon
     assert "| Table 9 | yellow | Ours | scene P@3 | 0.828 | 1.000 |" in text
     assert (out / "west-lake" / "fig9_pr_curves.png").stat().st_size > 0
     assert {p.name for p in (out / "west-lake").iterdir()} >= {"Ours__red", "Ours__yellow", "Ours__blue"}
+
+
+def test_a_repeated_checkpoint_that_would_be_ignored_is_refused(tmp_path, capsys) -> None:
+    for target in ("gardens-point", "west-lake"):
+        rc = main(["reproduce", target, "--root", str(tmp_path), "--checkpoint", str(tmp_path / "a.pt"),
+                   "--checkpoint", str(tmp_path / "b.pt"), "--out", str(tmp_path / "out"), "--skip-missing"])
+        err = capsys.readouterr().err
+        assert rc == 2 and "--checkpoint was given 2 times" in err and "all but the first would be ignored" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_precision_at_a_recall_no_point_reaches_is_undefined_with_the_reason() -> None:
+    from baselines.reproduce import precision_at_recall
+    from placebench.report import Report
+
+    # 10 queries: 4 answered right, 6 abstaining without a candidate, so paper recall tops at 4 / 10 = 0.4
+    recs = [{"episode": 0, "query": i, "answer": i if i < 4 else -1, "confidence": 10.0 - i,
+             "positives": [i]} for i in range(10)]
+    report = Report.from_records(recs, n_db=10)
+    p, why = precision_at_recall(report, 0.6)
+    assert np.isnan(p) and "no point of the PR curve reaches paper recall 0.6 (the highest is 0.400)" in why
+    assert precision_at_recall(report, 0.4) == (1.0, "")
+
+
+def test_a_checkpoint_that_differs_from_its_paper_row_is_labelled() -> None:
+    from baselines.unified.checkpoint import CheckpointInfo, Provenance
+
+    def row(config, prov, fitted=False, **kw):
+        return paper_pittsburgh_row(CheckpointInfo("x.pt", config, {}, prov, fitted), **kw)
+
+    places = Provenance("imagenet", ("scene", "clusters", "netvlad"))
+    mbv2 = {"backbone": "mobilenet_v2", "volume": 11, "num_clusters": 64, "pca_dim": None}
+    assert "differs" not in row(mbv2, places).label
+    k32 = row({**mbv2, "num_clusters": 32}, places)
+    assert k32.label == "MbV2 n=11 dim=10240 [differs from the paper row: K=32 NetVLAD clusters (paper K=64)]"
+    assert k32.values == PAPER_TABLE6[("MbV2", 11)] and "another network" in k32.note
+    standard = row({**mbv2, "pca_dim": 2560, "whitening": "standard"}, places.then("pca"), True)
+    assert "whitening 'standard' (paper 'code'" in standard.label and standard.values == PAPER_TABLE7[2560]
+    assert "differs" not in row({**mbv2, "pca_dim": 2560, "whitening": "code"}, places.then("pca"), True).label
+    assumed = row(mbv2, Provenance(None, ("clusters", "netvlad")), imagenet=True)
+    assert "init not recorded (taken as ImageNet" in assumed.label
