@@ -18,11 +18,14 @@ import sys
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
-        "sweep", help="run a grid of localizer x env x protocol x seed cells on Ray",
+        "sweep", help="run a grid of localizer x env x protocol x route cells on Ray",
         description="Run every cell of the grid SPEC.toml ([fixed] values, [axes] alternatives) as a Ray task, "
                     "each writing its report to DIR/<cell id>/; DIR/sweep.json records the cells' states and "
                     "the engine, DIR/leaderboard.md and DIR/leaderboard.png summarise. A rerun skips the cells "
-                    "whose report is complete. Needs Ray: pip install 'placebench[ray]'.")
+                    "whose report is complete. Seeds: the axis \"env_args.seed\" varies the synthetic route "
+                    "(each value another route: a sample); reset_seed only seeds the first reset (where "
+                    "random-starts episodes begin; nothing under full), and seed is its deprecated spelling. "
+                    "Needs Ray: pip install 'placebench[ray]'.")
     p.add_argument("spec", nargs="?", metavar="SPEC.toml", help="the sweep spec (TOML)")
     p.add_argument("--out", metavar="DIR", help="sweep directory (reports, sweep.json, leaderboard)")
     p.add_argument("--status", metavar="DIR", help="print the done / running / failed cells of a sweep and exit")
