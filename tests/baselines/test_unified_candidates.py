@@ -68,3 +68,26 @@ def test_saved_default_run_round_trips_with_its_candidates(runs, tmp_path) -> No
     assert again == default and again.curve_complete is True and again.lacks == {}
     header = (tmp_path / "run" / "queries.csv").read_text().splitlines()[0].split(",")
     assert "candidate" in header
+
+
+@pytest.mark.slow
+@pytest.mark.weights
+def test_unified_imagenet_default_run_has_the_mu_0_curve(tmp_path) -> None:
+    """The same with the real ``unified-imagenet`` (ImageNet MobileNetV2, 64 px, 40 frames; about 30 s)."""
+    from baselines.unified_imagenet import UnifiedImageNetLocalizer, imagenet_mobilenet_v2_path
+    from placebench.errors import WeightsNotFoundError
+    from placebench.evaluation import evaluate
+
+    try:
+        imagenet_mobilenet_v2_path()
+    except WeightsNotFoundError as exc:
+        pytest.skip(f"no ImageNet MobileNetV2 weights here: {exc}")
+    reports = {mu: evaluate(UnifiedImageNetLocalizer(mu=mu, input_size=64, num_clusters=8, cluster_per_image=20,
+                                                     cache_dir=tmp_path, progress=False),
+                            "placebench/Synthetic-v0", progress=False, **ENV) for mu in (1.2, 0.0)}
+    default, mu0 = reports[1.2], reports[0.0]
+    assert (default.queries["answer"] == -1).any() and default.curve_complete is True
+    for name in CURVE:
+        assert default.summary[name] == mu0.summary[name], name
+    for name in M.OPERATING_NAMES:
+        assert default.summary[f"operating_{name}"] == mu0.operating_point(1.2)[name], name
