@@ -100,7 +100,7 @@ PAPER_MU = 1.2
 SWEEP_MU = 0.0
 #: Tables 6/7 report Recall@N for these N; the rankings must be at least max(N) rows deep
 PITTSBURGH_KS = (1, 5, 10)
-#: what the paper's Tables 6/7 networks are (ALGORITHMS 2 and 4): K NetVLAD clusters, Table 7's whitening
+#: what the networks of the paper's Tables 6/7 are (Cheng et al. 2020): K NetVLAD clusters, Table 7's whitening
 PAPER_NUM_CLUSTERS = 64
 PAPER_WHITENING = "code"
 _BACKBONE_LABEL = {"mobilenet_v2": "MbV2", "shufflenet_v2_x1_0": "ShV2"}
