@@ -9,6 +9,8 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from placebench import metrics as M
 from placebench.env.core import parse_action
@@ -64,6 +66,37 @@ def test_the_curve_sweeps_every_guess_and_the_operating_point_is_the_decisions()
     # another operating point, read off the guesses: "keep confidence > 1.5" = q0, q1 predicted
     op = M.operating_point(answers=ANSWERS, confidences=CONF, positives=POS, candidates=CANDIDATES, threshold=1.5)
     assert (op["tp"], op["fp"], op["precision"]) == (2, 0, 1.0)
+
+
+CURVE_KEYS = ("max_f1", "max_f1_paper", "auprc", "auprc_paper", "recall_at_100p", "recall_paper_at_100p",
+              "precision_at_top", "extended_precision")
+
+
+@st.composite
+def abstaining_runs(draw):
+    n_db = draw(st.integers(1, 6))
+    n = draw(st.integers(0, 20))
+    answers = draw(st.lists(st.integers(-1, n_db - 1), min_size=n, max_size=n))
+    guesses = draw(st.lists(st.integers(-1, n_db - 1), min_size=n, max_size=n))
+    candidates = [g if a < 0 else -1 for a, g in zip(answers, guesses)]
+    conf = draw(st.lists(st.sampled_from([0.0, 1.0, 1.2, 2.0, float("inf")]), min_size=n, max_size=n))
+    positives = [draw(st.lists(st.integers(0, n_db - 1), max_size=2, unique=True)) for _ in range(n)]
+    return {"answers": answers, "candidates": candidates, "confidences": conf, "positives": positives, "n_db": n_db}
+
+
+@settings(max_examples=60, deadline=None)
+@given(abstaining_runs())
+def test_the_curve_is_the_one_of_answering_every_guess_and_the_point_is_the_decisions(run) -> None:
+    s = M.localization_summary(**run)
+    guesses = [a if a >= 0 else c for a, c in zip(run["answers"], run["candidates"])]
+    everything = M.localization_summary(answers=guesses, confidences=run["confidences"],
+                                        positives=run["positives"], n_db=run["n_db"])
+    decisions = M.localization_summary(answers=run["answers"], confidences=run["confidences"],
+                                       positives=run["positives"], n_db=run["n_db"])
+    assert all(s[k] == everything[k] for k in CURVE_KEYS)
+    assert all(s[f"operating_{k}"] == s[k] == decisions[k] for k in M.OPERATING_NAMES)
+    assert all(s[k] == decisions[k] for k in ("tp", "fp", "fn", "tn", "f1_paper", "n_answered"))
+    assert s["n_candidates"] + s["n_no_guess"] == s["fn"] + s["tn"]
 
 
 @pytest.mark.parametrize(("candidates", "message"), [
