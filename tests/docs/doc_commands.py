@@ -172,6 +172,7 @@ COVERAGE: dict[str, Coverage] = {
         Coverage("long", "two default-sized (500-frame) routes, one per sub-env"),
     "placebench run oracle --env placebench/Synthetic-v0 --out runs/oracle":
         Coverage("long", "renders the default 500-frame route's queries twice: about 40 s"),
+    "placebench run pixel-nn --env-arg num_frames=100 --env-arg seed=1 --out runs/pixel-nn-route1": Coverage("quick"),
     "placebench leaderboard runs/* --format markdown": Coverage("quick"),
     # docs/localizers.md
     "placebench run unified --arg checkpoint='\"runs/unified_mobilenet_v2.pt\"' --env placebench/GardensPoint-v0 "
