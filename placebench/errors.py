@@ -133,6 +133,18 @@ class SyntheticConfigError(PlacebenchError, ValueError):
     """A synthetic-route parameter has a bad value (wrong type, out of range, inconsistent with another)."""
 
 
+class ThresholdError(PlacebenchError, ValueError):
+    """``placebench.testing.assert_scores`` got no threshold, or one that is not a finite number."""
+
+
+class ScaffoldError(PlacebenchError, ValueError):
+    """``placebench new-localizer`` got a name that cannot be a Python package or an entry-point name."""
+
+
+class ScaffoldExistsError(PlacebenchError, FileExistsError):
+    """``placebench new-localizer`` would write into a folder that already holds something (nothing is touched)."""
+
+
 class FolderLockedError(PlacebenchError, BlockingIOError):
     """Another process is writing the same result folder (a report directory) right now; nothing was written."""
 

@@ -1,14 +1,23 @@
-"""Tools for localizer authors: :func:`check_localizer`, a contract checker in the spirit of Gymnasium's
-``check_env``.
+"""Tools for localizer authors' tests (see ``docs/authors.md``).
 
-Run it in your tests::
+- :func:`check_localizer`: a contract checker in the spirit of Gymnasium's ``check_env``. It drives the
+  localizer through real episodes and raises :class:`~placebench.errors.LocalizerError` at the first broken
+  rule, naming the rule, the frame and the value::
 
-    from placebench.testing import check_localizer
-    check_localizer(MyLocalizer())          # on a small synthetic route
-    check_localizer(MyLocalizer(), env)     # or on any PlaceRecognitionEnv / env id / EpisodeData
+      check_localizer(MyLocalizer())          # on a small synthetic route
+      check_localizer(MyLocalizer(), env)     # or on any PlaceRecognitionEnv / env id / EpisodeData
 
-It drives the localizer through real episodes and raises :class:`~placebench.errors.LocalizerError` at the
-first broken rule, naming the rule, the frame and the value.
+- :func:`assert_valid_localizer`: the same check as a test assertion (an ``AssertionError`` whose message
+  is the finding).
+- :func:`assert_scores`: run the localizer and require metric thresholds; a failure shows the metrics
+  table, the thresholds and the worst frames (query, answer, positives).
+- :func:`assert_not_worse`: fail only when a paired bootstrap says the localizer is worse than a baseline
+  with 95% confidence, so a test on a small route is not flaky.
+- :func:`route_fingerprint`: the machine-independent fingerprint of a synthetic route, to pin.
+
+The pytest plugin (:mod:`placebench.pytest_plugin`, loaded whenever placebench is installed) adds the
+fixtures ``placebench_route`` (:func:`~placebench.route_cache.cached_route`) and ``placebench_env``. With no
+``route``, every helper runs on the plugin's default route (``placebench_route()``).
 """
 
 from __future__ import annotations
@@ -17,16 +26,22 @@ import hashlib
 import json
 import math
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from placebench.episode_data import EpisodeData
-from placebench.errors import LocalizerError
+from placebench.errors import LocalizerError, PlacebenchError, ThresholdError
 from placebench.localizer import Answer
+from placebench.route_cache import cached_route, route_fingerprint
 from placebench.scene_names import SceneNameError, canonical_scene_name
 
-__all__ = ["DEFAULT_CHECK_ENV", "check_answer", "check_localizer"]
+if TYPE_CHECKING:
+    from placebench.compare import PairedComparison
+    from placebench.report import Report
+
+__all__ = ["DEFAULT_CHECK_ENV", "assert_not_worse", "assert_scores", "assert_valid_localizer", "check_answer",
+           "check_localizer", "route_fingerprint"]
 
 #: What :func:`check_localizer` runs on when no environment is given: a short synthetic route.
 DEFAULT_CHECK_ENV: tuple[str, dict[str, Any]] = (
@@ -220,3 +235,167 @@ def check_localizer(localizer: Any, env: Any = None, *, episodes: int = 2, max_f
             made.close()
     return {"localizer": name, "frames": frames, "answered_fraction": answered / frames if frames else 0.0,
             "precision": correct / answered if answered else 0.0}
+
+
+# --- assertions for test suites --------------------------------------------------------------------------
+def _route(route: Any) -> Any:
+    """``route`` (an EpisodeData or a made environment), or the plugin's default route when ``None``."""
+    return cached_route() if route is None else route
+
+
+def _describe(route: Any) -> str:
+    """``synthetic-easy (route 417c58a9e407, 44 queries, 40 database images)`` for a message."""
+    data = route if isinstance(route, EpisodeData) else getattr(getattr(route, "unwrapped", None), "episode_data",
+                                                                None)
+    if not isinstance(data, EpisodeData):
+        return repr(route)
+    try:
+        fp = f"route {route_fingerprint(data)[:12]}"
+    except PlacebenchError:
+        fp = f"fingerprint {data.fingerprint()}"
+    return f"{data.name} ({fp}, {len(data.query)} queries, {len(data.database)} database images)"
+
+
+def _run(localizer: Any, route: Any) -> Report:
+    """Score ``localizer`` on one full episode of ``route`` (a fresh environment for an EpisodeData)."""
+    from placebench.env.core import make_env
+    from placebench.evaluation import evaluate
+
+    if isinstance(route, EpisodeData):
+        env = make_env(route)
+        try:
+            return evaluate(localizer, env, progress=False)
+        finally:
+            env.close()
+    return evaluate(localizer, route, progress=False)
+
+
+def _thresholds(values: Mapping[str, Any] | None, what: str) -> dict[str, float]:
+    from placebench.metrics import check_metric_names
+
+    if values is None:
+        return {}
+    if not isinstance(values, Mapping):
+        raise ThresholdError(f"{what} must map metric names to numbers, e.g. {{'max_f1': 0.8}}; got {values!r}")
+    check_metric_names(values)
+    out = {}
+    for name, bound in values.items():
+        if isinstance(bound, (bool, np.bool_)) or not isinstance(bound, (int, float, np.integer, np.floating)) \
+                or not math.isfinite(float(bound)):
+            raise ThresholdError(f"{what}[{name!r}] must be a finite number, got {bound!r}")
+        out[name] = float(bound)
+    return out
+
+
+def assert_scores(localizer: Any, route: Any = None, *, at_least: Mapping[str, float] | None = None,
+                  at_most: Mapping[str, float] | None = None, worst: int = 5) -> Report:
+    """Run ``localizer`` on ``route`` and assert metric thresholds; returns the :class:`Report`.
+
+    Args:
+        localizer: the localizer under test (built afresh on the route's database).
+        route: an :class:`EpisodeData` (``placebench_route(...)``), a made placebench environment, or
+            ``None`` for the default route (``placebench_route()``).
+        at_least: metric name -> lowest acceptable value (``{"max_f1": 0.8, "recall_at_1_with_positive":
+            0.9}``; names as in :data:`placebench.metrics.METRICS`).
+        at_most: metric name -> highest acceptable value (``{"fp": 3}``).
+        worst: how many of the worst frames the failure message lists.
+
+    A metric the run cannot measure (Recall@K without rankings) or leaves undefined (``NaN``, with the
+    reason from :meth:`Report.undefined_metrics`) fails too: a threshold nothing was checked against is
+    not a pass. The ``AssertionError`` shows each broken threshold, the metrics table and the worst frames:
+    wrong answers by descending confidence, then frames left unanswered although the database shows them.
+    Unknown metric names raise :class:`~placebench.errors.UnknownNameError`; a missing or non-numeric
+    threshold :class:`~placebench.errors.ThresholdError`.
+    """
+    __tracebackhide__ = True
+    from placebench.metrics import get_metric
+
+    lows, highs = _thresholds(at_least, "at_least"), _thresholds(at_most, "at_most")
+    if not lows and not highs:
+        raise ThresholdError("assert_scores needs at least one threshold: at_least={'max_f1': 0.8} or "
+                             "at_most={'fp': 3}")
+    route = _route(route)
+    report = _run(localizer, route)
+    problems: list[str] = []
+    failed: list[str] = []
+    for name, bound, sign in [*((n, b, ">=") for n, b in lows.items()), *((n, b, "<=") for n, b in highs.items())]:
+        value = report.summary.get(name)
+        if value is None:
+            needs = {"rankings": "Answer.ranking", "scenes": "Answer.scenes and scene labels"}.get(
+                get_metric(name).needs, get_metric(name).needs)
+            problems.append(f"{name}: not measured (it needs {needs}, which this run lacks), needs {sign} {bound:g}")
+        elif isinstance(value, float) and math.isnan(value):
+            problems.append(f"{name}: undefined ({report.undefined.get(name, 'the data cannot decide it')}), "
+                            f"needs {sign} {bound:g}")
+        elif (value < bound) if sign == ">=" else (value > bound):
+            problems.append(f"{name} = {value:.4g}, needs {sign} {bound:g}")
+        else:
+            continue
+        failed.append(name)
+    if problems:
+        from placebench.score_table import metrics_table, worst_frames_table
+
+        raise AssertionError(
+            f"assert_scores: {report.localizer} on {_describe(route)} missed {len(problems)} threshold"
+            f"{'s' if len(problems) > 1 else ''}:\n" + "".join(f"  {p}\n" for p in problems)
+            + "metrics:\n" + metrics_table(report, lows, highs, failed)
+            + "\nworst frames (wrong answers by confidence, then misses):\n" + worst_frames_table(report, worst))
+    return report
+
+
+def assert_not_worse(localizer: Any, baseline: Any = "pixel-nn", metric: str = "max_f1", route: Any = None, *,
+                     resamples: int = 1000, seed: int = 0) -> PairedComparison:
+    """Fail only when ``localizer`` is worse than ``baseline`` on ``metric`` with 95% confidence.
+
+    Both run on the same route (default: ``placebench_route()``); the paired bootstrap of
+    :func:`placebench.compare.paired_comparison` (``resamples`` resamplings of the queries, both runs
+    resampled alike, seeded by ``seed``) gives the difference localizer minus baseline and its 95%
+    interval. The assertion fails when the whole interval lies on the worse side of zero (below it for a
+    metric where higher is better, above it for counts like ``fp``), so a small route's noise alone does
+    not fail a test; the message gives both values, the difference and the interval. Returns the
+    :class:`~placebench.compare.PairedComparison` (``a`` = baseline, ``b`` = localizer).
+
+    ``baseline``: a registered localizer name (``placebench localizers list``) or a localizer object.
+    """
+    __tracebackhide__ = True
+    from placebench.compare import paired_comparison
+    from placebench.metrics import get_metric
+    from placebench.registry import create_localizer
+
+    higher_is_better = get_metric(metric).higher_is_better
+    route = _route(route)
+    base = create_localizer(baseline) if isinstance(baseline, str) else baseline
+    base_report = _run(base, route)
+    report = _run(localizer, route)
+    cmp = paired_comparison(base_report, report, metric=metric, resamples=resamples, seed=seed)
+    low, high = cmp.ci95
+    worse = high < 0 if higher_is_better else low > 0
+    if worse:
+        name, other = report.localizer, base_report.localizer
+        raise AssertionError(
+            f"assert_not_worse: {name} is worse than {other} on {metric} with 95% confidence on {_describe(route)}:\n"
+            f"  {metric}: {name} {cmp.b:.4g}, {other} {cmp.a:.4g}\n"
+            f"  difference ({name} - {other}): {cmp.difference:+.4g}, 95% interval [{low:+.4g}, {high:+.4g}] "
+            f"(paired bootstrap over {cmp.queries} queries, {resamples} resamples, seed {seed}; "
+            f"{'higher' if higher_is_better else 'lower'} is better)\n"
+            f"  P({name} better) = {cmp.p_b_better:.3f}")
+    return cmp
+
+
+def assert_valid_localizer(localizer: Any, route: Any = None, **check_options: Any) -> dict[str, Any]:
+    """:func:`check_localizer` as a test assertion: its finding becomes one readable ``AssertionError``.
+
+    ``route``: as for :func:`assert_scores` (default ``placebench_route()``); ``check_options``: the keyword
+    arguments of :func:`check_localizer` (``episodes``, ``max_frames``, ``check_determinism``). Returns its
+    facts (frames checked, answered fraction, precision).
+    """
+    __tracebackhide__ = True
+    route = _route(route)
+    try:
+        return check_localizer(localizer, route, **check_options)
+    except LocalizerError as exc:
+        name = getattr(localizer, "name", type(localizer).__name__)
+        raise AssertionError(f"assert_valid_localizer: {name} breaks the localizer protocol (check_localizer on "
+                             f"{_describe(route)}):\n  {exc}\n"
+                             f"  (the rules: placebench.testing.check_localizer's docstring; see docs/authors.md)"
+                             ) from exc

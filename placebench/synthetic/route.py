@@ -38,7 +38,7 @@ from placebench.synthetic.textures import SEASONS
 from placebench.synthetic.world import Corridor, World
 from placebench.traverse import Traverse
 
-__all__ = ["GENERATOR_VERSION", "TraversePlan", "stream_seed", "synthetic", "synthetic_world"]
+__all__ = ["GENERATOR_VERSION", "TraversePlan", "recipe_fingerprint", "stream_seed", "synthetic", "synthetic_world"]
 
 #: bump when the same (parameters, seed) would render different frames
 GENERATOR_VERSION = "placebench.synthetic/3"  # bump whenever the rendered pixels or the ground truth change
@@ -182,6 +182,22 @@ def stream_seed(seed: int, part: str, *, sealed: bool = False) -> int:
     return int.from_bytes(digest, "little")
 
 
+def recipe_fingerprint(params: dict[str, Any], seed: int, *, sealed: bool = False,
+                       generator: str = GENERATOR_VERSION) -> str:
+    """The SHA-256 (hex) of what a synthetic route is made from: generator version, seed and parameters.
+
+    ``params`` is the resolved parameter set (:func:`~placebench.synthetic.presets.resolve`, or a route's
+    ``info["params"]``). Only the generator version string, the integer seed and the parameters' JSON
+    (sorted keys; floats written by ``repr``, which is exact) enter it, so it is the same on every machine
+    and numpy build. It heads the fingerprint source of both traverses. :meth:`EpisodeData.fingerprint`
+    digests more (the positions, which come out of trigonometry, and the ground truth), which may differ in
+    the last bit between CPUs: pin this one (``placebench.testing.route_fingerprint``) in tests.
+    """
+    params_json = json.dumps(_json_ready(params), sort_keys=True)
+    mode = "|sealed" if sealed else ""  # unsealed fingerprints are unchanged
+    return hashlib.sha256(f"{generator}|seed={int(seed)}{mode}|{params_json}".encode()).hexdigest()
+
+
 def synthetic_world(params: dict[str, Any], seed: int) -> World:
     """The world of a resolved parameter set (deterministic from ``seed``)."""
     p = params
@@ -260,9 +276,7 @@ def synthetic(preset: str = "hard", seed: int = 0, num_frames: int | None = None
         raise AssertionError(f"database plan has {len(db_plan)} frames, expected {p['num_frames']}")
     q_plan = plan_traverse(world, world.corridor(with_detours=True), p, p["query"],
                            np.random.default_rng([keys["query"], TRAVERSE_IDS["query"]]), name="query", end_s=db_end)
-    params_json = json.dumps(_json_ready(p), sort_keys=True)
-    mode = "|sealed" if sealed else ""  # unsealed fingerprints are unchanged
-    fp = hashlib.sha256(f"{GENERATOR_VERSION}|seed={int(seed)}{mode}|{params_json}".encode()).hexdigest()
+    fp = recipe_fingerprint(p, int(seed), sealed=sealed)
     name = f"synthetic-{preset}"
     database = _traverse(world, db_plan, p, "database", keys["database"], fp, name)
     query = _traverse(world, q_plan, p, "query", keys["query"], fp, name)
