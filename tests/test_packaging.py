@@ -46,6 +46,7 @@ def test_wheel_contains_manifests(tmp_path):
         assert "unified = baselines.unified.localizer:UnifiedLocalizer [torch]" in eps
         assert "train = baselines.training.cli [torch]" in eps
         assert "pixel-nn = baselines.sanity:PixelNNLocalizer\n" in eps
+        assert "[pytest11]\nplacebench = placebench.pytest_plugin" in eps  # the authors' fixtures, on install
         metadata = zf.read(next(n for n in names if n.endswith(".dist-info/METADATA"))).decode()
         requires = [Requirement(line.split(":", 1)[1]) for line in metadata.splitlines()
                     if line.startswith("Requires-Dist:")]
@@ -120,6 +121,9 @@ def _declared_core_modules(*extras: str) -> dict[str, str]:
 
 #: core subpackages that may import the modules of an extra (lazily: only when that feature is used)
 EXTRA_SUBPACKAGES = {"placebench/sweep": "ray"}
+#: core modules that only ever run inside a host program, which brings the module they import: pytest loads
+#: the plugin (the pytest11 entry point), so pytest is there whenever placebench/pytest_plugin.py is imported
+HOSTED_MODULES = {"placebench/pytest_plugin.py": {"pytest"}}
 
 
 def test_every_core_import_is_a_core_dependency() -> None:
@@ -129,7 +133,8 @@ def test_every_core_import_is_a_core_dependency() -> None:
         rel = str(f.relative_to(ROOT))
         extras = [e for sub, e in EXTRA_SUBPACKAGES.items() if rel.startswith(sub + "/")]
         allowed = _declared_core_modules(*extras) if extras else declared
-        undeclared.update({m: rel for m in _third_party(_imports(f)) if m not in allowed})
+        hosted = HOSTED_MODULES.get(rel, set())
+        undeclared.update({m: rel for m in _third_party(_imports(f)) if m not in allowed and m not in hosted})
     assert not undeclared, f"placebench/ imports modules no core dependency provides: {undeclared}"
 
 
