@@ -73,6 +73,12 @@ class ReportError(PlacebenchError, ValueError):
     """A saved report is missing, truncated or inconsistent."""
 
 
+class ComparisonError(PlacebenchError, ValueError):
+    """Two runs cannot be compared query by query (``placebench compare``): they scored different queries,
+    against different ground truth or databases, or the metric is undefined for one of them; the message
+    names what differs."""
+
+
 class LocalizerError(PlacebenchError, RuntimeError):
     """A localizer broke the localizer protocol (found by ``placebench.testing.check_localizer``)."""
 
