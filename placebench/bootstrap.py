@@ -264,7 +264,8 @@ def percentile_interval(samples: np.ndarray, level: float = 0.95) -> tuple[float
     s = np.asarray(samples, dtype=np.float64)
     if s.size == 0 or np.isnan(s).any():
         return (float("nan"), float("nan"))
-    lo, hi = np.percentile(s, [50.0 * (1.0 - level), 50.0 * (1.0 + level)])
+    tail = (100.0 - 100.0 * level) / 2.0
+    lo, hi = np.percentile(s, [tail, 100.0 - tail])
     return (float(lo), float(hi))
 
 

@@ -126,3 +126,25 @@ def test_compare_two_localizers_over_the_same_synthetic_queries():
     assert c.difference > 0.3 and c.ci95[0] > 0 and c.p_b_better > 0.99
     same = paired_comparison(pixels, pixels, metric="auprc", resamples=300)
     assert (same.difference, same.ci95) == (0.0, (0.0, 0.0))
+
+
+def test_the_compare_command_prints_text_and_json_and_refuses_other_queries(tmp_path, capsys):
+    from placebench.cli.main import main
+
+    report(error_rate=0.5, seed=1).save(tmp_path / "a")
+    report(error_rate=0.1, seed=2).save(tmp_path / "b")
+    report(error_rate=0.1, seed=2, episode=3).save(tmp_path / "c")
+    a, b, c = (str(tmp_path / x) for x in "abc")
+    assert main(["compare", a, b, "--metric", "auprc", "--format", "json", "--resamples", "200", "--seed", "1"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out == paired_comparison(Report.load(a), Report.load(b), metric="auprc", resamples=200, seed=1).to_dict()
+    assert list(out) == ["metric", "a", "b", "difference", "ci95", "p_b_better", "queries"]
+    assert main(["compare", a, b]) == 0
+    text = capsys.readouterr().out
+    assert "max_f1 over 120 paired queries (bootstrap: 1000 resamples, seed 0)" in text
+    assert "B is better at 95%" in text and "B beats A in 100.0% of resamples" in text
+    assert main(["compare", b, b]) == 0
+    assert "B - A = +0.0000, 95% interval [+0.0000, +0.0000]; the interval holds 0" in capsys.readouterr().out
+    assert main(["compare", a, c]) == 2
+    assert "placebench compare: error: the runs scored different queries" in capsys.readouterr().err
+    assert main(["compare", a, str(tmp_path / "nowhere")]) == 2

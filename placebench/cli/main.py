@@ -34,6 +34,7 @@ CORE_COMMANDS: dict[str, str] = {
     "localizers": "placebench.cli.localizers",
     "run": "placebench.cli.run",
     "leaderboard": "placebench.cli.leaderboard",
+    "compare": "placebench.cli.compare",
     "sweep": "placebench.cli.sweep",
     "extract": "placebench.cli.extract",
 }
