@@ -35,6 +35,7 @@ CORE_COMMANDS: dict[str, str] = {
     "run": "placebench.cli.run",
     "leaderboard": "placebench.cli.leaderboard",
     "compare": "placebench.cli.compare",
+    "new-localizer": "placebench.cli.new_localizer",
     "sweep": "placebench.cli.sweep",
     "extract": "placebench.cli.extract",
 }
