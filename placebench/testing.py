@@ -398,4 +398,4 @@ def assert_valid_localizer(localizer: Any, route: Any = None, **check_options: A
         raise AssertionError(f"assert_valid_localizer: {name} breaks the localizer protocol (check_localizer on "
                              f"{_describe(route)}):\n  {exc}\n"
                              f"  (the rules: placebench.testing.check_localizer's docstring; see docs/authors.md)"
-                             ) from exc
+                             ) from None  # the finding is the message; the checker's traceback would bury it
