@@ -45,8 +45,12 @@ class _CPU:
 
 def _goal(benchmark, what: str, target: float, cpu: _CPU, smoke: bool) -> None:
     stats = getattr(benchmark, "stats", None)
-    median = stats.stats.median if stats is not None else float("nan")
     cpu_s = cpu.seconds / max(cpu.calls, 1)
+    if stats is None:  # --benchmark-disable: the body ran once, nothing was timed
+        benchmark.extra_info.update(target_s=target, goal_met=None)
+        print(f"\nGOAL {what}: not measured (benchmarks disabled; {cpu_s:.3f} s CPU in the one unjudged call)")
+        return
+    median = stats.stats.median
     met = median <= target
     benchmark.extra_info.update(target_s=target, median_s=round(median, 4), cpu_s=round(cpu_s, 4),
                                 goal_met=None if smoke else met)
