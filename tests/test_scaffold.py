@@ -77,7 +77,7 @@ def test_the_generated_code_is_lint_clean(tmp_path: Path) -> None:
 @pytest.mark.parametrize(("name", "names"), [
     ("my-method", ("my-method", "my_method", "my-method", "MyMethodLocalizer")),
     ("Net_VLAD2", ("net-vlad2", "net_vlad2", "net-vlad2", "NetVLAD2Localizer")),
-    ("cohog", ("cohog", "cohog", "cohog", "CohogLocalizer")),
+    ("seqnet", ("seqnet", "seqnet", "seqnet", "SeqnetLocalizer")),
 ])
 def test_names(name: str, names: tuple[str, str, str, str]) -> None:
     n = scaffold_names(name)

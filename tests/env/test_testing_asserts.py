@@ -3,6 +3,9 @@ and the route the plugin hands out (cached per process, pinned by a machine-inde
 
 from __future__ import annotations
 
+import re
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -71,6 +74,14 @@ def test_the_default_route_is_pinned_by_a_machine_independent_fingerprint():
     # it is the recipe the traverses' own fingerprints are made from
     assert route.database._fingerprint_source == f"{DEFAULT_FINGERPRINT}|database"
     assert (route.name, len(route.database), route.database[0].shape) == ("synthetic-easy", 40, (32, 32, 3))
+
+
+def test_the_authors_page_pins_the_current_default_route():
+    page = (Path(__file__).resolve().parents[2] / "docs" / "authors.md").read_text(encoding="utf-8")
+    pinned = set(re.findall(r"\b[0-9a-f]{64}\b", page))
+    assert pinned == {route_fingerprint(cached_route())}
+    generator = cached_route().info["generator"]
+    assert f"for generator `{generator}`" in page
 
 
 def test_routes_are_cached_by_their_arguments():
