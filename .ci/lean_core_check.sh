@@ -42,6 +42,12 @@ done
 "$lean/placebench" leaderboard runs >board.txt || fail "placebench leaderboard exited $?"
 grep -q "pixel-nn" board.txt && grep -q "seqslam" board.txt || fail "the leaderboard misses a run"$'\n'"$(cat board.txt)"
 
+# the scaffold's templates travel in the wheel (package data)
+"$lean/placebench" new-localizer lean-check --dir scaffold >/dev/null || fail "placebench new-localizer exited $?"
+for f in pyproject.toml README.md src/lean_check/__init__.py tests/test_lean_check.py; do
+    [ -s "scaffold/lean-check/$f" ] || fail "placebench new-localizer did not write $f"
+done
+
 # without torch: one line naming what to install, a non-zero exit, no traceback
 expect_install_line() {
     local rc=0
@@ -55,4 +61,4 @@ expect_install_line() {
 expect_install_line run unified --out runs/unified --env-arg num_frames=24
 expect_install_line train scene --out train-out
 [ ! -e runs/unified ] || fail "the failed run left runs/unified behind"
-echo "lean core check: OK (wheel $(basename "$wheel") without torch: help, localizers list, run pixel-nn/seqslam, leaderboard; unified and train say to install placebench[torch])"
+echo "lean core check: OK (wheel $(basename "$wheel") without torch: help, localizers list, run pixel-nn/seqslam, leaderboard, new-localizer; unified and train say to install placebench[torch])"

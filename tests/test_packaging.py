@@ -39,6 +39,9 @@ def test_wheel_contains_manifests(tmp_path):
             assert member in names, f"{member} missing from {wheels[0].name}"
             assert json.loads(zf.read(member))["name"] == n
         assert "placebench/datasets/manifest.py" in names
+        # `placebench new-localizer` reads its templates as package data
+        from placebench.scaffold import FILES
+        assert {f"placebench/templates/localizer/{t}" for t in FILES.values()} <= names
         entry_points = next(n for n in names if n.endswith(".dist-info/entry_points.txt"))
         eps = zf.read(entry_points).decode()
         assert "placebench = placebench.cli.main:main" in eps

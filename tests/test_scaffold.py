@@ -7,7 +7,6 @@ import os
 import shutil
 import subprocess
 import sys
-import sysconfig
 from importlib.util import find_spec
 from pathlib import Path
 
@@ -143,14 +142,13 @@ def test_the_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
 
 def _fresh_venv(where: Path) -> Path:
     """A bare ``python -m venv`` (no pip, no system site-packages) that sees this environment's installed
-    libraries through a ``.pth`` file (so nothing is downloaded); returns its python."""
+    libraries (its site-packages folders) through a ``.pth`` file, so nothing is downloaded; returns its
+    python. Packages installed into it come first on its path."""
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(where)], check=True, timeout=120)
     python = where / "bin" / "python"
     site = subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
                           check=True, capture_output=True, text=True).stdout.strip()
-    stdlib = {os.path.realpath(sysconfig.get_paths()[k]) for k in ("stdlib", "platstdlib")}
-    libraries = [p for p in sys.path if p and os.path.isdir(p) and os.path.realpath(p) not in stdlib
-                 and not os.path.realpath(p).startswith(tuple(stdlib)) and Path(p).resolve() != ROOT]
+    libraries = [p for p in sys.path if Path(p).name in ("site-packages", "dist-packages") and os.path.isdir(p)]
     Path(site, "zz_libraries.pth").write_text("\n".join(libraries) + "\n")
     return python
 
