@@ -73,9 +73,14 @@ def scaffold_names(name: str) -> ScaffoldNames:
     if package in sys.stdlib_module_names or package in _RESERVED:
         what = "a standard-library module" if package in sys.stdlib_module_names else "a module placebench uses"
         raise ScaffoldError(f"{name!r}: its import name {package!r} would shadow {what}; pick another name")
-    if find_spec(package) is not None:
-        raise ScaffoldError(f"{name!r}: a module named {package!r} is already installed here "
-                            f"({find_spec(package).origin}); pick another name")
+    try:
+        spec = find_spec(package)
+    except (ImportError, ValueError):  # a module of that name is loaded or importable, if oddly
+        spec = True
+    if spec is not None:
+        where = getattr(spec, "origin", None) or "importable here"
+        raise ScaffoldError(f"{name!r}: a module named {package!r} is already installed here ({where}); pick "
+                            "another name")
     from placebench.registry import available_localizers
 
     if entry_name in available_localizers():

@@ -38,7 +38,7 @@ def metrics_table(report: Report, at_least: Mapping[str, float], at_most: Mappin
     names = [*dict.fromkeys([*at_least, *at_most, *(m for m in HEADLINE_METRICS if m in report.summary)])]
     rows = []
     for name in names:
-        value = report.summary.get(name, math.nan)
+        value = report.summary.get(name, "not measured")
         if name in at_least:
             threshold, verdict = f">= {at_least[name]:g}", "FAIL" if name in failed else "ok"
         elif name in at_most:

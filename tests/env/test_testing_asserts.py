@@ -132,8 +132,10 @@ def test_assert_scores_failure_shows_the_thresholds_the_metrics_and_the_worst_fr
 
 
 def test_a_metric_not_measured_or_undefined_fails_and_says_why():
-    with pytest.raises(AssertionError, match=r"scene_precision_at_1: not measured \(it needs Answer.scenes"):
+    with pytest.raises(AssertionError, match=r"scene_precision_at_1: not measured \(it needs Answer.scenes") as info:
         assert_scores(Thumbnail(), at_least={"scene_precision_at_1": 0.1})
+    row = next(line.split() for line in str(info.value).splitlines() if line.startswith("  scene_precision_at_1 "))
+    assert row == ["scene_precision_at_1", "not", "measured", ">=", "0.1", "FAIL"]
     # a one-entry ranking cannot decide Recall@5 where its entry misses
     with pytest.raises(AssertionError, match=r"recall_at_5_with_positive: undefined \("):
         assert_scores(AlwaysZero(), at_least={"recall_at_5_with_positive": 0.1})
