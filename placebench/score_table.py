@@ -39,12 +39,10 @@ def metrics_table(report: Report, at_least: Mapping[str, float], at_most: Mappin
     rows = []
     for name in names:
         value = report.summary.get(name, "not measured")
-        if name in at_least:
-            threshold, verdict = f">= {at_least[name]:g}", "FAIL" if name in failed else "ok"
-        elif name in at_most:
-            threshold, verdict = f"<= {at_most[name]:g}", "FAIL" if name in failed else "ok"
-        else:
-            threshold, verdict = "", ""
+        bounds = ([f">= {at_least[name]:g}"] if name in at_least else []) + \
+            ([f"<= {at_most[name]:g}"] if name in at_most else [])
+        threshold = ", ".join(bounds)
+        verdict = ("FAIL" if name in failed else "ok") if bounds else ""
         rows.append([name, _value(value), threshold, verdict])
     return _columns(["metric", "value", "threshold", ""], rows)
 

@@ -206,3 +206,12 @@ def test_assert_valid_localizer_turns_the_finding_into_one_assertion():
                                "on synthetic-easy (route 417c58a9e407")
     assert lines[1] == ("  out-of-range: episode 0, frame 0: Answer.match = 40 is out of range: the database has 40 "
                         "images (valid: 0..39, or None to abstain)")
+
+
+def test_a_metric_may_have_both_bounds():
+    with pytest.raises(AssertionError) as info:
+        assert_scores(AlwaysZero(), at_least={"fp": 1}, at_most={"fp": 3})
+    text = str(info.value)
+    assert "missed 1 threshold:\n  fp = " in text and ", needs <= 3\n" in text
+    row = next(line.split() for line in text.splitlines() if line.startswith("  fp "))
+    assert row[2:] == [">=", "1,", "<=", "3", "FAIL"]
