@@ -213,5 +213,5 @@ def test_a_metric_may_have_both_bounds():
         assert_scores(AlwaysZero(), at_least={"fp": 1}, at_most={"fp": 3})
     text = str(info.value)
     assert "missed 1 threshold:\n  fp = " in text and ", needs <= 3\n" in text
-    row = next(line.split() for line in text.splitlines() if line.startswith("  fp "))
+    row = next(line.split() for line in text.split("\nmetrics:\n")[1].splitlines() if line.startswith("  fp "))
     assert row[2:] == [">=", "1,", "<=", "3", "FAIL"]
