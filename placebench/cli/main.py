@@ -34,6 +34,8 @@ CORE_COMMANDS: dict[str, str] = {
     "localizers": "placebench.cli.localizers",
     "run": "placebench.cli.run",
     "leaderboard": "placebench.cli.leaderboard",
+    "compare": "placebench.cli.compare",
+    "new-localizer": "placebench.cli.new_localizer",
     "sweep": "placebench.cli.sweep",
     "extract": "placebench.cli.extract",
 }
