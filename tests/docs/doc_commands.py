@@ -6,7 +6,7 @@ commands (a line continued with ``\\`` is one command; whole-line and trailing `
 
 - ``quick``: run by the default suite (small enough: the whole set stays well under a minute on 2 cores);
 - ``long``: run only with ``-m docs_long`` (minutes: default-sized routes, Ray, training, the benchmarks);
-- ``context``: a shell assignment the block's other commands use (run with them);
+- ``context``: a shell assignment or ``cd`` the block's later commands depend on (run before each of them);
 - ``needs_data``: needs a dataset or a trained checkpoint this project cannot generate; skipped, saying which;
 - ``install``: builds an environment from a package index; the tests run offline, so it is skipped (its
   pins and extras are checked against ``.ci/run`` and ``pyproject.toml`` instead);
@@ -125,9 +125,15 @@ def is_assignment(text: str) -> bool:
     return re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*=\S.*", text) is not None and " " not in text.split("=", 1)[0]
 
 
+def is_context(text: str) -> bool:
+    """A command that only changes the shell's state for the commands after it (``S=...``, ``cd DIR``)."""
+    return is_assignment(text) or re.fullmatch(r"cd \S+", text) is not None
+
+
 _GP = "Gardens Point Walking under the given --root (docs/datasets.md: fetched by hand, never downloaded)"
 _CKPT = "a trained unified checkpoint (placebench train, docs/training.md)"
 _PITTS_PLACES = "Places365-Standard ($PLACES) and Pittsburgh 30k ($PITTS), and a GPU (docs/training.md)"
+_SCAFFOLD = "needs the scaffolded my-method package installed (pip install -e, a package index)"
 _INSTALL = ("installs from a package index; the tests run offline, in the environment .ci/run builds the same way "
             "(test_quick_start_installs_what_ci_installs checks the pins and extras)")
 
@@ -241,4 +247,14 @@ COVERAGE: dict[str, Coverage] = {
     "placebench run unified --arg checkpoint='\"runs/syn/unified.pt\"' --env-arg preset='\"hard\"' "
     "--env-arg num_frames=60 --env-arg image_size='[64,64]' --out runs/syn/report":
         Coverage("long", "after the training stages"),
+    # docs/authors.md (the scaffold of issue 25)
+    "placebench new-localizer my-method --dir .": Coverage("quick"),
+    "cd my-method": Coverage("context", files=("my-method",)),
+    'pip install -e ".[test]"': Coverage("install", "installs the scaffolded package and its test extra from a package index"),
+    "pytest": Coverage("install", "the scaffold's own tests, once the package is installed (pip, a package index); "
+                                  "tests/test_scaffold.py runs them with pytester"),
+    "placebench run my-method --out runs/my-method": Coverage("install", _SCAFFOLD),
+    "placebench run pixel-nn --out runs/pixel-nn": Coverage("long", "the default 500-frame route"),
+    "placebench compare runs/pixel-nn runs/my-method": Coverage("install", _SCAFFOLD),
+    "placebench leaderboard runs/": Coverage("long", "after the runs"),
 }

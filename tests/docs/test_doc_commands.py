@@ -20,24 +20,32 @@ from pathlib import Path
 
 import pytest
 
-from tests.docs.doc_commands import COVERAGE, ROOT, RUN_KINDS, Block, blocks, fences, is_assignment, pages
+from tests.docs.doc_commands import COVERAGE, ROOT, RUN_KINDS, Block, blocks, fences, is_assignment, is_context, pages
 
 BLOCKS = blocks()
 
 
-def _documented_toml(page: str, after: str) -> Callable[[], str]:
-    def make() -> str:
+def _documented_toml(page: str, after: str, name: str) -> Callable[[Path, dict[str, str]], None]:
+    def make(cwd: Path, env: dict[str, str]) -> None:
         path = ROOT / page
         text = path.read_text(encoding="utf-8")
         start = text.index(after)
         body = next(b for line, lang, b in fences(path)
                     if lang == "toml" and line > text[:start].count("\n") + 1)
-        return "\n".join(body) + "\n"
+        (cwd / name).write_text("\n".join(body) + "\n", encoding="utf-8")
     return make
 
 
-#: files a block's commands read, made from the documents themselves
-SETUP: dict[str, Callable[[], str]] = {"grid.toml": _documented_toml("docs/sweeps.md", "Save this as `grid.toml`")}
+def _scaffold(cwd: Path, env: dict[str, str]) -> None:
+    subprocess.run(["placebench", "new-localizer", "my-method", "--dir", "."], cwd=cwd, env=env, check=True,
+                   capture_output=True)
+
+
+#: what a block's commands need in their folder first, made from the documents themselves or by placebench
+SETUP: dict[str, Callable[[Path, dict[str, str]], None]] = {
+    "grid.toml": _documented_toml("docs/sweeps.md", "Save this as `grid.toml`", "grid.toml"),
+    "my-method": _scaffold,
+}
 
 
 def _missing(requirement: str) -> str | None:
@@ -79,15 +87,15 @@ def _run_block(block: Block, mode: str, tmp_path: Path) -> None:
     else:
         cwd = tmp_path / "work"
         cwd.mkdir()
-    for name in sorted({f for e in entries for f in e.files}):
-        (cwd / name).write_text(SETUP[name](), encoding="utf-8")
     env = dict(os.environ, TQDM_DISABLE="1", MPLBACKEND="Agg", PLACEBENCH_CACHE=str(tmp_path / "cache"),
                PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
                PYTHONPATH=os.pathsep.join(filter(None, [str(cwd if place == "copy" else ROOT),
                                                          os.environ.get("PYTHONPATH")])))
+    for name in sorted({f for e in entries for f in e.files}):
+        SETUP[name](cwd, env)
     for command in runnable:
         proc = subprocess.run(["bash", "-c", "set -eo pipefail\n" + "\n".join(
-            c.text for c in runnable[:runnable.index(command)] if is_assignment(c.text)) + "\n" + command.text],
+            c.text for c in runnable[:runnable.index(command)] if is_context(c.text)) + "\n" + command.text],
             cwd=cwd, env=env, capture_output=True, text=True)
         assert proc.returncode == 0, (f"{command.page}:{command.line}: `{command.text}` exited {proc.returncode}\n"
                                       f"{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
@@ -120,6 +128,7 @@ def test_extraction_joins_continued_lines_and_drops_comments(tmp_path: Path) -> 
     (found,) = blocks(tmp_path)
     assert [(c.line, c.text) for c in found.commands] == [(3, "placebench run x --out 'a # b'"), (6, 'S="1 2"')]
     assert is_assignment('S="1 2"') and not is_assignment("placebench run x --arg a=b")
+    assert is_context("cd my-method") and not is_context("cd a b")
 
 
 def test_the_readme_test_command_is_what_ci_runs() -> None:
