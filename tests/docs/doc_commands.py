@@ -250,7 +250,8 @@ COVERAGE: dict[str, Coverage] = {
     # docs/authors.md (the scaffold of issue 25)
     "placebench new-localizer my-method --dir .": Coverage("quick"),
     "cd my-method": Coverage("context", files=("my-method",)),
-    'pip install -e ".[test]"': Coverage("install", "installs the scaffolded package and its test extra from a package index"),
+    'pip install -e ".[test]"': Coverage("install", "installs the scaffolded package and its test extra from a "
+                                                    "package index"),
     "pytest": Coverage("install", "the scaffold's own tests, once the package is installed (pip, a package index); "
                                   "tests/test_scaffold.py runs them with pytester"),
     "placebench run my-method --out runs/my-method": Coverage("install", _SCAFFOLD),
