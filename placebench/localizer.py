@@ -103,3 +103,30 @@ class Localizer(abc.ABC):
     def thread_settings(self) -> Mapping[str, Any]:
         """Optional: JSON-serialisable thread sizes the steps ran with (recorded in ``metadata.threads``)."""
         return {}
+
+
+#: The attribute :func:`declare_factory` sets; ``module:attribute`` localizer names accept only what has it
+#: (or a :class:`Localizer` subclass).
+FACTORY_MARK = "__placebench_localizer_factory__"
+
+
+def declare_factory(factory: Any) -> Any:
+    """Declare ``factory`` (a function returning a localizer, or a duck-typed localizer class) usable as a
+    ``module:attribute`` localizer in a sweep spec; returns it unchanged. Use as a decorator.
+
+    A sweep spec may come from someone else: a ``module:attribute`` name is resolved and called with the
+    spec's ``args``, so only a :class:`Localizer` subclass or a factory declared here is admitted, never an
+    arbitrary callable such as ``os:system``.
+    """
+    setattr(factory, FACTORY_MARK, True)
+    return factory
+
+
+def is_localizer_factory(obj: Any) -> bool:
+    """Whether ``obj`` is a :class:`Localizer` subclass or was declared with :func:`declare_factory`."""
+    if isinstance(obj, type) and issubclass(obj, Localizer):
+        return True
+    try:
+        return getattr(obj, FACTORY_MARK, None) is True
+    except Exception:  # an object whose __getattr__ raises something odd is not a declared factory
+        return False

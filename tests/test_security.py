@@ -9,6 +9,7 @@ built so that nothing dangerous runs even on code that fails the test: a "code e
 from __future__ import annotations
 
 import pickle
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -117,3 +118,38 @@ def test_real_vprbench_object_arrays_still_load(tmp_path, numpy1):
     plain = tmp_path / "plain.npy"
     np.save(plain, np.arange(6).reshape(2, 3))
     assert read_object_npy(plain, what="gt").tolist() == [[0, 1, 2], [3, 4, 5]]
+
+
+@pytest.mark.parametrize("spec", ["builtins:open", "io:open", "pathlib:Path.touch"])
+def test_sweep_spec_import_path_cannot_name_an_arbitrary_callable(tmp_path, spec):
+    """Threat: a sweep spec copied from elsewhere names ``localizer = "os:system"`` with
+    ``args = {command = "..."}``, which the sweep calls to "build the localizer". An import-path localizer
+    must resolve to a ``placebench.Localizer`` subclass or a declared factory; anything else is refused at spec
+    checking and at cell start, before it is called (here ``open(file, "w")`` would create the marker)."""
+    from placebench.errors import LocalizerError
+    from placebench.sweep.cells import make_localizer
+    from placebench.sweep.spec import SweepSpecError, check_cells, parse_spec
+
+    marker = tmp_path / "ran"
+    args = {"self": str(marker)} if spec.endswith("touch") else {"file": str(marker), "mode": "w"}
+    parsed = parse_spec({"fixed": {"localizer": spec, "args": args}}, source="s.toml")
+    with pytest.raises(SweepSpecError, match=r"not a placebench\.Localizer subclass"):
+        check_cells(parsed.cells, source="s.toml")
+    with pytest.raises(LocalizerError, match=rf"{re.escape(repr(spec))}.*refused without calling it"):
+        make_localizer(spec, args)
+    assert not marker.exists()
+
+
+def test_sweep_spec_import_path_admits_localizers_and_declared_factories():
+    """Not a threat: a ``Localizer`` subclass (the sweep's test localizers) and a function declared with
+    ``@placebench.localizer.declare_factory`` still resolve and build."""
+    from placebench.localizer import Localizer, declare_factory, is_localizer_factory
+    from placebench.sweep.cells import localizer_factory_for, make_localizer
+
+    assert issubclass(localizer_factory_for("placebench.sweep.testing:BusyLocalizer"), Localizer)
+    assert isinstance(make_localizer("placebench.sweep.testing:FailingLocalizer", {"seed": 1}), Localizer)
+
+    def plain(seed: int = 0):
+        return None
+
+    assert not is_localizer_factory(plain) and is_localizer_factory(declare_factory(plain))

@@ -76,7 +76,10 @@ class Cell:
 def localizer_factory_for(spec: str) -> Any:
     """The factory a cell's ``localizer`` names: a registered name (entry point ``placebench.localizers``), or
     ``package.module:attribute`` for a factory that is not registered (a plugin under development, a test
-    localizer). Raises :class:`placebench.errors.UnknownNameError` / :class:`LocalizerError`."""
+    localizer). An import path must resolve to a :class:`~placebench.localizer.Localizer` subclass or a
+    factory declared with :func:`~placebench.localizer.declare_factory`: a spec may come from someone else,
+    and anything else it names (``os:system``) is refused here, before it is called.
+    Raises :class:`placebench.errors.UnknownNameError` / :class:`LocalizerError`."""
     if ":" not in spec:
         from placebench.registry import localizer_factory
 
@@ -88,8 +91,12 @@ def localizer_factory_for(spec: str) -> Any:
             obj = getattr(obj, part)
     except (ImportError, AttributeError) as exc:
         raise LocalizerError(f"localizer {spec!r}: cannot import {attr!r} from module {module!r} ({exc})") from exc
-    if not callable(obj):
-        raise LocalizerError(f"localizer {spec!r} is a {type(obj).__name__}, not a class or factory")
+    from placebench.localizer import is_localizer_factory
+
+    if not is_localizer_factory(obj):
+        what = f"class {obj.__qualname__}" if isinstance(obj, type) else type(obj).__name__
+        raise LocalizerError(f"localizer {spec!r} is a {what}, not a placebench.Localizer subclass or a factory "
+                             f"declared with @placebench.localizer.declare_factory; refused without calling it")
     return obj
 
 
