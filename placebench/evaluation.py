@@ -34,8 +34,10 @@ import numpy as np
 
 from placebench.env.core import PROTOCOLS, PlaceRecognitionEnv, parse_action
 from placebench.env.registration import DEFAULT_ENV_ID, env_ids
+from placebench.episode_fence import EpisodeFence
 from placebench.errors import (
     EnvConfigError,
+    EnvStateError,
     EvaluationCancelled,
     EvaluationInterrupted,
     InvalidActionError,
@@ -350,12 +352,16 @@ class _Fault(Exception):
 class _Guarded:
     """Delegates ``bind_environment``/``build``/``reset``/``localize`` to a localizer and tags whatever they
     raise (``SystemExit`` included: a plugin calling ``sys.exit`` is a localizer error, not an exit) with the
-    method, so a stopped run can say where it stopped. ``KeyboardInterrupt`` passes through untouched."""
+    method, so a stopped run can say where it stopped. ``KeyboardInterrupt`` passes through untouched.
 
-    __slots__ = ("inner", "stream")
+    With a ``fence`` (:class:`~placebench.episode_fence.EpisodeFence`), the run's environment refuses
+    ``reset``/``step`` while the method runs, and an attempt stops the run even if the localizer caught the
+    refusal: the runner owns the episode."""
 
-    def __init__(self, inner: Any, stream: int | None = None) -> None:
-        self.inner, self.stream = inner, stream
+    __slots__ = ("fence", "inner", "stream")
+
+    def __init__(self, inner: Any, stream: int | None = None, fence: EpisodeFence | None = None) -> None:
+        self.inner, self.stream, self.fence = inner, stream, fence
 
     def __getattr__(self, name: str) -> Any:  # anything else (name, config, ...) is the localizer's own
         if name in _Guarded.__slots__:
@@ -363,10 +369,19 @@ class _Guarded:
         return getattr(self.inner, name)
 
     def _call(self, phase: str, method: Callable[..., Any], *args: Any) -> Any:
+        if self.fence is None:
+            try:
+                return method(*args)
+            except (Exception, SystemExit) as exc:
+                raise _Fault(phase, self.stream, exc) from exc
         try:
-            return method(*args)
+            with self.fence.guard(phase):
+                result = method(*args)
         except (Exception, SystemExit) as exc:
             raise _Fault(phase, self.stream, exc) from exc
+        if self.fence.violation is not None:  # refused, and the localizer swallowed the refusal
+            raise _Fault(phase, self.stream, EnvStateError(self.fence.violation))
+        return result
 
     def bind_environment(self, recipe: RunEnvironment | None) -> bool:
         hook = getattr(self.inner, "bind_environment", None)
@@ -443,7 +458,8 @@ def _evaluate_single(localizer: Any, env: gymnasium.Env, env_id: str | None, env
                              f"{protocol!r}; make the env with protocol={protocol!r}")
     wall0 = time.perf_counter()
     obs, info = env.reset(seed=int(seed))
-    raw, localizer = localizer, _Guarded(localizer)
+    label = name or getattr(localizer, "name", None) or type(localizer).__name__
+    raw, localizer = localizer, _Guarded(localizer, fence=EpisodeFence(env, label))
     build_s = math.nan
     bound = False
     classes = core.scene_classes
@@ -461,7 +477,6 @@ def _evaluate_single(localizer: Any, env: gymnasium.Env, env_id: str | None, env
                        threads=_threads_meta(raw, partial=incomplete is not None))
         return Report.from_records(records, n_db=core.n_db, metadata=md, tolerance=dataset["tolerance"])
 
-    label = name or getattr(raw, "name", None) or type(raw).__name__
     episode: int | None = None
     bar = tqdm(total=episodes * core.episode_length, desc=label, unit="frame", disable=not progress, leave=False)
     try:
@@ -537,13 +552,14 @@ def _evaluate_vector(localizer: Any, venv: gymnasium.vector.VectorEnv, env_id: s
         return Report.from_records(records, n_db=n_db, metadata=md, tolerance=dataset["tolerance"])
 
     label = name or getattr(raw, "name", None) or type(raw).__name__
+    fence = EpisodeFence(venv, label)
     episode_of: list[int | None] = []
     actions: list[Any] = []
     bar = tqdm(total=episodes * length, desc=f"{label} x{n}", unit="frame", disable=not progress, leave=False)
     try:
-        bound = _Guarded(raw).bind_environment(recipe)
-        build_s = _build(_Guarded(raw), infos["database"][0])
-        locs = [_Guarded(loc, k) for k, loc in enumerate([raw] + [copy.deepcopy(raw) for _ in range(n - 1)])]
+        bound = _Guarded(raw, fence=fence).bind_environment(recipe)
+        build_s = _build(_Guarded(raw, fence=fence), infos["database"][0])
+        locs = [_Guarded(loc, k, fence) for k, loc in enumerate([raw] + [copy.deepcopy(raw) for _ in range(n - 1)])]
         next_episode = 0
         for k in range(n):
             episode_of.append(next_episode if next_episode < episodes else None)
