@@ -72,9 +72,11 @@ def answer_to_action(answer: Any, *, n_db: int, ranking_k: int, scene_classes: S
     """The environment action for a localizer's :class:`Answer`.
 
     ``match=None`` becomes ``-1`` (abstain); the ranking is cut to ``ranking_k`` and padded with ``-1``;
-    scene guesses given by name are mapped to class indices and cut to 5. Range checks are left to
-    ``env.step`` (so a bad answer fails there, with the environment's error message); type errors that
-    cannot be converted raise :class:`LocalizerError`.
+    scene guesses given by name are mapped to class indices and cut to 5. The ranking's and the scenes'
+    entries are range-checked in the type they were given, before the cast to ``int64`` (a ``uint64``
+    ``2**64 - 1`` must not become ``-1`` padding), raising :class:`InvalidActionError`; the match's range is
+    left to ``env.step`` (its error message); type errors that cannot be converted raise
+    :class:`LocalizerError`.
     """
     if not isinstance(answer, Answer):
         if not all(hasattr(answer, a) for a in ("match", "confidence")):
@@ -88,9 +90,10 @@ def answer_to_action(answer: Any, *, n_db: int, ranking_k: int, scene_classes: S
         if arr.ndim != 1 or (arr.size and (arr.dtype == bool or not np.issubdtype(arr.dtype, np.integer))):
             raise LocalizerError(f"Answer.ranking must be a 1-D sequence of database indices, got shape "
                                  f"{arr.shape} dtype {arr.dtype}")
+        arr = arr[:ranking_k]
+        _check_range(arr, "Answer.ranking", n_db, "database indices")
         out = np.full(ranking_k, -1, dtype=np.int64)
-        arr = arr[:ranking_k].astype(np.int64)
-        out[:arr.size] = arr
+        out[:arr.size] = arr.astype(np.int64)
         action["ranking"] = out
     scenes = getattr(answer, "scenes", None)
     if scenes is not None:
@@ -107,10 +110,21 @@ def answer_to_action(answer: Any, *, n_db: int, ranking_k: int, scene_classes: S
                 guesses.append(int(s))
             else:
                 raise LocalizerError(f"Answer.scenes entries must be class indices or names, got {s!r}")
+        _check_range(guesses, "Answer.scenes", len(scene_classes), "scene class indices")
         out = np.full(5, -1, dtype=np.int64)
         out[:len(guesses)] = guesses
         action["scenes"] = out
     return action
+
+
+def _check_range(values: Any, what: str, n: int, kind: str) -> None:
+    """:class:`InvalidActionError` naming the first entry of ``values`` outside ``[-1, n)``, compared in the
+    values' own type (Python ints or the array's dtype), so nothing wraps before the check."""
+    arr = values if isinstance(values, np.ndarray) else np.array(values, dtype=object)
+    bad = np.flatnonzero((arr < -1) | (arr >= n)) if arr.size else arr
+    if bad.size:
+        raise InvalidActionError(f"{what}[{int(bad[0])}] = {int(arr[bad[0]])} is out of range: expected {kind} "
+                                 f"in [0, {n}) with -1 as padding")
 
 
 def _timed_localize(localizer: Any, obs: Mapping[str, np.ndarray],

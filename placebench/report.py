@@ -517,22 +517,33 @@ def _default(key: str, rec: Mapping[str, Any], steps: Mapping[int, int]) -> Any:
     return ()
 
 
+_INT64_MIN, _INT64_MAX = -(2 ** 63), 2 ** 63 - 1
+
+
+def _int64(value: int) -> int:
+    """``value`` if an ``int64`` holds it, else ``OverflowError``: checked before any cast, so ``2**64 - 1``
+    (a ``uint64`` index) is refused by its own value instead of wrapping to ``-1`` (padding)."""
+    if not _INT64_MIN <= value <= _INT64_MAX:
+        raise OverflowError(value)
+    return value
+
+
 def _coerce(value: Any, kind: str, where: str) -> Any:
     # fast paths for the common, already-clean types (the general path below validates everything)
     t = type(value)
-    if kind == "int" and t is int:
+    if kind == "int" and t is int and _INT64_MIN <= value <= _INT64_MAX:
         return value
     if kind == "float" and t is float:
         return value
     if kind == "list" and (t is list or t is tuple):
         arr = np.asarray(value)
-        if arr.ndim == 1 and arr.dtype.kind in "iu":
+        if arr.ndim == 1 and arr.dtype.kind == "i":  # a signed dtype numpy chose: every entry fits int64
             return tuple(arr.tolist())
     try:
         if kind == "int":
             if isinstance(value, (bool, np.bool_)) or int(value) != value:
                 raise ValueError
-            return int(value)
+            return _int64(int(value))
         if kind == "float":
             return float(value)
         items = list(np.asarray(value).ravel().tolist() if isinstance(value, np.ndarray) else value)
@@ -541,18 +552,18 @@ def _coerce(value: Any, kind: str, where: str) -> Any:
         if kind == "list":
             if any(isinstance(v, (bool, str)) or int(v) != v for v in items):
                 raise ValueError
-            return tuple(int(v) for v in items)
+            return tuple(_int64(int(v)) for v in items)
         out = []
         for v in items:
             if isinstance(v, str):
                 out.append(v)
             elif isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)):
-                out.append(int(v))
+                out.append(_int64(int(v)))
             else:
                 raise ValueError
         return tuple(out)
     except (TypeError, ValueError, OverflowError):
-        expected = {"int": "an integer", "float": "a number", "list": "a list of integer indices",
+        expected = {"int": "a 64-bit integer", "float": "a number", "list": "a list of 64-bit integer indices",
                     "labels": "a list of class indices or class names"}[kind]
         raise ReportError(f"{where} = {value!r}; expected {expected}") from None
 

@@ -310,3 +310,14 @@ def test_operating_point_of_an_always_answering_run_equals_the_thresholded_run()
     for key in ("precision", "recall", "recall_paper", "f1", "f1_paper", "tp", "fp", "fn", "tn"):
         assert op[key] == cut.summary[key], key
     assert full.operating_point(1.5, tolerance=3)["tp"] == cut.recompute(tolerance=3).summary["tp"]
+
+
+@pytest.mark.parametrize(("field", "value"), [
+    ("ranking", [0, 2**64 - 1]), ("ranking", np.array([2**64 - 1], dtype=np.uint64)),
+    ("positives", [2**64 - 1]), ("answer", np.uint64(2**64 - 1)), ("episode", 2**70), ("query", 2**63),
+])
+def test_integers_past_int64_are_refused_before_any_cast(field, value):
+    """Issue 21, item 7: a uint64 ``2**64 - 1`` must not become -1 (padding, abstain) nor an OverflowError."""
+    rec = {"episode": 0, "query": 0, "answer": 0, "confidence": 1.0, "positives": [0], field: value}
+    with pytest.raises(ReportError, match=f"record 0 field '{field}'.*expected .*64-bit integer"):
+        Report.from_records([rec], n_db=2)

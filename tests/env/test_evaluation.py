@@ -149,6 +149,12 @@ class BadAnswers(Localizer):
     (Answer(1, 1.0, scenes=["moon"]), "LocalizerError", "not a scene class"),
     ((1, 1.0), "LocalizerError", "expected a placebench.Answer"),
     (Answer(1, 1.0, ranking=[0.5]), "LocalizerError", "ranking"),
+    # issue 21, item 7: range checked before any cast (2**64-1 must not become -1 padding)
+    (Answer(1, 1.0, ranking=np.array([0, 2**64 - 1], dtype=np.uint64)), "InvalidActionError",
+     r"Answer\.ranking\[1\] = 18446744073709551615 is out of range"),
+    (Answer(1, 1.0, ranking=np.array([2**63], dtype=np.uint64)), "InvalidActionError", "out of range"),
+    (Answer(1, 1.0, scenes=[np.uint64(2**64 - 1)]), "InvalidActionError", r"Answer\.scenes\[0\] = 1844"),
+    (Answer(1, 1.0, scenes=[2**70]), "InvalidActionError", "out of range"),
 ])
 def test_bad_answers_fail_loudly(episode, answer, error, needle):
     with pytest.raises(EvaluationInterrupted, match=needle) as err:
