@@ -20,10 +20,14 @@ A *set* of files that only make sense together (a report's ``queries.csv``, ``me
   exactly as they were;
 - a reader takes the folder's files when they are consistent (the caller's ``check``: for a report, the
   hashes ``summary.json`` names), else the journal's (a save in progress or killed half-way: the old set,
-  complete); when neither is, it reads again only if the bytes changed under it, so a hand-edited file is
-  reported, never retried. Each file is read once; the caller parses the bytes it checked.
+  complete), but only a journal made for this very folder: it records the folder's device and inode
+  (``.placebench-folder``), which a copied, unpacked or hand-made folder does not share. When neither is
+  consistent, it reads again only if the bytes changed under it, so a hand-edited file is reported, never
+  retried. Each file is read once; the caller parses the bytes it checked.
 
-So at every instant, SIGKILL and power loss included, a reader finds the old set or the new one. Temporary
+So at every instant, SIGKILL and power loss included, a reader finds the old set or the new one; and a folder
+someone sent is exactly its visible files: a hidden ``.placebench-previous/`` in it is never read in their
+place (the error mentions it), and the next save into the folder discards it. Temporary
 names (``.placebench-previous``, ``.placebench-staging-*``, ``.placebench-done-*``, ``.NAME.*.tmp``) exist only
 during a save; those of a killed save are rolled back and removed by the next save into the folder.
 
@@ -57,6 +61,8 @@ __all__ = ["LOCK_NAME", "PREVIOUS_NAME", "atomic_file", "atomic_path", "atomic_w
 LOCK_NAME = ".placebench.lock"
 #: rollback journal of :func:`replace_files`: the previous set of files, complete, while a save runs
 PREVIOUS_NAME = ".placebench-previous"
+#: inside the journal: the device and inode of the folder it was made for (see :func:`_own_journal`)
+JOURNAL_OWNER_NAME = ".placebench-folder"
 _STAGING_PREFIX = ".placebench-staging-"
 _DONE_PREFIX = ".placebench-done-"
 #: how often :func:`read_files` reads again while the bytes keep changing under it
@@ -286,10 +292,13 @@ def _restore(folder: Path, previous: Path, names: Sequence[str]) -> None:
 def _recover(folder: Path, names: Sequence[str], check: Check) -> None:
     """Under the lock: finish what a killed save left (journal, staging folders, temporary files)."""
     previous = folder / PREVIOUS_NAME
-    if previous.is_dir():
-        if check(folder, _read_set(folder, names)) is not None:  # killed half-way: roll back
-            _restore(folder, previous, names)
-        _remove_tree(previous)  # else it had completed: its journal is stale
+    if previous.is_dir() or previous.is_symlink():
+        if _own_journal(folder, previous) and check(folder, _read_set(folder, names)) is not None:
+            _restore(folder, previous, names)  # killed half-way: roll back
+        if previous.is_symlink():
+            previous.unlink()
+        else:
+            _remove_tree(previous)  # it had completed (a stale journal), or it was not this folder's
     for entry in folder.iterdir():
         stale = entry.name.startswith((_STAGING_PREFIX, _DONE_PREFIX)) or any(
             entry.name.startswith(f".{n}.") and entry.name.endswith((".tmp", ".restore")) for n in names)
@@ -323,6 +332,7 @@ def replace_files(directory: str | os.PathLike[str], files: Mapping[str, bytes],
             for name in names:
                 if (folder / name).exists():
                     _link_or_copy(folder / name, staging / name)
+            (staging / JOURNAL_OWNER_NAME).write_bytes(_folder_id(folder))
             _fsync_dir(staging)
             os.rename(staging, previous)  # the journal exists, whole, from here on
         except BaseException:
@@ -352,8 +362,9 @@ def read_files(directory: str | os.PathLike[str], names: Sequence[str], *,
     parses exactly what was checked. The folder's own files are taken when consistent; otherwise those of
     the rollback journal (a save in progress or killed: the previous, complete set). When neither is
     consistent, the folder is read again only if its bytes changed meanwhile (a writer was active); if they
-    did not, ``check``'s exception for the folder is raised. No lock is taken: readers never block
-    writers, nor each other.
+    did not, ``check``'s exception for the folder is raised. Only a journal :func:`replace_files` made for
+    this very folder is read (:func:`_own_journal`); any other (a copied or hand-made folder) only adds a
+    note to the error. No lock is taken: readers never block writers, nor each other.
     """
     folder = Path(directory)
     seen: dict[str, bytes | None] | None = None
@@ -363,11 +374,42 @@ def read_files(directory: str | os.PathLike[str], names: Sequence[str], *,
         if problem is None:
             return folder, current
         previous = folder / PREVIOUS_NAME
-        if previous.is_dir():
+        journal_present = previous.is_dir()
+        if journal_present and _own_journal(folder, previous):
             journal = _read_set(previous, names)
             if check(previous, journal) is None:
                 return previous, journal
         if current == seen:
-            raise problem
+            raise _interrupted(problem, folder) if journal_present else problem
         seen = current
     raise problem
+
+
+def _folder_id(folder: Path) -> bytes:
+    st = os.stat(folder)
+    return f"{st.st_dev}:{st.st_ino}\n".encode()
+
+
+def _own_journal(folder: Path, previous: Path) -> bool:
+    """Whether ``previous`` is the journal :func:`replace_files` made for ``folder`` itself: its
+    ``.placebench-folder`` names this folder's device and inode (a copy, an unpacked archive or a hand-made
+    folder has other ones, or none), and it is a real folder, not a link to one elsewhere."""
+    try:
+        if previous.is_symlink():
+            return False
+        return (previous / JOURNAL_OWNER_NAME).read_bytes() == _folder_id(folder)
+    except OSError:
+        return False
+
+
+def _interrupted(problem: Exception, folder: Path) -> Exception:
+    """``problem`` (same type) with a note that a rollback journal is present and why it is not read."""
+    if _own_journal(folder, folder / PREVIOUS_NAME):
+        return problem  # the folder's own journal was read and is inconsistent too: the problem says it all
+    note = (f"; the hidden {folder / PREVIOUS_NAME} was not made by a save into this folder (a copied, "
+            f"unpacked or hand-made folder), so placebench does not read it in place of the visible files")
+    try:
+        out = type(problem)(f"{problem}{note}")
+    except Exception:  # an exception type with another constructor: keep it as it was
+        return problem
+    return out

@@ -314,3 +314,36 @@ def test_latency_columns_from_the_step_breakdown(tmp_path):
     assert list(table.columns).count("step_ms_p50") == 1  # asked for: not repeated among the tail columns
     with pytest.raises(UnknownNameError, match="network_ms_p50"):
         LB.leaderboard([tmp_path], metrics=["network_ms_p99"])
+
+
+@pytest.mark.parametrize("how", ["hand-made", "copied-from-a-killed-save"])
+def test_a_hidden_journal_is_never_ranked_in_place_of_a_damaged_report(two_runs, tmp_path, how):
+    """Issue 21, item 6: a report folder is exactly its visible files. A damaged visible report with a hidden
+    ``.placebench-previous/`` holding another (better) report is refused, naming the folder, and never
+    ranked as that hidden report; the folder's own journal of a killed save is still read (durability)."""
+    import shutil
+
+    from placebench.atomic import JOURNAL_OWNER_NAME, PREVIOUS_NAME, _folder_id
+    from placebench.errors import ReportError
+
+    _, (good_dir, good), (bad_dir, _) = two_runs
+    journal = bad_dir / PREVIOUS_NAME
+    journal.mkdir()
+    for name in ("queries.csv", "metadata.json", "summary.json"):
+        (journal / name).write_bytes((good_dir / name).read_bytes())
+    if how == "copied-from-a-killed-save":
+        (journal / JOURNAL_OWNER_NAME).write_bytes(_folder_id(bad_dir))  # bad_dir's own journal...
+        copy = tmp_path / "sent" / bad_dir.name
+        shutil.copytree(bad_dir, copy)  # ...in a copy of the folder, sent to someone else
+        shutil.rmtree(bad_dir)
+        bad_dir = copy
+    queries = bad_dir / "queries.csv"
+    queries.write_bytes(queries.read_bytes() + b"0\n")  # the visible report is damaged
+    with pytest.raises(ReportError, match=r"SHA-256 does not match.*not made by a save into this folder"):
+        Report.load(bad_dir)
+    with pytest.warns(LB.SkippedRunWarning, match=r"skipped: .*not made by a save into this folder"):
+        table = LB.leaderboard([bad_dir, good_dir], skip_invalid=True)
+    assert list(table["localizer"]) == ["good"]
+    # the folder's own journal (a save killed half-way on this machine) is still what a load reads
+    (bad_dir / PREVIOUS_NAME / JOURNAL_OWNER_NAME).write_bytes(_folder_id(bad_dir))
+    assert Report.load(bad_dir) == good

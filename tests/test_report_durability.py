@@ -116,6 +116,9 @@ def test_a_save_killed_before_any_step_leaves_the_old_or_the_new_report(tmp_path
     def crash_image(k, name):  # what a SIGKILL before this call leaves on disk
         image = tmp_path / f"killed-before-{k:02d}-{name}"
         shutil.copytree(target, image, symlinks=True)
+        journal_owner = image / atomic.PREVIOUS_NAME / atomic.JOURNAL_OWNER_NAME
+        if journal_owner.is_file():  # the copy stands for the folder itself: its journal names the image
+            journal_owner.write_bytes(atomic._folder_id(image))
         images.append(image)
 
     with monkeypatch.context() as m:
