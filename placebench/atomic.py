@@ -40,6 +40,7 @@ from __future__ import annotations
 import errno
 import os
 import shutil
+import stat
 import tempfile
 import uuid
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -254,14 +255,44 @@ def _link_or_copy(src: Path, dst: Path) -> None:
         _fsync(dst)
 
 
-def _read_set(folder: Path, names: Sequence[str]) -> dict[str, bytes | None]:
+#: ``limit(name, files read so far) -> the most bytes to read of name`` (see :func:`read_files`)
+Limit = Callable[[str, Mapping[str, "bytes | None"]], "int | None"]
+
+
+def _read_regular(path: Path, limit: int | None) -> bytes:
+    """The bytes of the regular file ``path``, at most ``limit + 1`` of them (so a file longer than its limit
+    is seen to be, without reading it all). Anything else (a FIFO, a device such as ``/dev/zero`` behind a
+    link, a folder) raises ``OSError`` before a byte is read: opened non-blocking, so a FIFO cannot hang."""
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    try:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            kind = ("a FIFO" if stat.S_ISFIFO(mode) else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode)
+                    else "a folder" if stat.S_ISDIR(mode) else "a socket" if stat.S_ISSOCK(mode) else "not a file")
+            raise OSError(errno.EINVAL, f"{kind}, not a regular file; only plain files are read", str(path))
+        chunks, left = [], (limit + 1 if limit is not None else -1)
+        while left:
+            chunk = os.read(fd, min(left, 1 << 20) if left > 0 else 1 << 20)
+            if not chunk:
+                break
+            chunks.append(chunk)
+            if left > 0:
+                left -= len(chunk)
+        return b"".join(chunks)
+    finally:
+        os.close(fd)
+
+
+def _read_set(folder: Path, names: Sequence[str], limit: Limit | None = None) -> dict[str, bytes | None]:
+    """Each of ``names`` in ``folder`` (``None``: absent), the committing file (the last) first, so that
+    ``limit`` can size the others from it."""
     out: dict[str, bytes | None] = {}
-    for name in names:
+    for name in reversed(names):
         try:
-            out[name] = (folder / name).read_bytes()
+            out[name] = _read_regular(folder / name, None if limit is None else limit(name, out))
         except FileNotFoundError:
             out[name] = None
-    return out
+    return {name: out[name] for name in names}
 
 
 def _remove_tree(path: Path) -> None:
@@ -355,7 +386,7 @@ def replace_files(directory: str | os.PathLike[str], files: Mapping[str, bytes],
 
 
 def read_files(directory: str | os.PathLike[str], names: Sequence[str], *,
-               check: Check) -> tuple[Path, dict[str, bytes | None]]:
+               check: Check, limit: Limit | None = None) -> tuple[Path, dict[str, bytes | None]]:
     """Read a set of files written by :func:`replace_files`: ``(folder read, {name: bytes or None})``.
 
     Each file is read once per attempt and the bytes returned are those ``check`` passed, so the caller
@@ -365,18 +396,22 @@ def read_files(directory: str | os.PathLike[str], names: Sequence[str], *,
     did not, ``check``'s exception for the folder is raised. Only a journal :func:`replace_files` made for
     this very folder is read (:func:`_own_journal`); any other (a copied or hand-made folder) only adds a
     note to the error. No lock is taken: readers never block writers, nor each other.
+
+    Only regular files are read (a FIFO, a device or a folder under one of ``names`` raises ``OSError``
+    naming it, without blocking), and at most ``limit(name, files read so far) + 1`` bytes of each (``None``:
+    no limit); the last of ``names`` is read first, so ``limit`` can take the others' sizes from it.
     """
     folder = Path(directory)
     seen: dict[str, bytes | None] | None = None
     for _ in range(READ_ATTEMPTS):
-        current = _read_set(folder, names)
+        current = _read_set(folder, names, limit)
         problem = check(folder, current)
         if problem is None:
             return folder, current
         previous = folder / PREVIOUS_NAME
         journal_present = previous.is_dir()
         if journal_present and _own_journal(folder, previous):
-            journal = _read_set(previous, names)
+            journal = _read_set(previous, names, limit)
             if check(previous, journal) is None:
                 return previous, journal
         if current == seen:

@@ -20,6 +20,9 @@ this layout and are all-or-nothing at every instant: while a save runs, the prev
 complete in ``dir/.placebench-previous/`` (a rollback journal, hard links), and a load that finds the
 three public files inconsistent (a save half-way, or killed: SIGKILL, power loss) reads the journal, i.e.
 the previous report; the next save into ``dir`` rolls such a killed save back and removes its leftovers.
+Only the journal made for this very folder is read (it records the folder's device and inode): a report
+folder someone sent or copied is exactly its visible files. Only regular files are read, each at most the
+size ``summary.json`` records for it (a FIFO or a link to ``/dev/zero`` is refused, never read).
 So a reader sees the previous report or the new one, never a mix, and code that reads ``dir/*.json``
 directly sees plain files. One writer per folder: a second concurrent save raises
 :class:`placebench.errors.FolderLockedError` naming the folder (``fcntl.flock`` on
@@ -62,6 +65,7 @@ import pandas as pd
 from placebench import metrics as M
 from placebench.atomic import atomic_write, read_files, replace_files
 from placebench.errors import MetricInputError, ReportError
+from placebench.report_schema import check_depth, check_metadata, parse_json
 
 FORMAT = "placebench-report"
 FORMAT_VERSION = 1
@@ -174,7 +178,9 @@ class Report:
         self.n_db = int(n_db)
         self.tolerance = None if tolerance is None else int(tolerance)
         self.queries = self._normalise(queries)
+        check_depth(dict(metadata or {}), "metadata")
         md = _jsonable(dict(metadata or {}), "metadata")
+        check_metadata(md, "metadata")
         _check_completeness(md, "metadata")
         md.setdefault("placebench_version", _version())
         gt = md.setdefault("ground_truth", {})
@@ -450,17 +456,13 @@ class Report:
         (:func:`placebench.atomic.read_files`). Never writes.
         """
         try:
-            d, raw = read_files(directory, _REPORT_FILES, check=_check_files)
+            d, raw = read_files(directory, _REPORT_FILES, check=_check_files, limit=_size_limit)
         except OSError as exc:
             raise ReportError(f"{exc.filename or directory}: cannot be read ({exc.strerror or exc})") from None
         summary = _summary_fields(d, raw)
         n_db, tol, n_rows, stored = (summary[k] for k in ("n_db", "tolerance", "n_rows", "metrics"))
-        try:
-            metadata = json.loads(raw[METADATA_FILE])  # type: ignore[arg-type]
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise ReportError(f"{d / METADATA_FILE}: not valid JSON ({exc})") from None
-        if not isinstance(metadata, dict):
-            raise ReportError(f"{d / METADATA_FILE}: expected a JSON object at the top level")
+        metadata = parse_json(raw[METADATA_FILE], str(d / METADATA_FILE))  # type: ignore[arg-type]
+        check_metadata(metadata, str(d / METADATA_FILE))
         _check_completeness(metadata, d / METADATA_FILE)
         table = _read_queries(d / QUERIES_FILE, raw[QUERIES_FILE])  # type: ignore[arg-type]
         if len(table) != n_rows:
@@ -605,13 +607,27 @@ _REPORT_FILES = (QUERIES_FILE, METADATA_FILE, SUMMARY_FILE)  # writing order: su
 def _read_json(path: Path, data: bytes | None) -> dict[str, Any]:
     if data is None:
         raise ReportError(f"{path}: not found; expected a report directory written by Report.save")
-    try:
-        obj = json.loads(data)
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ReportError(f"{path}: not valid JSON (truncated or hand-edited?): {exc}") from None
+    obj = parse_json(data, str(path))
     if not isinstance(obj, dict):
         raise ReportError(f"{path}: expected a JSON object at the top level, got {type(obj).__name__}")
     return obj
+
+
+#: the largest ``summary.json`` read (the runner writes a few kilobytes)
+MAX_SUMMARY_BYTES = 16 << 20
+
+
+def _size_limit(name: str, read: Mapping[str, bytes | None]) -> int:
+    """How many bytes of ``name`` a load reads: ``summary.json`` up to :data:`MAX_SUMMARY_BYTES`; the others
+    up to the size ``summary.json`` records for them (``files.<name>.bytes``), so a file that is larger, or a
+    link to an endless one, is never read whole (its hash then fails to match); 0 when it records none."""
+    if name == SUMMARY_FILE:
+        return MAX_SUMMARY_BYTES
+    try:
+        size = json.loads(read.get(SUMMARY_FILE) or b"")["files"][name]["bytes"]
+    except (ValueError, TypeError, KeyError, IndexError, RecursionError):
+        return 0
+    return size if type(size) is int and size >= 0 else 0
 
 
 def _summary_fields(d: Path, raw: Mapping[str, bytes | None]) -> dict[str, Any]:
@@ -641,8 +657,15 @@ def _check_files(d: Path, raw: Mapping[str, bytes | None]) -> ReportError | None
         data = raw[name]
         if data is None:
             return ReportError(f"{d / name}: missing (summary.json names it); the report directory is incomplete")
-        want = files.get(name, {}).get("sha256") if isinstance(files.get(name), dict) else None
-        if want != _sha256(data):
+        entry = files.get(name) if isinstance(files.get(name), dict) else {}
+        size = entry.get("bytes")
+        if type(size) is not int or size < 0:
+            return ReportError(f"{d / SUMMARY_FILE}: field files.{name}.bytes = {size!r}; expected the size of "
+                               f"{name} in bytes")
+        if len(data) > size:
+            return ReportError(f"{d / name}: larger than the {size} bytes {SUMMARY_FILE} records for it (file "
+                               f"edited or replaced, or a link to another file); only that much was read")
+        if entry.get("sha256") != _sha256(data):
             return ReportError(f"{d / name}: its SHA-256 does not match field files.{name}.sha256 in "
                                f"{d / SUMMARY_FILE} (file edited, or written by another save)")
     return None

@@ -197,17 +197,17 @@ def test_load_parses_the_bytes_it_hashed(tmp_path, monkeypatch, reports):
     old.save(target)
     other = tmp_path / "other"
     new.save(other)
-    real = type(target).read_bytes
+    real = atomic._read_regular
     swapped = []
 
-    def read_then_swap(self):
-        data = real(self)
-        if self.name == "queries.csv" and not swapped:
-            swapped.append(self)
+    def read_then_swap(path, limit):
+        data = real(path, limit)
+        if path.name == "queries.csv" and not swapped:
+            swapped.append(path)
             (target / "queries.csv").write_bytes((other / "queries.csv").read_bytes())
         return data
 
-    monkeypatch.setattr(type(target), "read_bytes", read_then_swap)
+    monkeypatch.setattr(atomic, "_read_regular", read_then_swap)
     assert Report.load(target) == old
     assert swapped
 

@@ -153,3 +153,53 @@ def test_sweep_spec_import_path_admits_localizers_and_declared_factories():
         return None
 
     assert not is_localizer_factory(plain) and is_localizer_factory(declare_factory(plain))
+
+
+# --- resource exhaustion --------------------------------------------------------------------------------------
+def _saved_report(path: Path) -> Path:
+    from placebench.report import Report
+
+    recs = [{"episode": 0, "query": i, "answer": i, "confidence": 1.0, "positives": [i]} for i in range(4)]
+    Report.from_records(recs, n_db=4, metadata={"localizer": {"name": "toy"}}).save(path)
+    return path
+
+
+def _load_in_child(run: Path) -> str:
+    """``Report.load(run)`` in a fresh interpreter with a time and memory limit: returns what it printed, so a
+    hang or a memory blow-up fails the test instead of the test run."""
+    code = ("import resource, sys\nresource.setrlimit(resource.RLIMIT_AS, (2 << 30, 2 << 30))\n"
+            "from placebench.report import Report\n"
+            f"try:\n    Report.load({str(run)!r})\nexcept Exception as e:\n    print(type(e).__name__, e)\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    return done.stdout + done.stderr
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "mkfifo"), reason="needs FIFOs")
+def test_a_fifo_report_file_does_not_hang_the_reader(tmp_path):
+    """Threat: ``queries.csv`` is a FIFO (named pipe): opening it to read blocks forever, and every
+    ``placebench leaderboard`` over the folder hangs. Only regular files are read, opened without blocking."""
+    import os
+
+    run = _saved_report(tmp_path / "run")
+    (run / "queries.csv").unlink()
+    os.mkfifo(run / "queries.csv")
+    out = _load_in_child(run)
+    assert out.startswith("ReportError") and "queries.csv" in out and "a FIFO, not a regular file" in out
+
+
+def test_a_link_to_an_endless_file_does_not_exhaust_memory(tmp_path):
+    """Threat: ``queries.csv`` is a link to ``/dev/zero`` (or to a huge file): reading it whole exhausts
+    memory. A device is refused as not a regular file, and no file is read past the size ``summary.json``
+    records for it."""
+    run = _saved_report(tmp_path / "run")
+    (run / "queries.csv").unlink()
+    (run / "queries.csv").symlink_to("/dev/zero")
+    out = _load_in_child(run)
+    assert out.startswith("ReportError") and "queries.csv" in out and "a device, not a regular file" in out
+    big = tmp_path / "big.csv"
+    with big.open("wb") as f:
+        f.truncate(3 << 30)  # sparse: 3 GiB of zeros, more than the child may allocate
+    (run / "queries.csv").unlink()
+    (run / "queries.csv").symlink_to(big)
+    out = _load_in_child(run)
+    assert out.startswith("ReportError") and "larger than the" in out and "queries.csv" in out
