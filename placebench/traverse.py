@@ -33,17 +33,59 @@ POSITION_COLUMNS = ("east", "north")
 FrameFunction = Callable[[int], np.ndarray]
 
 
+#: Pillow modes of 16-bit unsigned pixels (16-bit grayscale PNG and TIFF)
+SIXTEEN_BIT_MODES = ("I;16", "I;16L", "I;16B", "I;16N")
+#: Pillow modes whose pixels have no fixed range (32-bit integers, floats): refused rather than guessed
+UNSCALED_MODES = {"I": "32-bit integer", "F": "32-bit float"}
+
+
+def _is_sixteen_bit(img: Image.Image) -> bool:
+    # Pillow before 10 opened 16-bit grayscale PNGs as mode "I"; a PNG cannot hold 32-bit pixels
+    return img.mode in SIXTEEN_BIT_MODES or (img.mode == "I" and img.format == "PNG")
+
+
+def mode_note(img: Image.Image) -> str | None:
+    """What decoding does to ``img``'s pixel format when it is not plain 8-bit (``None`` otherwise), for
+    ``placebench data verify``: 16-bit grayscale is scaled to 8 bits; 32-bit and float pixels are refused."""
+    if _is_sixteen_bit(img):
+        return f"mode {img.mode} (16-bit grayscale): scaled to 8 bits (v * 255 / 65535, rounded) when decoded"
+    if img.mode in UNSCALED_MODES:
+        return f"mode {img.mode} ({UNSCALED_MODES[img.mode]} pixels): refused when decoded (no fixed range)"
+    return None
+
+
+def to_rgb8(img: Image.Image, path: str | os.PathLike[str]) -> Image.Image:
+    """``img`` as 8-bit RGB. 16-bit grayscale is scaled (``round(v * 255 / 65535)``), never clipped:
+    Pillow's own ``convert("RGB")`` clips every value above 255 to white. 32-bit integer and float pixels
+    have no fixed range and raise :class:`ImageDecodeError` naming the file and the mode."""
+    if _is_sixteen_bit(img):
+        values = np.asarray(img).astype(np.int64)
+        if values.min(initial=0) < 0 or values.max(initial=0) > 65535:
+            raise ImageDecodeError(f"cannot decode image {os.fspath(path)!r}: mode {img.mode} pixels outside "
+                                   f"the 16-bit range [0, 65535]")
+        grey = ((values * 255 + 32767) // 65535).astype(np.uint8)
+        return Image.fromarray(grey, "L").convert("RGB")
+    if img.mode in UNSCALED_MODES:
+        raise ImageDecodeError(f"cannot decode image {os.fspath(path)!r}: mode {img.mode} "
+                               f"({UNSCALED_MODES[img.mode]} pixels) has no fixed range to map to 8 bits; "
+                               f"save it with 8 or 16 bits per channel")
+    return img.convert("RGB")
+
+
 def decode_image(path: str | os.PathLike[str], size: tuple[int, int] | None = None) -> np.ndarray:
     """Decode one image file to an RGB uint8 array ``H x W x 3``, resized to ``size = (H, W)`` if given.
 
-    Resizing is bilinear to exactly ``size`` (no crop); raises :class:`ImageDecodeError` naming the file.
+    Resizing is bilinear to exactly ``size`` (no crop); 16-bit grayscale is scaled to 8 bits
+    (:func:`to_rgb8`); raises :class:`ImageDecodeError` naming the file.
     """
     try:
         with Image.open(path) as img:
-            img = img.convert("RGB")
+            img = to_rgb8(img, path)
             if size is not None and (img.height, img.width) != tuple(size):
                 img = img.resize((int(size[1]), int(size[0])), Image.Resampling.BILINEAR)
             return np.asarray(img, dtype=np.uint8)
+    except ImageDecodeError:  # to_rgb8's refusal, already naming the file (an OSError: caught first)
+        raise
     except FileNotFoundError as exc:
         raise DatasetNotFoundError(f"image file {os.fspath(path)!r} does not exist") from exc
     except Image.DecompressionBombError as exc:

@@ -169,3 +169,25 @@ def test_large_traverse_is_cheap(tmp_path):
     assert len(t) == 250_000 and t.positions.shape == (250_000, 2)
     assert t.metadata.memory_usage(deep=False).sum() < 250_000 * 8 * 4
     assert len(t.subset(np.arange(0, 250_000, 1000))) == 250
+
+
+def test_sixteen_bit_grayscale_is_scaled_not_clipped(tmp_path):
+    """Issue 21, item 4: a 16-bit PNG (Pillow mode I;16) of mean 92.5 * 257 decodes to mean 92.5, not ~250
+    (Pillow's convert("RGB") clips every value above 255 to white); 0 and 65535 map to 0 and 255."""
+    values = np.array([[0, 65535], [92 * 257, 93 * 257]], dtype=np.uint16)
+    Image.fromarray(values).save(tmp_path / "g16.png")
+    with Image.open(tmp_path / "g16.png") as img:
+        assert img.mode == "I;16"
+    got = decode_image(tmp_path / "g16.png")
+    assert got.shape == (2, 2, 3) and got.dtype == np.uint8
+    assert got[..., 0].tolist() == [[0, 255], [92, 93]] and (got[..., 0] == got[..., 2]).all()
+    ramp = (np.arange(256 * 8, dtype=np.uint32).reshape(8, 256) * 32 % 65536).astype(np.uint16)
+    Image.fromarray(ramp).save(tmp_path / "ramp.png")
+    expected = np.round(ramp / 257.0)
+    assert np.abs(decode_image(tmp_path / "ramp.png")[..., 1] - expected).max() <= 0.5
+
+
+def test_float_and_32_bit_pixels_are_refused_naming_the_mode(tmp_path):
+    Image.fromarray(np.full((2, 2), 3.5, np.float32)).save(tmp_path / "f.tif")
+    with pytest.raises(ImageDecodeError, match=r"f\.tif'.*mode F \(32-bit float pixels\) has no fixed range"):
+        decode_image(tmp_path / "f.tif")

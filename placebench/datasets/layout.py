@@ -20,7 +20,7 @@ from tqdm import tqdm
 
 from placebench.datasets.manifest import Manifest, get_manifest, resolve_callable
 from placebench.errors import ManifestError, UnknownNameError
-from placebench.traverse import IMAGE_SUFFIXES
+from placebench.traverse import IMAGE_SUFFIXES, mode_note, to_rgb8
 
 #: problem kinds, in the order the CLI prints them
 PROBLEM_KINDS = ("manifest", "root", "missing", "extra", "count", "undecodable", "labels", "mismatch")
@@ -104,7 +104,14 @@ def traverse_layout(manifest: Manifest, root: Path) -> Layout:
 
 
 def decode_problem(path: Path) -> str | None:
-    """``None`` if ``path`` decodes as an image, else the decoder's complaint.
+    """``None`` if ``path`` decodes as an image, else the decoder's complaint (see :func:`decode_check`)."""
+    return decode_check(path)[0]
+
+
+def decode_check(path: Path) -> tuple[str | None, str | None]:
+    """``(problem, note)`` for the image ``path``: the decoder's complaint (``None``: it decodes as placebench
+    decodes it) and what decoding does to a pixel format that is not plain 8-bit (``None``: nothing), e.g.
+    16-bit grayscale scaled to 8 bits (:func:`placebench.traverse.mode_note`).
 
     JPEGs are decoded at reduced scale (Pillow's ``draft``), which still reads every byte of the stream, so
     truncated or corrupt files are found at a fraction of the cost of a full decode.
@@ -113,9 +120,11 @@ def decode_problem(path: Path) -> str | None:
         with Image.open(path) as img:
             img.draft("RGB", (64, 64))
             img.load()
+            note = mode_note(img)
+            to_rgb8(img, path)
     except Exception as exc:
-        return f"{type(exc).__name__}: {exc}"
-    return None
+        return f"{type(exc).__name__}: {exc}", None
+    return None, note
 
 
 def _listing(folder: Path, recursive: bool) -> set[str]:
@@ -126,9 +135,11 @@ def _listing(folder: Path, recursive: bool) -> set[str]:
 
 
 def check_groups(groups: Iterable[FileGroup], *, decode: bool = True, progress: bool = True,
-                 workers: int = 4) -> tuple[list[Problem], dict[str, tuple[int, int]]]:
-    """Check each group on disk; returns the problems and ``part -> (found, expected)`` counts."""
+                 workers: int = 4) -> tuple[list[Problem], dict[str, tuple[int, int]], list[Problem]]:
+    """Check each group on disk; returns the problems, ``part -> (found, expected)`` counts and notes (an
+    image's pixel format that decoding converts, kind ``"mode"``)."""
     problems: list[Problem] = []
+    notes: list[Problem] = []
     counts: dict[str, tuple[int, int]] = {}
     to_decode: list[tuple[str, Path]] = []
     for g in groups:
@@ -160,12 +171,14 @@ def check_groups(groups: Iterable[FileGroup], *, decode: bool = True, progress: 
             to_decode.extend((g.part, p) for p in present)
     if to_decode:
         with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-            results = pool.map(lambda item: decode_problem(item[1]), to_decode, chunksize=64)
-            for (part, path), err in tqdm(zip(to_decode, results), total=len(to_decode), desc="decoding",
-                                          unit="img", disable=not progress, leave=False):
+            results = pool.map(lambda item: decode_check(item[1]), to_decode, chunksize=64)
+            for (part, path), (err, note) in tqdm(zip(to_decode, results), total=len(to_decode), desc="decoding",
+                                                  unit="img", disable=not progress, leave=False):
                 if err is not None:
                     problems.append(Problem("undecodable", str(path), err, part))
-    return problems, counts
+                if note is not None:
+                    notes.append(Problem("mode", str(path), note, part))
+    return problems, counts, notes
 
 
 def part_names(manifest: Manifest) -> list[str]:
@@ -215,6 +228,6 @@ def verify(dataset: str | Manifest, root: str | os.PathLike[str], *, part: str |
     layout: Layout = layout_fn(manifest, root)
     groups = [g for g in layout.groups if _selects(part, g.part)]
     pre = [p for p in layout.problems if _selects(part, p.part) or not p.part]
-    found, counts = check_groups(groups, decode=decode, progress=progress)
-    notes = [n for n in layout.notes if _selects(part, n.part) or not n.part]
+    found, counts, mode_notes = check_groups(groups, decode=decode, progress=progress)
+    notes = [n for n in layout.notes if _selects(part, n.part) or not n.part] + mode_notes
     return VerifyReport(manifest.name, root, problems + pre + found, counts, notes)

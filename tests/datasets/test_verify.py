@@ -180,3 +180,24 @@ def test_pittsburgh_full_size_test_split(name, tmp_path, image_writer):
     report = verify(name, root, part="test", progress=False)
     assert report.ok, report.problems[:5]
     assert report.counts["test/database"] == (test.n_db, test.n_db)
+
+
+def test_verify_reports_the_mode_of_a_16_bit_image(gardens_point_tree, capsys):
+    """Issue 21, item 4: ``data verify`` says which images are 16-bit (and that they are scaled to 8 bits),
+    and refuses images whose pixels have no fixed range."""
+    from PIL import Image
+
+    sixteen = gardens_point_tree / "day_left" / "Image005.jpg"
+    sixteen.unlink()
+    Image.fromarray(np.full((6, 8), 40000, np.uint16)).save(sixteen, format="PNG")
+    floats = gardens_point_tree / "day_left" / "Image006.jpg"
+    floats.unlink()
+    Image.fromarray(np.full((6, 8), 0.5, np.float32)).save(floats, format="TIFF")
+    report = verify("gardens_point", gardens_point_tree, part="day_left", progress=False)
+    assert _kinds(report) == {"undecodable": {str(floats)}}
+    assert "mode F" in report.problems[0].detail
+    assert [(n.kind, n.path) for n in report.notes] == [("mode", str(sixteen))]
+    assert "I;16 (16-bit grayscale): scaled to 8 bits" in report.notes[0].detail
+    assert _cli(["data", "verify", "gardens_point", "--root", str(gardens_point_tree), "--part", "day_left"]) == 1
+    out = capsys.readouterr().out
+    assert "16-bit grayscale" in out and str(sixteen) in out
