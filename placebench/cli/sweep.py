@@ -52,9 +52,16 @@ def run(args: argparse.Namespace) -> int:
     if args.status is not None:
         if args.spec is not None or args.out is not None:
             raise EnvConfigError("--status DIR takes no SPEC.toml and no --out")
+        from placebench.errors import FolderLockedError
+        from placebench.sweep.runner import lock_sweep
         from placebench.sweep.state import SweepState, status_text
 
         state = SweepState.load(args.status)
+        try:  # no driver holds the folder: fold its log into sweep.json, so the file is the whole picture
+            with lock_sweep(args.status):
+                SweepState.load(args.status).save(touch=False)
+        except (FolderLockedError, OSError):  # a sweep is running (it writes sweep.json itself) or read-only
+            pass
         sys.stdout.write(status_text(state))
         return 1 if state.counts()["failed"] else 0
     if args.spec is None or args.out is None:

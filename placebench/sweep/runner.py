@@ -7,8 +7,8 @@ Order of work (each step's output is durable before the next starts):
    done already (``resumed``) unless ``overwrite``; the others are to run;
 3. ``DIR/sweep.json`` lists every cell; with ``shards``, databases are extracted first as sharded Ray tasks
    (:func:`placebench.sweep.extraction.extract_sharded`, one per distinct localizer x database);
-4. cells run as Ray tasks (:func:`placebench.sweep.engine.run_cells`); ``sweep.json`` is rewritten as each
-   one starts and ends, a tqdm bar counts them;
+4. cells run as Ray tasks (:func:`placebench.sweep.engine.run_cells`); each one's start and end is one line
+   appended to ``DIR/sweep.log.jsonl`` (O(1), see :mod:`placebench.sweep.state`), a tqdm bar counts them;
 5. ``DIR/leaderboard.md`` and ``DIR/leaderboard.png`` (PR curves per comparable group and a bar chart) are
    written from the done cells' reports (:mod:`placebench.leaderboard`, :mod:`placebench.plots`).
 """
@@ -18,6 +18,7 @@ from __future__ import annotations
 import sys
 import time
 import warnings
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -73,12 +74,34 @@ def run_sweep(spec: SweepSpec, out: str | Path, config: EngineConfig, *, overwri
 
     Failed cells do not raise: they are in :attr:`SweepResult.failed` and ``sweep.json``.
     """
-    from tqdm.auto import tqdm
-
     out = Path(out)
     cells = list(spec.cells)
     check_cells(cells, source=spec.path)
-    out.mkdir(parents=True, exist_ok=True)
+    with lock_sweep(out):
+        return _run_locked(spec, cells, out, config, overwrite=overwrite, shards=shards, progress=progress)
+
+
+def lock_sweep(out: Path) -> ExitStack:
+    """``out``'s writer lock (:func:`placebench.atomic.folder_lock`), taken now and held until the returned
+    stack closes: a second sweep into the same folder is refused at once with
+    :class:`~placebench.errors.FolderLockedError` naming the process that holds it, before it runs a cell or
+    touches ``sweep.json``."""
+    from placebench.atomic import folder_lock
+    from placebench.errors import FolderLockedError
+
+    stack = ExitStack()
+    try:
+        stack.enter_context(folder_lock(out))
+    except FolderLockedError as exc:
+        raise FolderLockedError(f"another sweep is running into {out}: {exc}; wait for it, or watch it with "
+                                f"placebench sweep --status {out}") from None
+    return stack
+
+
+def _run_locked(spec: SweepSpec, cells: list[Cell], out: Path, config: EngineConfig, *, overwrite: bool,
+                shards: int | None, progress: bool) -> SweepResult:
+    from tqdm.auto import tqdm
+
     todo, resumed = [], []
     for cell in cells:
         done, _ = (False, "overwrite") if overwrite else cell_is_done(cell, out / cell.id)
@@ -86,7 +109,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, config: EngineConfig, *, overwri
     engine = start_engine(config)
     state = SweepState.new(out, cells, spec=spec.path, engine=engine)
     for cell in resumed:
-        state.cell(cell.id).update(state="done", resumed=True)
+        state.update(cell.id, state="done", resumed=True, finished=None)
     state.save()
     result = SweepResult(state=state, resumed=[c.id for c in resumed])
     if shards and todo:
@@ -118,7 +141,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, config: EngineConfig, *, overwri
     except BaseException:
         for entry in state.data["cells"]:  # interrupted: what was in flight did not finish
             if entry["state"] == "running":
-                entry["state"] = "pending"
+                state.update(entry["id"], state="pending")
         state.save()
         stop_engine(engine)
         raise

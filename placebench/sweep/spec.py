@@ -11,12 +11,12 @@
     seed = [0, 1]
 
 The keys are those of :data:`KEYS` (one ``placebench run`` each): ``localizer`` (a registered name, or
-``module:attribute`` for a Localizer subclass or declared factory not registered as an entry point), ``args`` (the localizer's
-keyword arguments), ``env`` (a Gymnasium id), ``env_args`` (its keyword arguments), ``protocol``,
-``episodes`` and ``seed``. Everything is checked by :func:`parse_spec` before any cell runs: an unknown
-table or key, a value of the wrong type, an empty axis, a field given twice; :func:`check_cells` then
-checks that every localizer and environment exists and accepts its arguments. Errors are
-:class:`SweepSpecError` naming the file, the key and the value.
+``module:attribute`` for a Localizer subclass or declared factory not registered as an entry point),
+``args`` (the localizer's keyword arguments), ``env`` (a Gymnasium id), ``env_args`` (its keyword
+arguments), ``protocol``, ``episodes`` and ``seed``. Everything is checked by :func:`parse_spec` before any
+cell runs: an unknown table or key, a value of the wrong type, an empty axis, a field given twice;
+:func:`check_cells` then checks that every localizer and environment exists and accepts its arguments.
+Errors are :class:`SweepSpecError` naming the file, the key and the value.
 """
 
 from __future__ import annotations

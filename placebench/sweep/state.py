@@ -1,10 +1,15 @@
 """``DIR/sweep.json``: every cell of a sweep with its state, error and timings, and the engine that ran it.
 
-Written atomically (:func:`placebench.atomic.atomic_write`) at the start of a sweep and again each time a
-cell changes state, so a driver killed at any moment leaves the last consistent picture behind; the reports
-themselves are the truth (a rerun re-checks each one), ``sweep.json`` is the record. Layout::
+Bookkeeping costs O(1) per state change, whatever the grid's size: ``sweep.json`` (the whole plan) is written
+atomically (:func:`placebench.atomic.atomic_write`) when a sweep starts, when it ends or is interrupted, and
+by ``placebench sweep --status`` when no driver holds the folder; between those, each change of one cell
+appends one line to ``DIR/sweep.log.jsonl`` (``{"id": ..., "set": {...}}``). :meth:`SweepState.load` reads
+``sweep.json`` and replays the lines of its own run (the log's first line names the run, as ``sweep.json``'s
+field ``log_run`` does), so a driver killed at any moment leaves the last picture behind: a torn last line is
+ignored, nothing else is. The reports themselves are the truth (a rerun re-checks each one); ``sweep.json``
+is the record. Layout::
 
-    {"format": "placebench-sweep", "format_version": 1, "spec": "grid.toml",
+    {"format": "placebench-sweep", "format_version": 1, "spec": "grid.toml", "log_run": "3f2a...",
      "engine": {"name": "ray", "ray_version": "2.60.1", "address": "local", "resources": {"CPU": 2.0, ...},
                 "max_parallel": 2, "cpus_per_cell": 1, "max_retries": 2},
      "driver": {"pid": 123, "host": "...", "started": "...", "updated": "...", "finished": null},
@@ -21,6 +26,7 @@ from __future__ import annotations
 import json
 import os
 import socket
+import uuid
 from collections.abc import Iterable
 from datetime import datetime, timezone
 from pathlib import Path
@@ -30,38 +36,76 @@ from placebench.atomic import atomic_write
 from placebench.errors import PlacebenchError
 from placebench.sweep.cells import Cell
 
-__all__ = ["FORMAT", "STATES", "STATE_FILE", "SweepState", "SweepStateError", "status_text"]
+__all__ = ["FORMAT", "LOG_FILE", "STATES", "STATE_FILE", "SweepState", "SweepStateError", "status_text"]
 
 FORMAT, FORMAT_VERSION = "placebench-sweep", 1
 STATE_FILE = "sweep.json"
+LOG_FILE = "sweep.log.jsonl"
 STATES = ("pending", "running", "done", "failed")
+#: the fields of a cell entry and the JSON types each may hold (checked on load, so --status names a bad one)
+CELL_FIELDS: dict[str, tuple[type, ...]] = {
+    "id": (str,), "cell": (dict,), "state": (str,), "resumed": (bool,), "error": (str, type(None)),
+    "started": (str, type(None)), "finished": (str, type(None)), "timings": (dict, type(None)),
+    "metrics": (dict, type(None)),
+}
+DRIVER_FIELDS: dict[str, tuple[type, ...]] = {
+    "pid": (int,), "host": (str,), "started": (str, type(None)), "updated": (str, type(None)),
+    "finished": (str, type(None)),
+}
 
 
 class SweepStateError(PlacebenchError, ValueError):
-    """``sweep.json`` is missing or malformed."""
+    """``sweep.json`` (or its log) is missing or malformed; the message names the file and the field."""
 
 
 def _now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
+def _type_ok(value: Any, types: tuple[type, ...]) -> bool:
+    return (bool in types) if isinstance(value, bool) else isinstance(value, types)
+
+
+def _check_entry(entry: Any, where: str) -> None:
+    if not isinstance(entry, dict):
+        raise SweepStateError(f"{where} = {entry!r:.60}; expected an object (one cell)")
+    for key, types in CELL_FIELDS.items():
+        if key not in entry:
+            raise SweepStateError(f"{where}: field {key!r} is missing")
+        if not _type_ok(entry[key], types):
+            raise SweepStateError(f"{where}.{key} = {entry[key]!r:.60}; expected "
+                                  f"{' or '.join(t.__name__.replace('NoneType', 'null') for t in types)}")
+    if entry["state"] not in STATES:
+        raise SweepStateError(f"{where}.state = {entry['state']!r}; expected one of {list(STATES)}")
+
+
 class SweepState:
-    """The in-memory ``sweep.json`` of one sweep directory; :meth:`save` writes it atomically."""
+    """The in-memory ``sweep.json`` of one sweep directory: :meth:`update` records one cell's change in O(1)
+    (one appended log line), :meth:`save` writes the whole file atomically."""
 
     def __init__(self, directory: str | Path, data: dict[str, Any]) -> None:
         self.directory = Path(directory)
         self.data = data
         self._index = {c["id"]: c for c in data["cells"]}
+        self._counts = dict.fromkeys(STATES, 0)
+        for c in data["cells"]:
+            self._counts[c["state"]] += 1
+        self._log: Any = None  # the open log file of the driver (append mode), from the first update
 
     @property
     def path(self) -> Path:
         return self.directory / STATE_FILE
 
+    @property
+    def log_path(self) -> Path:
+        return self.directory / LOG_FILE
+
     @classmethod
     def new(cls, directory: str | Path, cells: Iterable[Cell], *, spec: str, engine: dict[str, Any]) -> SweepState:
         entries = [{"id": c.id, "cell": c.to_dict(), "state": "pending", "resumed": False, "error": None,
                     "started": None, "finished": None, "timings": None, "metrics": None} for c in cells]
-        data = {"format": FORMAT, "format_version": FORMAT_VERSION, "spec": spec, "engine": engine,
+        data = {"format": FORMAT, "format_version": FORMAT_VERSION, "spec": spec, "log_run": uuid.uuid4().hex,
+                "engine": engine,
                 "driver": {"pid": os.getpid(), "host": socket.gethostname(), "started": _now(), "updated": None,
                            "finished": None},
                 "counts": {}, "cells": entries}
@@ -69,6 +113,8 @@ class SweepState:
 
     @classmethod
     def load(cls, directory: str | Path) -> SweepState:
+        """``sweep.json`` of ``directory`` with its log replayed; :class:`SweepStateError` names the file and
+        the field of anything malformed."""
         path = Path(directory) / STATE_FILE
         if not path.is_file():
             raise SweepStateError(f"{path}: no such file; is {directory} a sweep directory (placebench sweep --out)?")
@@ -76,41 +122,117 @@ class SweepState:
             data = json.loads(path.read_text(encoding="utf-8"))
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise SweepStateError(f"{path}: not valid JSON ({exc})") from None
+        except RecursionError:
+            raise SweepStateError(f"{path}: nested too deeply to be a sweep.json") from None
         if not isinstance(data, dict) or data.get("format") != FORMAT:
             raise SweepStateError(f"{path}: field format is not {FORMAT!r}")
         if data.get("format_version") != FORMAT_VERSION:
             raise SweepStateError(f"{path}: field format_version = {data.get('format_version')!r}, expected "
                                   f"{FORMAT_VERSION}")
         cells = data.get("cells")
-        if not isinstance(cells, list) or not all(isinstance(c, dict) and c.get("state") in STATES for c in cells):
-            raise SweepStateError(f"{path}: field cells must be a list of cells with a state in {STATES}")
-        return cls(directory, data)
+        if not isinstance(cells, list):
+            raise SweepStateError(f"{path}: field cells = {cells!r:.60}; expected a list of cells")
+        for i, entry in enumerate(cells):
+            _check_entry(entry, f"{path}: cells[{i}]")
+        ids = [c["id"] for c in cells]
+        if len(set(ids)) != len(ids):
+            twice = next(i for i in ids if ids.count(i) > 1)
+            raise SweepStateError(f"{path}: field cells lists cell {twice!r} twice")
+        driver = data.get("driver")
+        if not isinstance(driver, dict):
+            raise SweepStateError(f"{path}: field driver = {driver!r:.60}; expected an object")
+        for key, types in DRIVER_FIELDS.items():
+            if key in driver and not _type_ok(driver[key], types):
+                raise SweepStateError(f"{path}: field driver.{key} = {driver[key]!r:.60}; expected "
+                                      f"{' or '.join(t.__name__.replace('NoneType', 'null') for t in types)}")
+        if not isinstance(data.get("log_run", ""), str):
+            raise SweepStateError(f"{path}: field log_run = {data['log_run']!r:.60}; expected a string")
+        state = cls(directory, data)
+        state._replay()
+        return state
+
+    def _replay(self) -> None:
+        """Apply this run's lines of the log (see the module docstring)."""
+        run = self.data.get("log_run")
+        if not run or not self.log_path.is_file():
+            return
+        with self.log_path.open("rb") as f:
+            lines = f.read().split(b"\n")
+        if lines and lines[-1] == b"":
+            lines.pop()
+        records = []
+        for n, line in enumerate(lines, 1):
+            try:
+                records.append(json.loads(line))
+            except (json.JSONDecodeError, UnicodeDecodeError, RecursionError):
+                if n == len(lines):  # a line torn by a kill mid-write: the change it began did not happen
+                    break
+                raise SweepStateError(f"{self.log_path}: line {n} is not valid JSON") from None
+        if not records or not isinstance(records[0], dict) or records[0].get("run") != run:
+            return  # another run's log (the sweep.json of this run was written, its log not yet)
+        for n, rec in enumerate(records[1:], 2):
+            where = f"{self.log_path}: line {n}"
+            if isinstance(rec, dict) and "driver" in rec and isinstance(rec["driver"], dict):
+                self.data["driver"].update(rec["driver"])
+                continue
+            if not isinstance(rec, dict) or rec.get("id") not in self._index or not isinstance(rec.get("set"), dict):
+                raise SweepStateError(f"{where}: expected {{\"id\": <a cell of {self.path.name}>, \"set\": {{...}}}}")
+            entry = {**self._index[rec["id"]], **rec["set"]}
+            _check_entry(entry, f"{where} (cell {rec['id']!r})")
+            self._apply(rec["id"], rec["set"])
+            if isinstance(rec.get("t"), str):
+                self.data["driver"]["updated"] = rec["t"]
+
+    def _apply(self, cell_id: str, fields: dict[str, Any]) -> None:
+        entry = self._index[cell_id]
+        if "state" in fields:
+            self._counts[entry["state"]] -= 1
+            self._counts[fields["state"]] += 1
+        entry.update(fields)
 
     def cell(self, cell_id: str) -> dict[str, Any]:
         return self._index[cell_id]
 
     def update(self, cell_id: str, **fields: Any) -> None:
-        """Change one cell's entry (state, error, timings...) and write the file."""
-        entry = self._index[cell_id]
-        entry.update(fields)
+        """Change one cell's entry (state, error, timings...) and append the change to the log: O(1), whatever
+        the number of cells. The log is flushed to the OS at once (a killed driver keeps it); it is fsynced
+        with the next :meth:`save`."""
         if fields.get("state") == "running" and "started" not in fields:
-            entry["started"] = _now()
+            fields["started"] = _now()
         if fields.get("state") in ("done", "failed") and "finished" not in fields:
-            entry["finished"] = _now()
-        self.save()
+            fields["finished"] = _now()
+        self._apply(cell_id, fields)
+        self._append({"id": cell_id, "set": fields, "t": _now()})
+
+    def _append(self, record: dict[str, Any]) -> None:
+        if self._log is None:
+            self._log = self.log_path.open("ab")
+        self._log.write((json.dumps(record, allow_nan=False, separators=(",", ":")) + "\n").encode())
+        self._log.flush()
 
     def counts(self) -> dict[str, int]:
-        out = dict.fromkeys(STATES, 0)
-        for c in self.data["cells"]:
-            out[c["state"]] += 1
-        return out
+        return dict(self._counts)
 
-    def save(self, *, finished: bool = False) -> Path:
+    def save(self, *, finished: bool = False, touch: bool = True) -> Path:
+        """Write the whole ``sweep.json`` atomically and start a fresh log for the changes after it.
+
+        ``touch``: record now as the driver's last update (``False`` for ``--status``, which only folds the
+        log of a stopped driver into the file); ``finished``: the sweep has ended."""
         self.data["counts"] = self.counts()
-        self.data["driver"]["updated"] = _now()
+        if touch:
+            self.data["driver"]["updated"] = _now()
         if finished:
             self.data["driver"]["finished"] = self.data["driver"]["updated"]
-        return atomic_write(self.path, json.dumps(self.data, indent=1, sort_keys=False, allow_nan=False) + "\n")
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+        run = uuid.uuid4().hex
+        self.data["log_run"] = run
+        # sweep.json first (it holds every change so far), then the empty log it names: killed in between,
+        # the old log names another run and is ignored, and nothing is lost
+        path = atomic_write(self.path, json.dumps(self.data, indent=1, sort_keys=False, allow_nan=False) + "\n")
+        atomic_write(self.log_path, json.dumps({"run": run}) + "\n")
+        return path
 
 
 def _driver_alive(driver: dict[str, Any]) -> bool | None:
