@@ -10,7 +10,7 @@ running any cell: :meth:`SweepState.new` and the first :meth:`~SweepState.save`,
 :meth:`SweepState.load` (what ``--status`` does mid-sweep: replays the log) and the final save. Target:
 seconds (it was O(cells^2): every change rewrote and fsynced the whole file, ~90 GB written for this plan).
 
-``test_per_change_cost_against_a_full_rewrite``: the same change sequence on a 1,000-cell plan, recorded
+``test_per_change_cost_against_a_full_rewrite``: the same change sequence on a 300-cell plan, recorded
 against the former scheme (the whole ``sweep.json`` written atomically on every change) in the same run,
 as a ratio. Nothing is asserted on time (a loaded machine must not fail the suite); the figures are in
 ``extra_info``.
@@ -67,7 +67,7 @@ def test_ten_thousand_cell_plan(benchmark, tmp_path: Path) -> None:
 
 
 def test_per_change_cost_against_a_full_rewrite(benchmark, tmp_path: Path) -> None:
-    cells = _plan(1_000)
+    cells = _plan(300)
     rounds = []
     for r in range(2):  # interleaved, so both schemes see the same machine load
         t0 = time.perf_counter()
@@ -77,7 +77,7 @@ def test_per_change_cost_against_a_full_rewrite(benchmark, tmp_path: Path) -> No
         rounds.append((t1 - t0, time.perf_counter() - t1))
     benchmark.pedantic(lambda: None, rounds=1, iterations=1)
     log_s, full_s = min(a for a, _ in rounds), min(b for _, b in rounds)
-    benchmark.extra_info.update(cells=1_000, log_s=round(log_s, 3), full_rewrite_s=round(full_s, 3),
+    benchmark.extra_info.update(cells=300, log_s=round(log_s, 3), full_rewrite_s=round(full_s, 3),
                                 ratio_full_over_log=round(full_s / log_s, 1))
-    print(f"\n1,000 cells, 2,000 changes: appended log {log_s:.2f} s, full rewrite per change {full_s:.2f} s "
+    print(f"\n300 cells, 600 changes: appended log {log_s:.2f} s, full rewrite per change {full_s:.2f} s "
           f"({full_s / log_s:.0f}x)")

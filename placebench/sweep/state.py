@@ -230,9 +230,18 @@ class SweepState:
         self.data["log_run"] = run
         # sweep.json first (it holds every change so far), then the empty log it names: killed in between,
         # the old log names another run and is ignored, and nothing is lost
-        path = atomic_write(self.path, json.dumps(self.data, indent=1, sort_keys=False, allow_nan=False) + "\n")
+        path = atomic_write(self.path, _dump(self.data))
         atomic_write(self.log_path, json.dumps({"run": run}) + "\n")
         return path
+
+
+def _dump(data: dict[str, Any]) -> str:
+    """``data`` as JSON text: the header fields indented, then one line per cell. Each part goes through
+    json's C encoder (``indent`` would switch the whole 10,000-cell file to the pure-Python one)."""
+    head = json.dumps({k: v for k, v in data.items() if k != "cells"}, indent=1, allow_nan=False)
+    cells = ",\n  ".join(json.dumps(c, allow_nan=False) for c in data["cells"])
+    return f'{head[:-2]},\n "cells": [\n  {cells}\n ]\n}}\n' if data["cells"] else \
+        f'{head[:-2]},\n "cells": []\n}}\n'
 
 
 def _driver_alive(driver: dict[str, Any]) -> bool | None:
