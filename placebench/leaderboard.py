@@ -276,11 +276,15 @@ def leaderboard(paths: Iterable[str | os.PathLike[str]], *, metrics: Sequence[st
 
 
 def to_markdown(table: pd.DataFrame, *, floatfmt: str = ".3f") -> str:
-    """A GitHub-flavoured markdown table (no dependency on ``tabulate``); NaN prints as ``-``."""
+    """A GitHub-flavoured markdown table (no dependency on ``tabulate``); NaN prints as ``-``. Text cells are
+    :func:`~placebench.display.printable` (a newline, carriage return or terminal escape in a name is shown
+    escaped) and ``|`` is escaped."""
+    from placebench.display import printable
+
     def cell(v: Any) -> str:
         if isinstance(v, float):
             return "-" if math.isnan(v) else format(v, floatfmt)
-        return str(v).replace("|", "\\|").replace("\n", " ")
+        return printable(v).replace("|", "\\|")
 
     header = [str(c) for c in table.columns]
     body = [[cell(v) for v in row] for row in table.itertuples(index=False)]
@@ -289,6 +293,21 @@ def to_markdown(table: pd.DataFrame, *, floatfmt: str = ".3f") -> str:
              "|" + "|".join("---:" if num else "---" for num in numeric) + "|"]
     lines += ["| " + " | ".join(r) + " |" for r in body]
     return "\n".join(lines) + "\n"
+
+
+def to_csv(table: pd.DataFrame) -> str:
+    """The table as CSV: every text cell quoted (``csv.QUOTE_NONNUMERIC``) and
+    :func:`~placebench.display.printable`, so a name holding a comma, a quote, a newline or a terminal escape
+    stays in its one cell and is shown escaped."""
+    import csv
+
+    from placebench.display import printable
+
+    text = table.copy()
+    for col in text.columns:
+        if not pd.api.types.is_numeric_dtype(text[col]):
+            text[col] = [v if isinstance(v, float) and math.isnan(v) else printable(v) for v in text[col]]
+    return text.to_csv(index=False, lineterminator="\n", quoting=csv.QUOTE_NONNUMERIC)
 
 
 class _CallableModule(types.ModuleType):
@@ -307,4 +326,4 @@ sys.modules[__name__].__class__ = _CallableModule
 __all__ = ["DEFAULT_METRICS", "DEFAULT_SORT", "SkippedRunWarning", "build_table", "check_complete",
            "check_metric_selection", "find_runs",
            "leaderboard",
-           "load_runs", "to_markdown"]
+           "load_runs", "to_csv", "to_markdown"]

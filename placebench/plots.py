@@ -6,9 +6,10 @@ no pyplot global state); PNG files are written atomically (temporary file + ``os
 
 from __future__ import annotations
 
+import functools
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -156,6 +157,24 @@ def _save(fig: Any, path: str | os.PathLike[str]) -> Path:
 _CHAR_IN, _LINE_IN, _HANDLE_IN = 0.072, 0.19, 0.75
 
 
+def plain_text(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """Run ``fn`` (which builds or saves a figure) under :data:`placebench.display.PLAIN_TEXT`: every label
+    it creates is drawn as the literal text, so a ``$...$`` in a dataset or localizer name is neither parsed
+    as mathtext (a malformed expression would crash the plot) nor rendered as maths."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        import matplotlib
+
+        from placebench.display import PLAIN_TEXT
+
+        with matplotlib.rc_context(PLAIN_TEXT):
+            return fn(*args, **kwargs)
+
+    return wrapper
+
+
+@plain_text
 def build_leaderboard_figure(runs: Sequence[tuple[Path, Report]], table: pd.DataFrame, *, metric: str = "max_f1",
                              recall: str = "standard") -> Any:
     """The figure of :func:`leaderboard_figure`, not saved (a ``matplotlib.figure.Figure``).
@@ -196,6 +215,7 @@ def build_leaderboard_figure(runs: Sequence[tuple[Path, Report]], table: pd.Data
     return fig
 
 
+@plain_text
 def leaderboard_figure(runs: Sequence[tuple[Path, Report]], table: pd.DataFrame, path: str | os.PathLike[str], *,
                        metric: str = "max_f1", recall: str = "standard") -> Path:
     """One PNG: a PR-curve panel per comparable group (runs overlaid) and a bar chart of ``metric``
@@ -208,4 +228,4 @@ def leaderboard_figure(runs: Sequence[tuple[Path, Report]], table: pd.DataFrame,
 
 
 __all__ = ["build_leaderboard_figure", "draw_metric_bars", "draw_pr_curves", "fit_label", "fit_labels",
-           "leaderboard_figure", "legend_entries", "run_labels"]
+           "leaderboard_figure", "legend_entries", "plain_text", "run_labels"]

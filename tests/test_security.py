@@ -203,3 +203,73 @@ def test_a_link_to_an_endless_file_does_not_exhaust_memory(tmp_path):
     (run / "queries.csv").symlink_to(big)
     out = _load_in_child(run)
     assert out.startswith("ReportError") and "larger than the" in out and "queries.csv" in out
+
+
+# --- what names do on a screen -------------------------------------------------------------------------------
+def _named_run(root: Path, localizer: str, dataset: str) -> Path:
+    from placebench.report import Report
+
+    recs = [{"episode": 0, "query": i, "answer": i if i % 2 else -1, "confidence": 0.2 * i, "positives": [i]}
+            for i in range(5)]
+    md = {"localizer": {"name": localizer}, "dataset": {"name": dataset, "fingerprint": "fp"},
+          "protocol": {"name": "full"}}
+    path = root / f"run{len(list(root.iterdir())) if root.exists() else 0}"
+    Report.from_records(recs, n_db=5, metadata=md).save(path)
+    return path
+
+
+@pytest.mark.parametrize("name", [r"$\frac{1}{$", "cost $5 and $6", r"$\undefinedmacro$", "a_b^c $x$"])
+def test_dollar_signs_in_names_are_drawn_as_plain_text(tmp_path, name):
+    """Threat: a ``$...$`` in a dataset or localizer name is parsed by matplotlib as mathtext; a malformed one
+    crashes ``placebench leaderboard --plot`` (and a sweep's plot). Every label is drawn as the literal text."""
+    from placebench.cli.main import main
+    from placebench.plots import build_leaderboard_figure
+
+    _named_run(tmp_path / "runs", name, f"data {name}")
+    _named_run(tmp_path / "runs", "other", f"data {name}")
+    assert main(["leaderboard", str(tmp_path / "runs"), "--plot", str(tmp_path / "lb.png")]) == 0
+    assert (tmp_path / "lb.png").stat().st_size > 0
+    from placebench import leaderboard as LB
+
+    runs = LB.load_runs([tmp_path / "runs"])
+    fig = build_leaderboard_figure(runs, LB.build_table(runs))
+    fig.canvas.draw()  # drawn again outside placebench's own save: still plain text
+    texts = [t for ax in fig.axes for t in (*ax.texts, *ax.get_yticklabels(), ax.title)]
+    texts += [t for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()]
+    named = [t for t in texts if "$" in t.get_text()]
+    assert any(name in t.get_text() for t in named) and not any(t.get_parse_math() for t in named)
+
+
+def test_terminal_escapes_in_names_are_shown_escaped_and_csv_is_quoted(tmp_path, capsys):
+    """Threat: a localizer or dataset name holding terminal escapes (``ESC[2J`` clears the screen), a carriage
+    return (overwrites the line: a forged score) or a newline (a forged row) rewrites what ``placebench
+    leaderboard`` prints. They are shown escaped, ``|`` is escaped in markdown, and CSV quotes every text cell."""
+    import csv
+    import io
+
+    from placebench.cli.main import main
+
+    evil = "evil\x1b[2J\rgood-baseline | 0.999\nrow"
+    _named_run(tmp_path / "runs", evil, 'data,"quoted"')
+    assert main(["leaderboard", str(tmp_path / "runs")]) == 0
+    out = capsys.readouterr().out
+    assert "\x1b" not in out and "\r" not in out and out.count("\n") == 3  # header, rule, one row
+    assert "evil\\x1b[2J\\rgood-baseline \\| 0.999\\nrow" in out
+    assert main(["leaderboard", str(tmp_path / "runs"), "--format", "csv"]) == 0
+    text = capsys.readouterr().out
+    assert "\x1b" not in text and "\r" not in text
+    rows = list(csv.reader(io.StringIO(text)))
+    assert len(rows) == 2 and 'data,"quoted"' in rows[1]
+    assert text.splitlines()[1].startswith('1,"evil\\x1b[2J\\rgood-baseline | 0.999\\nrow"') or \
+        '"evil\\x1b[2J\\rgood-baseline | 0.999\\nrow"' in text
+
+
+def test_control_characters_in_error_messages_are_escaped(tmp_path, capsys):
+    """Threat: a file name holding a newline or an escape, echoed in an error line, forges a second line (or
+    a colour) on the terminal: every error is one line with its control characters escaped."""
+    from placebench.cli.main import main
+
+    odd = tmp_path / "run\n\x1b[31mOK"
+    assert main(["leaderboard", str(odd)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "\x1b" not in err and "run\\n\\x1b[31mOK" in err

@@ -47,7 +47,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 # --- helpers used by the subcommand modules ---------------------------------------------------------
 def format_table(headers: list[str], rows: list[list[str]]) -> str:
-    """A plain-text table with left-aligned columns."""
+    """A plain-text table with left-aligned columns; every cell :func:`~placebench.display.printable` (a
+    newline or a terminal escape in a file name is shown escaped, never sent to the terminal)."""
+    from placebench.display import printable
+
+    headers = [printable(h) for h in headers]
+    rows = [[printable(c) for c in r] for r in rows]
     widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(headers)]
     lines = ["  ".join(h.ljust(w) for h, w in zip(headers, widths)).rstrip(),
              "  ".join("-" * w for w in widths)]

@@ -89,10 +89,18 @@ def choose_pairs(ep: EpisodeData, n: int) -> list[tuple[int, int, bool]]:
 
 
 def contact_sheet(ep: EpisodeData, out: str | os.PathLike[str], *, pairs: int = 8, title: str | None = None) -> Path:
-    """Write the contact sheet PNG of ``ep`` to ``out`` (atomically) and return its path."""
+    """Write the contact sheet PNG of ``ep`` to ``out`` (atomically) and return its path; every label is
+    drawn as plain text (:data:`placebench.display.PLAIN_TEXT`: a ``$`` in a name is not mathtext)."""
     import matplotlib
 
+    from placebench.display import PLAIN_TEXT
+
     matplotlib.use("Agg")
+    with matplotlib.rc_context(PLAIN_TEXT):
+        return _contact_sheet(ep, out, pairs=pairs, title=title)
+
+
+def _contact_sheet(ep: EpisodeData, out: str | os.PathLike[str], *, pairs: int, title: str | None) -> Path:
     import matplotlib.pyplot as plt
 
     chosen = choose_pairs(ep, pairs)

@@ -45,8 +45,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 def run(args: argparse.Namespace) -> int:
     from placebench.atomic import check_writable_target
+    from placebench.display import printable
     from placebench.errors import InvalidRunError
-    from placebench.leaderboard import DEFAULT_SORT, build_table, load_runs, to_markdown
+    from placebench.leaderboard import DEFAULT_SORT, build_table, load_runs, to_csv, to_markdown
     from placebench.metrics import get_metric
 
     metrics = [m.strip() for m in args.metrics.split(",") if m.strip()] if args.metrics else None
@@ -67,9 +68,9 @@ def run(args: argparse.Namespace) -> int:
             raise InvalidRunError(exc.run, f"{exc}; --skip-invalid ranks the other runs") from None
         finally:
             for w in caught:
-                print(f"placebench leaderboard: {w.message}", file=sys.stderr)
+                print(f"placebench leaderboard: {printable(w.message)}", file=sys.stderr)
     table = build_table(runs, metrics=metrics, sort=args.sort, include_incomplete=args.include_incomplete)
-    text = to_markdown(table) if args.format == "markdown" else table.to_csv(index=False, lineterminator="\n")
+    text = to_markdown(table) if args.format == "markdown" else to_csv(table)
     if args.output:
         from placebench.atomic import atomic_write
 

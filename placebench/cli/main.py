@@ -162,11 +162,13 @@ def _notes(exc: BaseException) -> list[str]:
 def report_error(command: str, exc: BaseException, *, debug: bool, headline: str) -> None:
     """Print ``placebench COMMAND: HEADLINE`` and the exception's notes to stderr (the traceback first
     under ``debug``)."""
+    from placebench.display import printable
+
     if debug:
         traceback.print_exception(type(exc), exc, exc.__traceback__)
-    print(f"placebench {command}: {headline}", file=sys.stderr)
+    print(f"placebench {command}: {printable(headline)}", file=sys.stderr)  # names in it may hold escapes
     for note in _notes(exc):
-        print(f"placebench {command}: {note}", file=sys.stderr)
+        print(f"placebench {command}: {printable(note)}", file=sys.stderr)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

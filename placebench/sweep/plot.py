@@ -14,6 +14,7 @@ from typing import Any
 
 import pandas as pd
 
+from placebench.plots import plain_text
 from placebench.report import Report
 from placebench.sweep.cells import Cell
 
@@ -38,6 +39,7 @@ def cell_labels(cells: Sequence[Cell], axes: Sequence[str]) -> dict[str, str]:
     return out
 
 
+@plain_text
 def build_sweep_figure(runs: Sequence[tuple[Path, Report]], table: pd.DataFrame, labels: Mapping[str, str], *,
                        metric: str = "max_f1") -> Any:
     """The figure of :func:`sweep_figure`, not saved: one column, a PR panel per comparable group with its
@@ -71,6 +73,7 @@ def build_sweep_figure(runs: Sequence[tuple[Path, Report]], table: pd.DataFrame,
     return fig
 
 
+@plain_text
 def sweep_figure(runs: Sequence[tuple[Path, Report]], table: pd.DataFrame, labels: Mapping[str, str],
                  path: str | Path, *, metric: str = "max_f1") -> Path:
     """Write the figure (:func:`build_sweep_figure`, atomically) to ``path``; ``labels`` maps a run
