@@ -296,18 +296,16 @@ def to_markdown(table: pd.DataFrame, *, floatfmt: str = ".3f") -> str:
 
 
 def to_csv(table: pd.DataFrame) -> str:
-    """The table as CSV: every text cell quoted (``csv.QUOTE_NONNUMERIC``) and
-    :func:`~placebench.display.printable`, so a name holding a comma, a quote, a newline or a terminal escape
-    stays in its one cell and is shown escaped."""
-    import csv
-
+    """The table as CSV (RFC 4180 quoting: a cell holding a comma or a quote is quoted, its quotes doubled),
+    text cells :func:`~placebench.display.printable`: a name holding a comma, a quote, a newline or a terminal
+    escape stays in its one cell and is shown escaped, so every row is one line."""
     from placebench.display import printable
 
     text = table.copy()
     for col in text.columns:
         if not pd.api.types.is_numeric_dtype(text[col]):
             text[col] = [v if isinstance(v, float) and math.isnan(v) else printable(v) for v in text[col]]
-    return text.to_csv(index=False, lineterminator="\n", quoting=csv.QUOTE_NONNUMERIC)
+    return text.to_csv(index=False, lineterminator="\n")
 
 
 class _CallableModule(types.ModuleType):

@@ -339,7 +339,7 @@ def test_a_hidden_journal_is_never_ranked_in_place_of_a_damaged_report(two_runs,
         bad_dir = copy
     queries = bad_dir / "queries.csv"
     queries.write_bytes(queries.read_bytes() + b"0\n")  # the visible report is damaged
-    with pytest.raises(ReportError, match=r"SHA-256 does not match.*not made by a save into this folder"):
+    with pytest.raises(ReportError, match=r"queries.csv: larger than .*not made by a save into this folder"):
         Report.load(bad_dir)
     with pytest.warns(LB.SkippedRunWarning, match=r"skipped: .*not made by a save into this folder"):
         table = LB.leaderboard([bad_dir, good_dir], skip_invalid=True)

@@ -243,7 +243,8 @@ def test_dollar_signs_in_names_are_drawn_as_plain_text(tmp_path, name):
 def test_terminal_escapes_in_names_are_shown_escaped_and_csv_is_quoted(tmp_path, capsys):
     """Threat: a localizer or dataset name holding terminal escapes (``ESC[2J`` clears the screen), a carriage
     return (overwrites the line: a forged score) or a newline (a forged row) rewrites what ``placebench
-    leaderboard`` prints. They are shown escaped, ``|`` is escaped in markdown, and CSV quotes every text cell."""
+    leaderboard`` prints. They are shown escaped, ``|`` is escaped in markdown, and CSV quotes what needs it
+    (a comma or a quote in a name stays in its cell), one line per row."""
     import csv
     import io
 
@@ -259,9 +260,8 @@ def test_terminal_escapes_in_names_are_shown_escaped_and_csv_is_quoted(tmp_path,
     text = capsys.readouterr().out
     assert "\x1b" not in text and "\r" not in text
     rows = list(csv.reader(io.StringIO(text)))
-    assert len(rows) == 2 and 'data,"quoted"' in rows[1]
-    assert text.splitlines()[1].startswith('1,"evil\\x1b[2J\\rgood-baseline | 0.999\\nrow"') or \
-        '"evil\\x1b[2J\\rgood-baseline | 0.999\\nrow"' in text
+    assert len(rows) == 2 == len(text.splitlines()) and len(rows[1]) == len(rows[0])
+    assert 'data,"quoted"' in rows[1] and "evil\\x1b[2J\\rgood-baseline | 0.999\\nrow" in rows[1]
 
 
 def test_control_characters_in_error_messages_are_escaped(tmp_path, capsys):
