@@ -153,7 +153,7 @@ def test_passes_check_localizer(sequence: bool) -> None:
     assert facts["frames"] == 2 * 24
 
 
-def test_index_option_ranks_like_the_cosine_scan() -> None:
+def test_index_option_ranks_like_the_cosine_scan(same_ranking) -> None:
     """``index=`` (any GlobalDescriptorLocalizer): the L2 order of the unit descriptors is the cosine order, so
     an exact or fully re-ranked index answers as the default scan; bad choices fail at construction."""
     frames = _frames(24, seed=3)
@@ -168,10 +168,12 @@ def test_index_option_ranks_like_the_cosine_scan() -> None:
     queries = [frames[i] + np.uint8(3) for i in range(12)]  # near, not equal to, the database frames
     for q in queries:
         want = scan.localize({"image": q})
+        cosine = scan._db.astype(np.float64) @ scan.descriptors([q])[0].astype(np.float64)  # the reference
         for loc in (exact, pq):
             got = loc.localize({"image": q})
-            np.testing.assert_array_equal(got.ranking, want.ranking)
-            assert got.match == want.match and got.confidence == pytest.approx(want.confidence, abs=1e-5)
+            same_ranking(got.ranking, want.ranking, cosine)  # near-ties may swap: rounding differs by path
+            same_ranking([got.match], [want.match], cosine)
+            assert got.confidence == pytest.approx(want.confidence, abs=1e-5)
         a, b = (loc.localize({"image": q}) for loc in seq)
         assert a.match == b.match  # ratios differ in the 5th digit: sqrt(2 - 2 cos) loses digits to cancellation
         assert a.confidence == pytest.approx(b.confidence, rel=1e-4)

@@ -312,7 +312,7 @@ def test_sequence_matching_on_hard_with_imagenet_features(tmp_path: Path) -> Non
     assert mean["soft_seq_f1"] >= mean["soft_single_f1"], rows
 
 
-def test_index_choice(tmp_path: Path) -> None:
+def test_index_choice(tmp_path: Path, same_ranking) -> None:
     """``index=`` picks the retrieval index: a compressed pass re-ranked over every row answers exactly as the
     default exact index, an approximate faiss index is used as given, and a bad choice fails at construction."""
     db, imgs = random_traverse(30, 6, "db-g")
@@ -327,11 +327,16 @@ def test_index_choice(tmp_path: Path) -> None:
         loc.build(db)
     assert pq._index.storage == "pq" and type(hnsw._index).__name__ == "ApproximateIndex"
     assert hnsw._index.index.hnsw.efSearch == 64
+    db_desc = np.asarray(exact._index.descriptors, dtype=np.float64)
     for i in (0, 11, 29):
         want = exact.localize({"image": imgs[i]})
         got = pq.localize({"image": imgs[i]})
-        np.testing.assert_array_equal(got.ranking, want.ranking)
-        assert got.match == want.match == i and got.confidence == want.confidence
+        with torch.inference_mode():
+            d = exact.net(preprocess(imgs[i], 32)[None], scenes=False).descriptor[0].numpy().astype(np.float64)
+        dist = np.linalg.norm(db_desc - d, axis=1)  # the reference order; near-ties may swap between paths
+        same_ranking(got.ranking, want.ranking, dist)
+        assert got.match == want.match == i  # a database image retrieves itself: 1 / d with d ~ 0 in both
+        assert min(got.confidence, want.confidence) > 1e3  # (d ~ 0 is all rounding: its inverse is not compared)
         assert hnsw.localize({"image": imgs[i]}).match == i  # a database image retrieves itself
     cfg = hnsw.config()
     assert (cfg["index"], cfg["index_params"]) == ("HNSW8,Flat", {"ef_search": 64})

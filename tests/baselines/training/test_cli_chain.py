@@ -36,10 +36,13 @@ def test_train_chain_to_unified_localizer(tmp_path, capsys):
                  "--n-neg", "2", "--n-sample", "20", "--out", str(n)]) == 0
     res = json.loads(capsys.readouterr().out)
     assert res["epoch0"]["epoch"] == 0 and res["last"]["epoch"] == 1
-    assert main(["train", "pca", "--checkpoint", str(n / "netvlad.pt"), *DATA, "--samples", "40", "--dim", "8",
+    # PCA to 1 dimension: how many directions a briefly trained random network's descriptors of a 16-frame
+    # route span is decided by its float rounding (rank 2 on one x86-64 CPU, 6 on an AMD EPYC: issue 21), so
+    # the test asks only for what any two distinct descriptors give; the rank check has its own tests
+    assert main(["train", "pca", "--checkpoint", str(n / "netvlad.pt"), *DATA, "--samples", "40", "--dim", "1",
                  "--out", str(u)]) == 0
     net = load_checkpoint(u)
-    assert net.config.pca_dim == 8 and net.pca.is_fitted and net.checkpoint_meta["stage"] == "pca"
+    assert net.config.pca_dim == 1 and net.pca.is_fitted and net.checkpoint_meta["stage"] == "pca"
     assert net.config.input_size == 64 and "clusters" in net.checkpoint_meta
     ep = synthetic(preset="easy", seed=300, num_frames=16, image_size=(64, 64))
     report = evaluate(UnifiedLocalizer(u, cache=False, progress=False), PlaceRecognitionEnv(ep), progress=False)
