@@ -91,7 +91,9 @@ def load_state_dict(path: str | os.PathLike[str], *, what: str) -> dict[str, tor
     p = Path(path)
     if not p.is_file():
         raise WeightsNotFoundError(f"{what}: weights file {str(p)!r} does not exist")
-    state = torch.load(p, map_location="cpu", weights_only=True)
+    from baselines.torch_files import load_torch_file
+
+    state = load_torch_file(p, what=f"{what}: weights file")
     if isinstance(state, Mapping) and "state_dict" in state and isinstance(state["state_dict"], Mapping):
         state = state["state_dict"]
     return dict(state)

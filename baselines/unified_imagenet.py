@@ -62,7 +62,9 @@ def imagenet_unified_net(*, volume: int = 11, num_clusters: int = 64,
     from torchvision.models import mobilenet_v2
 
     path = imagenet_mobilenet_v2_path(weights)
-    state = torch.load(path, map_location="cpu", weights_only=True)
+    from baselines.torch_files import load_torch_file
+
+    state = load_torch_file(path, what="unified-imagenet: ImageNet MobileNetV2 weights")
     model = mobilenet_v2(weights=None)
     try:
         model.load_state_dict(state, strict=True)

@@ -113,6 +113,11 @@ class TrainingDataError(PlacebenchError, ValueError):
     no query with a positive, malformed class list); raised before any training starts."""
 
 
+class TrainingDivergedError(PlacebenchError, FloatingPointError):
+    """Training diverged: the loss or the network's descriptors became NaN or infinite (a learning rate too
+    high for the data, most often); the message says where, and that the state on disk is the last good one."""
+
+
 class MatcherInputError(PlacebenchError, ValueError):
     """Parameters or similarity input handed to a matcher (sequence matching, retrieval) are malformed:
     wrong shape, NaN/negative similarities, database indices out of range, non-positive speeds."""

@@ -33,7 +33,7 @@ from baselines.training.metrics_log import plot_curves, write_csv
 from baselines.training.mining import MARGIN, HardNegativeMiner, compute_descriptors
 from baselines.training.triplets import triplet_loss
 from placebench import EpisodeData, GroundTruth, Traverse
-from placebench.errors import TrainingDataError
+from placebench.errors import TrainingDataError, TrainingDivergedError
 from placebench.metrics import recall_at_k
 
 STATE_FILE = "netvlad_state.pt"
@@ -183,8 +183,18 @@ def describe_images(net: nn.Module, images: Traverse, *, transform: Any, batch_s
 
 def retrieval_recall(db: np.ndarray, q: np.ndarray, positives: Sequence[np.ndarray], ks: Sequence[int],
                      ) -> dict[str, float]:
-    """Recall@K (denominator: queries with a positive) by exact L2 search (faiss ``IndexFlatL2``)."""
+    """Recall@K (denominator: queries with a positive) by exact L2 search (faiss ``IndexFlatL2``).
+
+    Raises :class:`TrainingDivergedError` when a descriptor holds NaN/inf (faiss would rank nothing and
+    Recall@K would fail on its ``-1`` padding, hiding the cause)."""
     import faiss
+
+    for name, arr in (("database", db), ("query", q)):
+        if not np.all(np.isfinite(arr)):
+            rows = np.flatnonzero(~np.isfinite(arr).all(axis=1))
+            raise TrainingDivergedError(f"{rows.size} {name} descriptor(s) hold NaN or inf (row {int(rows[0])}): "
+                                        f"the network diverged; lower --lr (the state on disk is the last "
+                                        f"epoch that finished)")
 
     index = faiss.IndexFlatL2(db.shape[1])
     index.add(np.ascontiguousarray(db, dtype=np.float32))
@@ -305,6 +315,11 @@ def train_netvlad(frozen: nn.Module, trained: nn.Module, train: TripletData, val
                 b = len(tuples)
                 owner = torch.tensor([k for k, t in enumerate(tuples) for _ in t.negatives], device=device)
                 loss = triplet_loss(emb[:b], emb[b:2 * b], emb[2 * b:], owner, margin=config.margin)
+                if not torch.isfinite(loss):
+                    raise TrainingDivergedError(
+                        f"train netvlad: the triplet loss is {loss.item()} at epoch {epoch}, query {c0 + b0} of "
+                        f"{nq}: training diverged at learning rate {lr:g}; lower --lr (the state on disk is the "
+                        f"last epoch that finished, --no-resume starts afresh)")
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()

@@ -82,12 +82,10 @@ def save_state(path: str | os.PathLike[str], *, recipe: str, epoch: int, model: 
 def load_state(path: str | os.PathLike[str], *, recipe: str) -> dict[str, Any]:
     """Read a state written by :func:`save_state`; :class:`CheckpointError` if it is another recipe's."""
     path = Path(path)
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise
-    except Exception as exc:  # a truncated or foreign file
-        raise CheckpointError(f"training state {str(path)!r} cannot be read: {exc}") from exc
+    from baselines.torch_files import load_torch_file
+
+    state = load_torch_file(path, what="training state",
+                            hint="; rerun with --no-resume to start the stage afresh (it replaces this file)")
     if not isinstance(state, dict) or state.get("version") != STATE_VERSION:
         raise CheckpointError(f"{str(path)!r} is not a placebench training state (version {STATE_VERSION})")
     if state["recipe"] != recipe:

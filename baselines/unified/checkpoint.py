@@ -201,10 +201,9 @@ def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     if not path.is_file():
         raise WeightsNotFoundError(f"unified checkpoint {str(path)!r} does not exist; train one "
                                    "(placebench train ...) or pass weights='IMAGENET1K_V1' / 'random'")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # truncated zip, pickle of foreign objects, not a torch file at all
-        raise CheckpointError(f"{path}: not a readable torch checkpoint ({type(exc).__name__}: {exc})") from exc
+    from baselines.torch_files import load_torch_file
+
+    payload = load_torch_file(path, what="unified checkpoint")
     if not isinstance(payload, dict):
         raise CheckpointError(f"{path}: expected a dict with keys format/config/state_dict, "
                               f"found a {type(payload).__name__}")

@@ -122,7 +122,6 @@ def load_cached_state_dict(backbone: str, name: str = "IMAGENET1K_V1", *, check_
         if not digest.startswith(match.group(1)):
             raise CheckpointError(f"{path}: SHA-256 {digest[:16]}... does not start with {match.group(1)} "
                                   "(the hash in its name): the file is corrupt or not torchvision's")
-    try:
-        return torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises several types for truncated/foreign files
-        raise CheckpointError(f"{path}: cannot read torchvision weights: {exc}") from exc
+    from baselines.torch_files import load_torch_file
+
+    return load_torch_file(path, what="torchvision weights")

@@ -66,7 +66,7 @@ def test_missing_checkpoint(tmp_path: Path) -> None:
 def test_garbage_and_foreign_files(tmp_path: Path) -> None:
     junk = tmp_path / "junk.pt"
     junk.write_bytes(b"not a checkpoint")
-    with pytest.raises(CheckpointError, match="not a readable torch checkpoint"):
+    with pytest.raises(CheckpointError, match=r"unified checkpoint '.*junk\.pt' cannot be read: "):
         load_checkpoint(junk)
     foreign = tmp_path / "foreign.pt"
     torch.save({"model": {}}, foreign)

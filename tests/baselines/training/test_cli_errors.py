@@ -83,3 +83,54 @@ def test_netvlad_cli_rejects_unknown_branch_bn(tmp_path, capsys):
     assert exc.value.code == 2
     assert "--branch-bn" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_netvlad_diverging_to_nan_says_so(tmp_path, capsys):
+    """Issue 21, item 12: a learning rate that blows the network up is reported as divergence (where, at which
+    learning rate, what to do), not as "rankings contain -1" from the Recall@K of NaN descriptors."""
+    from baselines.training import model as m
+
+    ckpt = m.save(m.build(init="random", pca_dim=None, num_classes=3, input_size=64), tmp_path / "a.pt")
+    argv = ["train", "netvlad", "--checkpoint", str(ckpt), "--synthetic", "easy", "--seeds", "0", "--num-frames",
+            "16", "--image-size", "64,64", "--no-progress", "--no-plot", "--positive-radius", "4",
+            "--negative-radius", "8", "--val-seeds", "100", "--epochs", "2", "--n-neg", "1", "--n-sample", "5",
+            "--lr", "1e30", "--out", str(tmp_path / "nv")]
+    assert main(argv) == 2
+    errors = [line for line in capsys.readouterr().err.splitlines() if ": error: " in line]
+    assert len(errors) == 1 and "diverged" in errors[0] and "lower --lr" in errors[0] and "-1" not in errors[0]
+
+
+@pytest.mark.parametrize("content", [b"", b"PK\x03\x04 truncated", None], ids=["empty", "truncated", "pickle"])
+def test_an_unreadable_training_state_is_one_line_naming_the_file_and_no_resume(tmp_path, capsys, content):
+    """Issue 21, item 12: a damaged or foreign training state is one line naming the file and --no-resume,
+    never torch's advice to load it with weights_only=False."""
+    import io
+    import os
+
+    import torch
+
+    from baselines.training import model as m
+
+    ckpt = m.save(m.build(init="random", pca_dim=None, num_classes=3, input_size=64), tmp_path / "a.pt")
+    out = tmp_path / "nv"
+    out.mkdir()
+
+    class Hostile:
+        def __reduce__(self):
+            return (os.system, ("true",))
+
+    if content is None:
+        buf = io.BytesIO()
+        torch.save({"version": 1, "payload": Hostile()}, buf)
+        content = buf.getvalue()
+    state = out / "netvlad_state.pt"
+    state.write_bytes(content)
+    argv = ["train", "netvlad", "--checkpoint", str(ckpt), "--synthetic", "easy", "--seeds", "0", "--num-frames",
+            "16", "--image-size", "64,64", "--no-progress", "--no-plot", "--positive-radius", "4",
+            "--negative-radius", "8", "--val-seeds", "100", "--epochs", "1", "--n-neg", "1", "--n-sample", "5",
+            "--out", str(out)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    errors = [line for line in err.splitlines() if ": error: " in line]
+    assert len(errors) == 1 and str(state) in errors[0] and "--no-resume" in errors[0]
+    assert "weights_only=False" not in err and "weights_only` set to `False" not in err
