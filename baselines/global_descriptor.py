@@ -39,6 +39,7 @@ from placebench.errors import (
     PlacebenchError,
     WeightsNotFoundError,
 )
+from placebench.progress import show_progress
 
 IMAGENET_MEAN: tuple[float, float, float] = (0.485, 0.456, 0.406)
 IMAGENET_STD: tuple[float, float, float] = (0.229, 0.224, 0.225)
@@ -247,7 +248,7 @@ class GlobalDescriptorLocalizer(Localizer):
             raise LocalizerError(f"{self.name}: descriptor indices must lie in [0, {len(database)})")
         chunks = []
         for start in tqdm(range(0, len(idx), self.batch_size), desc=f"{self.name}: database", leave=False,
-                          disable=not progress or len(idx) < 4 * self.batch_size):
+                          disable=not show_progress(progress) or len(idx) < 4 * self.batch_size):
             chunks.append(self.descriptors([database[i] for i in idx[start:start + self.batch_size]]))
             self.extracted += len(idx[start:start + self.batch_size])
         return np.concatenate(chunks) if chunks else np.zeros((0, 0), dtype=np.float32)

@@ -25,6 +25,7 @@ from baselines.image_input import check_image
 from placebench import Answer, EpisodeData, Localizer, Traverse
 from placebench.arguments import check_int, check_ints, check_number
 from placebench.errors import LocalizerArgumentError, LocalizerError, LocalizerInputError, PlacebenchError
+from placebench.progress import show_progress
 
 __all__ = ["OracleLocalizer", "PixelNNLocalizer", "RandomLocalizer", "pixel_descriptor", "pixel_descriptors"]
 
@@ -86,8 +87,8 @@ def pixel_descriptors(images: Iterable[np.ndarray], size: tuple[int, int] = (32,
 
     h, w = check_ints(size, "size", count=2, minimum=1, who=who)
     rows = [pixel_descriptor(img, (h, w), patch, who=who, what=f"{what} {i}")
-            for i, img in enumerate(tqdm(images, total=total, desc="pixel descriptors", disable=not progress,
-                                         leave=False))]
+            for i, img in enumerate(tqdm(images, total=total, desc="pixel descriptors",
+                                         disable=not show_progress(progress), leave=False))]
     if not rows:
         return np.zeros((0, h * w), dtype=np.float32)
     return np.stack(rows).astype(np.float32, copy=False)

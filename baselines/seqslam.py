@@ -57,6 +57,7 @@ from baselines.image_input import check_image
 from placebench.arguments import check_int, check_number, check_numbers
 from placebench.errors import LocalizerArgumentError, LocalizerError
 from placebench.localizer import Answer, Localizer
+from placebench.progress import show_progress
 from placebench.traverse import Traverse
 
 DEFAULT_VELOCITIES: tuple[float, ...] = (0.8, 0.9, 1.0, 1.1, 1.2)
@@ -216,7 +217,7 @@ class SeqSLAMLocalizer(Localizer):
 
         rows = [self._prep(img, f"database image {i}")
                 for i, img in enumerate(tqdm(database, total=len(database), desc="seqslam: database", leave=False,
-                                             disable=len(database) < 500))]
+                                             disable=len(database) < 500 or not show_progress()))]
         self._db = np.stack(rows).astype(np.float32)
         self._history = []
 

@@ -26,6 +26,7 @@ from tqdm.auto import tqdm
 from baselines.training.loaders import load_batch, plain_transform, resolve_device
 from placebench import Traverse
 from placebench.errors import TrainingDataError
+from placebench.progress import show_progress
 
 
 @dataclass
@@ -55,7 +56,7 @@ def sample_features(encoder: nn.Module, images: Traverse, *, n_images: int = 500
     parts = []
     try:
         for s in tqdm(range(0, len(chosen), batch_size), desc="cluster features", leave=False,
-                      disable=not progress):
+                      disable=not show_progress(progress)):
             maps = encoder(load_batch(images, chosen[s:s + batch_size], transform).to(dev)).float().cpu()
             parts.append(sample_local_features(maps, per_image, generator=gen).numpy())
     finally:

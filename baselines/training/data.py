@@ -27,6 +27,7 @@ import pandas as pd
 
 from placebench import EpisodeData, GroundTruth, Traverse
 from placebench.errors import DatasetNotFoundError, EmptyDatasetError, TrainingDataError
+from placebench.progress import show_progress
 from placebench.scene_names import SceneNameError, canonical_scene_name, canonical_scene_names
 from placebench.traverse import IMAGE_SUFFIXES, natural_key
 
@@ -288,7 +289,7 @@ def materialize(trav: Traverse, *, progress: bool = False) -> Traverse:
     first = np.asarray(trav[0], dtype=np.uint8)
     frames = np.empty((len(trav), *first.shape), dtype=np.uint8)
     frames[0] = first
-    for i in tqdm(range(1, len(trav)), desc=f"render {trav.name}", leave=False, disable=not progress):
+    for i in tqdm(range(1, len(trav)), desc=f"render {trav.name}", leave=False, disable=not show_progress(progress)):
         frames[i] = trav[i]
     return Traverse(trav.metadata.copy(), name=trav.name, frame_function=lambda i: frames[i],
                     fingerprint_source=f"materialized:{trav.fingerprint()}")

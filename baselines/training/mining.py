@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from baselines.training.data import TripletData
+from placebench.progress import show_progress
 
 #: the triplet margin of the reference implementation, sqrt(0.1)
 MARGIN = math.sqrt(0.1)
@@ -124,7 +125,7 @@ def compute_descriptors(describe: Callable[[Any], Any], images: Any, n: int, *, 
     from tqdm.auto import tqdm
 
     out: np.ndarray | None = None
-    bar = tqdm(range(0, n, batch_size), desc=progress, leave=False, disable=progress is None)
+    bar = tqdm(range(0, n, batch_size), desc=progress, leave=False, disable=progress is None or not show_progress())
     for start in bar:
         idx = list(range(start, min(n, start + batch_size)))
         block = np.asarray(describe(idx), dtype=np.float32)

@@ -35,6 +35,7 @@ from baselines.training.triplets import triplet_loss
 from placebench import EpisodeData, GroundTruth, Traverse
 from placebench.errors import TrainingDataError, TrainingDivergedError
 from placebench.metrics import recall_at_k
+from placebench.progress import show_progress
 
 STATE_FILE = "netvlad_state.pt"
 RESUME_KEYS = ("lr", "momentum", "weight_decay", "step_size", "gamma", "batch_size", "refresh_every", "n_neg",
@@ -293,7 +294,7 @@ def train_netvlad(frozen: nn.Module, trained: nn.Module, train: TripletData, val
         order = rng.permutation(nq)
         total, n_tuples, skipped, n_neg_total = 0.0, 0, 0, 0
         bar = tqdm(total=nq, desc=f"netvlad epoch {epoch}/{config.epochs}", leave=False,
-                   disable=not config.progress)
+                   disable=not show_progress(config.progress))
         for c0 in range(0, nq, config.refresh_every):
             chunk = order[c0:c0 + config.refresh_every]
             db_desc = describe_images(net, train.database, transform=transform, batch_size=config.cache_batch,

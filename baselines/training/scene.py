@@ -25,6 +25,7 @@ from baselines.training import state as st
 from baselines.training.data import SceneData
 from baselines.training.loaders import ImageDataset, resolve_device, scene_train_transform, scene_val_transform
 from baselines.training.metrics_log import plot_curves, write_csv
+from placebench.progress import show_progress
 
 STATE_FILE = "scene_state.pt"
 RESUME_KEYS = ("lr", "momentum", "weight_decay", "step_size", "gamma", "batch_size", "input_size", "seed")
@@ -131,7 +132,7 @@ def train_scene(net: nn.Module, train: SceneData, val: SceneData, out_dir: str |
         total, correct, seen = 0.0, 0, 0
         lr = opt.param_groups[0]["lr"]
         for x, y in tqdm(loader, desc=f"scene epoch {epoch}/{config.epochs}", leave=False,
-                         disable=not config.progress):
+                         disable=not show_progress(config.progress)):
             x, y = x.to(device), y.to(device)
             logits = net(x)
             loss = nn.functional.cross_entropy(logits, y)

@@ -80,6 +80,7 @@ from baselines.unified.netvlad import INIT_VARIANTS, kmeans_centroids, sample_lo
 from placebench.atomic import atomic_path, atomic_write
 from placebench.errors import EnvStateError, LocalizerError, PlacebenchError, TrainingDataError
 from placebench.localizer import Answer, Localizer
+from placebench.progress import show_progress
 from placebench.threads import cpu_count
 from placebench.traverse import Traverse
 
@@ -568,7 +569,7 @@ class UnifiedLocalizer(Localizer):
         def load(chunk: list[int]) -> torch.Tensor:
             return self._preprocess_batch([database[int(i)] for i in chunk])
 
-        bar = tqdm(total=len(indices), desc=desc, unit="img", disable=not self.progress, leave=False)
+        bar = tqdm(total=len(indices), desc=desc, unit="img", disable=not show_progress(self.progress), leave=False)
         pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="unified-prefetch") \
             if cpu_count() > torch.get_num_threads() else None
         try:
@@ -713,7 +714,7 @@ class UnifiedLocalizer(Localizer):
         try:
             with torch.no_grad():
                 bar = tqdm(total=len(indices), desc="unified: batchnorm statistics", unit="img",
-                           disable=not self.progress, leave=False)
+                           disable=not show_progress(self.progress), leave=False)
                 for chunk in chunks:
                     x = self._preprocess_batch([database[int(i)] for i in chunk]).to(self.device)
                     try:

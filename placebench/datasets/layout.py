@@ -20,6 +20,7 @@ from tqdm import tqdm
 
 from placebench.datasets.manifest import Manifest, get_manifest, resolve_callable
 from placebench.errors import ManifestError, UnknownNameError
+from placebench.progress import show_progress
 from placebench.traverse import IMAGE_SUFFIXES, mode_note, to_rgb8
 
 #: problem kinds, in the order the CLI prints them
@@ -173,7 +174,7 @@ def check_groups(groups: Iterable[FileGroup], *, decode: bool = True, progress: 
         with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
             results = pool.map(lambda item: decode_check(item[1]), to_decode, chunksize=64)
             for (part, path), (err, note) in tqdm(zip(to_decode, results), total=len(to_decode), desc="decoding",
-                                                  unit="img", disable=not progress, leave=False):
+                                                  unit="img", disable=not show_progress(progress), leave=False):
                 if err is not None:
                     problems.append(Problem("undecodable", str(path), err, part))
                 if note is not None:

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from placebench.errors import LocalizerError, PlacebenchError
+from placebench.progress import show_progress
 from placebench.sweep.cells import Cell, make_localizer
 
 __all__ = ["ShardingError", "extract_for_cells", "extract_sharded", "shard_ranges"]
@@ -151,7 +152,8 @@ def extract_for_cells(cells: Sequence[Cell], *, shards: int, engine: dict[str, A
     for cell in cells:
         groups.setdefault(cell.database_key(), cell)
     done = []
-    for cell in tqdm(list(groups.values()), desc="sharded extraction", unit="database", disable=not progress):
+    for cell in tqdm(list(groups.values()), desc="sharded extraction", unit="database",
+                     disable=not show_progress(progress)):
         try:
             info = extract_sharded(cell.localizer, cell.args, cell.env, cell.env_args, shards=shards, engine=engine)
         except ShardingError as exc:

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from placebench.progress import show_progress
 from placebench.sweep.cells import Cell, cell_is_done
 from placebench.sweep.engine import EngineConfig, run_cells, start_engine, stop_engine
 from placebench.sweep.spec import SweepSpec, check_cells
@@ -116,7 +117,7 @@ def _run_locked(spec: SweepSpec, cells: list[Cell], out: Path, config: EngineCon
         from placebench.sweep.extraction import extract_for_cells
 
         result.extraction = extract_for_cells(todo, shards=shards, engine=engine, progress=progress)
-    bar = tqdm(total=len(cells), initial=len(resumed), desc="sweep", unit="cell", disable=not progress,
+    bar = tqdm(total=len(cells), initial=len(resumed), desc="sweep", unit="cell", disable=not show_progress(progress),
                file=sys.stderr)
     t0: dict[str, float] = {}
 

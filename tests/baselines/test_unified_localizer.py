@@ -348,3 +348,16 @@ def test_index_choice(tmp_path: Path, same_ranking) -> None:
     bad = UnifiedLocalizer(cache_dir=tmp_path, index="NotAnIndex", **SMALL)
     with pytest.raises(Exception, match="NotAnIndex"):
         bad.build(db)
+
+
+def test_tqdm_disable_silences_every_bar_of_the_build(capsys, monkeypatch) -> None:
+    """Issue 21, item 12: ``TQDM_DISABLE=1`` silences the build's bars (batch-norm statistics, clusters,
+    descriptors) even when the localizer was made with ``progress=True``."""
+    db, _ = random_traverse(12, 3, "db-tqdm")
+    params = {**SMALL, "progress": True}
+    monkeypatch.setenv("TQDM_DISABLE", "1")
+    UnifiedLocalizer(cache=False, **params).build(db)
+    assert "unified" not in capsys.readouterr().err
+    monkeypatch.setenv("TQDM_DISABLE", "")
+    UnifiedLocalizer(cache=False, **params).build(db)
+    assert "unified" in capsys.readouterr().err  # the bars the variable silenced

@@ -201,3 +201,23 @@ def test_verify_reports_the_mode_of_a_16_bit_image(gardens_point_tree, capsys):
     assert _cli(["data", "verify", "gardens_point", "--root", str(gardens_point_tree), "--part", "day_left"]) == 1
     out = capsys.readouterr().out
     assert "16-bit grayscale" in out and str(sixteen) in out
+
+
+def test_tqdm_disable_silences_the_decode_bar(gardens_point_tree, capsys, monkeypatch):
+    """Issue 21, item 12: ``TQDM_DISABLE=1`` silences verify's decoding bar even with progress on."""
+    monkeypatch.setenv("TQDM_DISABLE", "1")
+    assert verify("gardens_point", gardens_point_tree, part="day_left", progress=True).ok
+    assert "decoding" not in capsys.readouterr().err
+    monkeypatch.setenv("TQDM_DISABLE", "0")
+    verify("gardens_point", gardens_point_tree, part="day_left", progress=True)
+    assert "decoding" in capsys.readouterr().err  # the bar the variable silenced
+
+
+def test_a_newline_in_a_file_name_is_shown_escaped(gardens_point_tree, capsys):
+    """Issue 21, item 12: a file name holding a newline (or an escape) is one escaped table cell."""
+    odd = gardens_point_tree / "day_left" / "Image017\n\x1b[2J.jpg"
+    (gardens_point_tree / "day_left" / "Image017.jpg").rename(odd)
+    assert _cli(["data", "verify", "gardens_point", "--root", str(gardens_point_tree), "--part", "day_left"]) == 1
+    out = capsys.readouterr().out
+    assert "\x1b" not in out and "Image017\\n\\x1b[2J.jpg" in out
+    assert all(not line.startswith("\x1b") and "[2J.jpg" not in line.split("\\x1b")[0] for line in out.splitlines())
