@@ -122,3 +122,43 @@ def test_plot_labels_name_the_axis_values_of_each_cell(grid: str, tmp_path: Path
     assert len(set(labels.values())) == 8
     same = [Cell(localizer="random", seed=0), Cell(localizer="random", seed=1)]
     assert cell_labels(same, []) == {c.id: f"random ({c.id})" for c in same}  # no axis tells them apart
+
+
+# --- issue 21: a hypothesis search over sweep specs ------------------------------------------------------------
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_leaf = st.one_of(st.none(), st.booleans(), st.integers(-3, 3), st.integers(), st.floats(allow_nan=True),
+                  st.text(max_size=6), st.sampled_from(["random", "pixel-nn", "os:system", "builtins:open",
+                                                         "placebench.sweep.testing:BusyLocalizer", "full",
+                                                         "placebench/Synthetic-v0", "env_args.preset", "args.k"]))
+_values = st.recursive(_leaf, lambda inner: st.one_of(st.lists(inner, max_size=3),
+                                                      st.dictionaries(st.text(max_size=8), inner, max_size=3)),
+                       max_leaves=8)
+_keys = st.sampled_from(["localizer", "args", "env", "env_args", "protocol", "episodes", "seed", "args.k",
+                         "env_args.num_frames", "env_args.preset", "bogus"])
+_tables = st.dictionaries(_keys, _values, max_size=4)
+_specs = st.dictionaries(st.sampled_from(["fixed", "axes", "other"]), st.one_of(_tables, _values), max_size=3)
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=_specs)
+def test_any_spec_parses_and_checks_or_is_a_typed_error(data) -> None:
+    """Every spec (random tables, keys and values, hostile import paths among them) parses and checks, or
+    raises a PlacebenchError; no cell is run and no import-path callable is called."""
+    try:
+        spec = parse_spec(data, source="h.toml")
+        check_cells(spec.cells[:4], source="h.toml")
+    except PlacebenchError:
+        pass
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(text=st.one_of(st.text(max_size=80), st.sampled_from(["[fixed]\nlocalizer = 'os:system'\n",
+                                                             "[axes]\nseed = [[[[[[1]]]]]]\n",
+                                                             "[fixed]\nlocalizer = 'random'\nseed = 1e400\n"])))
+def test_any_spec_file_loads_or_is_a_typed_error(tmp_path: Path, text: str) -> None:
+    try:
+        load_spec(write(tmp_path, text))
+    except PlacebenchError:
+        pass
