@@ -31,7 +31,8 @@ METRICS = {"precision": 0.5, "recall": 0.25, "max_f1": 0.4, "auprc": 0.3}
 
 
 def _plan(n: int) -> list[Cell]:
-    return [Cell(localizer="pixel-nn", args={"k": i % 7}, env_args={"num_frames": 40}, seed=i) for i in range(n)]
+    return [Cell(localizer="pixel-nn", args={"k": i % 7}, env_args={"num_frames": 40}, reset_seed=i)
+            for i in range(n)]
 
 
 def _bookkeeping(out: Path, cells: list[Cell]) -> SweepState:
@@ -56,18 +57,20 @@ def _full_rewrite(out: Path, cells: list[Cell]) -> None:
 
 
 def test_ten_thousand_cell_plan(benchmark, tmp_path: Path) -> None:
-    cells = _plan(10_000)
+    n = 500 if benchmark.disabled else 10_000  # smoke mode (--benchmark-disable): the body once, small
+    cells = _plan(n)
     counter = iter(range(1000))
     state = benchmark.pedantic(lambda: _bookkeeping(tmp_path / f"r{next(counter)}", cells), rounds=3,
                                iterations=1)
-    assert state.counts()["done"] == 10_000
+    assert state.counts()["done"] == n
     log_bytes = state.log_path.stat().st_size
-    benchmark.extra_info.update(cells=10_000, changes=20_000, sweep_json_bytes=state.path.stat().st_size,
+    benchmark.extra_info.update(cells=n, changes=2 * n, sweep_json_bytes=state.path.stat().st_size,
                                 log_bytes_after_final_save=log_bytes)
 
 
 def test_per_change_cost_against_a_full_rewrite(benchmark, tmp_path: Path) -> None:
-    cells = _plan(300)
+    n = 30 if benchmark.disabled else 300
+    cells = _plan(n)
     rounds = []
     for r in range(2):  # interleaved, so both schemes see the same machine load
         t0 = time.perf_counter()
@@ -77,7 +80,7 @@ def test_per_change_cost_against_a_full_rewrite(benchmark, tmp_path: Path) -> No
         rounds.append((t1 - t0, time.perf_counter() - t1))
     benchmark.pedantic(lambda: None, rounds=1, iterations=1)
     log_s, full_s = min(a for a, _ in rounds), min(b for _, b in rounds)
-    benchmark.extra_info.update(cells=300, log_s=round(log_s, 3), full_rewrite_s=round(full_s, 3),
+    benchmark.extra_info.update(cells=n, log_s=round(log_s, 3), full_rewrite_s=round(full_s, 3),
                                 ratio_full_over_log=round(full_s / log_s, 1))
-    print(f"\n300 cells, 600 changes: appended log {log_s:.2f} s, full rewrite per change {full_s:.2f} s "
+    print(f"\n{n} cells, {2 * n} changes: appended log {log_s:.2f} s, full rewrite per change {full_s:.2f} s "
           f"({full_s / log_s:.0f}x)")

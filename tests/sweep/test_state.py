@@ -22,7 +22,7 @@ ENGINE = {"name": "test"}
 
 
 def plan(n: int) -> list[Cell]:
-    return [Cell(localizer="random", seed=i) for i in range(n)]
+    return [Cell(localizer="random", reset_seed=i) for i in range(n)]
 
 
 def test_a_state_change_appends_one_line_and_never_rewrites_sweep_json(tmp_path: Path) -> None:
