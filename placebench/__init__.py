@@ -33,12 +33,22 @@ _EXPORTS: dict[str, str] = {
     "create_localizer": "placebench.registry",
 }
 
+#: exports whose name was also a module until issue 23: the function answers that module's attributes, with a
+#: DeprecationWarning (placebench.deprecation.FunctionWithModuleAttributes)
+_FORMER_MODULES: dict[str, str] = {"leaderboard": "placebench.leaderboard"}
+
 __all__ = ["__version__", *sorted(_EXPORTS)]
 
 
 def __getattr__(name: str) -> Any:
     if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
+        value = getattr(importlib.import_module(_EXPORTS[name]), name)
+        if name in _FORMER_MODULES:
+            from placebench.deprecation import FunctionWithModuleAttributes
+
+            value = FunctionWithModuleAttributes(value, old=_FORMER_MODULES[name], new=_EXPORTS[name])
+            globals()[name] = value  # one object: identity and pickling by reference hold
+        return value
     raise AttributeError(f"module 'placebench' has no attribute {name!r}")
 
 
@@ -48,7 +58,8 @@ def __dir__() -> list[str]:
 
 # ``placebench.leaderboard`` is the function; the module of that name was renamed ``leaderboard_table``. Its old
 # path stays importable as a warning alias that exists only in sys.modules (a file of that name would rebind
-# the package attribute to itself when imported): ``from placebench.leaderboard import build_table`` warns.
+# the package attribute to itself when imported): ``from placebench.leaderboard import build_table`` warns, as
+# ``placebench.leaderboard.build_table`` does (see _FORMER_MODULES).
 sys.modules.setdefault("placebench.leaderboard", importlib.import_module("placebench.deprecation").lazy_alias(
     "placebench.leaderboard", "placebench.leaderboard_table"))
 

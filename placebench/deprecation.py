@@ -6,6 +6,10 @@ Two kinds of alias, both pointing at the one real module (nothing is copied, so 
   once, when the old name is imported, and puts the new module in its place in :data:`sys.modules`, so
   ``import placebench.threads`` gives :mod:`placebench.thread_pools` itself (monkeypatching either name
   patches both).
+* :class:`FunctionWithModuleAttributes` is the function ``placebench.leaderboard`` itself (calling it calls
+  :func:`placebench.leaderboard_table.leaderboard`), which also answers the old module's attributes with a
+  warning: code that reached the module through the package attribute (``placebench.leaderboard.build_table``,
+  ``from placebench import leaderboard as LB; LB.load_runs``) keeps working.
 * :func:`lazy_alias` makes a module object for an old path that must not exist as a file because the
   package attribute of that name is something else: ``placebench.leaderboard`` is the function, so the old
   module of that name (now :mod:`placebench.leaderboard_table`) is registered in :data:`sys.modules` only,
@@ -17,13 +21,15 @@ that no code in the repository imports an old name.
 
 from __future__ import annotations
 
+import functools
 import importlib
 import sys
 import types
 import warnings
+from collections.abc import Callable
 from typing import Any
 
-__all__ = ["MOVED", "alias_module", "lazy_alias"]
+__all__ = ["MOVED", "FunctionWithModuleAttributes", "alias_module", "lazy_alias"]
 
 #: deprecated module path -> the module that now holds its contents (issue 23's renames)
 MOVED: dict[str, str] = {
@@ -34,6 +40,18 @@ MOVED: dict[str, str] = {
     "placebench.leaderboard": "placebench.leaderboard_table",
     "baselines.training.netvlad": "baselines.training.description_branch",
 }
+
+
+def _forward(old: str, new: str, name: str, stacklevel: int) -> Any:
+    """Attribute ``name`` of module ``new``, read for the deprecated name ``old`` (warning only if it exists)."""
+    if name.startswith("__") and name.endswith("__"):
+        raise AttributeError(name)  # the import machinery's and pickle's own probes warn nothing
+    try:
+        value = getattr(importlib.import_module(new), name)
+    except AttributeError:  # nothing to warn about (tools such as pickle probe modules for names)
+        raise AttributeError(f"module {old!r} has no attribute {name!r}") from None
+    warnings.warn(_message(old, new), DeprecationWarning, stacklevel=stacklevel + 1)
+    return value
 
 
 def _message(old: str, new: str) -> str:
@@ -58,14 +76,7 @@ def lazy_alias(old: str, new: str) -> types.ModuleType:
     alias = types.ModuleType(old, f"Deprecated alias of :mod:`{new}`: {_message(old, new)}.")
 
     def __getattr__(name: str) -> Any:
-        if name.startswith("__") and name.endswith("__"):
-            raise AttributeError(name)  # the import machinery's own probes (__path__, __file__, ...) warn nothing
-        try:
-            value = getattr(importlib.import_module(new), name)
-        except AttributeError:  # nothing to warn about (tools such as pickle probe modules for names)
-            raise AttributeError(f"module {old!r} has no attribute {name!r}") from None
-        warnings.warn(_message(old, new), DeprecationWarning, stacklevel=2)
-        return value
+        return _forward(old, new, name, stacklevel=2)
 
     def __dir__() -> list[str]:
         return dir(importlib.import_module(new))
@@ -73,3 +84,28 @@ def lazy_alias(old: str, new: str) -> types.ModuleType:
     alias.__getattr__ = __getattr__  # type: ignore[method-assign]  # PEP 562: read from the module's dict
     alias.__dir__ = __dir__  # type: ignore[method-assign]
     return alias
+
+
+class FunctionWithModuleAttributes:
+    """``function`` (calls, ``__doc__``, ``__name__``, :func:`inspect.signature` are its own) whose other
+    attributes are those of module ``new``, read with a :class:`DeprecationWarning` naming ``old``: the name
+    ``old`` used to be that module as well as the function."""
+
+    def __init__(self, function: Callable[..., Any], *, old: str, new: str) -> None:
+        functools.update_wrapper(self, function)
+        self.__module__ = old.rpartition(".")[0]  # it is the package attribute ``old`` (pickled as such)
+        self._old, self._new = old, new
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        return self.__wrapped__(*args, **kwargs)
+
+    def __getattr__(self, name: str) -> Any:  # only for names the function itself lacks
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return _forward(self._old, self._new, name, stacklevel=2)
+
+    def __repr__(self) -> str:
+        return f"<function {self.__wrapped__.__module__}.{self.__wrapped__.__qualname__}>"
+
+    def __reduce__(self) -> str:
+        return self._old.rpartition(".")[2]  # pickled by reference, as the package attribute it is

@@ -35,6 +35,12 @@ class GroundTruthError(PlacebenchError, ValueError):
     """Ground truth is inconsistent with the traverses (index out of range, wrong number of queries)."""
 
 
+class UnsafeFileError(PlacebenchError, ValueError):
+    """A file handed in asks to run code or build objects placebench does not admit (a pickle naming a class
+    outside the allowed numpy arrays, dtypes and scalars); nothing from it was called. The message names the
+    file and the refused class."""
+
+
 class ManifestError(PlacebenchError, ValueError):
     """A dataset manifest fails validation (unknown field, wrong type, inconsistent counts)."""
 
@@ -111,6 +117,11 @@ class CheckpointError(PlacebenchError, ValueError):
 class TrainingDataError(PlacebenchError, ValueError):
     """Training input cannot be used for the requested recipe (one class, no positions or ground truth,
     no query with a positive, malformed class list); raised before any training starts."""
+
+
+class TrainingDivergedError(PlacebenchError, FloatingPointError):
+    """Training diverged: the loss or the network's descriptors became NaN or infinite (a learning rate too
+    high for the data, most often); the message says where, and that the state on disk is the last good one."""
 
 
 class MatcherInputError(PlacebenchError, ValueError):

@@ -7,7 +7,6 @@ import importlib
 import re
 import subprocess
 import sys
-import types
 import warnings
 from pathlib import Path
 
@@ -48,15 +47,33 @@ def test_the_old_leaderboard_module_path_warns_and_forwards_to_leaderboard_table
 
 
 def test_placebench_leaderboard_is_the_function_whatever_was_imported_first() -> None:
-    code = ("import placebench.leaderboard, placebench.leaderboard_table, types, placebench; "
+    code = ("import inspect, pickle, sys, placebench.leaderboard, placebench.leaderboard_table, types, placebench; "
             "from placebench import leaderboard; "
-            "assert isinstance(placebench.leaderboard, types.FunctionType), placebench.leaderboard; "
-            "assert leaderboard is placebench.leaderboard_table.leaderboard; "
+            "assert leaderboard is placebench.leaderboard and callable(leaderboard); "
+            "assert leaderboard.__wrapped__ is placebench.leaderboard_table.leaderboard; "
+            "assert inspect.signature(leaderboard) == inspect.signature(placebench.leaderboard_table.leaderboard); "
+            "assert pickle.loads(pickle.dumps(leaderboard)) is leaderboard; "
             "assert type(sys.modules['placebench.leaderboard_table']) is types.ModuleType")
-    proc = subprocess.run([sys.executable, "-W", "error::DeprecationWarning", "-c", "import sys; " + code],
+    proc = subprocess.run([sys.executable, "-W", "error::DeprecationWarning", "-c", code],
                           capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
-    assert isinstance(placebench.leaderboard, types.FunctionType)
+
+
+def test_the_function_answers_the_old_modules_attributes_with_a_warning(tmp_path: Path) -> None:
+    from placebench import leaderboard_table
+    from placebench.errors import ReportError
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a call is the function's own: no warning
+        with pytest.raises(ReportError, match="no report"):
+            placebench.leaderboard([tmp_path])
+    with pytest.warns(DeprecationWarning, match="placebench.leaderboard is deprecated"):
+        assert placebench.leaderboard.build_table is leaderboard_table.build_table
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert placebench.leaderboard.__name__ == "leaderboard" and "ranked" in placebench.leaderboard.__doc__
+        with pytest.raises(AttributeError):
+            placebench.leaderboard.no_such_name  # noqa: B018
 
 
 def test_check_localizer_and_create_localizer_are_public_api() -> None:

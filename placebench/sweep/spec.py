@@ -11,12 +11,13 @@
     "env_args.seed" = [0, 1]                 # the synthetic route: two routes, two samples
 
 The keys are those of :data:`KEYS` (one ``placebench run`` each): ``localizer`` (a registered name, or
-``module:attribute`` for a factory that is not registered as an entry point), ``args`` (the localizer's
-keyword arguments), ``env`` (a Gymnasium id), ``env_args`` (its keyword arguments, ``seed`` among them:
-the synthetic route, ``placebench run --env-arg seed=N``), ``protocol``, ``episodes`` and ``reset_seed``
-(the seed of the first reset, ``placebench run --reset-seed``: where ``random-starts`` episodes begin; it
-changes nothing under ``full``). ``seed`` is the deprecated spelling of ``reset_seed`` (accepted with a
-``FutureWarning``; it never chose the route, so cells that differ only by it are twins under ``full``).
+``module:attribute`` for a Localizer subclass or declared factory not registered as an entry point),
+``args`` (the localizer's keyword arguments), ``env`` (a Gymnasium id), ``env_args`` (its keyword
+arguments, ``seed`` among them: the synthetic route, ``placebench run --env-arg seed=N``), ``protocol``,
+``episodes`` and ``reset_seed`` (the seed of the first reset, ``placebench run --reset-seed``: where
+``random-starts`` episodes begin; it changes nothing under ``full``). ``seed`` is the deprecated spelling
+of ``reset_seed`` (accepted with a ``FutureWarning``; it never chose the route, so cells that differ only by
+it are twins under ``full``).
 
 Everything is checked by :func:`parse_spec` before any cell runs: an unknown table or key, a value of the
 wrong type, an empty axis, a field given twice; :func:`check_cells` then checks that every localizer and

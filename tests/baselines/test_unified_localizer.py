@@ -318,7 +318,7 @@ def test_sequence_matching_on_hard_with_imagenet_features(tmp_path: Path) -> Non
     assert mean["hard cone 1 P all"] > mean["hard single P all"], rows
 
 
-def test_index_choice(tmp_path: Path) -> None:
+def test_index_choice(tmp_path: Path, same_ranking) -> None:
     """``index=`` picks the retrieval index: a compressed pass re-ranked over every row answers exactly as the
     default exact index, an approximate faiss index is used as given, and a bad choice fails at construction."""
     db, imgs = random_traverse(30, 6, "db-g")
@@ -333,11 +333,16 @@ def test_index_choice(tmp_path: Path) -> None:
         loc.build(db)
     assert pq._index.storage == "pq" and type(hnsw._index).__name__ == "ApproximateIndex"
     assert hnsw._index.index.hnsw.efSearch == 64
+    db_desc = np.asarray(exact._index.descriptors, dtype=np.float64)
     for i in (0, 11, 29):
         want = exact.localize({"image": imgs[i]})
         got = pq.localize({"image": imgs[i]})
-        np.testing.assert_array_equal(got.ranking, want.ranking)
-        assert got.match == want.match == i and got.confidence == want.confidence
+        with torch.inference_mode():
+            d = exact.net(preprocess(imgs[i], 32)[None], scenes=False).descriptor[0].numpy().astype(np.float64)
+        dist = np.linalg.norm(db_desc - d, axis=1)  # the reference order; near-ties may swap between paths
+        same_ranking(got.ranking, want.ranking, dist)
+        assert got.match == want.match == i  # a database image retrieves itself: 1 / d with d ~ 0 in both
+        assert min(got.confidence, want.confidence) > 1e3  # (d ~ 0 is all rounding: its inverse is not compared)
         assert hnsw.localize({"image": imgs[i]}).match == i  # a database image retrieves itself
     cfg = hnsw.config()
     assert (cfg["index"], cfg["index_params"]) == ("HNSW8,Flat", {"ef_search": 64})
@@ -349,3 +354,16 @@ def test_index_choice(tmp_path: Path) -> None:
     bad = UnifiedLocalizer(cache_dir=tmp_path, index="NotAnIndex", **SMALL)
     with pytest.raises(Exception, match="NotAnIndex"):
         bad.build(db)
+
+
+def test_tqdm_disable_silences_every_bar_of_the_build(capsys, monkeypatch) -> None:
+    """Issue 21, item 12: ``TQDM_DISABLE=1`` silences the build's bars (batch-norm statistics, clusters,
+    descriptors) even when the localizer was made with ``progress=True``."""
+    db, _ = random_traverse(12, 3, "db-tqdm")
+    params = {**SMALL, "progress": True}
+    monkeypatch.setenv("TQDM_DISABLE", "1")
+    UnifiedLocalizer(cache=False, **params).build(db)
+    assert "unified" not in capsys.readouterr().err
+    monkeypatch.setenv("TQDM_DISABLE", "")
+    UnifiedLocalizer(cache=False, **params).build(db)
+    assert "unified" in capsys.readouterr().err  # the bars the variable silenced
