@@ -1,0 +1,259 @@
+"""What the training-free classics share: one descriptor per image, a score per database image, an answer.
+
+:class:`ClassicLocalizer` describes every database image at :meth:`~ClassicLocalizer.build` (optionally
+through the on-disk descriptor cache, :mod:`baselines.descriptor_cache`) and answers each query in four
+timed parts, the part names the leaderboard reads (``placebench.leaderboard.LATENCY_PARTS``):
+
+- ``preprocess``: the frame checked, converted to uint8 and resized as the technique wants;
+- ``network``: the query's descriptor (no network here: HOG / CoHOG features; the name is the column's);
+- ``search``: the score of every database image (``score[j]``, higher = more alike);
+- ``matching``: the answer.
+
+**Single-image answer** (the default, VPR-Bench's): the match is ``argmax_j score[j]`` (the first index on
+ties), the confidence that best score, the ranking the ``ranking_k`` best scores, best first (ties: the lower
+index first).
+
+**Sequence matching** (``sequence=True``, off by default as in VPR-Bench): the ``top_k`` best database
+images of each frame go to the shared online cone matcher (:class:`baselines.sequence.ConeMatcher`) with the
+similarity ``1 / max(sqrt(2 - 2 score), 1e-12)``, the inverse distance of two unit vectors whose cosine is
+the score (the transform the other localizers use; both scores here lie in ``[0, 1]``); the match is the
+cone's best index, the confidence its uniqueness ratio, and with ``mu`` set the localizer abstains when the
+ratio is ``<= mu``. The ranking stays the single-image one.
+"""
+
+from __future__ import annotations
+
+import abc
+import hashlib
+import json
+import os
+import time
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from baselines.image_input import check_image
+from placebench.arguments import check_int, check_number
+from placebench.errors import LocalizerArgumentError, LocalizerError, LocalizerInputError
+from placebench.localizer import Answer, Localizer
+from placebench.traverse import Traverse
+
+__all__ = ["ClassicLocalizer", "as_uint8", "top_scores"]
+
+
+def as_uint8(image: Any, who: str, what: str) -> np.ndarray:
+    """The frame as uint8 ``H x W x 3`` or ``H x W`` (an ``H x W x 1`` frame loses its axis).
+
+    Checked by :func:`baselines.image_input.check_image`; an integer or float frame outside ``[0, 255]`` is
+    refused (never clipped), a float frame inside it is rounded to the nearest integer.
+    """
+    arr = check_image(image, who, what)
+    if arr.ndim == 3 and arr.shape[2] == 1:
+        arr = arr[:, :, 0]
+    if arr.dtype == np.uint8:
+        return np.ascontiguousarray(arr)
+    lo, hi = arr.min(), arr.max()
+    if lo < 0 or hi > 255:
+        raise LocalizerInputError(f"{who}: {what} has pixel values in [{lo}, {hi}]; expected 0..255 (uint8)")
+    return np.ascontiguousarray(np.rint(arr).astype(np.uint8))
+
+
+def top_scores(scores: np.ndarray, k: int) -> np.ndarray:
+    """Indices of the ``k`` highest scores, best first (ties: the lower index first), int64."""
+    k = min(int(k), scores.size)
+    part = np.argpartition(-scores, k - 1)[:k] if k < scores.size else np.arange(scores.size)
+    return part[np.lexsort((part, -scores[part]))].astype(np.int64)
+
+
+class _PartTimer:
+    """Wall seconds of the named parts of one step (``with timer.part("search"): ...``)."""
+
+    def __init__(self) -> None:
+        self.last: dict[str, float] = {}
+
+    def start(self) -> None:
+        self.last = {}
+
+    @contextmanager
+    def part(self, name: str) -> Iterator[None]:
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.last[name] = time.perf_counter() - t0
+
+
+class ClassicLocalizer(Localizer):
+    """Base class of ``hog`` and ``cohog`` (module docstring).
+
+    Subclasses implement :meth:`preprocess` (a checked uint8 frame -> the technique's input image),
+    :meth:`describe_query`, :meth:`describe_database` (one image -> one float32 row of the database matrix),
+    :meth:`scores` and :meth:`descriptor_config` (what the database rows depend on: the cache key).
+
+    Args:
+        ranking_k: length of the ranked candidate list in each answer (Recall@K).
+        sequence: online cone sequence matching instead of the single-image answer.
+        top_k, n_q, v_min, v_max, window, mu: the cone matcher's parameters (:mod:`baselines.sequence`);
+            ``mu=None`` always answers (the PR sweep thresholds the ratio).
+        cache: keep the database descriptors on disk (off by default), keyed by the class, its version,
+            :meth:`descriptor_config` and the database (fingerprint + sample images); a second build on the
+            same database describes no image (:attr:`extracted` counts what the last build described).
+        cache_dir: where (default ``$PLACEBENCH_CACHE/classics``, else ``~/.cache/placebench/classics``).
+    """
+
+    def __init__(self, *, ranking_k: int = 20, sequence: bool = False, top_k: int = 5, n_q: int = 10,
+                 v_min: float = 0.4, v_max: float = 2.5, window: int = 10, mu: float | None = None,
+                 cache: bool = False, cache_dir: str | os.PathLike[str] | None = None) -> None:
+        who = self.name
+        self.ranking_k = check_int(ranking_k, "ranking_k", minimum=1, who=who)
+        for flag, value in (("sequence", sequence), ("cache", cache)):
+            if not isinstance(value, (bool, np.bool_)):
+                raise LocalizerArgumentError(f"{who}: {flag} must be true or false, got {type(value).__name__} "
+                                             f"{value!r}")
+        self.sequence, self.cache = bool(sequence), bool(cache)
+        self.top_k = check_int(top_k, "top_k", minimum=1, who=who)
+        self.n_q = check_int(n_q, "n_q", minimum=1, who=who)
+        self.window = check_int(window, "window", minimum=0, who=who)
+        self.v_min = check_number(v_min, "v_min", minimum=0, who=who)
+        self.v_max = check_number(v_max, "v_max", minimum=0, who=who)
+        if self.v_min > self.v_max:
+            raise LocalizerArgumentError(f"{who}: speeds must satisfy v_min <= v_max, got v_min={self.v_min}, "
+                                         f"v_max={self.v_max}")
+        self.mu = None if mu is None else check_number(mu, "mu", who=who)
+        root = os.environ.get("PLACEBENCH_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "placebench")
+        self.cache_dir = Path(cache_dir) if cache_dir is not None else Path(root) / "classics"
+        self._db: np.ndarray | None = None
+        self._matcher: Any = None
+        self._timer = _PartTimer()
+        self.extracted = 0  # database images described by the last build()
+
+    # --- to implement -------------------------------------------------------------------------------
+    @abc.abstractmethod
+    def preprocess(self, image: np.ndarray) -> np.ndarray:
+        """A checked uint8 frame (:func:`as_uint8`) -> the technique's input image."""
+
+    @abc.abstractmethod
+    def describe_query(self, image: np.ndarray) -> Any:
+        """The preprocessed query -> whatever :meth:`scores` takes."""
+
+    @abc.abstractmethod
+    def describe_database(self, image: np.ndarray) -> np.ndarray:
+        """A preprocessed database image -> its float32 row of the database matrix (1-D)."""
+
+    @abc.abstractmethod
+    def scores(self, database: np.ndarray, query: Any) -> np.ndarray:
+        """``score[j]`` of every database row for the described query (float64 ``[N]``, higher = better), or
+        ``None`` when the query cannot be scored at all (then the localizer abstains)."""
+
+    @abc.abstractmethod
+    def descriptor_config(self) -> dict[str, Any]:
+        """The parameters the database rows depend on (part of the cache key and of :meth:`config`)."""
+
+    # --- build ----------------------------------------------------------------------------------------
+    def _prep(self, image: Any, what: str) -> np.ndarray:
+        return self.preprocess(as_uint8(image, self.name, what))
+
+    def _extract(self, database: Traverse) -> np.ndarray:
+        from tqdm.auto import tqdm
+
+        rows = []
+        for i in tqdm(range(len(database)), desc=f"{self.name}: database", leave=False,
+                      disable=len(database) < 200):
+            rows.append(self.describe_database(self._prep(database[i], f"database image {i}")))
+            self.extracted += 1
+        return np.stack(rows).astype(np.float32, copy=False)
+
+    def _cache_path(self, database: Traverse) -> Path | None:
+        from baselines.descriptor_cache import database_key
+
+        db_key = database_key(database)
+        if db_key is None:
+            return None
+        key = json.dumps({"class": f"{type(self).__module__}.{type(self).__qualname__}", "version": self.version,
+                          "descriptor": self.descriptor_config(), "database": db_key}, sort_keys=True)
+        return self.cache_dir / f"{self.name}-{hashlib.sha256(key.encode()).hexdigest()[:24]}.npy"
+
+    @staticmethod
+    def _load_cached(path: Path, n: int) -> np.ndarray | None:
+        if not path.is_file():
+            return None
+        try:
+            arr = np.load(path, allow_pickle=False)
+        except (OSError, ValueError):  # a damaged entry is recomputed, never trusted
+            return None
+        ok = arr.ndim == 2 and arr.shape[0] == n and arr.dtype == np.float32 and bool(np.isfinite(arr).all())
+        return arr if ok else None
+
+    def build(self, database: Traverse) -> None:
+        self.extracted = 0
+        n = len(database)
+        if n == 0:
+            raise LocalizerError(f"{self.name}: the database is empty")
+        path = self._cache_path(database) if self.cache else None
+        if path is None:
+            self._db = self._extract(database)
+        else:
+            from baselines.descriptor_cache import load_or_compute
+            from placebench.atomic import atomic_path
+
+            def compute() -> np.ndarray:
+                rows = self._extract(database)
+                with atomic_path(path, suffix=".npy") as tmp:
+                    np.save(tmp, rows, allow_pickle=False)
+                return rows
+
+            self._db = load_or_compute(path, lambda: self._load_cached(path, n), compute)
+        self._matcher = None
+        if self.sequence:
+            from baselines.sequence import ConeMatcher
+
+            self._matcher = ConeMatcher(n, n_q=self.n_q, v_min=self.v_min, v_max=self.v_max, window=self.window)
+
+    def reset(self) -> None:
+        if self._matcher is not None:
+            self._matcher.reset()
+
+    # --- one query ------------------------------------------------------------------------------------
+    def localize(self, observation: Mapping[str, np.ndarray]) -> Answer:
+        if self._db is None:
+            raise LocalizerError(f"{self.name}: localize() called before build(database)")
+        timer = self._timer
+        timer.start()
+        with timer.part("preprocess"):
+            image = self._prep(observation["image"], "the query image")
+        with timer.part("network"):
+            query = self.describe_query(image)
+        with timer.part("search"):
+            scores = self.scores(self._db, query)
+        with timer.part("matching"):
+            return self._answer(scores)
+
+    def _answer(self, scores: np.ndarray | None) -> Answer:
+        if scores is None:  # nothing to score the query by (CoHOG: no good region)
+            if self._matcher is not None:
+                self._matcher.step([], [])  # the frame still ages the cone's window
+            return Answer.abstain(0.0, ranking=np.zeros(0, dtype=np.int64))
+        ranking = top_scores(scores, self.ranking_k)
+        if self._matcher is None:
+            return Answer(int(ranking[0]), float(scores[ranking[0]]), ranking=ranking)
+        hits = top_scores(scores, self.top_k)
+        dist = np.sqrt(np.maximum(2.0 - 2.0 * scores[hits], 0.0))
+        result = self._matcher.step(hits, 1.0 / np.maximum(dist, 1e-12))
+        ratio = float(result.ratio)
+        if self.mu is not None and not ratio > self.mu:
+            return Answer.abstain(ratio, ranking=ranking)
+        return Answer(int(result.best), ratio, ranking=ranking)
+
+    def last_timings(self) -> Mapping[str, float]:
+        """Wall seconds of the last ``localize()``'s parts: preprocess, network, search, matching."""
+        return dict(self._timer.last)
+
+    def config(self) -> dict[str, Any]:
+        cfg: dict[str, Any] = {**self.descriptor_config(), "ranking_k": self.ranking_k, "sequence": self.sequence}
+        if self.sequence:
+            cfg.update(top_k=self.top_k, n_q=self.n_q, v_min=self.v_min, v_max=self.v_max, window=self.window,
+                       mu=self.mu)
+        return cfg
