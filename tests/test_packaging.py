@@ -150,3 +150,30 @@ def test_numpy_localizers_import_only_the_core() -> None:
                 target = ROOT / (m.replace(".", "/") + ".py")
                 todo.append(target if target.is_file() else ROOT / m.replace(".", "/") / "__init__.py")
     assert not {m: f for m, f in used.items() if m not in declared}
+
+
+CLASSICS = ("baselines/classics/hog.py", "baselines/classics/cohog.py")
+
+
+def test_classic_localizers_import_only_the_core_and_the_classics_extra() -> None:
+    """hog and cohog (and the baselines modules they import) need no torch: only the core and opencv /
+    scikit-image, the ``classics`` extra their entry points declare."""
+    declared = _declared_core_modules("classics")
+    todo, seen, used = [ROOT / p for p in CLASSICS], set(), {}
+    while todo:
+        f = todo.pop()
+        if f in seen:
+            continue
+        seen.add(f)
+        mods = _imports(f)
+        used.update({m: str(f.relative_to(ROOT)) for m in _third_party(mods)})
+        for m in mods:
+            if m.startswith("baselines."):
+                target = ROOT / (m.replace(".", "/") + ".py")
+                todo.append(target if target.is_file() else ROOT / m.replace(".", "/") / "__init__.py")
+    assert {"cv2", "skimage"} <= set(used)
+    assert not {m: f for m, f in used.items() if m not in declared}
+    eps = _pyproject()["project"]["entry-points"]["placebench.localizers"]
+    assert eps["hog"].endswith("[classics]") and eps["cohog"].endswith("[classics]")
+    assert any(r.startswith("placebench[") and "classics" in r[11:-1].split(",")
+               for r in _pyproject()["project"]["optional-dependencies"]["dev"])
