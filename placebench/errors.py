@@ -35,6 +35,12 @@ class GroundTruthError(PlacebenchError, ValueError):
     """Ground truth is inconsistent with the traverses (index out of range, wrong number of queries)."""
 
 
+class UnsafeFileError(PlacebenchError, ValueError):
+    """A file handed in asks to run code or build objects placebench does not admit (a pickle naming a class
+    outside the allowed numpy arrays, dtypes and scalars); nothing from it was called. The message names the
+    file and the refused class."""
+
+
 class ManifestError(PlacebenchError, ValueError):
     """A dataset manifest fails validation (unknown field, wrong type, inconsistent counts)."""
 

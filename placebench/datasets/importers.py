@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from placebench.datasets.gt_files import read_npy, read_npz
+from placebench.datasets.gt_files import read_npz, read_object_npy
 from placebench.datasets.netvlad_mat import read_dbstruct
 from placebench.episode_data import EpisodeData
 from placebench.errors import DatasetNotFoundError, EmptyDatasetError, GroundTruthError, MetadataError
@@ -57,12 +57,14 @@ def from_vprbench(root: PathLike, *, image_size: ImageSize = None, sequential: b
     never its position in the folder: a folder whose numbers have a gap is refused, naming the missing file,
     since every later image would otherwise silently answer for its neighbour. ``ground_truth_new.npy`` is
     an array with one row per query, ``[query_index, positives]`` where ``positives`` is a ref index or a
-    list/array of ref indices (possibly empty). It is loaded with ``allow_pickle=True``: only open files
-    you trust.
+    list/array of ref indices (possibly empty). It is a pickled object array, read by
+    :func:`~placebench.datasets.gt_files.read_object_npy`, which admits only numpy arrays, dtypes and scalars
+    and Python numbers and lists, so a crafted file cannot run code.
 
     Raises ``DatasetNotFoundError`` (no root / folder / ``.npy``, a gap in the numbering),
     ``EmptyDatasetError`` (a folder without images), ``MetadataError`` (an image name without exactly one
-    number, two images with one number) and ``GroundTruthError`` (an unreadable ``.npy``, rows not one
+    number, two images with one number), ``UnsafeFileError`` (the ``.npy`` names any other class) and
+    ``GroundTruthError`` (an unreadable ``.npy``, rows not one
     ``[query_index, positives]`` pair per query, an index that is not an integer in range).
     """
     base = _root(root)
@@ -71,7 +73,7 @@ def from_vprbench(root: PathLike, *, image_size: ImageSize = None, sequential: b
     db = Traverse.from_paths(db_files, name="ref", image_size=image_size, check_exists=False, root=base / "ref")
     gt_path = base / "ground_truth_new.npy"
     where = repr(str(gt_path))
-    raw = read_npy(gt_path, allow_pickle=True, what="VPR-Bench ground truth")
+    raw = read_object_npy(gt_path, what="VPR-Bench ground truth")
     if not isinstance(raw, np.ndarray) or raw.ndim == 0:
         raise GroundTruthError(f"{where} holds {type(raw).__name__} {raw!r:.60}; expected an array of rows "
                                f"[query_index, positives], one per query")
