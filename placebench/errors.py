@@ -75,6 +75,10 @@ class MetricSelectionError(PlacebenchError, ValueError):
     """A list of metric names to show (the leaderboard's ``metrics``, ``--metrics``) names a metric twice."""
 
 
+class PredictionsError(PlacebenchError, ValueError):
+    """A predictions file for ``placebench score`` is malformed (names the file, the row and the field)."""
+
+
 class ReportError(PlacebenchError, ValueError):
     """A saved report is missing, truncated or inconsistent."""
 

@@ -218,6 +218,8 @@ def build_table(runs: Sequence[tuple[Path | str, Report]], *, metrics: Sequence[
             parts.append(f"{int(dup.sum())} runs of this localizer on this ground truth")
         if not runs[i][1].complete:
             parts.append(_incomplete_note(runs[i][1]))
+        if runs[i][1].metadata.get("scored_from_predictions"):  # placebench score: nothing was run or timed here
+            parts.append("scored from predictions (causality and latency not measured)")
         shown = [n for n in undefined[i] if n in names]
         if shown:  # "-" in the table; the reason is in the run's summary.json "undefined"
             parts.append(f"undefined (reason in summary.json): {', '.join(shown)}")

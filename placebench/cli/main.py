@@ -33,6 +33,7 @@ CORE_COMMANDS: dict[str, str] = {
     "data": "placebench.cli.data",
     "localizers": "placebench.cli.localizers",
     "run": "placebench.cli.run",
+    "score": "placebench.cli.score",
     "leaderboard": "placebench.cli.leaderboard",
     "sweep": "placebench.cli.sweep",
     "extract": "placebench.cli.extract",
