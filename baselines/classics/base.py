@@ -159,9 +159,11 @@ class ClassicLocalizer(Localizer):
     def _extract(self, database: Traverse) -> np.ndarray:
         from tqdm.auto import tqdm
 
+        from placebench.progress import show_progress
+
         rows = []
         for i in tqdm(range(len(database)), desc=f"{self.name}: database", leave=False,
-                      disable=len(database) < 200):
+                      disable=len(database) < 200 or not show_progress()):
             rows.append(self.describe_database(self._prep(database[i], f"database image {i}")))
             self.extracted += 1
         return np.stack(rows).astype(np.float32, copy=False)
