@@ -22,7 +22,7 @@ from typing import Any
 from placebench.env.core import PlaceRecognitionEnv
 from placebench.errors import EnvConfigError
 from placebench.predictions import Predictions, read_predictions
-from placebench.report import Report
+from placebench.report import RECORD_KEYS, Report
 
 __all__ = ["NOT_MEASURED", "score_predictions", "scored_from_predictions"]
 
@@ -57,6 +57,8 @@ def _records(core: PlaceRecognitionEnv, preds: Predictions) -> list[dict[str, An
                                "centre": int(centres[i]) if centres is not None else -1}
         if preds.ranking is not None:
             rec["ranking"] = [int(r) for r in preds.ranking[i]]
+        if preds.candidate is not None and "candidate" in RECORD_KEYS:  # queries.csv's column (issue 20)
+            rec["candidate"] = int(preds.candidate[i])
         if labels is not None:
             rec["scenes"] = []
             rec["scene_labels"] = list(labels[i])
@@ -90,9 +92,12 @@ def score_predictions(path: str | Path, env_id: str, *, name: str, format: str =
         preds = read_predictions(path, format=format, n_queries=core.n_queries, n_db=core.n_db,
                                  ranking_k=core.ranking_k)
         dataset = core.dataset_info
+        source = _json(preds.source)
+        if preds.candidate is not None and "candidate" not in RECORD_KEYS:  # no column for them yet: kept here
+            source["candidates"] = [int(c) for c in preds.candidate]
         metadata = {
             "complete": True,
-            "scored_from_predictions": {**_json(preds.source), "not_measured": list(NOT_MEASURED),
+            "scored_from_predictions": {**source, "not_measured": list(NOT_MEASURED),
                                         "ranking_k": core.ranking_k},
             "env": {"id": env_id, "kwargs": _json({**kwargs, "protocol": "full"})},
             "dataset": _json(dataset),

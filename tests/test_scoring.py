@@ -140,6 +140,12 @@ def test_candidate_column(tmp_path) -> None:
     _write_csv(path, rows, header=("query", "match", "confidence", "candidate"))
     report = score_predictions(path, ENV, name="cand", env_kwargs=KW)
     assert report.queries.loc[3, "answer"] == -1
+    from placebench.report import RECORD_KEYS
+
+    if "candidate" in RECORD_KEYS:  # the per-query column (issue 20)
+        assert report.queries.loc[3, "candidate"] == 4 and report.queries.loc[2, "candidate"] == -1
+    else:  # kept in the metadata, never dropped
+        assert report.metadata["scored_from_predictions"]["candidates"][2:4] == [-1, 4]
     rows[4] = (4, 4, 0.5, 7)
     _write_csv(path, rows, header=("query", "match", "confidence", "candidate"))
     with pytest.raises(PredictionsError, match="line 6: field 'candidate' = '7' is given on a row that answers"):
