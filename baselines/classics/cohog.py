@@ -70,8 +70,9 @@ DEPTH = 4 * BINS  # 32 values a region
 ENTROPY_SIZE, ENTROPY_RADIUS = 100, 5
 #: the divisor of a region's entropy sum (the reference's ``8 * (cell * 4 * cell)``)
 ENTROPY_DIVISOR = 8 * (CELL * 4 * CELL)
-#: bytes of the score block of one matrix product (a few database images at a time)
-SCORE_BLOCK_BYTES = 8 << 20
+#: bytes of the score block of one matrix product: about 8 database images at G = 961 (measured: 4 to 16 images
+#: per product run at the same speed, 1 or 2 images 1.5 to 3 times slower)
+SCORE_BLOCK_BYTES = 32 << 20
 
 
 def grey_512(image: np.ndarray) -> np.ndarray:
