@@ -144,7 +144,7 @@ class ClassicLocalizer(Localizer):
         """A preprocessed database image -> its float32 row of the database matrix (1-D)."""
 
     @abc.abstractmethod
-    def scores(self, database: np.ndarray, query: Any) -> np.ndarray:
+    def scores(self, database: np.ndarray, query: Any) -> np.ndarray | None:
         """``score[j]`` of every database row for the described query (float64 ``[N]``, higher = better), or
         ``None`` when the query cannot be scored at all (then the localizer abstains)."""
 

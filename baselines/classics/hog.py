@@ -18,10 +18,10 @@ own code:
 **Quirks kept from the reference:** the 512 x 512 resize whatever the aspect ratio (the frame is stretched);
 a block of one cell (each 16 x 16 block is L2-Hys-normalised on its own 9 bins; blocks start every 8 pixels,
 so neighbours overlap by half); the colour frame handed to HOG as it is (no grey conversion).
-**Differences:** the descriptors are normalised
-once at build (unit rows) and the database is scored with one float32 matrix-vector product instead of a
-float64 dot per image (scores agree to about 1e-6); a frame whose descriptor is all zero (a flat image) has
-cosine 0 with everything instead of the reference's 0/0 = NaN.
+
+**Differences:** the descriptors are normalised once at build (unit rows) and the database is scored with
+one float32 matrix-vector product instead of a float64 dot per image (scores agree to about 1e-6); a frame
+whose descriptor is all zero (a flat image) has cosine 0 with everything instead of the reference's 0/0 = NaN.
 """
 
 from __future__ import annotations
