@@ -168,3 +168,14 @@ def test_bad_header_and_bad_arrays_are_refused(tmp_path) -> None:
     _vprbench(tmp_path / "vpr.npy", n_db=NDB - 1)
     with pytest.raises(PredictionsError, match=r"row 0: field 'score vector \(entry 3\)' .* wrong length"):
         score_predictions(tmp_path / "vpr.npy", ENV, name="x", format="vprbench", env_kwargs=KW)
+
+
+def test_the_protocol_is_always_full(tmp_path) -> None:
+    from placebench.errors import EnvConfigError
+
+    path = tmp_path / "p.csv"
+    _write_csv(path, _rows())
+    with pytest.raises(EnvConfigError, match="full protocol"):
+        score_predictions(path, ENV, name="x", env_kwargs={**KW, "protocol": "random-starts"})
+    with pytest.raises(PredictionsError, match="no such file"):
+        score_predictions(tmp_path / "absent.csv", ENV, name="x", env_kwargs=KW)

@@ -169,3 +169,15 @@ def test_bad_frames_are_refused_never_clipped() -> None:
         loc.localize({"image": np.full((8, 8, 3), 300.0)})
     with pytest.raises(LocalizerInputError, match="shape"):
         loc.localize({"image": np.zeros((8, 8, 4), np.uint8)})
+
+
+def test_built_localizers_deep_copy_for_vector_envs() -> None:
+    import copy
+
+    frames = _frames(2)
+    for cls in (HOGLocalizer, CoHOGLocalizer):
+        loc = cls()
+        loc.build(_traverse(frames[:2], f"copy-{cls.name}"))
+        twin = copy.deepcopy(loc)
+        a, b = loc.localize({"image": frames[2]}), twin.localize({"image": frames[2]})
+        assert (a.match, a.confidence) == (b.match, b.confidence)
