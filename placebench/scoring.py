@@ -4,7 +4,8 @@ A method that ran outside placebench (VPR-Bench's techniques, a paper's released
 against the environment's own ground truth with the same metrics as a live run, so one leaderboard holds
 both. The environment is made with the ``full`` protocol (one episode over the whole query traverse, in
 order); each query's record is what :func:`placebench.evaluate` would record for that answer: the
-environment's positives and ground-truth centre, its scene labels, the ranking cut to its ``ranking_k``.
+environment's positives and ground-truth centre, its scene labels, the ranking cut to its ``ranking_k``, an
+abstention's candidate (its best guess, which the PR curve thresholds like an answer: docs/answers.md).
 
 What is *not* measured, and the report says so (``metadata["scored_from_predictions"]``, shown in the
 leaderboard's note): **causality** (nothing proves an answer used only past frames: the method may have
@@ -22,7 +23,7 @@ from typing import Any
 from placebench.env.core import PlaceRecognitionEnv
 from placebench.errors import EnvConfigError
 from placebench.predictions import Predictions, read_predictions
-from placebench.report import RECORD_KEYS, Report
+from placebench.report import Report
 
 __all__ = ["NOT_MEASURED", "score_predictions", "scored_from_predictions"]
 
@@ -57,7 +58,7 @@ def _records(core: PlaceRecognitionEnv, preds: Predictions) -> list[dict[str, An
                                "centre": int(centres[i]) if centres is not None else -1}
         if preds.ranking is not None:
             rec["ranking"] = [int(r) for r in preds.ranking[i]]
-        if preds.candidate is not None and "candidate" in RECORD_KEYS:  # queries.csv's column (issue 20)
+        if preds.candidate is not None:  # an abstention's best guess, -1 = none (queries.csv's column)
             rec["candidate"] = int(preds.candidate[i])
         if labels is not None:
             rec["scenes"] = []
@@ -93,8 +94,6 @@ def score_predictions(path: str | Path, env_id: str, *, name: str, format: str =
                                  ranking_k=core.ranking_k)
         dataset = core.dataset_info
         source = _json(preds.source)
-        if preds.candidate is not None and "candidate" not in RECORD_KEYS:  # no column for them yet: kept here
-            source["candidates"] = [int(c) for c in preds.candidate]
         metadata = {
             "complete": True,
             "scored_from_predictions": {**source, "not_measured": list(NOT_MEASURED),

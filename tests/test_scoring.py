@@ -40,17 +40,19 @@ def _write_csv(path, rows, header=("query", "match", "confidence", "ranking")) -
 
 def _csv_from(report: Report, path) -> None:
     q = report.queries
-    _write_csv(path, [(int(r.query), int(r.answer), repr(float(r.confidence)),
-                       '"' + json.dumps(list(r.ranking)) + '"') for r in q.itertuples()])
+    _write_csv(path, [(int(r.query), int(r.answer), repr(float(r.confidence)), int(r.candidate),
+                       '"' + json.dumps(list(r.ranking)) + '"') for r in q.itertuples()],
+               header=("query", "match", "confidence", "candidate", "ranking"))
 
 
 def test_a_runs_own_answers_reproduce_its_metrics_exactly(live, tmp_path) -> None:
     assert (live.queries["answer"] == -1).any() and (live.queries["answer"] >= 0).any()
+    assert (live.queries["candidate"] >= 0).any()  # abstentions that name their guess
     path = tmp_path / "pred.csv"
     _csv_from(live, path)
     scored = score_predictions(path, ENV, name="seqslam-elsewhere", env_kwargs=KW)
     assert _same(scored.summary, live.summary) and scored.undefined == live.undefined
-    for col in ("query", "answer", "confidence", "positives", "centre", "ranking", "outcome"):
+    for col in ("query", "answer", "candidate", "confidence", "positives", "centre", "ranking", "outcome"):
         assert list(scored.queries[col]) == list(live.queries[col]), col
     info = scored.metadata["scored_from_predictions"]
     assert info["not_measured"] == ["causality", "latency"] and info["rows"] == len(live)
@@ -140,12 +142,7 @@ def test_candidate_column(tmp_path) -> None:
     _write_csv(path, rows, header=("query", "match", "confidence", "candidate"))
     report = score_predictions(path, ENV, name="cand", env_kwargs=KW)
     assert report.queries.loc[3, "answer"] == -1
-    from placebench.report import RECORD_KEYS
-
-    if "candidate" in RECORD_KEYS:  # the per-query column (issue 20)
-        assert report.queries.loc[3, "candidate"] == 4 and report.queries.loc[2, "candidate"] == -1
-    else:  # kept in the metadata, never dropped
-        assert report.metadata["scored_from_predictions"]["candidates"][2:4] == [-1, 4]
+    assert report.queries.loc[3, "candidate"] == 4 and report.queries.loc[2, "candidate"] == -1
     rows[4] = (4, 4, 0.5, 7)
     _write_csv(path, rows, header=("query", "match", "confidence", "candidate"))
     with pytest.raises(PredictionsError, match="line 6: field 'candidate' = '7' is given on a row that answers"):

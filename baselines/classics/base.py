@@ -18,7 +18,9 @@ images of each frame go to the shared online cone matcher (:class:`baselines.seq
 similarity ``1 / max(sqrt(2 - 2 score), 1e-12)``, the inverse distance of two unit vectors whose cosine is
 the score (the transform the other localizers use; both scores here lie in ``[0, 1]``); the match is the
 cone's best index, the confidence its uniqueness ratio, and with ``mu`` set the localizer abstains when the
-ratio is ``<= mu``. The ranking stays the single-image one.
+ratio is ``<= mu``, naming the cone's best index as its candidate (``Answer.candidate``; none when nothing
+scored). The ranking stays the single-image one. A query that cannot be scored at all (CoHOG without a good
+region) abstains with confidence 0 and no candidate.
 """
 
 from __future__ import annotations
@@ -245,8 +247,8 @@ class ClassicLocalizer(Localizer):
         dist = np.sqrt(np.maximum(2.0 - 2.0 * scores[hits], 0.0))
         result = self._matcher.step(hits, 1.0 / np.maximum(dist, 1e-12))
         ratio = float(result.ratio)
-        if self.mu is not None and not ratio > self.mu:
-            return Answer.abstain(ratio, ranking=ranking)
+        if self.mu is not None and not ratio > self.mu:  # the cone's best stays the candidate (its guess)
+            return Answer.abstain(ratio, ranking=ranking, candidate=int(result.best) if ratio > 0 else None)
         return Answer(int(result.best), ratio, ranking=ranking)
 
     def last_timings(self) -> Mapping[str, float]:
