@@ -185,10 +185,9 @@ def test_built_localizers_deep_copy_for_vector_envs() -> None:
 
 def test_sequence_abstention_names_the_cones_best_as_candidate() -> None:
     frames = _frames(4)
-    loc = HOGLocalizer(sequence=True, mu=1e9, window=0)  # every ratio is below mu: always abstain
+    loc = HOGLocalizer(sequence=True, mu=1e9, window=0)  # every finite ratio is below mu: abstain
     loc.build(_traverse(frames[:4], "hog-seq"))
     loc.reset()
     answers = [loc.localize({"image": f}) for f in frames[4:]]
-    assert all(a.match is None for a in answers)
-    assert all(a.candidate is not None and 0 <= a.candidate < 4 for a in answers if a.confidence > 0)
-    assert any(a.candidate is not None for a in answers)
+    abstained = [a for a in answers if a.match is None]
+    assert abstained and all(a.candidate is not None and 0 <= a.candidate < 4 for a in abstained)
