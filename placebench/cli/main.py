@@ -35,6 +35,8 @@ CORE_COMMANDS: dict[str, str] = {
     "run": "placebench.cli.run",
     "score": "placebench.cli.score",
     "leaderboard": "placebench.cli.leaderboard",
+    "compare": "placebench.cli.compare",
+    "new-localizer": "placebench.cli.new_localizer",
     "sweep": "placebench.cli.sweep",
     "extract": "placebench.cli.extract",
 }
