@@ -72,8 +72,9 @@ class Predictions:
 class _Rows:
     """Rows as read (file order), with the label each error names ("line 7", "row 3")."""
 
-    def __init__(self, where: str) -> None:
+    def __init__(self, where: str, n_queries: int) -> None:
         self.where = where
+        self.n_queries = n_queries
         self.labels: list[str] = []
         self.query: list[int] = []
         self.match: list[int] = []
@@ -177,7 +178,7 @@ def _read_csv(data: bytes, rows: _Rows, n_db: int, ranking_k: int) -> tuple[bool
             raise PredictionsError(f"{rows.where} {label}: has {len(raw.get(None) or [])} more or fewer cells "
                                    f"than the header's {len(header)}")
         rows.labels.append(label)
-        rows.query.append(_int(rows, label, "query", raw["query"], 0, 1 << 62))
+        rows.query.append(_int(rows, label, "query", raw["query"], 0, rows.n_queries))
         rows.match.append(_int(rows, label, "match", raw["match"], -1, n_db))
         rows.confidence.append(_confidence(rows, label, "confidence", raw["confidence"]))
         cand = (raw.get("candidate") or "").strip()
@@ -201,6 +202,9 @@ def _read_matrix(path: Path, rows: _Rows, n_db: int, ranking_k: int) -> None:
     if matrix.ndim != 2 or matrix.dtype.kind not in "iuf":
         raise PredictionsError(f"{rows.where}: a score matrix must be a 2-D numeric array [n_queries, n_db], got "
                                f"shape {matrix.shape} dtype {matrix.dtype}")
+    if matrix.shape[0] != rows.n_queries:
+        raise PredictionsError(f"{rows.where}: the score matrix has {matrix.shape[0]} rows; the query traverse has "
+                               f"{rows.n_queries} frames (one row per query, in order)")
     for i in range(matrix.shape[0]):
         label = f"row {i}"
         scores = _check_scores(rows, label, "scores", matrix[i], n_db)
@@ -232,7 +236,7 @@ def _read_vprbench(path: Path, rows: _Rows, n_db: int, ranking_k: int) -> dict[s
     for i in range(n):
         label = f"row {i}"
         rows.labels.append(label)
-        rows.query.append(_int(rows, label, "query index (entry 0)", queries[i], 0, 1 << 62))
+        rows.query.append(_int(rows, label, "query index (entry 0)", queries[i], 0, rows.n_queries))
         rows.match.append(_int(rows, label, "matched index (entry 1)", matches[i], 0, n_db))
         rows.confidence.append(_confidence(rows, label, "match score (entry 2)", scores[i]))
         rows.candidate.append(-1)
@@ -266,7 +270,7 @@ def read_predictions(path: str | Path, *, format: str = "placebench", n_queries:
     if not p.is_file():
         raise PredictionsError(f"{where}: no such file")
     data = p.read_bytes()
-    rows = _Rows(where)
+    rows = _Rows(where, n_queries)
     has_ranking, has_candidate, timings = True, False, None
     if format == "vprbench":
         timings = _read_vprbench(p, rows, n_db, ranking_k)
@@ -287,12 +291,9 @@ def read_predictions(path: str | Path, *, format: str = "placebench", n_queries:
 
 
 def _check_coverage(rows: _Rows, n_queries: int) -> list[int]:
-    """The row of each query ``0..n_queries-1``; an out-of-range, duplicated or missing query is refused."""
+    """The row of each query ``0..n_queries-1``; a duplicated or missing query is refused."""
     seen: dict[int, int] = {}
-    for k, q in enumerate(rows.query):
-        if q >= n_queries:
-            raise rows.fail(rows.labels[k], "query", q, f"is out of range: the query traverse has {n_queries} "
-                                                       f"frames (0..{n_queries - 1})")
+    for k, q in enumerate(rows.query):  # each already in [0, n_queries)
         if q in seen:
             raise rows.fail(rows.labels[k], "query", q, f"is a duplicate: {rows.labels[seen[q]]} already answers it")
         seen[q] = k

@@ -118,7 +118,7 @@ def _rows(n=NQ):
 
 
 @pytest.mark.parametrize("edit, needle", [
-    (lambda r: r.__setitem__(2, (40, 2, 0.5, "")), r"line 4: field 'query' = 40 is out of range"),
+    (lambda r: r.__setitem__(2, (40, 2, 0.5, "")), r"line 4: field 'query' = '40' is out of range: expected 0\.\.39"),
     (lambda r: r.pop(5), r"1 of 40 queries have no row \(missing field 'query' = \[5\]\)"),
     (lambda r: r.__setitem__(6, (5, 6, 0.5, "")), r"line 8: field 'query' = 5 is a duplicate: line 7"),
     (lambda r: r.__setitem__(0, (0, 0, "nan", "")), r"line 2: field 'confidence' = 'nan' is NaN"),
@@ -159,6 +159,9 @@ def test_bad_header_and_bad_arrays_are_refused(tmp_path) -> None:
     np.save(tmp_path / "nan.npy", matrix)
     with pytest.raises(PredictionsError, match=r"row 7: field 'scores\[3\]' = nan is NaN"):
         score_predictions(tmp_path / "nan.npy", ENV, name="x", env_kwargs=KW)
+    np.save(tmp_path / "rows.npy", matrix[:-1])
+    with pytest.raises(PredictionsError, match=r"the score matrix has 39 rows; the query traverse has 40"):
+        score_predictions(tmp_path / "rows.npy", ENV, name="x", env_kwargs=KW)
     np.save(tmp_path / "short.npy", matrix[:, :NDB - 1])
     with pytest.raises(PredictionsError, match=r"row 0: field 'scores' = 'shape \(29,\)' has the wrong length"):
         score_predictions(tmp_path / "short.npy", ENV, name="x", env_kwargs=KW)
