@@ -173,7 +173,8 @@ class CoHOGLocalizer(ClassicLocalizer):
         return cohog_scores(database, query) if len(query) else None
 
     def descriptor_config(self) -> dict[str, Any]:
-        return {"size": COHOG_SIZE, "cell": CELL, "bins": BINS}
+        """The region grid and the OpenCV version that computes it (the cache key)."""
+        return {"size": COHOG_SIZE, "cell": CELL, "bins": BINS, "opencv": cv2.__version__}
 
     def config(self) -> dict[str, Any]:
         return {**super().config(), "entropy_threshold": self.entropy_threshold}

@@ -80,7 +80,10 @@ class HOGLocalizer(ClassicLocalizer):
         return (database @ query).astype(np.float64)
 
     def descriptor_config(self) -> dict[str, Any]:
-        return {key: list(v) if isinstance(v, tuple) else v for key, v in HOG_PARAMS.items()}
+        """HOG's parameters and the OpenCV version that computes it (the cache key: another OpenCV may
+        round differently)."""
+        return {**{key: list(v) if isinstance(v, tuple) else v for key, v in HOG_PARAMS.items()},
+                "opencv": cv2.__version__}
 
     def __getstate__(self) -> dict[str, Any]:  # cv2.HOGDescriptor does not pickle (vector envs deep-copy)
         state = dict(self.__dict__)
