@@ -42,6 +42,15 @@ done
 "$lean/placebench" leaderboard runs >board.txt || fail "placebench leaderboard exited $?"
 grep -q "pixel-nn" board.txt && grep -q "seqslam" board.txt || fail "the leaderboard misses a run"$'\n'"$(cat board.txt)"
 
+# hog/cohog need the classics extra; `placebench score` is core (a score matrix for the 24-frame route)
+grep -E "^hog .* no: needs .*pip install 'placebench\[classics\]'" list.txt >/dev/null \
+    || fail "hog is not listed as needing placebench[classics]"$'\n'"$(cat list.txt)"
+"$lean/python" -c "import gymnasium, numpy as np, placebench
+c = gymnasium.make('placebench/Synthetic-v0', num_frames=24).unwrapped
+np.save('scores.npy', np.random.default_rng(0).random((c.n_queries, c.n_db)))" || fail "could not write a score matrix"
+"$lean/placebench" score scores.npy --env-arg num_frames=24 --name scored --out runs/scored >/dev/null \
+    || fail "placebench score exited $?"
+
 # the scaffold's templates travel in the wheel (package data)
 "$lean/placebench" new-localizer lean-check --dir scaffold >/dev/null || fail "placebench new-localizer exited $?"
 for f in pyproject.toml README.md src/lean_check/__init__.py tests/test_lean_check.py; do
