@@ -2,28 +2,32 @@
 
 A resample draws ``n`` of a report's ``n`` scored rows (steps) with replacement; row ``i`` drawn ``w_i``
 times enters every count with weight ``w_i``. Every metric of :mod:`placebench.metrics` that a report
-summarises is a function of weighted counts, so one resample is a weight vector and ``B`` resamples are a
-``B x n`` matrix ``W`` of multinomial counts (row sums ``n``):
+summarises is a function of weighted counts, so one resample is a weight vector and ``B`` resamples are an
+``n x B`` matrix ``W`` of multinomial counts (one column per resample, each summing to ``n``):
 
-- operating-point rates: ``TP = W @ [answered & correct]``, ``FP = W @ [answered & ~correct]``,
-  ``FN = W @ [~answered & has_positive]``, ``Q+ = W @ [has_positive]``; then precision, both recalls and both
-  F1s exactly as in :func:`placebench.metrics.localization_summary` (``0 / 0 := 0``);
+- operating-point rates: with indicator vectors ``x`` per row, ``TP = W^T [answered & correct]``,
+  ``FP = W^T [answered & ~correct]``, ``FN = W^T [~answered & has_positive]``, ``Q+ = W^T [has_positive]``
+  (one matrix product for all of them); then precision, both recalls and both F1s exactly as in
+  :func:`placebench.metrics.localization_summary` (``0 / 0 := 0``);
 - curve metrics: the answered rows sorted once by decreasing confidence (ties grouped, as in
-  :func:`placebench.metrics.pr_curve`), the weighted cumulative sums of ``W`` over that order give ``TP``
-  and ``FP`` at every threshold of every resample; ``max_f1``, ``auprc``, ``recall_at_100p``,
-  ``precision_at_top`` and ``extended_precision`` follow from them by the same formulas. A threshold whose
-  rows are all absent from a resample repeats the previous point, which changes none of these numbers;
-  ``precision_at_top`` is the precision of the first threshold present;
-- Recall@K and scene precision@K: weighted hit rates ``W @ hit_K / W @ eligible``.
+  :func:`placebench.metrics.pr_curve`); cumulative sums of the rows of ``W`` in that order give ``TP`` and
+  ``FP`` at every threshold of every resample, and ``max_f1``, ``auprc``, ``recall_at_100p``,
+  ``precision_at_top`` and ``extended_precision`` follow from them by the formulas of
+  :func:`placebench.metrics.localization_summary` (see :func:`_curve_metrics`). A threshold whose rows
+  are all absent from a resample repeats the previous point, which changes none of these numbers;
+- Recall@K and scene precision@K: weighted hit rates ``W^T hit_K / W^T eligible``.
 
-With ``W`` all ones this reproduces the report's own summary (the tests check it), and the whole
-computation is a few matrix products and cumulative sums, with no Python loop over resamples.
-Resamples are drawn by :func:`resample_weights` from ``numpy.random.default_rng(seed)``, so a fixed seed
-gives the same intervals on every machine.
+With ``W`` all ones this reproduces the report's own summary (the tests check it, and that integer weights
+give the summary of the rows repeated that often), and the whole computation is a few matrix products and
+cumulative sums over ``n x B`` arrays, with no Python loop over resamples. Resamples are drawn by
+:func:`resample_weights` from ``numpy.random.default_rng(seed)``, so a fixed seed gives the same intervals
+on every machine.
 """
 
 from __future__ import annotations
 
+import functools
+import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 
@@ -40,7 +44,7 @@ CURVE_METRICS = ("max_f1", "max_f1_paper", "auprc", "auprc_paper", "recall_at_10
 #: counts (weighted sums of indicators)
 COUNT_METRICS = ("tp", "fp", "fn", "tn", "n_queries", "n_with_positive", "n_answered")
 
-#: resampled rows held in memory at once (``B x n`` float64 entries per chunk)
+#: weights held in memory at once (``n x B`` float64 entries per chunk)
 CHUNK_ENTRIES = 1 << 20
 
 
@@ -48,20 +52,23 @@ CHUNK_ENTRIES = 1 << 20
 class QueryFacts:
     """The per-row indicators every bootstrappable metric of one report is a weighted function of.
 
+    Rows are kept in the *canonical order* ``perm`` of the report's rows: the ``m`` answered rows by
+    decreasing confidence (stable), then the unanswered ones; every array below is in that order.
+
     Attributes:
-        n: rows (scored steps).
-        has_pos, answered, correct: per row (``correct``: answered and the answer is a positive).
-        order: the answered rows by decreasing confidence (stable); ``ends``: the last position in
-            ``order`` of each distinct confidence (ties move together).
+        n: rows (scored steps); ``m``: answered rows.
+        perm: ``perm[j]`` is the report row at canonical position ``j``.
+        has_pos, correct: per row (``correct``: answered and the answer is a positive).
+        ends: the last canonical position (``< m``) of each distinct confidence (ties move together).
         hits: ``K -> per-row hit at K`` for Recall@K (only the K at which the report's Recall@K is defined).
         scene_hits: ``K -> per-row hit at K`` for scene precision; ``scene_labelled``: rows with a label.
     """
 
     n: int
+    m: int
+    perm: np.ndarray
     has_pos: np.ndarray
-    answered: np.ndarray
     correct: np.ndarray
-    order: np.ndarray
     ends: np.ndarray
     hits: dict[int, np.ndarray] = field(default_factory=dict)
     scene_hits: dict[int, np.ndarray] = field(default_factory=dict)
@@ -95,140 +102,227 @@ def query_facts(report: Report) -> QueryFacts:
     conf = q["confidence"].to_numpy(dtype=np.float64)
     positives = [np.asarray(p, dtype=np.int64) for p in q["positives"]]
     pos = M._positives(positives, answers.size, report.n_db)
-    has_pos = pos.lengths > 0
-    correct = M._correct(answers, pos)
     answered = answers >= 0
     idx = np.flatnonzero(answered)
     order = idx[np.argsort(-conf[idx], kind="stable")]
+    perm = np.concatenate([order, np.flatnonzero(~answered)])
     c_sorted = conf[order]
     ends = np.flatnonzero(np.r_[c_sorted[1:] != c_sorted[:-1], True]) if order.size else np.zeros(0, np.int64)
     hits: dict[int, np.ndarray] = {}
     if any(len(r) for r in q["ranking"]):
-        ks = sorted(_k_of(n, ("recall_at_", "_with_positive")) for n in report.summary
-                    if _k_of(n, ("recall_at_", "_with_positive")) is not None)
+        ks = sorted(k for k in (_k_of(n, ("recall_at_", "_with_positive")) for n in report.summary) if k is not None)
         ranks = M._rankings(list(q["ranking"]), answers.size, report.n_db)
         in_pos = M._membership(pos, ranks.rows, ranks.values)
         first = np.full(answers.size, np.inf)
         np.minimum.at(first, ranks.rows[in_pos], ranks.positions[in_pos].astype(np.float64))
         for k in ks:
             if not np.isnan(report.summary[f"recall_at_{k}_with_positive"]):  # undefined stays undefined
-                hits[k] = first < k
+                hits[k] = (first < k)[perm]
     scene_hits: dict[int, np.ndarray] = {}
     labelled = None
     scenes = report._scene_inputs()
     if scenes is not None:
         guesses, labels = scenes
-        labelled = np.array([bool(s) for s in labels])
+        labelled = np.array([bool(s) for s in labels])[perm]
         first_scene = np.array([next((j for j, v in enumerate(g) if v in s), np.inf) if s else np.inf
-                                for g, s in zip(guesses, labels)], dtype=np.float64)
+                                for g, s in zip(guesses, labels)], dtype=np.float64)[perm]
         for name in report.summary:
             k = _k_of(name, ("scene_precision_at_", ""))
             if k is not None:
                 scene_hits[k] = first_scene < k
-    return QueryFacts(n=int(answers.size), has_pos=has_pos, answered=answered, correct=correct, order=order,
-                      ends=ends, hits=hits, scene_hits=scene_hits, scene_labelled=labelled)
+    return QueryFacts(n=int(answers.size), m=int(order.size), perm=perm, has_pos=(pos.lengths > 0)[perm],
+                      correct=M._correct(answers, pos)[perm], ends=ends, hits=hits, scene_hits=scene_hits,
+                      scene_labelled=labelled)
 
 
 def resample_weights(n: int, resamples: int, seed: int) -> Iterator[np.ndarray]:
-    """The bootstrap weights of ``resamples`` resamples of ``n`` rows, in chunks of rows of ``W``.
+    """The bootstrap weights of ``resamples`` resamples of ``n >= 1`` rows, in chunks of resamples.
 
     Resample ``b`` draws ``n`` row indices uniformly with replacement (``rng.integers(0, n, n)`` from
-    ``numpy.random.default_rng(seed)``, resamples in order) and ``W[b, i]`` counts how often row ``i`` was
-    drawn. Yields float64 arrays of shape ``(chunk, n)``; the chunking depends on ``n`` only, so the same
-    ``(n, resamples, seed)`` always gives the same ``W``.
+    ``numpy.random.default_rng(seed)``, resamples in order) and ``W[i, b]`` counts how often row ``i`` was
+    drawn (so every column sums to ``n``). Yields float64 arrays of shape ``(n, chunk)``, one column per
+    resample; the chunking depends on ``n`` only, so the same ``(n, resamples, seed)`` always gives the
+    same ``W``.
     """
+    if n < 1:
+        raise ValueError(f"cannot resample {n} rows")
     rng = np.random.default_rng(seed)
-    step = max(1, CHUNK_ENTRIES // max(n, 1))
+    step = max(1, CHUNK_ENTRIES // n)
     for start in range(0, resamples, step):
         b = min(step, resamples - start)
-        draws = rng.integers(0, n, size=(b, n)) + (np.arange(b) * n)[:, None]
-        yield np.bincount(draws.ravel(), minlength=b * n).reshape(b, n).astype(np.float64)
+        draws = rng.integers(0, n, size=(b, n))  # resample j draws the rows draws[j]
+        keys = (draws * b + np.arange(b)[:, None]).ravel()
+        yield np.bincount(keys, minlength=n * b).reshape(n, b).astype(np.float64)
 
 
-def _div(num: np.ndarray, den: np.ndarray) -> np.ndarray:
-    """``num / den`` elementwise, ``0 / 0 := 0`` (as in :mod:`placebench.metrics`)."""
-    return np.divide(num, den, out=np.zeros(np.broadcast(num, den).shape), where=den > 0)
+@functools.lru_cache(maxsize=2)
+def _cached_weights(n: int, resamples: int, seed: int) -> tuple[np.ndarray, ...]:
+    chunks = tuple(resample_weights(n, resamples, seed))
+    for c in chunks:
+        c.flags.writeable = False
+    return chunks
 
 
-def _f1(p: np.ndarray, r: np.ndarray) -> np.ndarray:
-    return _div(2.0 * p * r, p + r)
+def weights(n: int, resamples: int, seed: int) -> Sequence[np.ndarray]:
+    """:func:`resample_weights` as a sequence, computed once for the last few ``(n, resamples, seed)`` (a
+    leaderboard resamples many runs of the same length with the same seed); the arrays are read-only."""
+    if n * resamples <= 4 * CHUNK_ENTRIES:
+        return _cached_weights(int(n), int(resamples), int(seed))
+    return list(resample_weights(n, resamples, seed))
+
+
+def _rate(num: np.ndarray, den: np.ndarray) -> np.ndarray:
+    """``num / den`` for weighted counts with ``0 <= num <= den`` and ``0 / 0 := 0``: counts are integers,
+    so ``max(den, 1)`` equals ``den`` wherever ``den > 0`` and leaves ``0 / 1 = 0`` where it is 0."""
+    return num / np.maximum(den, 1.0)
+
+
+def _harmonic(p: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """``2 p r / (p + r)``, 0 where ``p + r = 0``."""
+    s = p + r
+    return np.divide(2.0 * p * r, s, out=np.zeros_like(s), where=s > 0)
+
+
+def _cumsum_rows(a: np.ndarray) -> np.ndarray:
+    """``numpy.cumsum(a, axis=0)`` in place, for a C-contiguous 2-D ``a``: blocks of ``~sqrt(rows)`` rows
+    are summed row by row (each step one contiguous add across the columns), then each block adds the total
+    of the blocks before it. Exact for integer-valued floats; several times faster than numpy's own
+    accumulation down a column, which strides through memory."""
+    m = a.shape[0]
+    s = max(1, math.isqrt(m))
+    nb = m // s
+    blocks = a[:nb * s].reshape(nb, s, a.shape[1])
+    for j in range(1, s):
+        np.add(blocks[:, j], blocks[:, j - 1], out=blocks[:, j])
+    if nb > 1:
+        carry = np.cumsum(blocks[:, -1], axis=0)
+        blocks[1:] += carry[:-1, None, :]
+    for j in range(nb * s, m):
+        np.add(a[j], a[j - 1], out=a[j])
+    return a
+
+
+def _trapezoids(rate: np.ndarray, precision: np.ndarray) -> np.ndarray:
+    """Per column: ``sum_k (R_k - R_k-1) (P_k + P_k-1) / 2`` over the rows, from the anchor ``(0, 1)``."""
+    first = rate[0] * (precision[0] + 1.0)
+    if rate.shape[0] == 1:
+        return first / 2.0
+    return (first + np.einsum("ij,ij->j", rate[1:] - rate[:-1], precision[1:] + precision[:-1])) / 2.0
 
 
 def _curve_metrics(facts: QueryFacts, w: np.ndarray, n_pos: np.ndarray, names: set[str]) -> dict[str, np.ndarray]:
-    b = w.shape[0]
-    ws = w[:, facts.order]
-    correct = facts.correct[facts.order]
-    wrong_pos = (~facts.correct & facts.has_pos)[facts.order]
-    tp = np.zeros((b, facts.ends.size + 1))
-    ans = np.zeros_like(tp)
-    fp_pos = np.zeros_like(tp)
-    if facts.ends.size:
-        tp[:, 1:] = np.cumsum(ws * correct, axis=1)[:, facts.ends]
-        ans[:, 1:] = np.cumsum(ws, axis=1)[:, facts.ends]
-        fp_pos[:, 1:] = np.cumsum(ws * wrong_pos, axis=1)[:, facts.ends]
-    fp = ans - tp
-    precision = _div(tp, ans)
-    precision[:, 0] = 1.0  # the anchor
-    n_pos_col = n_pos[:, None]
-    recall = _div(tp, np.broadcast_to(n_pos_col, tp.shape))
-    recall_paper = _div(tp, n_pos_col - fp_pos)  # TP + FN = Q+ - FP among queries with a positive
+    """The curve metrics of every column of ``w`` (canonical rows). Rows of the arrays below are the
+    thresholds (the anchor handled apart): ``TP_k``, ``A_k`` (answered) and ``FP_k = A_k - TP_k`` are
+    weighted cumulative sums over the answered rows in decreasing confidence. A threshold absent from a
+    resample repeats the previous point, and while ``A_k = 0`` the point is the anchor itself (``P = 1``),
+    so every number below is that of the curve of the resampled rows:
+
+    - ``P_k = 1 - FP_k / A_k`` (1 while ``A_k = 0``), ``R_k = TP_k / Q+``;
+    - ``F1_k = 2 TP_k / (A_k + Q+)`` (``= 2 P R / (P + R)``); paper ``2 TP_k / (A_k + Q+ - FPpos_k)``, where
+      ``FPpos_k`` counts wrong answers to queries that have a positive (``Q+ - FPpos_k = TP_k + FN_k``);
+    - ``recall_at_100p = R`` at the last ``k`` with ``P_k = 1`` (``FP`` never decreases), which is also
+      the paper recall there (no query with a positive is wrongly answered, so ``TP + FN = Q+``).
+    """
+    b = w.shape[1]
+    if facts.m == 0:  # only the anchor: every number is 0 (P_R0 = 0 by definition)
+        return {name: np.zeros(b) for name in CURVE_METRICS}
+    paper = bool(names & {"max_f1_paper", "auprc_paper"})
+    ws = w[:facts.m]
+    sums = np.empty((facts.m, (3 if paper else 2) * b))  # [A | TP | FPpos], summed down the rows at once
+    sums[:, :b] = ws
+    np.multiply(ws, facts.correct[:facts.m, None], out=sums[:, b:2 * b])
+    if paper:
+        np.multiply(ws, (~facts.correct & facts.has_pos)[:facts.m, None], out=sums[:, 2 * b:])
+    _cumsum_rows(sums)
+    if facts.ends.size != facts.m:  # ties: keep the last row of each threshold group
+        sums = sums[facts.ends]
+    ans, tp = sums[:, :b], sums[:, b:2 * b]
+    pos_den = np.maximum(n_pos, 1.0)
+    precision = ans - tp
+    precision /= np.maximum(ans, 1.0)
+    np.subtract(1.0, precision, out=precision)
     out: dict[str, np.ndarray] = {}
+    scratch = np.empty_like(precision)
     if "max_f1" in names:
-        out["max_f1"] = _f1(precision, recall).max(axis=1)
-    if "max_f1_paper" in names:
-        out["max_f1_paper"] = _f1(precision, recall_paper).max(axis=1)
-    mid = (precision[:, 1:] + precision[:, :-1]) / 2.0
+        np.add(ans, n_pos, out=scratch)
+        if not (n_pos >= 1.0).all():  # else A + Q+ >= 1 everywhere
+            np.maximum(scratch, 1.0, out=scratch)
+        out["max_f1"] = 2.0 * np.divide(tp, scratch, out=scratch).max(axis=0)
+    if paper:
+        paper_den = n_pos - sums[:, 2 * b:]  # TP + FN at each threshold
+        np.add(ans, paper_den, out=scratch)
+        np.maximum(scratch, 1.0, out=scratch)
+        out["max_f1_paper"] = 2.0 * np.divide(tp, scratch, out=scratch).max(axis=0)
+        if "auprc_paper" in names:
+            np.maximum(paper_den, 1.0, out=paper_den)
+            out["auprc_paper"] = _trapezoids(np.divide(tp, paper_den, out=paper_den), precision)
     if "auprc" in names:
-        out["auprc"] = np.sum(np.diff(recall, axis=1) * mid, axis=1)
-    if "auprc_paper" in names:
-        out["auprc_paper"] = np.sum(np.diff(recall_paper, axis=1) * mid, axis=1)
-    perfect = fp == 0  # weights are integers: exact in float64
-    r100 = np.where(perfect, recall, 0.0).max(axis=1)
-    if "recall_at_100p" in names:
-        out["recall_at_100p"] = r100
-    if "recall_paper_at_100p" in names:
-        out["recall_paper_at_100p"] = np.where(perfect, recall_paper, 0.0).max(axis=1)
-    if names & {"precision_at_top", "extended_precision"}:
-        top = np.zeros(b)
-        if facts.ends.size:
-            present = ans[:, 1:] > 0  # thresholds with at least one row in the resample
-            first = np.argmax(present, axis=1)
-            top = np.where(present.any(axis=1), precision[np.arange(b), first + 1], 0.0)
-        out["precision_at_top"] = top
-        out["extended_precision"] = (top + np.where(top >= 1.0, r100, 0.0)) / 2.0
+        out["auprc"] = _trapezoids(tp, precision) / pos_den
+    cols = np.arange(b)
+    # perfect points (P = 1) and empty ones (A = 0) are prefixes of the rows: count them in a short prefix
+    last_perfect = _prefix_count(precision, 1.0) - 1
+    r100 = np.where(last_perfect >= 0, tp[np.maximum(last_perfect, 0), cols], 0.0) / pos_den
+    out["recall_at_100p"] = out["recall_paper_at_100p"] = r100
+    first = _prefix_count(ans, 0.0)  # the first threshold with a row in the resample
+    top = np.where(first < ans.shape[0], precision[np.minimum(first, ans.shape[0] - 1), cols], 0.0)
+    out["precision_at_top"] = top
+    out["extended_precision"] = (top + np.where(top >= 1.0, r100, 0.0)) / 2.0
     return out
+
+
+def _prefix_count(a: np.ndarray, value: float) -> np.ndarray:
+    """Per column, how many leading rows of ``a`` equal ``value``, given that those rows form a prefix
+    (once a row differs, all later ones do): only the first ``L`` rows are compared, ``L`` doubled until
+    row ``L - 1`` differs in every column (perfect and empty points end within a few rows)."""
+    rows = a.shape[0]
+    length = 8
+    while length < rows and (a[length - 1] == value).any():
+        length *= 2
+    return np.count_nonzero(a[:min(length, rows)] == value, axis=0)
+
+
+def _weighted(w: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``x^T w`` for an indicator vector ``x`` (the sum of the rows of ``w`` where ``x`` holds)."""
+    return np.einsum("i,ij->j", x.astype(np.float64), w)
 
 
 def _chunk_samples(facts: QueryFacts, w: np.ndarray, names: Sequence[str]) -> dict[str, np.ndarray]:
     wanted = set(names)
-    n_pos = w @ facts.has_pos
-    tp = w @ (facts.answered & facts.correct)
-    fp = w @ (facts.answered & ~facts.correct)
-    fn = w @ (~facts.answered & facts.has_pos)
+    total = w.sum(axis=0)
+    n_pos = _weighted(w, facts.has_pos)
+    answered_w = w[:facts.m]
+    tp = _weighted(answered_w, facts.correct[:facts.m])
+    fp = answered_w.sum(axis=0) - tp
+    fn = _weighted(w[facts.m:], facts.has_pos[facts.m:])
     out: dict[str, np.ndarray] = {}
     if wanted & set(POINT_METRICS):
-        p, r, rp = _div(tp, tp + fp), _div(tp, n_pos), _div(tp, tp + fn)
-        out.update({"precision": p, "recall": r, "recall_paper": rp, "f1": _f1(p, r), "f1_paper": _f1(p, rp)})
+        p, r, rp = _rate(tp, tp + fp), _rate(tp, n_pos), _rate(tp, tp + fn)
+        out.update({"precision": p, "recall": r, "recall_paper": rp, "f1": _harmonic(p, r),
+                    "f1_paper": _harmonic(p, rp)})
     if wanted & set(COUNT_METRICS):
-        total = w.sum(axis=1)
-        out.update({"tp": tp, "fp": fp, "fn": fn, "tn": w @ (~facts.answered & ~facts.has_pos),
-                    "n_queries": total, "n_with_positive": n_pos, "n_answered": tp + fp})
+        out.update({"tp": tp, "fp": fp, "fn": fn, "tn": total - tp - fp - fn, "n_queries": total,
+                    "n_with_positive": n_pos, "n_answered": tp + fp})
     if wanted & set(CURVE_METRICS):
         out.update(_curve_metrics(facts, w, n_pos, wanted))
     for k, hit in facts.hits.items():
-        h = w @ hit
-        out[f"recall_at_{k}_with_positive"] = _div(h, n_pos)
-        out[f"recall_at_{k}_all_queries"] = _div(h, w.sum(axis=1))
+        if wanted & {f"recall_at_{k}_with_positive", f"recall_at_{k}_all_queries"}:
+            hits = _weighted(w, hit)
+            out[f"recall_at_{k}_with_positive"] = _rate(hits, n_pos)
+            out[f"recall_at_{k}_all_queries"] = _rate(hits, total)
     if facts.scene_labelled is not None:
-        labelled = w @ facts.scene_labelled
+        labelled = _weighted(w, facts.scene_labelled)
         out["scene_n_labelled"] = labelled
         for k, hit in facts.scene_hits.items():
-            out[f"scene_precision_at_{k}"] = _div(w @ (hit & facts.scene_labelled), labelled)
+            if f"scene_precision_at_{k}" in wanted:
+                out[f"scene_precision_at_{k}"] = _rate(_weighted(w, hit & facts.scene_labelled), labelled)
     return {name: out[name] for name in names}
 
 
-def metric_samples(facts: QueryFacts, weights: np.ndarray, names: Sequence[str]) -> dict[str, np.ndarray]:
-    """Each metric in ``names`` for each row of ``weights`` (``B x n`` bootstrap counts): ``name -> (B,)``.
+def metric_samples(facts: QueryFacts, weights: np.ndarray, names: Sequence[str], *,
+                   canonical: bool = False) -> dict[str, np.ndarray]:
+    """Each metric in ``names`` for each column of ``weights`` (``n x B`` non-negative integer counts, one
+    column per resample; row ``i`` weighs the report's row ``i``, or with ``canonical`` the row at
+    canonical position ``i``, :attr:`QueryFacts.perm`): ``name -> (B,)``.
 
     Every name must be supported (:meth:`QueryFacts.supports`); ``KeyError`` otherwise.
     """
@@ -236,26 +330,30 @@ def metric_samples(facts: QueryFacts, weights: np.ndarray, names: Sequence[str])
     unsupported = [n for n in names if not facts.supports(n)]
     if unsupported:
         raise KeyError(f"metric(s) {unsupported} cannot be resampled for this report")
-    return _chunk_samples(facts, np.asarray(weights, dtype=np.float64), names)
+    w = np.asarray(weights, dtype=np.float64)
+    if w.ndim != 2 or w.shape[0] != facts.n:
+        raise ValueError(f"weights must have shape ({facts.n}, B), got {w.shape}")
+    return _chunk_samples(facts, w if canonical else w[facts.perm], names)
 
 
 def bootstrap_samples(facts: QueryFacts, names: Sequence[str], *, resamples: int, seed: int,
                       others: Sequence[QueryFacts] = ()) -> list[dict[str, np.ndarray]]:
-    """The metrics ``names`` over ``resamples`` bootstrap resamples of the rows, for ``facts`` and, on the
-    very same resamples (paired: row ``i`` of each is the same query), for each of ``others``.
+    """The metrics ``names`` over ``resamples`` bootstrap resamples of the rows (:func:`weights`), for
+    ``facts`` and, on the very same resamples (paired: row ``i`` of each is the same query), for each of
+    ``others``. Returns one ``name -> (resamples,)`` dict per report, ``facts`` first.
 
-    Returns one ``name -> (resamples,)`` dict per report, ``facts`` first.
+    Alone, a report's resample weights its canonical rows directly (no reordering): the rows of ``W``
+    are exchangeable (multinomial counts with equal probabilities), so that is the same bootstrap.
     """
     every = [facts, *others]
     for other in others:
         if other.n != facts.n:
             raise ValueError(f"paired resampling needs the same rows: {facts.n} vs {other.n}")
     parts: list[list[dict[str, np.ndarray]]] = [[] for _ in every]
-    for w in resample_weights(facts.n, resamples, seed):
+    for w in weights(facts.n, resamples, seed):
         for j, f in enumerate(every):
-            parts[j].append(metric_samples(f, w, names))
-    return [{n: np.concatenate([p[n] for p in chunks]) if chunks else np.zeros(0) for n in names}
-            for chunks in parts]
+            parts[j].append(metric_samples(f, w, names, canonical=not others))
+    return [{n: np.concatenate([p[n] for p in chunks]) for n in names} for chunks in parts]
 
 
 def percentile_interval(samples: np.ndarray, level: float = 0.95) -> tuple[float, float]:

@@ -11,16 +11,17 @@ from placebench.report import Report
 
 
 def make_report(seed: int, n: int = 90, *, abstain: float = 0.15, no_positive_every: int = 11,
-                ties: bool = True, scenes: bool = True, answer_nothing: bool = False) -> Report:
+                ties: bool = True, scenes: bool = True, answer_nothing: bool = False,
+                wrong_last: bool = False) -> Report:
     rng = np.random.default_rng(seed)
     recs = []
     for i in range(n):
         right = rng.random() > 0.35
         answer = -1 if (answer_nothing or rng.random() < abstain) else (i if right else (i + n // 2) % n)
-        conf = rng.random() + (0.5 if right else 0.0)
+        conf = (1 + rng.random() if right else 0.1) if wrong_last else rng.random() + (0.5 if right else 0.0)
         if ties:
             conf = round(conf, 1)
-        if i % 29 == 3:
+        if i % 29 == 3 and (right or not wrong_last):
             conf = float("inf")
         rec = {"episode": i % 2, "query": i, "answer": answer, "confidence": float(conf),
                "ranking": [i if right else (i + 3) % n, *((i + j) % n for j in range(5, 14))],
@@ -32,7 +33,8 @@ def make_report(seed: int, n: int = 90, *, abstain: float = 0.15, no_positive_ev
 
 
 CASES = [dict(seed=0), dict(seed=1, ties=False), dict(seed=2, abstain=0.0, no_positive_every=10**6),
-         dict(seed=3, scenes=False, abstain=0.6), dict(seed=4, answer_nothing=True), dict(seed=5, n=3)]
+         dict(seed=3, scenes=False, abstain=0.6), dict(seed=4, answer_nothing=True), dict(seed=5, n=3),
+         dict(seed=6, n=300, ties=False, wrong_last=True, no_positive_every=10**6, abstain=0.0)]
 
 
 @pytest.mark.parametrize("case", CASES, ids=lambda c: ",".join(f"{k}={v}" for k, v in c.items()))
@@ -41,23 +43,39 @@ def test_unit_weights_reproduce_the_reports_summary(case):
     facts = BS.query_facts(r)
     names = [n for n in r.summary if facts.supports(n)]
     assert {"max_f1", "auprc", "precision", "recall_at_1_with_positive", "extended_precision"} <= set(names)
-    got = BS.metric_samples(facts, np.ones((1, r.__len__())), names)
+    got = BS.metric_samples(facts, np.ones((len(r), 1)), names)
     for name in names:
         assert got[name][0] == pytest.approx(r.summary[name], abs=1e-12), name
 
 
-@pytest.mark.parametrize("case", CASES[:4], ids=str)
+def _columns(r: Report) -> np.ndarray:
+    """Weight columns that stress the curve: a bootstrap draw, the most confident rows left out (the
+    curve's first thresholds absent), every correct answer left out, and one row drawn n times."""
+    n = len(r)
+    rng = np.random.default_rng(7)
+    draw = np.bincount(rng.integers(0, n, n), minlength=n)
+    conf = r.queries["confidence"].to_numpy()
+    answered = r.queries["answer"].to_numpy() >= 0
+    top = np.zeros(n, dtype=int)
+    top[np.argsort(-np.where(answered, conf, -1.0), kind="stable")[3:]] = 1
+    no_tp = (r.queries["outcome"] != "TP").to_numpy().astype(int)
+    one = np.zeros(n, dtype=int)
+    one[n // 2] = n
+    return np.stack([draw, top, no_tp if no_tp.any() else draw, one], axis=1)
+
+
+@pytest.mark.parametrize("case", CASES, ids=lambda c: ",".join(f"{k}={v}" for k, v in c.items()))
 def test_integer_weights_equal_the_summary_of_the_repeated_rows(case):
     r = make_report(**case)
     facts = BS.query_facts(r)
     names = [n for n in r.summary if facts.supports(n)]
-    rng = np.random.default_rng(7)
-    w = np.bincount(rng.integers(0, len(r), len(r)), minlength=len(r))
-    repeated = Report(r.queries.drop(columns=["outcome"]).iloc[np.repeat(np.arange(len(r)), w)]
-                      .reset_index(drop=True), n_db=r.n_db)
-    got = BS.metric_samples(facts, w[None, :].astype(float), names)
-    for name in names:
-        assert got[name][0] == pytest.approx(repeated.summary[name], abs=1e-12), name
+    w = _columns(r)
+    got = BS.metric_samples(facts, w.astype(float), names)
+    for j in np.flatnonzero(w.sum(axis=0) > 0):
+        rows = np.repeat(np.arange(len(r)), w[:, j])
+        repeated = Report(r.queries.drop(columns=["outcome"]).iloc[rows].reset_index(drop=True), n_db=r.n_db)
+        for name in names:
+            assert got[name][j] == pytest.approx(repeated.summary[name], abs=1e-12), (j, name)
 
 
 def test_undefined_recall_at_k_is_not_resampled():
@@ -67,15 +85,15 @@ def test_undefined_recall_at_k_is_not_resampled():
     assert facts.supports("recall_at_10_with_positive") and not facts.supports("recall_at_20_with_positive")
     assert not facts.supports("step_ms_p50")
     with pytest.raises(KeyError, match="recall_at_20_with_positive"):
-        BS.metric_samples(facts, np.ones((1, len(r))), ["recall_at_20_with_positive"])
+        BS.metric_samples(facts, np.ones((len(r), 1)), ["recall_at_20_with_positive"])
 
 
 def test_weights_are_resamples_of_n_rows_and_reproducible_per_seed():
-    chunks = list(BS.resample_weights(50, 1000, seed=4))
-    w = np.concatenate(chunks)
-    assert w.shape == (1000, 50) and (w.sum(axis=1) == 50).all() and (w >= 0).all()
-    assert np.array_equal(w, np.concatenate(list(BS.resample_weights(50, 1000, seed=4))))
-    assert not np.array_equal(w, np.concatenate(list(BS.resample_weights(50, 1000, seed=5))))
+    w = np.concatenate(list(BS.resample_weights(50, 1000, seed=4)), axis=1)
+    assert w.shape == (50, 1000) and (w.sum(axis=0) == 50).all() and (w >= 0).all()
+    assert np.array_equal(w, np.concatenate(list(BS.resample_weights(50, 1000, seed=4)), axis=1))
+    assert not np.array_equal(w, np.concatenate(list(BS.resample_weights(50, 1000, seed=5)), axis=1))
+    assert np.array_equal(w, np.concatenate(BS.weights(50, 1000, 4), axis=1))
     assert w.mean() == pytest.approx(1.0) and w.var() == pytest.approx(1 - 1 / 50, rel=0.05)  # multinomial
 
 
@@ -83,3 +101,15 @@ def test_percentile_interval_and_undefined_samples():
     assert BS.percentile_interval(np.arange(101.0)) == (2.5, 97.5)
     assert all(np.isnan(BS.percentile_interval(np.array([0.1, np.nan]))))
     assert all(np.isnan(BS.percentile_interval(np.zeros(0))))
+
+
+def test_prefix_counts():
+    a = np.array([[0, 0, 1], [0, 1, 1]] + [[0, 1, 1]] * 20 + [[1, 1, 1]], dtype=float)
+    assert BS._prefix_count(a, 0.0).tolist() == [22, 1, 0]
+    assert BS._prefix_count(1.0 - a, 1.0).tolist() == [22, 1, 0]
+
+
+@pytest.mark.parametrize("rows", [1, 2, 3, 7, 16, 17, 50])
+def test_row_cumsum_equals_numpys(rows):
+    a = np.floor(np.random.default_rng(rows).random((rows, 5)) * 4)
+    assert np.array_equal(BS._cumsum_rows(a.copy()), np.cumsum(a, axis=0))
