@@ -1,11 +1,15 @@
 """The leaderboard: saved reports merged into one table, ranked only where the ground truth is the same.
 
-Two runs are *comparable* when they share the dataset name, dataset fingerprint, ground-truth rule (e.g.
+Two runs are *comparable* when they share the dataset name, the environment definition (the dataset
+fingerprint; for a generated route, the generator's inputs without its seed), ground-truth rule (e.g.
 ``tolerance=3``) and evaluation protocol. Rows are grouped by that key (column ``group``), sorted and ranked
 within their group (column ``rank``), and every row whose dataset also appears under another key carries a
 ``note`` saying what differs, so numbers scored against different ground truth are never ranked in one
-column silently. A partial report (a run that stopped early, :attr:`Report.complete` false) is refused
-unless ``include_incomplete=True`` (``--include-incomplete``): its metrics cover only the frames scored.
+column silently. Runs of one localizer configuration in one group are one row: each metric's mean over
+them, its spread and a 95% bootstrap interval (:mod:`placebench.aggregate`; ``docs/comparisons.md``), with
+byte-identical runs counted once. A partial report (a run that stopped early, :attr:`Report.complete`
+false) is refused unless ``include_incomplete=True`` (``--include-incomplete``): its metrics cover only the
+frames scored.
 """
 
 from __future__ import annotations
@@ -20,8 +24,10 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
+from placebench import aggregate as A
 from placebench import metrics as M
 from placebench.errors import InvalidRunError, MetricSelectionError, PlacebenchError, ReportError, UnknownNameError
 from placebench.report import SUMMARY_FILE, Report
@@ -176,62 +182,145 @@ def check_metric_selection(metrics: Iterable[str]) -> list[str]:
     return names
 
 
+#: the columns of each shown metric ``M``: its mean over the row's runs, the 95% interval, the spread
+STAT_SUFFIXES = ("", "_ci95_low", "_ci95_high", "_std")
+#: columns after the metrics: distinct runs folded into the row, and byte-identical copies left out
+COUNT_COLUMNS = ("runs", "duplicates")
+DEFAULT_BOOTSTRAP = 1000
+BOOTSTRAP_SEED = 0
+
+
+def _value(report: Report, name: str) -> float:
+    value = _latency(report, name) if name in LATENCY_COLUMNS else report.summary.get(name, math.nan)
+    return math.nan if value is None else float(value)
+
+
+def _row_runs(runs: Sequence[tuple[Path | str, Report]]) -> list[list[int]]:
+    """Indices of ``runs`` per leaderboard row, in order of first appearance: runs of one localizer
+    configuration on one environment definition (:mod:`placebench.aggregate`), a partial run alone."""
+    rows: dict[Any, list[int]] = {}
+    for i, (path, report) in enumerate(runs):
+        ident = _identity(report)
+        key: tuple[Any, ...] = (ident["dataset"], A.environment_definition(report), ident["ground_truth"],
+                                ident["protocol"], A.localizer_configuration(report))
+        if not report.complete:
+            key = (*key, str(path))
+        rows.setdefault(key, []).append(i)
+    return list(rows.values())
+
+
 def build_table(runs: Sequence[tuple[Path | str, Report]], *, metrics: Sequence[str] | None = None,
                 sort: str = DEFAULT_SORT, ascending: bool | None = None,
-                include_incomplete: bool = False) -> pd.DataFrame:
-    """The leaderboard table from already-loaded ``(directory, Report)`` pairs (see :func:`leaderboard`)."""
+                include_incomplete: bool = False, bootstrap: int = DEFAULT_BOOTSTRAP,
+                bootstrap_seed: int = BOOTSTRAP_SEED) -> pd.DataFrame:
+    """The leaderboard table from already-loaded ``(directory, Report)`` pairs (see :func:`leaderboard`).
+
+    ``bootstrap``: resamples of each 95% interval (0: no intervals); ``bootstrap_seed`` fixes them, so the
+    same runs always give the same table.
+    """
     if not include_incomplete:
         check_complete(runs)
+    if isinstance(bootstrap, bool) or not isinstance(bootstrap, int) or bootstrap < 0:
+        raise ReportError(f"bootstrap must be a non-negative number of resamples, got {bootstrap!r}")
     explicit = metrics is not None
     names = check_metric_selection(metrics) if explicit else list(DEFAULT_METRICS)
-    rows = []
-    undefined: list[list[str]] = []
-    for path, report in runs:
-        row = _identity(report)
-        for name in names:
-            row[name] = _latency(report, name) if name in LATENCY_COLUMNS else report.summary.get(name, math.nan)
-        row["n_queries"] = report.summary.get("n_queries")
-        row["step_ms_p50"] = _latency(report, "step_ms_p50")
-        row["run"] = str(path)
-        rows.append(row)
-        undefined.append([n for n in names if n in report.undefined])
-    table = pd.DataFrame(rows)
     if not explicit:  # drop default metrics no run has (e.g. Recall@K without rankings); keep undefined ones
         names = [n for n in names if any(n in report.summary for _, report in runs)]
-    key_cols = ["dataset", "fingerprint", "ground_truth", "protocol"]
+    rows, members = [], {}
+    for indices in _row_runs(runs):
+        distinct: dict[str, int] = {}
+        for i in indices:
+            distinct.setdefault(A.answers_digest(runs[i][1]), i)
+        kept = list(distinct.values())
+        twins = [i for i in indices if i not in kept]
+        reports = [runs[i][1] for i in kept]
+        first = reports[0]
+        row = _identity(first)
+        prints = {str(r.metadata.get("dataset", {}).get("fingerprint") or "-")[:12] for r in reports}
+        row["fingerprint"] = prints.pop() if len(prints) == 1 else f"{len(prints)} routes"
+        row["definition"] = A.environment_definition(first)
+        values = np.array([[_value(r, n) for n in names] for r in reports], dtype=np.float64).reshape(len(kept), -1)
+        stats = A.row_statistics(values, names, report=first if len(kept) == 1 else None, resamples=bootstrap,
+                                 seed=bootstrap_seed)
+        for name in names:
+            st = stats[name]
+            row.update({name: st.mean, f"{name}_ci95_low": st.ci95[0], f"{name}_ci95_high": st.ci95[1],
+                        f"{name}_std": st.std})
+        row["runs"], row["duplicates"] = len(kept), len(twins)
+        sizes = {len(r) for r in reports}
+        row["n_queries"] = sizes.pop() if len(sizes) == 1 else float(np.mean([len(r) for r in reports]))
+        latencies = [_latency(r, "step_ms_p50") for r in reports]
+        row["step_ms_p50"] = math.nan if any(math.isnan(x) for x in latencies) else float(np.mean(latencies))
+        row["run"] = str(runs[kept[0]][0])
+        row["_notes"] = _row_notes(runs, kept, twins, names)
+        rows.append(row)
+        members[row["run"]] = [str(runs[i][0]) for i in kept]
+    table = pd.DataFrame(rows)
+    key_cols = ["dataset", "definition", "ground_truth", "protocol"]
     keys = table[key_cols].apply(tuple, axis=1)
     # group ids: dataset name plus a counter when the dataset has several ground truths
     group_of: dict[tuple, str] = {}
     for ds, sub in table.groupby("dataset", sort=True):
-        distinct = list(dict.fromkeys(keys[sub.index]))
-        for j, key in enumerate(distinct):
-            group_of[key] = ds if len(distinct) == 1 else f"{ds}#{j + 1}"
+        distinct_keys = list(dict.fromkeys(keys[sub.index]))
+        for j, key in enumerate(distinct_keys):
+            group_of[key] = ds if len(distinct_keys) == 1 else f"{ds}#{j + 1}"
     table["group"] = [group_of[k] for k in keys]
     notes = []
     for i, key in enumerate(keys):
         parts = []
         for other in (k for k in group_of if k[0] == key[0] and k != key):
-            diffs = "; ".join(f"{col} {b} there vs {a} here" for col, a, b in zip(key_cols, key, other) if a != b)
+            diffs = "; ".join(f"{'fingerprint' if col == 'definition' else col} {b} there vs {a} here"
+                              for col, a, b in zip(key_cols, key, other) if a != b)
             parts.append(f"not ranked with {group_of[other]} ({diffs})")
-        dup = (keys == key) & (table["localizer"] == table.at[i, "localizer"])
-        if dup.sum() > 1:
-            parts.append(f"{int(dup.sum())} runs of this localizer on this ground truth")
-        if not runs[i][1].complete:
-            parts.append(_incomplete_note(runs[i][1]))
-        shown = [n for n in undefined[i] if n in names]
-        if shown:  # "-" in the table; the reason is in the run's summary.json "undefined"
-            parts.append(f"undefined (reason in summary.json): {', '.join(shown)}")
+        same = (keys == key) & (table["localizer"] == table.at[i, "localizer"])
+        if same.sum() > 1:
+            parts.append(f"{int(same.sum())} rows of this localizer in this group (other configurations or partial "
+                         "runs)")
+        parts.extend(table.at[i, "_notes"])
         notes.append("; ".join(parts))
     table["note"] = notes
-    if sort not in table.columns:
-        raise UnknownNameError("sort column", sort, [c for c in table.columns if c not in ("note", "run")])
+    tail = [c for c in TAIL_COLUMNS if c not in names]  # n_queries asked for as a metric: shown there, once
+    columns = [*ID_COLUMNS, *(f"{n}{suffix}" for n in names for suffix in STAT_SUFFIXES), *COUNT_COLUMNS, *tail]
+    if sort not in columns:
+        raise UnknownNameError("sort column", sort, [c for c in columns if c not in ("note", "run")])
     if ascending is None:
         lower_first = (*ID_COLUMNS, "run", *LATENCY_COLUMNS)
-        ascending = not M.METRICS[sort].higher_is_better if sort in M.METRICS else sort in lower_first
+        base = next((n for n in names for suffix in STAT_SUFFIXES[1:] if sort == n + suffix), sort)
+        ascending = not M.METRICS[base].higher_is_better if base in M.METRICS else base in lower_first
     table = table.sort_values(["group", sort], ascending=[True, ascending], na_position="last", kind="stable")
     table["rank"] = table.groupby("group", sort=False).cumcount() + 1
-    tail = [c for c in TAIL_COLUMNS if c not in names]  # n_queries asked for as a metric: shown there, once
-    return table[[*ID_COLUMNS, *names, *tail]].reset_index(drop=True)
+    out = table[columns].reset_index(drop=True)
+    out.attrs["members"] = members
+    out.attrs["bootstrap"] = {"resamples": bootstrap, "seed": bootstrap_seed}
+    return out
+
+
+def _row_notes(runs: Sequence[tuple[Path | str, Report]], kept: list[int], twins: list[int],
+               names: Sequence[str]) -> list[str]:
+    """What a row's note says about its own runs: how many routes, twins folded, partial, undefined."""
+    parts = []
+    reports = [runs[i][1] for i in kept]
+    if len(kept) > 1:
+        prints = {str((r.metadata.get("dataset") or {}).get("fingerprint")) for r in reports}
+        seeds = sorted({str(A.route_seed(r)) for r in reports if A.route_seed(r) is not None})
+        where = f" (route seeds {', '.join(seeds)})" if seeds else ""
+        parts.append(f"mean of {len(kept)} runs over {len(prints)} route(s){where}")
+    if twins:
+        parts.append(f"{len(twins)} byte-identical duplicate run(s) folded in, not counted: "
+                     f"{', '.join(str(runs[i][0]) for i in twins)}")
+    for report in reports:
+        if not report.complete:
+            parts.append(_incomplete_note(report))
+    undefined = sorted({n for r in reports for n in names if n in r.undefined})
+    if undefined:  # "-" in the table; the reason is in the run's summary.json "undefined"
+        parts.append(f"undefined (reason in summary.json): {', '.join(undefined)}")
+    return parts
+
+
+def row_members(table: pd.DataFrame, run: str) -> list[str]:
+    """The directories of the distinct runs folded into the row whose ``run`` column is ``run`` (the row's
+    first run); ``[run]`` for a table without that record."""
+    return list((table.attrs.get("members") or {}).get(str(run), [str(run)]))
 
 
 def _latency(report: Report, column: str) -> float:
@@ -245,8 +334,9 @@ def _latency(report: Report, column: str) -> float:
 
 def leaderboard(paths: Iterable[str | os.PathLike[str]], *, metrics: Sequence[str] | None = None,
                 sort: str = DEFAULT_SORT, ascending: bool | None = None,
-                skip_invalid: bool = False, include_incomplete: bool = False) -> pd.DataFrame:
-    """One row per saved run (localizer x dataset x ground truth), ranked within comparable groups.
+                skip_invalid: bool = False, include_incomplete: bool = False,
+                bootstrap: int = DEFAULT_BOOTSTRAP, bootstrap_seed: int = BOOTSTRAP_SEED) -> pd.DataFrame:
+    """One row per localizer configuration and environment definition, ranked within comparable groups.
 
     Args:
         paths: report directories, or folders holding them (see :func:`find_runs`).
@@ -254,37 +344,70 @@ def leaderboard(paths: Iterable[str | os.PathLike[str]], *, metrics: Sequence[st
             :data:`DEFAULT_METRICS` minus those no run has. Unknown names raise
             :class:`placebench.errors.UnknownNameError` listing the known ones, a name given twice
             :class:`placebench.errors.MetricSelectionError`.
-        sort: the column to rank by within each group (default ``max_f1``).
+        sort: the column to rank by within each group (default ``max_f1``: the row's mean).
         ascending: sort direction; default: best first by the metric's direction.
         skip_invalid: rank the runs that load and leave out the others, each with a
             :class:`SkippedRunWarning` naming it and the reason; default: one invalid run raises
             :class:`ReportError` naming it (see :func:`load_runs`).
-        include_incomplete: rank partial reports too (runs that stopped early; their ``note`` says so);
-            by default one raises :class:`placebench.errors.ReportError` naming them.
+        include_incomplete: rank partial reports too (runs that stopped early; each is a row of its own
+            and its ``note`` says so); by default one raises :class:`placebench.errors.ReportError` naming them.
+        bootstrap: resamples of each 95% interval (default 1,000; 0: none); ``bootstrap_seed`` fixes them.
 
-    Columns: ``group`` (rows with the same group share dataset, fingerprint, ground-truth rule and
-    protocol; only they are ranked against each other), ``rank`` (within the group), ``localizer``,
-    ``dataset``, ``ground_truth``, ``protocol``, ``fingerprint`` (first 12 characters), the metrics,
-    ``n_queries``, ``step_ms_p50`` (median per-step latency, when recorded), ``run`` (directory) and
-    ``note`` (what differs from the dataset's other groups; duplicate runs; which shown metrics are
-    undefined for the run). An undefined metric (e.g. Recall@10 of a localizer that ranks 5 rows) is NaN
-    here and ``-`` in :func:`to_markdown`, never a stand-in value; its reason is in the report
-    (:attr:`placebench.report.Report.undefined`, ``summary.json`` field ``undefined``).
+    Rows: the runs of one localizer configuration (name, config, version) on one environment definition
+    (dataset, ground-truth rule, protocol, and the dataset fingerprint or, for a generated route, the
+    generator's inputs without the route seed: :func:`placebench.aggregate.environment_definition`) are one
+    row; runs with byte-identical answers (:func:`placebench.aggregate.answers_digest`) count once.
+
+    Columns: ``group`` (rows with the same group share dataset, definition, ground-truth rule and protocol;
+    only they are ranked against each other), ``rank`` (within the group), ``localizer``, ``dataset``,
+    ``ground_truth``, ``protocol``, ``fingerprint`` (first 12 characters, or ``"N routes"``); then for each
+    metric ``M``: ``M`` (mean over the row's distinct runs), ``M_ci95_low``, ``M_ci95_high`` (95% percentile
+    bootstrap interval: over the queries for one run, over the runs for several), ``M_std`` (standard
+    deviation across runs, ``ddof = 1``; NaN for one run); ``runs`` (distinct runs), ``duplicates``
+    (byte-identical copies folded in), ``n_queries`` (per run), ``step_ms_p50`` (mean median per-step
+    latency, when recorded), ``run`` (the row's first directory; :func:`row_members` lists all) and ``note``
+    (what differs from the dataset's other groups; the routes averaged; duplicates; which shown metrics are
+    undefined). An undefined metric (e.g. Recall@10 of a localizer that ranks 5 rows) is NaN here and ``-``
+    in :func:`to_markdown`, never a stand-in value; its reason is in the report
+    (:attr:`placebench.report.Report.undefined`, ``summary.json`` field ``undefined``). The definitions are
+    in ``docs/comparisons.md``.
     """
     return build_table(load_runs(paths, skip_invalid=skip_invalid), metrics=metrics, sort=sort, ascending=ascending,
-                       include_incomplete=include_incomplete)
+                       include_incomplete=include_incomplete, bootstrap=bootstrap, bootstrap_seed=bootstrap_seed)
+
+
+def format_interval(mean: float, low: float, high: float, *, floatfmt: str = ".3f", cifmt: str = ".2f") -> str:
+    """``0.838 [0.77, 0.90]``: a mean and its 95% interval; ``0.838`` without one, ``-`` when undefined."""
+    if mean is None or math.isnan(mean):
+        return "-"
+    if low is None or high is None or math.isnan(low) or math.isnan(high):
+        return format(mean, floatfmt)
+    return f"{format(mean, floatfmt)} [{format(low, cifmt)}, {format(high, cifmt)}]"
 
 
 def to_markdown(table: pd.DataFrame, *, floatfmt: str = ".3f") -> str:
-    """A GitHub-flavoured markdown table (no dependency on ``tabulate``); NaN prints as ``-``."""
+    """A GitHub-flavoured markdown table (no dependency on ``tabulate``); NaN prints as ``-``.
+
+    A column ``M`` with ``M_ci95_low`` and ``M_ci95_high`` beside it (a :func:`build_table` metric) is one
+    cell ``0.838 [0.77, 0.90]`` (:func:`format_interval`); those two columns and ``M_std`` are not printed
+    (they are in the CSV).
+    """
     def cell(v: Any) -> str:
         if isinstance(v, float):
             return "-" if math.isnan(v) else format(v, floatfmt)
         return str(v).replace("|", "\\|").replace("\n", " ")
 
-    header = [str(c) for c in table.columns]
-    body = [[cell(v) for v in row] for row in table.itertuples(index=False)]
-    numeric = [pd.api.types.is_numeric_dtype(table[c]) for c in table.columns]
+    with_ci = [c for c in table.columns if f"{c}_ci95_low" in table.columns and f"{c}_ci95_high" in table.columns]
+    hidden = {f"{c}{suffix}" for c in with_ci for suffix in STAT_SUFFIXES[1:]}
+    shown = [c for c in table.columns if c not in hidden]
+    header = [str(c) for c in shown]
+    at = {c: j for j, c in enumerate(table.columns)}
+    body = []
+    for row in table.itertuples(index=False):  # keeps each column's type (an int column prints as ints)
+        body.append([format_interval(float(row[at[c]]), float(row[at[f"{c}_ci95_low"]]),
+                                     float(row[at[f"{c}_ci95_high"]]), floatfmt=floatfmt)
+                     if c in with_ci else cell(row[at[c]]) for c in shown])
+    numeric = [pd.api.types.is_numeric_dtype(table[c]) for c in shown]
     lines = ["| " + " | ".join(header) + " |",
              "|" + "|".join("---:" if num else "---" for num in numeric) + "|"]
     lines += ["| " + " | ".join(r) + " |" for r in body]
@@ -306,5 +429,4 @@ sys.modules[__name__].__class__ = _CallableModule
 
 __all__ = ["DEFAULT_METRICS", "DEFAULT_SORT", "SkippedRunWarning", "build_table", "check_complete",
            "check_metric_selection", "find_runs",
-           "leaderboard",
-           "load_runs", "to_markdown"]
+           "format_interval", "leaderboard", "load_runs", "row_members", "to_markdown"]

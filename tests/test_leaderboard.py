@@ -57,7 +57,8 @@ def test_two_runs_are_ranked_within_one_group(two_runs):
     assert LB.leaderboard([root])["localizer"].tolist() == ["good", "bad"]
     by_precision = LB.leaderboard([root], metrics=["precision"], sort="precision", ascending=True)
     assert by_precision["precision"].is_monotonic_increasing
-    assert list(by_precision.columns) == [*LB.ID_COLUMNS, "precision", *LB.TAIL_COLUMNS]
+    assert list(by_precision.columns) == [*LB.ID_COLUMNS, "precision", "precision_ci95_low", "precision_ci95_high",
+                                          "precision_std", "runs", "duplicates", *LB.TAIL_COLUMNS]
 
 
 def test_placebench_leaderboard_is_callable_whatever_was_imported_first(two_runs):
@@ -128,7 +129,7 @@ def test_a_metric_named_twice_is_refused_naming_it(two_runs, tmp_path, capsys):
     assert out == "" and "error: metrics ['max_f1', 'max_f1']: 'max_f1' given more than once" in errors
     assert not png.exists()
     table = LB.leaderboard([root], metrics=["n_queries", "max_f1"], sort="n_queries")
-    assert list(table.columns).count("n_queries") == 1 and list(table.columns)[7:9] == ["n_queries", "max_f1"]
+    assert list(table.columns).count("n_queries") == 1 and list(table.columns)[7:12:4] == ["n_queries", "max_f1"]
     assert main(["leaderboard", str(root), "--metrics", "n_queries", "--sort", "n_queries", "--plot", str(png),
                  "--plot-metric", "n_queries"]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -186,7 +187,9 @@ def test_cli_markdown_csv_and_plot(two_runs, tmp_path, capsys):
     assert main(["leaderboard", *runs, "--format", "csv", "--metrics", "precision,recall", "--sort",
                  "recall"]) == 0
     csv = capsys.readouterr().out.splitlines()
-    assert csv[0].split(",")[7:9] == ["precision", "recall"] and len(csv) == 3
+    assert csv[0].split(",")[7:17] == ["precision", "precision_ci95_low", "precision_ci95_high", "precision_std",
+                                       "recall", "recall_ci95_low", "recall_ci95_high", "recall_std", "runs",
+                                       "duplicates"] and len(csv) == 3
     png = tmp_path / "figs" / "lb.png"
     assert main(["leaderboard", *runs, "--plot", str(png), "--output", str(tmp_path / "lb.md")]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000

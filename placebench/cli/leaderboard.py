@@ -1,4 +1,5 @@
-"""``placebench leaderboard RUN_DIR... [--format markdown|csv] [--sort COLUMN] [--plot FILE.png] [--skip-invalid]``.
+"""``placebench leaderboard RUN_DIR... [--format markdown|csv] [--sort COLUMN] [--bootstrap N] [--plot FILE.png]
+[--skip-invalid]``.
 
 Output paths (``--plot``, ``--output``) and the plot metric are checked before any run is loaded, so a bad
 one fails before anything is printed.
@@ -12,13 +13,16 @@ import warnings
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    from placebench.leaderboard import DEFAULT_SORT
+    from placebench.leaderboard import DEFAULT_BOOTSTRAP, DEFAULT_SORT
 
     p = subparsers.add_parser(
         "leaderboard", help="merge saved runs into one ranked table (and plots)",
         description="Merge saved run directories (written by `placebench run`) into one table: a row per "
-                    "localizer x dataset x ground truth, ranked only within groups that share the dataset "
-                    "fingerprint, ground-truth rule and protocol (column 'group'; 'note' says what differs).")
+                    "localizer configuration x environment definition (runs on other route seeds are folded "
+                    "into one row: mean, std, 95%% interval; byte-identical runs counted as duplicates), ranked "
+                    "only within groups that share the dataset fingerprint (for a generated route: its "
+                    "generator inputs, not its seed), ground-truth rule and protocol (column 'group'; 'note' "
+                    "says what differs). See docs/comparisons.md.")
     p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="report directories, or folders holding them")
     p.add_argument("--format", choices=("markdown", "csv"), default="markdown", help="output format (markdown)")
     p.add_argument("--sort", default=None, metavar="COLUMN",
@@ -28,8 +32,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="comma-separated metric names to show (default: the standard set); also latency "
                         "columns in ms: step_ms_p50, step_ms_p90 and <part>_ms_p50/_p90 for the parts "
                         "preprocess, network, search, matching")
+    p.add_argument("--bootstrap", type=_resamples, default=DEFAULT_BOOTSTRAP, metavar="N",
+                   help=f"resamples of each 95%% interval (default {DEFAULT_BOOTSTRAP}; 0: no intervals): over "
+                        "the queries for a row of one run, over the runs for a row of several; fixed seed")
     p.add_argument("--plot", default=None, metavar="FILE.png",
-                   help="also write a figure: PR curves per group and a bar chart of --plot-metric")
+                   help="also write a figure: PR curves and max-F1 against step latency (p50) per group, and a "
+                        "bar chart of --plot-metric")
     p.add_argument("--plot-metric", default=None, metavar="NAME", help="metric of the bar chart (default: --sort)")
     p.add_argument("--recall", choices=("standard", "paper"), default="standard",
                    help="recall on the PR curves' x axis (default: standard)")
@@ -41,6 +49,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="rank partial reports too (runs that stopped early); by default they are an error")
     p.set_defaults(func=run)
     return p
+
+
+def _resamples(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of resamples (0 or more)")
+    return value
 
 
 def run(args: argparse.Namespace) -> int:
@@ -68,7 +86,8 @@ def run(args: argparse.Namespace) -> int:
         finally:
             for w in caught:
                 print(f"placebench leaderboard: {w.message}", file=sys.stderr)
-    table = build_table(runs, metrics=metrics, sort=args.sort, include_incomplete=args.include_incomplete)
+    table = build_table(runs, metrics=metrics, sort=args.sort, include_incomplete=args.include_incomplete,
+                        bootstrap=args.bootstrap)
     text = to_markdown(table) if args.format == "markdown" else table.to_csv(index=False, lineterminator="\n")
     if args.output:
         from placebench.atomic import atomic_write
