@@ -236,8 +236,8 @@ def build_table(runs: Sequence[tuple[Path | str, Report]], *, metrics: Sequence[
         reports = [runs[i][1] for i in kept]
         first = reports[0]
         row = _identity(first)
-        prints = {str(r.metadata.get("dataset", {}).get("fingerprint") or "-")[:12] for r in reports}
-        row["fingerprint"] = prints.pop() if len(prints) == 1 else f"{len(prints)} routes"
+        prints = {str((r.metadata.get("dataset") or {}).get("fingerprint") or "-") for r in reports}
+        row["fingerprint"] = prints.pop()[:12] if len(prints) == 1 else f"{len(prints)} routes"
         row["definition"] = A.environment_definition(first)
         values = np.array([[_value(r, n) for n in names] for r in reports], dtype=np.float64).reshape(len(kept), -1)
         stats = A.row_statistics(values, names, report=first if len(kept) == 1 else None, resamples=bootstrap,
