@@ -60,6 +60,10 @@ class QueryFacts:
         perm: ``perm[j]`` is the report row at canonical position ``j``.
         has_pos, correct: per row (``correct``: answered and the answer is a positive).
         ends: the last canonical position (``< m``) of each distinct confidence (ties move together).
+        peaks: the thresholds (indices into ``ends``) at which an F1 can peak, whatever the weights: each one
+            just before a threshold that holds a wrong answer, and the last. (Adding a correct answer raises
+            ``2 TP / (A + Q+)``, a wrong one lowers it or, for the paper F1, leaves it; so the maximum over
+            the curve is at one of these points.)
         hits: ``K -> per-row hit at K`` for Recall@K (only the K at which the report's Recall@K is defined).
         scene_hits: ``K -> per-row hit at K`` for scene precision; ``scene_labelled``: rows with a label.
     """
@@ -70,6 +74,7 @@ class QueryFacts:
     has_pos: np.ndarray
     correct: np.ndarray
     ends: np.ndarray
+    peaks: np.ndarray
     hits: dict[int, np.ndarray] = field(default_factory=dict)
     scene_hits: dict[int, np.ndarray] = field(default_factory=dict)
     scene_labelled: np.ndarray | None = None
@@ -108,6 +113,11 @@ def query_facts(report: Report) -> QueryFacts:
     perm = np.concatenate([order, np.flatnonzero(~answered)])
     c_sorted = conf[order]
     ends = np.flatnonzero(np.r_[c_sorted[1:] != c_sorted[:-1], True]) if order.size else np.zeros(0, np.int64)
+    correct = M._correct(answers, pos)[perm]
+    group = np.searchsorted(ends, np.arange(order.size))  # the threshold of each answered row
+    before_wrong = np.unique(group[~correct[:order.size]]) - 1
+    peaks = np.unique(np.r_[before_wrong[before_wrong >= 0], ends.size - 1]).astype(np.int64) if order.size else \
+        np.zeros(0, np.int64)
     hits: dict[int, np.ndarray] = {}
     if any(len(r) for r in q["ranking"]):
         ks = sorted(k for k in (_k_of(n, ("recall_at_", "_with_positive")) for n in report.summary) if k is not None)
@@ -131,7 +141,7 @@ def query_facts(report: Report) -> QueryFacts:
             if k is not None:
                 scene_hits[k] = first_scene < k
     return QueryFacts(n=int(answers.size), m=int(order.size), perm=perm, has_pos=(pos.lengths > 0)[perm],
-                      correct=M._correct(answers, pos)[perm], ends=ends, hits=hits, scene_hits=scene_hits,
+                      correct=correct, ends=ends, peaks=peaks, hits=hits, scene_hits=scene_hits,
                       scene_labelled=labelled)
 
 
@@ -202,12 +212,15 @@ def _cumsum_rows(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def _trapezoids(rate: np.ndarray, precision: np.ndarray) -> np.ndarray:
-    """Per column: ``sum_k (R_k - R_k-1) (P_k + P_k-1) / 2`` over the rows, from the anchor ``(0, 1)``."""
-    first = rate[0] * (precision[0] + 1.0)
-    if rate.shape[0] == 1:
-        return first / 2.0
-    return (first + np.einsum("ij,ij->j", rate[1:] - rate[:-1], precision[1:] + precision[:-1])) / 2.0
+def _trapezoids(tp: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Per column: ``sum_k (T_k - T_k-1) (P_k + P_k-1) / 2`` over the rows (``T`` a recall's numerator, ``P =
+    1 - q``), from the anchor ``(T, q) = (0, 0)``. Summation by parts turns it into products of ``T`` and
+    ``q`` (no difference arrays): ``(T_last (2 - q_last) - sum_k T_k q_k-1 + sum_k T_k-1 q_k) / 2``."""
+    area = tp[-1] * (2.0 - q[-1])
+    if tp.shape[0] > 1:
+        area -= np.einsum("ij,ij->j", tp[1:], q[:-1])
+        area += np.einsum("ij,ij->j", tp[:-1], q[1:])
+    return area / 2.0
 
 
 def _curve_metrics(facts: QueryFacts, w: np.ndarray, n_pos: np.ndarray, names: set[str]) -> dict[str, np.ndarray]:
@@ -217,54 +230,64 @@ def _curve_metrics(facts: QueryFacts, w: np.ndarray, n_pos: np.ndarray, names: s
     resample repeats the previous point, and while ``A_k = 0`` the point is the anchor itself (``P = 1``),
     so every number below is that of the curve of the resampled rows:
 
-    - ``P_k = 1 - FP_k / A_k`` (1 while ``A_k = 0``), ``R_k = TP_k / Q+``;
+    - ``P_k = 1 - q_k`` with ``q_k = FP_k / A_k`` (``q = 0`` while ``A_k = 0``), ``R_k = TP_k / Q+``;
     - ``F1_k = 2 TP_k / (A_k + Q+)`` (``= 2 P R / (P + R)``); paper ``2 TP_k / (A_k + Q+ - FPpos_k)``, where
-      ``FPpos_k`` counts wrong answers to queries that have a positive (``Q+ - FPpos_k = TP_k + FN_k``);
-    - ``recall_at_100p = R`` at the last ``k`` with ``P_k = 1`` (``FP`` never decreases), which is also
-      the paper recall there (no query with a positive is wrongly answered, so ``TP + FN = Q+``).
+      ``FPpos_k`` counts wrong answers to queries that have a positive (``Q+ - FPpos_k = TP_k + FN_k``),
+      both only at the thresholds where they can peak (:attr:`QueryFacts.peaks`);
+    - ``recall_at_100p = R`` at the last ``k`` with ``FP_k = 0`` (``FP`` never decreases), which is also
+      the paper recall there (no query with a positive is wrongly answered, so ``TP + FN = Q+``);
+    - ``precision_at_top = P`` at the first threshold with a row in the resample.
     """
     b = w.shape[1]
     if facts.m == 0:  # only the anchor: every number is 0 (P_R0 = 0 by definition)
         return {name: np.zeros(b) for name in CURVE_METRICS}
-    paper = bool(names & {"max_f1_paper", "auprc_paper"})
+    wrong_pos = (~facts.correct & facts.has_pos)[:facts.m]
+    full_paper = "auprc_paper" in names  # FPpos at every threshold; else at the peaks only
     ws = w[:facts.m]
-    sums = np.empty((facts.m, (3 if paper else 2) * b))  # [A | TP | FPpos], summed down the rows at once
+    sums = np.empty((facts.m, (3 if full_paper else 2) * b))  # [A | TP | FPpos], summed down the rows at once
     sums[:, :b] = ws
     np.multiply(ws, facts.correct[:facts.m, None], out=sums[:, b:2 * b])
-    if paper:
-        np.multiply(ws, (~facts.correct & facts.has_pos)[:facts.m, None], out=sums[:, 2 * b:])
+    if full_paper:
+        np.multiply(ws, wrong_pos[:, None], out=sums[:, 2 * b:])
     _cumsum_rows(sums)
     if facts.ends.size != facts.m:  # ties: keep the last row of each threshold group
         sums = sums[facts.ends]
     ans, tp = sums[:, :b], sums[:, b:2 * b]
     pos_den = np.maximum(n_pos, 1.0)
-    precision = ans - tp
-    precision /= np.maximum(ans, 1.0)
-    np.subtract(1.0, precision, out=precision)
+    with np.errstate(invalid="ignore"):
+        q = np.divide(ans - tp, ans)  # FP / A; 0 / 0 while nothing is answered yet ...
+    empty = _prefix_count(ans, 0.0)  # ... which only the first thresholds can be
+    if empty.any():
+        lead = int(empty.max())
+        q[:lead] = np.where(ans[:lead] > 0, q[:lead], 0.0)
     out: dict[str, np.ndarray] = {}
-    scratch = np.empty_like(precision)
+    peak = sums[facts.peaks]  # F1 only at the thresholds where it can peak
+    peak_ans, peak_tp = peak[:, :b], peak[:, b:2 * b]
     if "max_f1" in names:
-        np.add(ans, n_pos, out=scratch)
-        if not (n_pos >= 1.0).all():  # else A + Q+ >= 1 everywhere
-            np.maximum(scratch, 1.0, out=scratch)
-        out["max_f1"] = 2.0 * np.divide(tp, scratch, out=scratch).max(axis=0)
-    if paper:
+        out["max_f1"] = 2.0 * (peak_tp / np.maximum(peak_ans + n_pos, 1.0)).max(axis=0)
+    if "max_f1_paper" in names or full_paper:
+        if full_paper:
+            peak_fpp = peak[:, 2 * b:]
+        else:  # cumulative FPpos at the peaks, from the rows of wrong answers to queries with a positive alone
+            rows = np.flatnonzero(wrong_pos)
+            cum = np.zeros((rows.size + 1, b))
+            cum[1:] = ws[rows]
+            _cumsum_rows(cum)
+            last_row = facts.ends[facts.peaks]
+            peak_fpp = cum[np.searchsorted(rows, last_row, side="right")]
+        out["max_f1_paper"] = 2.0 * (peak_tp / np.maximum(peak_ans + n_pos - peak_fpp, 1.0)).max(axis=0)
+    if full_paper:
         paper_den = n_pos - sums[:, 2 * b:]  # TP + FN at each threshold
-        np.add(ans, paper_den, out=scratch)
-        np.maximum(scratch, 1.0, out=scratch)
-        out["max_f1_paper"] = 2.0 * np.divide(tp, scratch, out=scratch).max(axis=0)
-        if "auprc_paper" in names:
-            np.maximum(paper_den, 1.0, out=paper_den)
-            out["auprc_paper"] = _trapezoids(np.divide(tp, paper_den, out=paper_den), precision)
+        np.maximum(paper_den, 1.0, out=paper_den)
+        out["auprc_paper"] = _trapezoids(np.divide(tp, paper_den, out=paper_den), q)
     if "auprc" in names:
-        out["auprc"] = _trapezoids(tp, precision) / pos_den
+        out["auprc"] = _trapezoids(tp, q) / pos_den
     cols = np.arange(b)
-    # perfect points (P = 1) and empty ones (A = 0) are prefixes of the rows: count them in a short prefix
-    last_perfect = _prefix_count(precision, 1.0) - 1
+    # perfect points (FP = 0) and empty ones (A = 0) are prefixes of the rows: counted in a short prefix
+    last_perfect = _prefix_count(q, 0.0) - 1
     r100 = np.where(last_perfect >= 0, tp[np.maximum(last_perfect, 0), cols], 0.0) / pos_den
     out["recall_at_100p"] = out["recall_paper_at_100p"] = r100
-    first = _prefix_count(ans, 0.0)  # the first threshold with a row in the resample
-    top = np.where(first < ans.shape[0], precision[np.minimum(first, ans.shape[0] - 1), cols], 0.0)
+    top = np.where(empty < ans.shape[0], 1.0 - q[np.minimum(empty, ans.shape[0] - 1), cols], 0.0)
     out["precision_at_top"] = top
     out["extended_precision"] = (top + np.where(top >= 1.0, r100, 0.0)) / 2.0
     return out
