@@ -65,7 +65,8 @@ def test_legends_lie_inside_the_figure_and_cover_no_plot(tmp_path, n_groups, n_r
     page = fig.bbox
     legends = [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
     plots = [ax for ax in fig.axes if ax.axison]
-    assert len(legends) == n_groups and len(plots) == n_groups + 1
+    panels_per_group = 2 if build is build_leaderboard_figure else 1  # PR curves (+ accuracy vs latency)
+    assert len(legends) == n_groups and len(plots) == panels_per_group * n_groups + 1
     for legend in legends:
         box = legend.get_window_extent(renderer)
         assert page.x0 <= box.x0 and box.x1 <= page.x1 and page.y0 <= box.y0 and box.y1 <= page.y1, (box, page)
