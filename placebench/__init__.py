@@ -28,6 +28,7 @@ _EXPORTS: dict[str, str] = {
     "evaluate": "placebench.evaluation",
     "Report": "placebench.report",
     "leaderboard": "placebench.leaderboard",
+    "paired_comparison": "placebench.compare",
 }
 
 __all__ = ["__version__", *sorted(_EXPORTS)]

@@ -148,3 +148,9 @@ def test_the_compare_command_prints_text_and_json_and_refuses_other_queries(tmp_
     assert main(["compare", a, c]) == 2
     assert "placebench compare: error: the runs scored different queries" in capsys.readouterr().err
     assert main(["compare", a, str(tmp_path / "nowhere")]) == 2
+
+
+def test_paired_comparison_is_exported_lazily():
+    import placebench
+
+    assert placebench.paired_comparison is paired_comparison and "paired_comparison" in dir(placebench)
