@@ -14,14 +14,15 @@ right, rankings of 10, a positive window of 5 frames) and loaded once; what is t
   mean over 10 runs with a bootstrap over the routes;
 - ``test_no_intervals``: the first case with ``bootstrap=0`` (the table without intervals), for the ratio.
 
-Target: <= 5 s for the first. It is reported in ``extra_info`` with the 1-minute load average, never
-asserted (a loaded machine must not fail the suite). With ``--benchmark-disable`` (smoke) the bodies run
-once on 5 reports of 200 queries.
+Target: <= 5 s for the first. It is reported in ``extra_info`` with the process CPU time of the fastest
+round and the 1-minute load average, never asserted (a loaded machine must not fail the suite). With
+``--benchmark-disable`` (smoke) the bodies run once on 5 reports of 200 queries.
 """
 
 from __future__ import annotations
 
 import os
+import time
 import warnings
 from pathlib import Path
 
@@ -83,27 +84,34 @@ def route_runs(tmp_path_factory: pytest.TempPathFactory, sizes: dict) -> list[tu
     return _runs(tmp_path_factory.mktemp("routes"), configs, sizes["reports"] // configs, sizes["queries"])
 
 
-def _record(benchmark, runs, table) -> None:
+def _measure(benchmark, runs, bootstrap: int):
+    """``build_table(runs, bootstrap=...)`` timed by pytest-benchmark (wall) and, in ``extra_info``, the
+    process CPU time of the fastest round (what a loaded machine inflates least)."""
+    cpu: list[float] = []
+
+    def build():
+        start = time.process_time()
+        table = LB.build_table(runs, bootstrap=bootstrap)
+        cpu.append(time.process_time() - start)
+        return table
+
+    table = benchmark.pedantic(build, rounds=3, iterations=1, warmup_rounds=0)
     benchmark.extra_info.update({"reports": len(runs), "queries_per_report": len(runs[0][1]), "rows": len(table),
-                                 "resamples": 1000, "target_s": TARGET_S, "load_1min": os.getloadavg()[0]})
+                                 "resamples": bootstrap, "target_s": TARGET_S, "cpu_s_min": min(cpu),
+                                 "load_1min": os.getloadavg()[0]})
+    return table
 
 
 def test_every_row_one_run(benchmark, single_runs):
-    table = benchmark.pedantic(LB.build_table, args=(single_runs,), kwargs={"bootstrap": 1000}, rounds=3,
-                               iterations=1, warmup_rounds=0)
+    table = _measure(benchmark, single_runs, 1000)
     assert len(table) == len(single_runs) and table["max_f1_ci95_low"].notna().all()
-    _record(benchmark, single_runs, table)
 
 
 def test_rows_of_ten_routes(benchmark, route_runs):
-    table = benchmark.pedantic(LB.build_table, args=(route_runs,), kwargs={"bootstrap": 1000}, rounds=3,
-                               iterations=1, warmup_rounds=0)
+    table = _measure(benchmark, route_runs, 1000)
     assert (table["runs"] == len(route_runs) // len(table)).all() and table["max_f1_ci95_low"].notna().all()
-    _record(benchmark, route_runs, table)
 
 
 def test_no_intervals(benchmark, single_runs):
-    table = benchmark.pedantic(LB.build_table, args=(single_runs,), kwargs={"bootstrap": 0}, rounds=3,
-                               iterations=1, warmup_rounds=0)
+    table = _measure(benchmark, single_runs, 0)
     assert table["max_f1_ci95_low"].isna().all()
-    _record(benchmark, single_runs, table)

@@ -27,9 +27,11 @@ on every machine.
 from __future__ import annotations
 
 import functools
+import itertools
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -100,13 +102,23 @@ def _k_of(name: str, affixes: tuple[str, str]) -> int | None:
     return int(middle) if middle.isdigit() else None
 
 
+def _flat(cells: Iterable[Sequence[int]]) -> Any:
+    """A report column of index tuples (already validated by :class:`Report`) as the metrics' flat
+    row-offset form (``placebench.metrics._Ragged``), without re-validating every cell."""
+    cells = list(cells)
+    lengths = np.fromiter(map(len, cells), dtype=np.int64, count=len(cells))
+    offsets = np.zeros(len(cells) + 1, dtype=np.int64)
+    np.cumsum(lengths, out=offsets[1:])
+    values = np.fromiter(itertools.chain.from_iterable(cells), dtype=np.int64, count=int(offsets[-1]))
+    return M._Ragged(offsets, values)
+
+
 def query_facts(report: Report) -> QueryFacts:
     """The :class:`QueryFacts` of ``report`` (its stored positives; see :meth:`Report.metrics`)."""
     q = report.queries
     answers = q["answer"].to_numpy(dtype=np.int64)
     conf = q["confidence"].to_numpy(dtype=np.float64)
-    positives = [np.asarray(p, dtype=np.int64) for p in q["positives"]]
-    pos = M._positives(positives, answers.size, report.n_db)
+    pos = _flat(q["positives"])
     answered = answers >= 0
     idx = np.flatnonzero(answered)
     order = idx[np.argsort(-conf[idx], kind="stable")]
@@ -121,7 +133,7 @@ def query_facts(report: Report) -> QueryFacts:
     hits: dict[int, np.ndarray] = {}
     if any(len(r) for r in q["ranking"]):
         ks = sorted(k for k in (_k_of(n, ("recall_at_", "_with_positive")) for n in report.summary) if k is not None)
-        ranks = M._rankings(list(q["ranking"]), answers.size, report.n_db)
+        ranks = _flat(q["ranking"])
         in_pos = M._membership(pos, ranks.rows, ranks.values)
         first = np.full(answers.size, np.inf)
         np.minimum.at(first, ranks.rows[in_pos], ranks.positions[in_pos].astype(np.float64))

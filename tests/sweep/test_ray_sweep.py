@@ -67,7 +67,10 @@ def test_eight_cell_sweep_writes_every_report_the_state_and_the_leaderboard(grid
         assert report.metadata["env"]["kwargs"]["preset"] == entry["cell"]["env_args"]["preset"]
         assert entry["timings"]["wall_s"] > 0 and entry["metrics"]["max_f1"] == report.summary["max_f1"]
     board = (out / "leaderboard.md").read_text()
-    assert board.count("pixel-nn") >= 4 and board.count("| random |") == 4
+    # `seed` is the reset seed: under the `full` protocol the two seeds' cells are byte-identical twins, one
+    # row each (2 localizers x 2 presets) with the twin counted as a duplicate, not as a second run
+    assert board.count("pixel-nn") >= 2 and board.count("| random |") == 2
+    assert board.count("1 byte-identical duplicate run(s) folded in, not counted") == 4
     assert (out / "leaderboard.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
