@@ -9,7 +9,8 @@ summarises is a function of weighted counts, so one resample is a weight vector 
   ``FP = W^T [answered & ~correct]``, ``FN = W^T [~answered & has_positive]``, ``Q+ = W^T [has_positive]``
   (one matrix product for all of them); then precision, both recalls and both F1s exactly as in
   :func:`placebench.metrics.localization_summary` (``0 / 0 := 0``);
-- curve metrics: the answered rows sorted once by decreasing confidence (ties grouped, as in
+- curve metrics: the curve rows (the answered ones, and abstentions that name a candidate where the report
+  records one: :class:`QueryFacts`) sorted once by decreasing confidence (ties grouped, as in
   :func:`placebench.metrics.pr_curve`); cumulative sums of the rows of ``W`` in that order give ``TP`` and
   ``FP`` at every threshold of every resample, and ``max_f1``, ``auprc``, ``recall_at_100p``,
   ``precision_at_top`` and ``extended_precision`` follow from them by the formulas of
@@ -54,13 +55,17 @@ CHUNK_ENTRIES = 1 << 20
 class QueryFacts:
     """The per-row indicators every bootstrappable metric of one report is a weighted function of.
 
-    Rows are kept in the *canonical order* ``perm`` of the report's rows: the ``m`` answered rows by
-    decreasing confidence (stable), then the unanswered ones; every array below is in that order.
+    The *curve rows* are the rows the confidence sweep covers: the answered ones and, where a report
+    records the best guess of an abstention (a ``candidate`` column, ``-1`` = none), the abstentions with a
+    candidate; their *guess* is the answer, or else the candidate. Rows are kept in the *canonical order*
+    ``perm`` of the report's rows: the ``m`` curve rows by decreasing confidence (stable), then the others;
+    every array below is in that order.
 
     Attributes:
-        n: rows (scored steps); ``m``: answered rows.
+        n: rows (scored steps); ``m``: curve rows.
         perm: ``perm[j]`` is the report row at canonical position ``j``.
-        has_pos, correct: per row (``correct``: answered and the answer is a positive).
+        has_pos: per row; ``answered``: the localizer answered (its operating point);
+        correct: the row's guess is one of its positives (so an answered row is a TP exactly when correct).
         ends: the last canonical position (``< m``) of each distinct confidence (ties move together).
         peaks: the thresholds (indices into ``ends``) at which an F1 can peak, whatever the weights: each one
             just before a threshold that holds a wrong answer, and the last. (Adding a correct answer raises
@@ -74,6 +79,7 @@ class QueryFacts:
     m: int
     perm: np.ndarray
     has_pos: np.ndarray
+    answered: np.ndarray
     correct: np.ndarray
     ends: np.ndarray
     peaks: np.ndarray
@@ -120,12 +126,16 @@ def query_facts(report: Report) -> QueryFacts:
     conf = q["confidence"].to_numpy(dtype=np.float64)
     pos = _flat(q["positives"])
     answered = answers >= 0
-    idx = np.flatnonzero(answered)
+    guess = answers
+    if "candidate" in q:  # an abstention's best guess joins the sweep (reports that record it)
+        guess = np.where(answered, answers, q["candidate"].to_numpy(dtype=np.int64))
+    swept = guess >= 0
+    idx = np.flatnonzero(swept)
     order = idx[np.argsort(-conf[idx], kind="stable")]
-    perm = np.concatenate([order, np.flatnonzero(~answered)])
+    perm = np.concatenate([order, np.flatnonzero(~swept)])
     c_sorted = conf[order]
     ends = np.flatnonzero(np.r_[c_sorted[1:] != c_sorted[:-1], True]) if order.size else np.zeros(0, np.int64)
-    correct = M._correct(answers, pos)[perm]
+    correct = M._correct(guess, pos)[perm]
     group = np.searchsorted(ends, np.arange(order.size))  # the threshold of each answered row
     before_wrong = np.unique(group[~correct[:order.size]]) - 1
     peaks = np.unique(np.r_[before_wrong[before_wrong >= 0], ends.size - 1]).astype(np.int64) if order.size else \
@@ -153,6 +163,7 @@ def query_facts(report: Report) -> QueryFacts:
             if k is not None:
                 scene_hits[k] = first_scene < k
     return QueryFacts(n=int(answers.size), m=int(order.size), perm=perm, has_pos=(pos.lengths > 0)[perm],
+                      answered=answered[perm],
                       correct=correct, ends=ends, peaks=peaks, hits=hits, scene_hits=scene_hits,
                       scene_labelled=labelled)
 
@@ -238,7 +249,7 @@ def _trapezoids(tp: np.ndarray, q: np.ndarray) -> np.ndarray:
 def _curve_metrics(facts: QueryFacts, w: np.ndarray, n_pos: np.ndarray, names: set[str]) -> dict[str, np.ndarray]:
     """The curve metrics of every column of ``w`` (canonical rows). Rows of the arrays below are the
     thresholds (the anchor handled apart): ``TP_k``, ``A_k`` (answered) and ``FP_k = A_k - TP_k`` are
-    weighted cumulative sums over the answered rows in decreasing confidence. A threshold absent from a
+    weighted cumulative sums over the curve rows in decreasing confidence. A threshold absent from a
     resample repeats the previous point, and while ``A_k = 0`` the point is the anchor itself (``P = 1``),
     so every number below is that of the curve of the resampled rows:
 
@@ -325,10 +336,9 @@ def _chunk_samples(facts: QueryFacts, w: np.ndarray, names: Sequence[str]) -> di
     wanted = set(names)
     total = w.sum(axis=0)
     n_pos = _weighted(w, facts.has_pos)
-    answered_w = w[:facts.m]
-    tp = _weighted(answered_w, facts.correct[:facts.m])
-    fp = answered_w.sum(axis=0) - tp
-    fn = _weighted(w[facts.m:], facts.has_pos[facts.m:])
+    tp = _weighted(w, facts.answered & facts.correct)
+    fp = _weighted(w, facts.answered) - tp
+    fn = _weighted(w, ~facts.answered & facts.has_pos)
     out: dict[str, np.ndarray] = {}
     if wanted & set(POINT_METRICS):
         p, r, rp = _rate(tp, tp + fp), _rate(tp, n_pos), _rate(tp, tp + fn)

@@ -113,3 +113,24 @@ def test_prefix_counts():
 def test_row_cumsum_equals_numpys(rows):
     a = np.floor(np.random.default_rng(rows).random((rows, 5)) * 4)
     assert np.array_equal(BS._cumsum_rows(a.copy()), np.cumsum(a, axis=0))
+
+
+def test_abstentions_with_a_candidate_join_the_curve_but_not_the_operating_point():
+    """Reports that record an abstention's best guess (a ``candidate`` column, -1 = none) sweep the curve
+    over the guesses, while precision/recall stay those of the localizer's own decisions."""
+    r = make_report(0, abstain=0.4, ties=False, scenes=False)
+    rng = np.random.default_rng(3)
+    n = len(r)
+    abstained = (r.queries["answer"] < 0).to_numpy()
+    candidate = np.where(abstained & (rng.random(n) < 0.7), rng.integers(0, n, n), -1)
+    candidate[np.flatnonzero(abstained)[:5]] = np.flatnonzero(abstained)[:5]  # a few right guesses
+    r.queries["candidate"] = candidate
+    guessed = Report(r.queries.drop(columns=["outcome", "candidate"]).assign(
+        answer=np.where(abstained, candidate, r.queries["answer"])), n_db=r.n_db)
+    facts = BS.query_facts(r)
+    assert facts.m == int((guessed.queries["answer"] >= 0).sum()) > int((~abstained).sum())
+    got = BS.metric_samples(facts, np.ones((n, 1)), [*BS.CURVE_METRICS, *BS.POINT_METRICS])
+    for name in BS.CURVE_METRICS:
+        assert got[name][0] == pytest.approx(guessed.summary[name], abs=1e-12), name
+    for name in BS.POINT_METRICS:
+        assert got[name][0] == pytest.approx(r.summary[name], abs=1e-12), name
