@@ -19,7 +19,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "leaderboard", help="merge saved runs into one ranked table (and plots)",
         description="Merge saved run directories (written by `placebench run`) into one table: a row per "
                     "localizer configuration x environment definition (runs on other route seeds are folded "
-                    "into one row: mean, std, 95%% interval; byte-identical runs counted as duplicates), ranked "
+                    "into one row: mean, std, 95% interval; byte-identical runs counted as duplicates), ranked "
                     "only within groups that share the dataset fingerprint (for a generated route: its "
                     "generator inputs, not its seed), ground-truth rule and protocol (column 'group'; 'note' "
                     "says what differs). See docs/comparisons.md.")
