@@ -204,6 +204,22 @@ def weights(n: int, resamples: int, seed: int) -> Sequence[np.ndarray]:
     return list(resample_weights(n, resamples, seed))
 
 
+@functools.lru_cache(maxsize=2)
+def _cached_cumulative(n: int, resamples: int, seed: int) -> tuple[np.ndarray, ...]:
+    chunks = tuple(_cumsum_rows(np.array(w)) for w in weights(n, resamples, seed))
+    for c in chunks:
+        c.flags.writeable = False
+    return chunks
+
+
+def cumulative_weights(n: int, resamples: int, seed: int) -> Sequence[np.ndarray | None]:
+    """``cumsum(W, axis=0)`` of each chunk of :func:`weights`, kept like it (read-only) for the last few
+    ``(n, resamples, seed)``; ``None`` per chunk where the weights are not kept either."""
+    if n * resamples <= 4 * CHUNK_ENTRIES:
+        return _cached_cumulative(int(n), int(resamples), int(seed))
+    return [None] * len(range(0, resamples, max(1, CHUNK_ENTRIES // n)))
+
+
 def _rate(num: np.ndarray, den: np.ndarray) -> np.ndarray:
     """``num / den`` for weighted counts with ``0 <= num <= den`` and ``0 / 0 := 0``: counts are integers,
     so ``max(den, 1)`` equals ``den`` wherever ``den > 0`` and leaves ``0 / 1 = 0`` where it is 0."""
@@ -246,7 +262,8 @@ def _trapezoids(tp: np.ndarray, q: np.ndarray) -> np.ndarray:
     return area / 2.0
 
 
-def _curve_metrics(facts: QueryFacts, w: np.ndarray, n_pos: np.ndarray, names: set[str]) -> dict[str, np.ndarray]:
+def _curve_metrics(facts: QueryFacts, w: np.ndarray, n_pos: np.ndarray, names: set[str],
+                   cum_w: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """The curve metrics of every column of ``w`` (canonical rows). Rows of the arrays below are the
     thresholds (the anchor handled apart): ``TP_k``, ``A_k`` (answered) and ``FP_k = A_k - TP_k`` are
     weighted cumulative sums over the curve rows in decreasing confidence. A threshold absent from a
@@ -260,6 +277,8 @@ def _curve_metrics(facts: QueryFacts, w: np.ndarray, n_pos: np.ndarray, names: s
     - ``recall_at_100p = R`` at the last ``k`` with ``FP_k = 0`` (``FP`` never decreases), which is also
       the paper recall there (no query with a positive is wrongly answered, so ``TP + FN = Q+``);
     - ``precision_at_top = P`` at the first threshold with a row in the resample.
+
+    ``cum_w``: ``cumsum(w, axis=0)`` when the caller has it (then ``A`` is read from it, not summed again).
     """
     b = w.shape[1]
     if facts.m == 0:  # only the anchor: every number is 0 (P_R0 = 0 by definition)
@@ -267,15 +286,23 @@ def _curve_metrics(facts: QueryFacts, w: np.ndarray, n_pos: np.ndarray, names: s
     wrong_pos = (~facts.correct & facts.has_pos)[:facts.m]
     full_paper = "auprc_paper" in names  # FPpos at every threshold; else at the peaks only
     ws = w[:facts.m]
-    sums = np.empty((facts.m, (3 if full_paper else 2) * b))  # [A | TP | FPpos], summed down the rows at once
-    sums[:, :b] = ws
-    np.multiply(ws, facts.correct[:facts.m, None], out=sums[:, b:2 * b])
+    blocks = ["TP", *(["FPpos"] if full_paper else []), *(["A"] if cum_w is None else [])]
+    sums = np.empty((facts.m, len(blocks) * b))  # the blocks side by side, summed down the rows at once
+    at = {name: slice(j * b, (j + 1) * b) for j, name in enumerate(blocks)}
+    np.multiply(ws, facts.correct[:facts.m, None], out=sums[:, at["TP"]])
     if full_paper:
-        np.multiply(ws, wrong_pos[:, None], out=sums[:, 2 * b:])
+        np.multiply(ws, wrong_pos[:, None], out=sums[:, at["FPpos"]])
+    if cum_w is None:
+        sums[:, at["A"]] = ws
     _cumsum_rows(sums)
-    if facts.ends.size != facts.m:  # ties: keep the last row of each threshold group
+    ties = facts.ends.size != facts.m
+    if ties:  # keep the last row of each threshold group
         sums = sums[facts.ends]
-    ans, tp = sums[:, :b], sums[:, b:2 * b]
+    tp = sums[:, at["TP"]]
+    if cum_w is None:
+        ans = sums[:, at["A"]]
+    else:  # the resamples' own cumulative counts, shared by every report of this length
+        ans = cum_w[facts.ends] if ties else cum_w[:facts.m]
     pos_den = np.maximum(n_pos, 1.0)
     with np.errstate(invalid="ignore"):
         q = np.divide(ans - tp, ans)  # FP / A; 0 / 0 while nothing is answered yet ...
@@ -284,13 +311,12 @@ def _curve_metrics(facts: QueryFacts, w: np.ndarray, n_pos: np.ndarray, names: s
         lead = int(empty.max())
         q[:lead] = np.where(ans[:lead] > 0, q[:lead], 0.0)
     out: dict[str, np.ndarray] = {}
-    peak = sums[facts.peaks]  # F1 only at the thresholds where it can peak
-    peak_ans, peak_tp = peak[:, :b], peak[:, b:2 * b]
+    peak_ans, peak_tp = ans[facts.peaks], tp[facts.peaks]  # F1 only at the thresholds where it can peak
     if "max_f1" in names:
         out["max_f1"] = 2.0 * (peak_tp / np.maximum(peak_ans + n_pos, 1.0)).max(axis=0)
     if "max_f1_paper" in names or full_paper:
         if full_paper:
-            peak_fpp = peak[:, 2 * b:]
+            peak_fpp = sums[facts.peaks][:, at["FPpos"]]
         else:  # cumulative FPpos at the peaks, from the rows of wrong answers to queries with a positive alone
             rows = np.flatnonzero(wrong_pos)
             cum = np.zeros((rows.size + 1, b))
@@ -300,7 +326,7 @@ def _curve_metrics(facts: QueryFacts, w: np.ndarray, n_pos: np.ndarray, names: s
             peak_fpp = cum[np.searchsorted(rows, last_row, side="right")]
         out["max_f1_paper"] = 2.0 * (peak_tp / np.maximum(peak_ans + n_pos - peak_fpp, 1.0)).max(axis=0)
     if full_paper:
-        paper_den = n_pos - sums[:, 2 * b:]  # TP + FN at each threshold
+        paper_den = n_pos - sums[:, at["FPpos"]]  # TP + FN at each threshold
         np.maximum(paper_den, 1.0, out=paper_den)
         out["auprc_paper"] = _trapezoids(np.divide(tp, paper_den, out=paper_den), q)
     if "auprc" in names:
@@ -332,7 +358,8 @@ def _weighted(w: np.ndarray, x: np.ndarray) -> np.ndarray:
     return np.einsum("i,ij->j", x.astype(np.float64), w)
 
 
-def _chunk_samples(facts: QueryFacts, w: np.ndarray, names: Sequence[str]) -> dict[str, np.ndarray]:
+def _chunk_samples(facts: QueryFacts, w: np.ndarray, names: Sequence[str],
+                   cum_w: np.ndarray | None = None) -> dict[str, np.ndarray]:
     wanted = set(names)
     total = w.sum(axis=0)
     n_pos = _weighted(w, facts.has_pos)
@@ -348,7 +375,7 @@ def _chunk_samples(facts: QueryFacts, w: np.ndarray, names: Sequence[str]) -> di
         out.update({"tp": tp, "fp": fp, "fn": fn, "tn": total - tp - fp - fn, "n_queries": total,
                     "n_with_positive": n_pos, "n_answered": tp + fp})
     if wanted & set(CURVE_METRICS):
-        out.update(_curve_metrics(facts, w, n_pos, wanted))
+        out.update(_curve_metrics(facts, w, n_pos, wanted, cum_w))
     for k, hit in facts.hits.items():
         if wanted & {f"recall_at_{k}_with_positive", f"recall_at_{k}_all_queries"}:
             hits = _weighted(w, hit)
@@ -395,9 +422,17 @@ def bootstrap_samples(facts: QueryFacts, names: Sequence[str], *, resamples: int
         if other.n != facts.n:
             raise ValueError(f"paired resampling needs the same rows: {facts.n} vs {other.n}")
     parts: list[list[dict[str, np.ndarray]]] = [[] for _ in every]
-    for w in weights(facts.n, resamples, seed):
-        for j, f in enumerate(every):
-            parts[j].append(metric_samples(f, w, names, canonical=not others))
+    if not others:  # canonical rows: the cumulative counts of W serve every report of this length
+        unsupported = [n for n in names if not facts.supports(n)]
+        if unsupported:
+            raise KeyError(f"metric(s) {unsupported} cannot be resampled for this report")
+        cums = cumulative_weights(facts.n, resamples, seed)
+        for w, cum in zip(weights(facts.n, resamples, seed), cums):
+            parts[0].append(_chunk_samples(facts, w, list(names), cum))
+    else:
+        for w in weights(facts.n, resamples, seed):
+            for j, f in enumerate(every):
+                parts[j].append(metric_samples(f, w, names))
     return [{n: np.concatenate([p[n] for p in chunks]) for n in names} for chunks in parts]
 
 

@@ -134,3 +134,16 @@ def test_abstentions_with_a_candidate_join_the_curve_but_not_the_operating_point
         assert got[name][0] == pytest.approx(guessed.summary[name], abs=1e-12), name
     for name in BS.POINT_METRICS:
         assert got[name][0] == pytest.approx(r.summary[name], abs=1e-12), name
+
+
+@pytest.mark.parametrize("ties", [True, False])
+def test_a_single_reports_bootstrap_equals_its_weights_applied_to_the_canonical_rows(ties):
+    """Alone, a report's resamples weigh its canonical rows and reuse the weights' cumulative counts."""
+    r = make_report(2, ties=ties)
+    facts = BS.query_facts(r)
+    names = [n for n in r.summary if facts.supports(n)]
+    got = BS.bootstrap_samples(facts, names, resamples=50, seed=1)[0]
+    w = np.concatenate(BS.weights(len(r), 50, 1), axis=1)
+    want = BS.metric_samples(facts, w, names, canonical=True)
+    for name in names:
+        assert np.allclose(got[name], want[name], rtol=0, atol=1e-12), name
