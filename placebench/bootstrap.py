@@ -45,7 +45,9 @@ POINT_METRICS = ("precision", "recall", "recall_paper", "f1", "f1_paper")
 CURVE_METRICS = ("max_f1", "max_f1_paper", "auprc", "auprc_paper", "recall_at_100p", "recall_paper_at_100p",
                  "precision_at_top", "extended_precision")
 #: counts (weighted sums of indicators)
-COUNT_METRICS = ("tp", "fp", "fn", "tn", "n_queries", "n_with_positive", "n_answered")
+COUNT_METRICS = ("tp", "fp", "fn", "tn", "n_queries", "n_with_positive", "n_answered", "n_candidates", "n_no_guess")
+#: the point metrics again under the names of the operating point beside the curve
+OPERATING_METRICS = {f"operating_{name}": name for name in ("precision", "recall", "recall_paper", "f1")}
 
 #: weights held in memory at once (``n x B`` float64 entries per chunk)
 CHUNK_ENTRIES = 1 << 20
@@ -89,7 +91,7 @@ class QueryFacts:
 
     def supports(self, name: str) -> bool:
         """Whether :func:`metric_samples` can resample the metric ``name`` for this report."""
-        if name in POINT_METRICS or name in CURVE_METRICS or name in COUNT_METRICS:
+        if name in POINT_METRICS or name in CURVE_METRICS or name in COUNT_METRICS or name in OPERATING_METRICS:
             return True
         k = _k_of(name, ("recall_at_", "_with_positive")) or _k_of(name, ("recall_at_", "_all_queries"))
         if k is not None:
@@ -367,13 +369,16 @@ def _chunk_samples(facts: QueryFacts, w: np.ndarray, names: Sequence[str],
     fp = _weighted(w, facts.answered) - tp
     fn = _weighted(w, ~facts.answered & facts.has_pos)
     out: dict[str, np.ndarray] = {}
-    if wanted & set(POINT_METRICS):
+    if wanted & {*POINT_METRICS, *OPERATING_METRICS}:
         p, r, rp = _rate(tp, tp + fp), _rate(tp, n_pos), _rate(tp, tp + fn)
         out.update({"precision": p, "recall": r, "recall_paper": rp, "f1": _harmonic(p, r),
                     "f1_paper": _harmonic(p, rp)})
+        out.update({name: out[point] for name, point in OPERATING_METRICS.items()})
     if wanted & set(COUNT_METRICS):
+        no_guess = w[facts.m:].sum(axis=0)  # the rows after the curve rows: abstentions without a guess
         out.update({"tp": tp, "fp": fp, "fn": fn, "tn": total - tp - fp - fn, "n_queries": total,
-                    "n_with_positive": n_pos, "n_answered": tp + fp})
+                    "n_with_positive": n_pos, "n_answered": tp + fp,
+                    "n_candidates": total - (tp + fp) - no_guess, "n_no_guess": no_guess})
     if wanted & set(CURVE_METRICS):
         out.update(_curve_metrics(facts, w, n_pos, wanted, cum_w))
     for k, hit in facts.hits.items():
@@ -447,5 +452,6 @@ def percentile_interval(samples: np.ndarray, level: float = 0.95) -> tuple[float
     return (float(lo), float(hi))
 
 
-__all__ = ["COUNT_METRICS", "CURVE_METRICS", "POINT_METRICS", "QueryFacts", "bootstrap_samples",
-           "metric_samples", "percentile_interval", "query_facts", "resample_weights"]
+__all__ = ["COUNT_METRICS", "CURVE_METRICS", "OPERATING_METRICS", "POINT_METRICS", "QueryFacts",
+           "bootstrap_samples", "cumulative_weights", "metric_samples", "percentile_interval", "query_facts",
+           "resample_weights", "weights"]

@@ -48,7 +48,7 @@ LATENCY_COLUMNS: dict[str, tuple[str, str]] = {
     f"{part}_ms_{q}": (part, q) for part in ("step", *LATENCY_PARTS) for q in ("p50", "p90")}
 #: identity columns, in order, before the metrics
 ID_COLUMNS = ("group", "rank", "localizer", "dataset", "ground_truth", "protocol", "fingerprint")
-TAIL_COLUMNS = ("n_queries", "step_ms_p50", "run", "note")
+TAIL_COLUMNS = ("curve_complete", "n_queries", "step_ms_p50", "run", "note")
 
 
 def find_runs(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
@@ -158,6 +158,18 @@ def _incomplete_note(report: Report) -> str:
     return f"incomplete: {len(report)} frames, stopped{where} ({info.get('error') or info.get('reason', '?')})"
 
 
+def _curve_note(report: Report) -> str:
+    """Why a row's PR curve is not whole ("" when it is): see :attr:`Report.curve_complete`."""
+    if report.curve_complete:
+        return ""
+    n = int(report.summary.get("n_no_guess", 0))
+    if report.curve_complete is None:
+        return (f"curve unknown: a format-1 report whose {n} abstentions recorded no candidate, so its curve-based "
+                "metrics (max_f1, auprc, ...) may stop at the localizer's own threshold")
+    return (f"curve incomplete: {n} abstentions name no candidate, so the curve-based metrics (max_f1, auprc, ...) "
+            "stop at the localizer's own threshold and are not comparable with whole curves")
+
+
 def check_complete(runs: Sequence[tuple[Path | str, Report]]) -> None:
     """Raise :class:`ReportError` naming every partial report among ``runs`` (see :attr:`Report.complete`)."""
     partial = [f"{path} ({_incomplete_note(report)})" for path, report in runs if not report.complete]
@@ -247,6 +259,8 @@ def build_table(runs: Sequence[tuple[Path | str, Report]], *, metrics: Sequence[
             row.update({name: st.mean, f"{name}_ci95_low": st.ci95[0], f"{name}_ci95_high": st.ci95[1],
                         f"{name}_std": st.std})
         row["runs"], row["duplicates"] = len(kept), len(twins)
+        whole = [r.curve_complete for r in reports]
+        row["curve_complete"] = False if False in whole else (None if None in whole else True)
         sizes = {len(r) for r in reports}
         row["n_queries"] = sizes.pop() if len(sizes) == 1 else float(np.mean([len(r) for r in reports]))
         latencies = [_latency(r, "step_ms_p50") for r in reports]
@@ -311,6 +325,7 @@ def _row_notes(runs: Sequence[tuple[Path | str, Report]], kept: list[int], twins
     for report in reports:
         if not report.complete:
             parts.append(_incomplete_note(report))
+    parts.extend(dict.fromkeys(note for note in map(_curve_note, reports) if note))
     undefined = sorted({n for r in reports for n in names if n in r.undefined})
     if undefined:  # "-" in the table; the reason is in the run's summary.json "undefined"
         parts.append(f"undefined (reason in summary.json): {', '.join(undefined)}")
@@ -364,9 +379,12 @@ def leaderboard(paths: Iterable[str | os.PathLike[str]], *, metrics: Sequence[st
     metric ``M``: ``M`` (mean over the row's distinct runs), ``M_ci95_low``, ``M_ci95_high`` (95% percentile
     bootstrap interval: over the queries for one run, over the runs for several), ``M_std`` (standard
     deviation across runs, ``ddof = 1``; NaN for one run); ``runs`` (distinct runs), ``duplicates``
-    (byte-identical copies folded in), ``n_queries`` (per run), ``step_ms_p50`` (mean median per-step
-    latency, when recorded), ``run`` (the row's first directory; :func:`row_members` lists all) and ``note``
-    (what differs from the dataset's other groups; the routes averaged; duplicates; which shown metrics are
+    (byte-identical copies folded in), ``curve_complete`` (:attr:`placebench.report.Report.curve_complete`
+    of every run of the row: true when every abstention names a candidate, so the curve-based metrics are
+    whole; false when some run's do not; empty (``?`` in markdown) when unknown, for format-1 reports),
+    ``n_queries`` (per run), ``step_ms_p50`` (mean median per-step latency, when recorded), ``run`` (the
+    row's first directory; :func:`row_members` lists all) and ``note`` (what differs from the dataset's
+    other groups; the routes averaged; duplicates; a curve that is not whole; which shown metrics are
     undefined). An undefined metric (e.g. Recall@10 of a localizer that ranks 5 rows) is NaN here and ``-``
     in :func:`to_markdown`, never a stand-in value; its reason is in the report
     (:attr:`placebench.report.Report.undefined`, ``summary.json`` field ``undefined``). The definitions are
@@ -393,6 +411,10 @@ def to_markdown(table: pd.DataFrame, *, floatfmt: str = ".3f") -> str:
     (they are in the CSV).
     """
     def cell(v: Any) -> str:
+        if v is None:
+            return "?"
+        if isinstance(v, (bool, np.bool_)):
+            return "yes" if v else "no"
         if isinstance(v, float):
             return "-" if math.isnan(v) else format(v, floatfmt)
         return str(v).replace("|", "\\|").replace("\n", " ")
