@@ -30,6 +30,7 @@ from __future__ import annotations
 import functools
 import itertools
 import math
+import threading
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -253,6 +254,23 @@ def _cumsum_rows(a: np.ndarray) -> np.ndarray:
     return a
 
 
+_SCRATCH = threading.local()
+
+
+def _scratch(name: str, shape: tuple[int, int]) -> np.ndarray:
+    """A float64 work array of ``shape``, reused from call to call in this thread (contents undefined).
+
+    The curve arrays are ``n x B`` (8 MB for 1,000 queries x 1,000 resamples); allocating them afresh for
+    every report of a leaderboard makes the kernel map and zero new pages each time, which costs about a
+    third of the run. Only values derived from them leave :func:`_curve_metrics`, never the arrays."""
+    buffers = _SCRATCH.__dict__.setdefault("buffers", {})
+    size = shape[0] * shape[1]
+    buf = buffers.get(name)
+    if buf is None or buf.size < size:
+        buf = buffers[name] = np.empty(size)
+    return buf[:size].reshape(shape)
+
+
 def _trapezoids(tp: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Per column: ``sum_k (T_k - T_k-1) (P_k + P_k-1) / 2`` over the rows (``T`` a recall's numerator, ``P =
     1 - q``), from the anchor ``(T, q) = (0, 0)``. Summation by parts turns it into products of ``T`` and
@@ -289,7 +307,7 @@ def _curve_metrics(facts: QueryFacts, w: np.ndarray, n_pos: np.ndarray, names: s
     full_paper = "auprc_paper" in names  # FPpos at every threshold; else at the peaks only
     ws = w[:facts.m]
     blocks = ["TP", *(["FPpos"] if full_paper else []), *(["A"] if cum_w is None else [])]
-    sums = np.empty((facts.m, len(blocks) * b))  # the blocks side by side, summed down the rows at once
+    sums = _scratch("sums", (facts.m, len(blocks) * b))  # the blocks side by side, summed down the rows at once
     at = {name: slice(j * b, (j + 1) * b) for j, name in enumerate(blocks)}
     np.multiply(ws, facts.correct[:facts.m, None], out=sums[:, at["TP"]])
     if full_paper:
@@ -306,8 +324,9 @@ def _curve_metrics(facts: QueryFacts, w: np.ndarray, n_pos: np.ndarray, names: s
     else:  # the resamples' own cumulative counts, shared by every report of this length
         ans = cum_w[facts.ends] if ties else cum_w[:facts.m]
     pos_den = np.maximum(n_pos, 1.0)
+    q = np.subtract(ans, tp, out=_scratch("q", ans.shape))
     with np.errstate(invalid="ignore"):
-        q = np.divide(ans - tp, ans)  # FP / A; 0 / 0 while nothing is answered yet ...
+        np.divide(q, ans, out=q)  # FP / A; 0 / 0 while nothing is answered yet ...
     empty = _prefix_count(ans, 0.0)  # ... which only the first thresholds can be
     if empty.any():
         lead = int(empty.max())

@@ -23,7 +23,9 @@ def make_report(seed: int, n: int = 90, *, abstain: float = 0.15, no_positive_ev
             conf = round(conf, 1)
         if i % 29 == 3 and (right or not wrong_last):
             conf = float("inf")
-        rec = {"episode": i % 2, "query": i, "answer": answer, "confidence": float(conf),
+        guess = i if right else (i + n // 2) % n
+        candidate = guess if (answer < 0 and i % 3) else -1  # most abstentions keep their best guess
+        rec = {"episode": i % 2, "query": i, "answer": answer, "candidate": candidate, "confidence": float(conf),
                "ranking": [i if right else (i + 3) % n, *((i + j) % n for j in range(5, 14))],
                "positives": [] if i % no_positive_every == 0 else list(range(max(0, i - 2), min(n, i + 3)))}
         if scenes:

@@ -126,7 +126,7 @@ def test_the_table_is_identical_across_invocations_and_bootstrap_zero_turns_inte
     assert capsys.readouterr().out == first
     header = first.splitlines()[0].split(",")
     assert header[7:11] == ["precision", "precision_ci95_low", "precision_ci95_high", "precision_std"]
-    assert header[-6:] == ["runs", "duplicates", "n_queries", "step_ms_p50", "run", "note"]
+    assert header[-7:] == ["runs", "duplicates", "curve_complete", "n_queries", "step_ms_p50", "run", "note"]
     off = LB.leaderboard([tmp_path], bootstrap=0)
     on = LB.leaderboard([tmp_path])
     assert off["max_f1_ci95_low"].isna().all() and not on["max_f1_ci95_low"].isna().any()
