@@ -100,7 +100,8 @@ def _aligned(a: Report, b: Report) -> Report:
                               f"{(b.metadata.get('ground_truth') or {}).get('rule')!r})")
     if any(list(x) != list(y) for x, y in zip(qa["scene_labels"], qb["scene_labels"])):
         raise ComparisonError("the runs use different scene labels for the same queries")
-    return Report(qb.drop(columns=["outcome"]), n_db=b.n_db, metadata=b.metadata, tolerance=b.tolerance)
+    return Report(qb.drop(columns=["outcome"]), n_db=b.n_db, metadata=b.metadata, tolerance=b.tolerance,
+                  candidates_recorded=b.candidates_recorded)
 
 
 def _value(report: Report, metric: str, which: str) -> float:

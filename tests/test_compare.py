@@ -154,3 +154,20 @@ def test_paired_comparison_is_exported_lazily():
     import placebench
 
     assert placebench.paired_comparison is paired_comparison and "paired_comparison" in dir(placebench)
+
+
+def test_compare_notes_a_curve_that_is_not_whole(tmp_path, capsys):
+    from placebench.cli.main import main
+
+    cut = records(error_rate=0.3, seed=1)
+    for rec in cut[:10]:
+        rec["answer"] = -1  # abstentions without a candidate: the curve stops at the localizer's threshold
+    md = {"dataset": {"name": "toy", "fingerprint": "fp"}, "localizer": {"name": "cut"}}
+    Report.from_records(cut, n_db=N, metadata=md).save(tmp_path / "cut")
+    report(error_rate=0.3, seed=2).save(tmp_path / "whole")
+    assert main(["compare", str(tmp_path / "whole"), str(tmp_path / "cut"), "--resamples", "100"]) == 0
+    err = capsys.readouterr().err
+    assert "note: run B" in err and "its PR curve is not whole: 10 abstentions name no candidate" in err
+    assert "run A" not in err
+    assert main(["compare", str(tmp_path / "whole"), str(tmp_path / "cut"), "--metric", "precision"]) == 0
+    assert capsys.readouterr().err == ""  # the operating point is not a curve metric

@@ -52,6 +52,7 @@ def _higher_is_better(metric: str) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
+    from placebench.bootstrap import CURVE_METRICS
     from placebench.compare import paired_comparison
     from placebench.metrics import get_metric
     from placebench.report import Report
@@ -59,6 +60,13 @@ def run(args: argparse.Namespace) -> int:
     get_metric(args.metric)  # an unknown name fails before any run is read
     a, b = Report.load(args.run_a), Report.load(args.run_b)
     c = paired_comparison(a, b, metric=args.metric, resamples=args.resamples, seed=args.seed)
+    if args.metric in CURVE_METRICS:  # a curve cut at a localizer's own threshold is not a whole curve
+        for which, run, report in (("A", args.run_a, a), ("B", args.run_b, b)):
+            if report.curve_complete is not True:
+                state = "unknown (a format-1 report)" if report.curve_complete is None else "not whole"
+                print(f"placebench compare: note: run {which} ({run}): its PR curve is {state}: "
+                      f"{int(report.summary['n_no_guess'])} abstentions name no candidate, so {args.metric} "
+                      "stops at its own threshold (docs/answers.md)", file=sys.stderr)
     if args.format == "json":
         sys.stdout.write(json.dumps(c.to_dict(), allow_nan=False) + "\n")
     else:
