@@ -404,12 +404,16 @@ def format_interval(mean: float, low: float, high: float, *, floatfmt: str = ".3
 
 
 def to_markdown(table: pd.DataFrame, *, floatfmt: str = ".3f") -> str:
-    """A GitHub-flavoured markdown table (no dependency on ``tabulate``); NaN prints as ``-``.
+    """A GitHub-flavoured markdown table (no dependency on ``tabulate``); NaN prints as ``-``. Text cells are
+    :func:`~placebench.display.printable` (a newline, carriage return or terminal escape in a name is shown
+    escaped) and ``|`` is escaped.
 
     A column ``M`` with ``M_ci95_low`` and ``M_ci95_high`` beside it (a :func:`build_table` metric) is one
     cell ``0.838 [0.77, 0.90]`` (:func:`format_interval`); those two columns and ``M_std`` are not printed
     (they are in the CSV).
     """
+    from placebench.display import printable
+
     def cell(v: Any) -> str:
         if v is None:
             return "?"
@@ -417,7 +421,7 @@ def to_markdown(table: pd.DataFrame, *, floatfmt: str = ".3f") -> str:
             return "yes" if v else "no"
         if isinstance(v, float):
             return "-" if math.isnan(v) else format(v, floatfmt)
-        return str(v).replace("|", "\\|").replace("\n", " ")
+        return printable(v).replace("|", "\\|")
 
     with_ci = [c for c in table.columns if f"{c}_ci95_low" in table.columns and f"{c}_ci95_high" in table.columns]
     hidden = {f"{c}{suffix}" for c in with_ci for suffix in STAT_SUFFIXES[1:]}
@@ -436,6 +440,19 @@ def to_markdown(table: pd.DataFrame, *, floatfmt: str = ".3f") -> str:
     return "\n".join(lines) + "\n"
 
 
+def to_csv(table: pd.DataFrame) -> str:
+    """The table as CSV (RFC 4180 quoting: a cell holding a comma or a quote is quoted, its quotes doubled),
+    text cells :func:`~placebench.display.printable`: a name holding a comma, a quote, a newline or a terminal
+    escape stays in its one cell and is shown escaped, so every row is one line."""
+    from placebench.display import printable
+
+    text = table.copy()
+    for col in text.columns:
+        if not pd.api.types.is_numeric_dtype(text[col]):
+            text[col] = [v if isinstance(v, float) and math.isnan(v) else printable(v) for v in text[col]]
+    return text.to_csv(index=False, lineterminator="\n")
+
+
 class _CallableModule(types.ModuleType):
     """``placebench.leaderboard`` is both this module and the function :func:`leaderboard`.
 
@@ -451,4 +468,4 @@ sys.modules[__name__].__class__ = _CallableModule
 
 __all__ = ["DEFAULT_METRICS", "DEFAULT_SORT", "SkippedRunWarning", "build_table", "check_complete",
            "check_metric_selection", "find_runs",
-           "format_interval", "leaderboard", "load_runs", "row_members", "to_markdown"]
+           "format_interval", "leaderboard", "load_runs", "row_members", "to_csv", "to_markdown"]

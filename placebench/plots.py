@@ -7,9 +7,10 @@ no pyplot global state); PNG files are written atomically (temporary file + ``os
 
 from __future__ import annotations
 
+import functools
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -221,7 +222,12 @@ def draw_accuracy_latency(ax: Any, rows: pd.DataFrame, labels: Sequence[str], *,
                 color="0.4", linewidth=1, zorder=0)
     finite = [x[i] for i in shown if x[i] > 0]
     if finite and max(finite) > 20 * min(finite):
+        from matplotlib.ticker import FuncFormatter, NullFormatter
+
         ax.set_xscale("log")
+        # plain numbers (0.1, 1, 10): the log axis's own labels are mathtext, drawn raw under plain text
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
+        ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_xlabel("step latency p50 (ms)")
     ax.set_ylabel(f"{metric} (95% interval)" if lows is not None else metric)
     if all(0 <= v <= 1 for v in (y[i] for i in shown)):
@@ -243,6 +249,24 @@ def _save(fig: Any, path: str | os.PathLike[str]) -> Path:
 _CHAR_IN, _LINE_IN, _HANDLE_IN = 0.072, 0.19, 0.75
 
 
+def plain_text(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """Run ``fn`` (which builds or saves a figure) under :data:`placebench.display.PLAIN_TEXT`: every label
+    it creates is drawn as the literal text, so a ``$...$`` in a dataset or localizer name is neither parsed
+    as mathtext (a malformed expression would crash the plot) nor rendered as maths."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        import matplotlib
+
+        from placebench.display import PLAIN_TEXT
+
+        with matplotlib.rc_context(PLAIN_TEXT):
+            return fn(*args, **kwargs)
+
+    return wrapper
+
+
+@plain_text
 def build_leaderboard_figure(runs: Sequence[tuple[Path, Report]], table: pd.DataFrame, *, metric: str = "max_f1",
                              recall: str = "standard") -> Any:
     """The figure of :func:`leaderboard_figure`, not saved (a ``matplotlib.figure.Figure``).
@@ -306,6 +330,7 @@ def _row_stats(table: pd.DataFrame, i: int, recall: str) -> tuple[float, float]:
     return tuple(float(table.at[i, n]) if n in table.columns else math.nan for n in names)  # type: ignore[return-value]
 
 
+@plain_text
 def leaderboard_figure(runs: Sequence[tuple[Path, Report]], table: pd.DataFrame, path: str | os.PathLike[str], *,
                        metric: str = "max_f1", recall: str = "standard") -> Path:
     """One PNG: a PR-curve panel per comparable group (runs overlaid) and a bar chart of ``metric``
@@ -318,4 +343,4 @@ def leaderboard_figure(runs: Sequence[tuple[Path, Report]], table: pd.DataFrame,
 
 
 __all__ = ["build_leaderboard_figure", "draw_accuracy_latency", "draw_metric_bars", "draw_pr_curves", "fit_label",
-           "fit_labels", "leaderboard_figure", "legend_entries", "pareto_front", "run_labels"]
+           "fit_labels", "leaderboard_figure", "legend_entries", "pareto_front", "plain_text", "run_labels"]

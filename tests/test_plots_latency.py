@@ -50,6 +50,9 @@ def test_each_group_gets_a_latency_panel_with_points_intervals_and_plain_labels(
     toy = next(ax for ax in panels if ax.get_title().startswith("toy"))
     assert "1 row(s) without a latency or max_f1: not shown" in toy.get_title()
     assert toy.get_xscale() == "log"  # 0.5 .. 30 ms
+    fig.canvas.draw()
+    ticks = [t.get_text() for t in toy.get_xticklabels() if t.get_text()]
+    assert ticks and not any("$" in t for t in ticks)  # plain numbers, not mathtext drawn raw
     marks = sorted(t.get_text() for t in toy.texts)
     ranks = dict(zip(table["localizer"], table["rank"]))
     assert marks == sorted(f"#{ranks[n]}" for n in ("fast $cheap$", "slow-good", "slow-bad"))
