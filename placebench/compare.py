@@ -98,8 +98,12 @@ def _aligned(a: Report, b: Report) -> Report:
                               f"{list(qb['positives'][i])[:8]} in B ({len(bad)} queries differ; ground truth "
                               f"{(a.metadata.get('ground_truth') or {}).get('rule')!r} vs "
                               f"{(b.metadata.get('ground_truth') or {}).get('rule')!r})")
-    if any(list(x) != list(y) for x, y in zip(qa["scene_labels"], qb["scene_labels"])):
-        raise ComparisonError("the runs use different scene labels for the same queries")
+    scenes = [i for i, (x, y) in enumerate(zip(qa["scene_labels"], qb["scene_labels"])) if list(x) != list(y)]
+    if scenes:
+        i = scenes[0]
+        raise ComparisonError(f"the runs use different scene labels: query {int(qa['query'][i])} at (episode, step) "
+                              f"= {ka[i]} has {list(qa['scene_labels'][i])} in A and {list(qb['scene_labels'][i])} "
+                              f"in B ({len(scenes)} queries differ)")
     return Report(qb.drop(columns=["outcome"]), n_db=b.n_db, metadata=b.metadata, tolerance=b.tolerance,
                   candidates_recorded=b.candidates_recorded)
 

@@ -171,3 +171,12 @@ def test_compare_notes_a_curve_that_is_not_whole(tmp_path, capsys):
     assert "run A" not in err
     assert main(["compare", str(tmp_path / "whole"), str(tmp_path / "cut"), "--metric", "precision"]) == 0
     assert capsys.readouterr().err == ""  # the operating point is not a curve metric
+
+
+def test_runs_with_other_scene_labels_are_refused_naming_the_query():
+    a = report(error_rate=0.3, seed=1)
+    q = a.queries.drop(columns=["outcome"]).copy()
+    q["scene_labels"] = [("street",) if i == 7 else () for i in range(N)]
+    with pytest.raises(ComparisonError, match=r"different scene labels: query 7 at \(episode, step\) = \(0, 7\) "
+                                              r"has \[\] in A and \['street'\] in B \(1 queries differ\)"):
+        paired_comparison(a, Report(q, n_db=N, metadata=a.metadata))
