@@ -57,7 +57,8 @@ def test_two_runs_are_ranked_within_one_group(two_runs):
     assert LB.leaderboard([root])["localizer"].tolist() == ["good", "bad"]
     by_precision = LB.leaderboard([root], metrics=["precision"], sort="precision", ascending=True)
     assert by_precision["precision"].is_monotonic_increasing
-    assert list(by_precision.columns) == [*LB.ID_COLUMNS, "precision", *LB.TAIL_COLUMNS]
+    assert list(by_precision.columns) == [*LB.ID_COLUMNS, "precision", "precision_ci95_low", "precision_ci95_high",
+                                          "precision_std", "runs", "duplicates", *LB.TAIL_COLUMNS]
 
 
 def test_placebench_leaderboard_is_callable_whatever_was_imported_first(two_runs):
@@ -128,7 +129,7 @@ def test_a_metric_named_twice_is_refused_naming_it(two_runs, tmp_path, capsys):
     assert out == "" and "error: metrics ['max_f1', 'max_f1']: 'max_f1' given more than once" in errors
     assert not png.exists()
     table = LB.leaderboard([root], metrics=["n_queries", "max_f1"], sort="n_queries")
-    assert list(table.columns).count("n_queries") == 1 and list(table.columns)[7:9] == ["n_queries", "max_f1"]
+    assert list(table.columns).count("n_queries") == 1 and list(table.columns)[7:12:4] == ["n_queries", "max_f1"]
     assert main(["leaderboard", str(root), "--metrics", "n_queries", "--sort", "n_queries", "--plot", str(png),
                  "--plot-metric", "n_queries"]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -186,7 +187,9 @@ def test_cli_markdown_csv_and_plot(two_runs, tmp_path, capsys):
     assert main(["leaderboard", *runs, "--format", "csv", "--metrics", "precision,recall", "--sort",
                  "recall"]) == 0
     csv = capsys.readouterr().out.splitlines()
-    assert csv[0].split(",")[7:9] == ["precision", "recall"] and len(csv) == 3
+    assert csv[0].split(",")[7:17] == ["precision", "precision_ci95_low", "precision_ci95_high", "precision_std",
+                                       "recall", "recall_ci95_low", "recall_ci95_high", "recall_std", "runs",
+                                       "duplicates"] and len(csv) == 3
     png = tmp_path / "figs" / "lb.png"
     assert main(["leaderboard", *runs, "--plot", str(png), "--output", str(tmp_path / "lb.md")]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
@@ -314,3 +317,36 @@ def test_latency_columns_from_the_step_breakdown(tmp_path):
     assert list(table.columns).count("step_ms_p50") == 1  # asked for: not repeated among the tail columns
     with pytest.raises(UnknownNameError, match="network_ms_p50"):
         LB.leaderboard([tmp_path], metrics=["network_ms_p99"])
+
+
+@pytest.mark.parametrize("how", ["hand-made", "copied-from-a-killed-save"])
+def test_a_hidden_journal_is_never_ranked_in_place_of_a_damaged_report(two_runs, tmp_path, how):
+    """Issue 21, item 6: a report folder is exactly its visible files. A damaged visible report with a hidden
+    ``.placebench-previous/`` holding another (better) report is refused, naming the folder, and never
+    ranked as that hidden report; the folder's own journal of a killed save is still read (durability)."""
+    import shutil
+
+    from placebench.atomic import JOURNAL_OWNER_NAME, PREVIOUS_NAME, _folder_id
+    from placebench.errors import ReportError
+
+    _, (good_dir, good), (bad_dir, _) = two_runs
+    journal = bad_dir / PREVIOUS_NAME
+    journal.mkdir()
+    for name in ("queries.csv", "metadata.json", "summary.json"):
+        (journal / name).write_bytes((good_dir / name).read_bytes())
+    if how == "copied-from-a-killed-save":
+        (journal / JOURNAL_OWNER_NAME).write_bytes(_folder_id(bad_dir))  # bad_dir's own journal...
+        copy = tmp_path / "sent" / bad_dir.name
+        shutil.copytree(bad_dir, copy)  # ...in a copy of the folder, sent to someone else
+        shutil.rmtree(bad_dir)
+        bad_dir = copy
+    queries = bad_dir / "queries.csv"
+    queries.write_bytes(queries.read_bytes() + b"0\n")  # the visible report is damaged
+    with pytest.raises(ReportError, match=r"queries.csv: larger than .*not made by a save into this folder"):
+        Report.load(bad_dir)
+    with pytest.warns(LB.SkippedRunWarning, match=r"skipped: .*not made by a save into this folder"):
+        table = LB.leaderboard([bad_dir, good_dir], skip_invalid=True)
+    assert list(table["localizer"]) == ["good"]
+    # the folder's own journal (a save killed half-way on this machine) is still what a load reads
+    (bad_dir / PREVIOUS_NAME / JOURNAL_OWNER_NAME).write_bytes(_folder_id(bad_dir))
+    assert Report.load(bad_dir) == good

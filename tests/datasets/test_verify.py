@@ -180,3 +180,44 @@ def test_pittsburgh_full_size_test_split(name, tmp_path, image_writer):
     report = verify(name, root, part="test", progress=False)
     assert report.ok, report.problems[:5]
     assert report.counts["test/database"] == (test.n_db, test.n_db)
+
+
+def test_verify_reports_the_mode_of_a_16_bit_image(gardens_point_tree, capsys):
+    """Issue 21, item 4: ``data verify`` says which images are 16-bit (and that they are scaled to 8 bits),
+    and refuses images whose pixels have no fixed range."""
+    from PIL import Image
+
+    sixteen = gardens_point_tree / "day_left" / "Image005.jpg"
+    sixteen.unlink()
+    Image.fromarray(np.full((6, 8), 40000, np.uint16)).save(sixteen, format="PNG")
+    floats = gardens_point_tree / "day_left" / "Image006.jpg"
+    floats.unlink()
+    Image.fromarray(np.full((6, 8), 0.5, np.float32)).save(floats, format="TIFF")
+    report = verify("gardens_point", gardens_point_tree, part="day_left", progress=False)
+    assert _kinds(report) == {"undecodable": {str(floats)}}
+    assert "mode F" in report.problems[0].detail
+    assert [(n.kind, n.path) for n in report.notes] == [("mode", str(sixteen))]
+    assert "I;16 (16-bit grayscale): scaled to 8 bits" in report.notes[0].detail
+    assert _cli(["data", "verify", "gardens_point", "--root", str(gardens_point_tree), "--part", "day_left"]) == 1
+    out = capsys.readouterr().out
+    assert "16-bit grayscale" in out and str(sixteen) in out
+
+
+def test_tqdm_disable_silences_the_decode_bar(gardens_point_tree, capsys, monkeypatch):
+    """Issue 21, item 12: ``TQDM_DISABLE=1`` silences verify's decoding bar even with progress on."""
+    monkeypatch.setenv("TQDM_DISABLE", "1")
+    assert verify("gardens_point", gardens_point_tree, part="day_left", progress=True).ok
+    assert "decoding" not in capsys.readouterr().err
+    monkeypatch.setenv("TQDM_DISABLE", "0")
+    verify("gardens_point", gardens_point_tree, part="day_left", progress=True)
+    assert "decoding" in capsys.readouterr().err  # the bar the variable silenced
+
+
+def test_a_newline_in_a_file_name_is_shown_escaped(gardens_point_tree, capsys):
+    """Issue 21, item 12: a file name holding a newline (or an escape) is one escaped table cell."""
+    odd = gardens_point_tree / "day_left" / "Image017\n\x1b[2J.jpg"
+    (gardens_point_tree / "day_left" / "Image017.jpg").rename(odd)
+    assert _cli(["data", "verify", "gardens_point", "--root", str(gardens_point_tree), "--part", "day_left"]) == 1
+    out = capsys.readouterr().out
+    assert "\x1b" not in out and "Image017\\n\\x1b[2J.jpg" in out
+    assert all(not line.startswith("\x1b") and "[2J.jpg" not in line.split("\\x1b")[0] for line in out.splitlines())
