@@ -29,6 +29,7 @@ _EXPORTS: dict[str, str] = {
     "evaluate": "placebench.evaluation",
     "Report": "placebench.report",
     "leaderboard": "placebench.leaderboard_table",
+    "paired_comparison": "placebench.compare",
     "check_localizer": "placebench.testing",
     "create_localizer": "placebench.registry",
 }

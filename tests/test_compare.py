@@ -148,3 +148,35 @@ def test_the_compare_command_prints_text_and_json_and_refuses_other_queries(tmp_
     assert main(["compare", a, c]) == 2
     assert "placebench compare: error: the runs scored different queries" in capsys.readouterr().err
     assert main(["compare", a, str(tmp_path / "nowhere")]) == 2
+
+
+def test_paired_comparison_is_exported_lazily():
+    import placebench
+
+    assert placebench.paired_comparison is paired_comparison and "paired_comparison" in dir(placebench)
+
+
+def test_compare_notes_a_curve_that_is_not_whole(tmp_path, capsys):
+    from placebench.cli.main import main
+
+    cut = records(error_rate=0.3, seed=1)
+    for rec in cut[:10]:
+        rec["answer"] = -1  # abstentions without a candidate: the curve stops at the localizer's threshold
+    md = {"dataset": {"name": "toy", "fingerprint": "fp"}, "localizer": {"name": "cut"}}
+    Report.from_records(cut, n_db=N, metadata=md).save(tmp_path / "cut")
+    report(error_rate=0.3, seed=2).save(tmp_path / "whole")
+    assert main(["compare", str(tmp_path / "whole"), str(tmp_path / "cut"), "--resamples", "100"]) == 0
+    err = capsys.readouterr().err
+    assert "note: run B" in err and "its PR curve is not whole: 10 abstentions name no candidate" in err
+    assert "run A" not in err
+    assert main(["compare", str(tmp_path / "whole"), str(tmp_path / "cut"), "--metric", "precision"]) == 0
+    assert capsys.readouterr().err == ""  # the operating point is not a curve metric
+
+
+def test_runs_with_other_scene_labels_are_refused_naming_the_query():
+    a = report(error_rate=0.3, seed=1)
+    q = a.queries.drop(columns=["outcome"]).copy()
+    q["scene_labels"] = [("street",) if i == 7 else () for i in range(N)]
+    with pytest.raises(ComparisonError, match=r"different scene labels: query 7 at \(episode, step\) = \(0, 7\) "
+                                              r"has \[\] in A and \['street'\] in B \(1 queries differ\)"):
+        paired_comparison(a, Report(q, n_db=N, metadata=a.metadata))

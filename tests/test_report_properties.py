@@ -20,7 +20,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from placebench import leaderboard as LB
+from placebench import leaderboard_table as LB
 from placebench.errors import PlacebenchError
 from placebench.report import Report
 

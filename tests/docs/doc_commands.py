@@ -97,6 +97,10 @@ def fences(path: Path) -> list[tuple[int, str, list[str]]]:
     return out
 
 
+_DO = re.compile(r"(?:^|[;\s])do(?:$|[;\s])")
+_DONE = re.compile(r"(?:^|[;\s])done(?:$|[;\s])")
+
+
 def blocks(root: Path = ROOT) -> list[Block]:
     found = []
     for path in pages(root):
@@ -104,19 +108,26 @@ def blocks(root: Path = ROOT) -> list[Block]:
         for start, language, body in fences(path):
             if language not in SHELL_LANGUAGES:
                 continue
-            commands, pending, first = [], [], 0
+            commands, pending, first, loop, depth = [], [], 0, [], 0
             for offset, raw in enumerate(body, 1):
                 text = _strip_comment(raw)
                 if not pending and not text.strip():
                     continue
-                if not pending:
+                if not pending and not loop:
                     first = start + offset
                 continued = text.endswith("\\")
                 pending.append(text[:-1].strip() if continued else text.strip())
-                if not continued:
-                    commands.append(Command(page, first, " ".join(p for p in pending if p)))
-                    pending = []
-            assert not pending, f"{page}:{start}: the block ends inside a continued command"
+                if continued:
+                    continue
+                line = " ".join(p for p in pending if p)
+                pending = []
+                # a for/while loop is one command, its lines kept (joined by newlines, so it stays valid shell)
+                depth += len(_DO.findall(line)) - len(_DONE.findall(line))
+                loop.append(line)
+                if depth <= 0:
+                    commands.append(Command(page, first, "\n".join(loop)))
+                    loop, depth = [], 0
+            assert not pending and not loop, f"{page}:{start}: the block ends inside a continued command or loop"
             found.append(Block(page, start, language, tuple(commands)))
     return found
 
@@ -258,4 +269,28 @@ COVERAGE: dict[str, Coverage] = {
     "placebench run pixel-nn --out runs/pixel-nn": Coverage("long", "the default 500-frame route"),
     "placebench compare runs/pixel-nn runs/my-method": Coverage("install", _SCAFFOLD),
     "placebench leaderboard runs/": Coverage("long", "after the runs"),
+    # docs/classics.md (issue 22)
+    "pip install 'placebench[classics]'": Coverage("install", "installs the classics extra from a package index"),
+    "placebench run hog --out runs/synthetic/hog": Coverage("long", "HOG at 512 x 512 over the default 500-frame route",
+                                                            requires=("cv2",)),
+    "placebench run cohog --out runs/synthetic/cohog": Coverage("long", "CoHOG over the default 500-frame route",
+                                                                requires=("cv2",)),
+    # docs/comparisons.md (issue 20b)
+    "placebench leaderboard runs/ --format csv": Coverage("long", "1,000 bootstrap resamples per interval",
+                                                         files=("runs",)),
+    "placebench leaderboard runs/ --bootstrap 5000": Coverage("long", "5,000 bootstrap resamples", files=("runs",)),
+    "placebench leaderboard runs/ --bootstrap 0": Coverage("long", "after the other two", files=("runs",)),
+    "for loc in random pixel-nn; do\nplacebench run $loc --env placebench/Synthetic-v0 --env-arg preset=easy "
+    "--env-arg num_frames=80 --env-arg image_size=[32,32] --out runs/$loc\ndone":
+        Coverage("long", "two runs and two paired bootstraps: about half a minute on 2 cores"),
+    "placebench compare runs/random runs/pixel-nn": Coverage("long", "after the runs"),
+    "placebench compare runs/random runs/pixel-nn --metric auprc --format json": Coverage("long", "after the runs"),
+    "for preset in easy hard; do for seed in 0 1 2; do for loc in pixel-nn random seqslam; do\n"
+    "placebench run $loc --env placebench/Synthetic-v0 --env-arg preset=$preset --env-arg seed=$seed "
+    "--env-arg num_frames=80 --env-arg image_size=[32,32] --out runs/$preset/$loc-s$seed\ndone; done; done":
+        Coverage("long", "18 runs", cwd="copy"),
+    "placebench leaderboard runs --metrics max_f1,auprc,recall_at_1_with_positive "
+    "--plot docs/comparisons_leaderboard.png": Coverage("long", "after the runs; redraws a docs/ figure", cwd="copy"),
+    "python -m pytest benchmarks/test_leaderboard_speed.py --benchmark-only -p no:cacheprovider":
+        Coverage("long", "the leaderboard's pytest-benchmark", cwd="copy"),
 }

@@ -41,10 +41,17 @@ def _scaffold(cwd: Path, env: dict[str, str]) -> None:
                    capture_output=True)
 
 
+def _two_runs(cwd: Path, env: dict[str, str]) -> None:
+    for name in ("random", "pixel-nn"):
+        subprocess.run(["placebench", "run", name, "--env-arg", "num_frames=40", "--env-arg", "image_size=[32,32]",
+                        "--out", f"runs/{name}"], cwd=cwd, env=env, check=True, capture_output=True)
+
+
 #: what a block's commands need in their folder first, made from the documents themselves or by placebench
 SETUP: dict[str, Callable[[Path, dict[str, str]], None]] = {
     "grid.toml": _documented_toml("docs/sweeps.md", "Save this as `grid.toml`", "grid.toml"),
     "my-method": _scaffold,
+    "runs": _two_runs,  # two small reports for the commands that rank runs/ (a folder of runs)
 }
 
 
@@ -129,6 +136,10 @@ def test_extraction_joins_continued_lines_and_drops_comments(tmp_path: Path) -> 
     assert [(c.line, c.text) for c in found.commands] == [(3, "placebench run x --out 'a # b'"), (6, 'S="1 2"')]
     assert is_assignment('S="1 2"') and not is_assignment("placebench run x --arg a=b")
     assert is_context("cd my-method") and not is_context("cd a b")
+    (tmp_path / "README.md").write_text("```bash\nfor a in 1 2; do for b in 3; do\n  echo $a \\\n    $b\ndone; done\n"
+                                        "echo done\n```\n")
+    (found,) = blocks(tmp_path)
+    assert [c.text for c in found.commands] == ["for a in 1 2; do for b in 3; do\necho $a $b\ndone; done", "echo done"]
 
 
 def test_the_readme_test_command_is_what_ci_runs() -> None:
