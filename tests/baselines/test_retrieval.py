@@ -319,9 +319,10 @@ def test_bad_queries_and_parameters(tied_db: np.ndarray) -> None:
 def test_blas_threads_choices_give_the_same_exact_answer(
     monkeypatch, tied_db: np.ndarray, rng: np.random.Generator
 ) -> None:
-    import baselines.retrieval as retrieval
+    import baselines.index.exact as retrieval
+    import baselines.index.kernels as kernels
 
-    monkeypatch.setattr(retrieval, "_SINGLE_THREAD_ELEMENTS", 48 * 9)  # the one-thread scan in 9-row blocks
+    monkeypatch.setattr(kernels, "_SINGLE_THREAD_ELEMENTS", 48 * 9)  # the one-thread scan in 9-row blocks
     queries = np.vstack([rng.standard_normal((4, 48)), tied_db[[90]]])
     results = []
     for blas_threads in ("auto", "all", "one"):
@@ -358,13 +359,14 @@ def test_top_k_agreement() -> None:
 def test_batch_rows_equal_single_queries(monkeypatch, rng: np.random.Generator, storage: str) -> None:
     """A batch (split into several query blocks, as large batches are) answers each row exactly as the same
     query searched alone; with every row re-ranked it is the brute-force answer, ties included."""
-    import baselines.retrieval as retrieval
+    import baselines.index.exact as retrieval
+    import baselines.index.kernels as kernels
 
     db = rng.standard_normal((240, 32)).astype(np.float32)
     db[[5, 77, 201]] = db[120]  # ties
     queries = np.vstack([rng.standard_normal((9, 32)), db[[120]] + 1e-3, db[[120]]])
     monkeypatch.setattr(retrieval, "_BLOCK_ELEMENTS", 240 * 4)  # 4 queries per block: 3 blocks
-    monkeypatch.setattr(retrieval, "_SINGLE_THREAD_ELEMENTS", 32 * 7)  # re-rank/prefix products in 7-row blocks
+    monkeypatch.setattr(kernels, "_SINGLE_THREAD_ELEMENTS", 32 * 7)  # re-rank/prefix products in 7-row blocks
     for candidates, blas_threads in ((30, "one"), (240, "all"), (240, "one")):
         index = ExactIndex(db, storage, candidates=candidates, pq_m=8, prefix_dim=8, blas_threads=blas_threads)
         idx, dist = index.search(queries, 6)
@@ -501,7 +503,7 @@ def test_make_index_by_name(rng: np.random.Generator) -> None:
 def test_the_blocked_rerank_equals_the_gathered_reference_bit_for_bit(rng: np.random.Generator, dim: int) -> None:
     """The re-rank works a cache-sized block of rows at a time (one row at a time for wide rows); every row's
     float64 sum must stay the reference's own, or near-ties could come out in another order than brute force."""
-    from baselines.retrieval import _exact_sq_of
+    from baselines.index.kernels import _exact_sq_of
 
     db = rng.standard_normal((60, dim)).astype(np.float32)
     q = rng.standard_normal(dim)
