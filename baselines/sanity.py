@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
+from baselines.cosine_scan import top_k_indices
 from baselines.image_input import check_image
 from placebench import Answer, EpisodeData, Localizer, Traverse
 from placebench.arguments import check_int, check_ints, check_number
@@ -93,16 +94,6 @@ def pixel_descriptors(images: Iterable[np.ndarray], size: tuple[int, int] = (32,
     return np.stack(rows).astype(np.float32, copy=False)
 
 
-def _top_k(scores: np.ndarray, k: int) -> np.ndarray:
-    """Indices of the ``k`` highest scores, best first (ties: lower index first)."""
-    k = min(int(k), scores.size)
-    if k <= 0:
-        return np.zeros(0, dtype=np.int64)
-    part = np.argpartition(-scores, k - 1)[:k] if k < scores.size else np.arange(scores.size)
-    order = np.lexsort((part, -scores[part]))
-    return part[order].astype(np.int64)
-
-
 # --------------------------------------------------------------------------------------------------------
 # localizers
 # --------------------------------------------------------------------------------------------------------
@@ -137,7 +128,7 @@ class PixelNNLocalizer(Localizer):
             raise LocalizerError("pixel-nn: localize() called before build()")
         q = pixel_descriptor(observation["image"], self.size, self.patch, who=self.name, what="the query image")
         sims = self._db @ q
-        ranking = _top_k(sims, self.ranking_k)
+        ranking = top_k_indices(sims, self.ranking_k)
         best = int(ranking[0])
         return Answer(best, float(sims[best]), ranking=ranking)
 
