@@ -224,7 +224,7 @@ class DescriptorLocalizer(Localizer):
         """float32 descriptors ``[len(images), D]`` of RGB uint8 frames, as :meth:`build` computes them."""
         return self._describe_rows(self.preprocess(images))
 
-    def _batches(self, database: Traverse, indices: Sequence[int], desc: str) -> Iterator[torch.Tensor]:
+    def batches(self, database: Traverse, indices: Sequence[int], desc: str) -> Iterator[torch.Tensor]:
         """Preprocessed batches of ``database[indices]`` (batches start at ``indices[0]``). When the forward leaves
         a core free (torch runs on fewer threads than the process has cores) the next batch is decoded and
         preprocessed in a background thread while the network runs on this one (PIL and torch release the GIL);
@@ -255,7 +255,7 @@ class DescriptorLocalizer(Localizer):
             bar.close()
 
     def _rows(self, database: Traverse, indices: Sequence[int], desc: str) -> Iterator[np.ndarray]:
-        for batch in self._batches(database, indices, desc):
+        for batch in self.batches(database, indices, desc):
             yield self._describe_rows(batch)
 
     def _database_descriptors(self, database: Traverse, entry: StoreEntry | None) -> np.ndarray:

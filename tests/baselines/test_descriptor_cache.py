@@ -89,7 +89,7 @@ def test_unified_fits_and_extracts_under_the_cache_lock(tmp_path: Path, monkeypa
     monkeypatch.setattr(dc, "fcntl", spy)
     UnifiedLocalizer(cache_dir=tmp_path, **SMALL).build(random_traverse(12, 0, "db-lock"))
     kinds = sorted(name.split("-")[0] for name in spy.locked)
-    assert kinds == [".clusters", ".descriptors"]
+    assert kinds == [".clusters", ".unified"]
 
 
 def test_unified_extract_in_shards_equals_build(tmp_path: Path) -> None:

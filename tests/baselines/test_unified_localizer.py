@@ -59,12 +59,12 @@ def test_batched_preprocessing_gives_torchvisions_bits(monkeypatch: pytest.Monke
         assert torch.equal(preprocess_full(img), TF.normalize(TF.to_tensor(Image.fromarray(img)), IMAGENET_MEAN,
                                                               IMAGENET_STD))
     loc = UnifiedLocalizer(weights="random", input_size=32, cache=False, progress=False)
-    batch = loc._preprocess_batch(list(imgs))
+    batch = loc.preprocess(list(imgs))
     assert batch.shape == (5, 3, 32, 32)
     assert all(torch.equal(batch[i], preprocess(imgs[i], 32)) for i in range(5))
     full = UnifiedLocalizer(weights="random", preprocess="full", cache=False, progress=False)
     with pytest.raises(LocalizerError, match="equally sized images"):
-        full._preprocess_batch([imgs[0], imgs[0][:20]])
+        full.preprocess([imgs[0], imgs[0][:20]])
 
 
 def test_registered_as_unified() -> None:
@@ -92,7 +92,7 @@ def test_build_caches_descriptors_and_clusters(tmp_path: Path) -> None:
     second.build(db)  # back to the first database: its fit and descriptors come from the cache again
     assert second.extracted == 0 and sorted(second.cache_hits) == ["clusters", "descriptors"]
     # a damaged cache entry is recomputed, not trusted
-    for f in tmp_path.glob("descriptors-*.npy"):
+    for f in tmp_path.glob("unified-*.npy"):
         f.write_bytes(b"garbage")
     third = UnifiedLocalizer(cache_dir=tmp_path, **SMALL)
     third.build(db)
