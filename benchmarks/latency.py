@@ -142,21 +142,12 @@ def make_localizer(name: str, **overrides: Any) -> Any:
 
 def part_functions(loc: Any) -> list[tuple[str, Callable[[Any], Any], int]]:
     """``[(part, fn(previous output) -> output, database bytes)]``: the localizer's parts as separate calls
-    (the same code ``localize()`` runs, split where it times its parts)."""
+    (:meth:`baselines.descriptor_localizer.DescriptorLocalizer.step_parts`, the very functions ``localize()``
+    runs one after the other)."""
+    from baselines.descriptor_localizer import DescriptorLocalizer
 
-    from baselines.global_descriptor import GlobalDescriptorLocalizer
-    from baselines.unified.localizer import UnifiedLocalizer
-
-    if isinstance(loc, UnifiedLocalizer):  # localize()'s own part methods
-        return [("preprocess", lambda img: loc._preprocess(img).unsqueeze(0), 0),
-                ("network", loc._describe, 0),
-                ("search", lambda out: (*loc._search(out[0]), out[1]), loc._index_bytes),
-                ("matching", lambda found: loc._decide(*found), 0)]
-    if isinstance(loc, GlobalDescriptorLocalizer):
-        return [("preprocess", lambda img: loc._network_input([img]), 0),
-                ("network", lambda b: loc._describe_batch(b)[0], 0),
-                ("search", loc._search, int(loc._db.nbytes)),
-                ("matching", loc._decide, 0)]
+    if isinstance(loc, DescriptorLocalizer):
+        return loc.step_parts()
     raise TypeError(f"no part split for {type(loc).__name__}")
 
 
@@ -170,8 +161,7 @@ def _time_parts(loc: Any, frames: Sequence[np.ndarray], thread_counts: Sequence[
     inputs: list[Any] = list(frames)
     times: dict[str, list[float]] = {}
     used: dict[str, int] = {}
-    if getattr(loc, "_matcher", None) is not None:
-        loc._matcher.reset()
+    loc.reset()  # the matching part alone replays these frames from a fresh cone
     for name, fn, nbytes in parts:
         best: tuple[float, list[float], list[Any], int] | None = None
         for count in (thread_counts if name == "network" else [None]):
@@ -247,25 +237,13 @@ def extraction_functions(loc: Any, database: Any) -> tuple[Callable[[], Any], li
     """``(extract(), preprocessed batches, forward(batch))`` of a built localizer: its whole database
     extraction path from the uint8 frames (no cache, no cluster fit), and the bare batched forward of its
     network on batches preprocessed beforehand (the same batch size)."""
-    import torch
+    from baselines.descriptor_localizer import DescriptorLocalizer
 
-    from baselines.global_descriptor import GlobalDescriptorLocalizer
-    from baselines.unified.localizer import UnifiedLocalizer
-
+    if not isinstance(loc, DescriptorLocalizer):
+        raise TypeError(f"no extraction split for {type(loc).__name__}")
     n, bs = len(database), loc.batch_size
-    chunks = [list(range(s, min(n, s + bs))) for s in range(0, n, bs)]
-    if isinstance(loc, UnifiedLocalizer):
-        batches = [loc._preprocess_batch([database[i] for i in c]) for c in chunks]
-
-        def forward(x: Any) -> Any:
-            with torch.inference_mode():
-                return loc._forward(x, scenes=False).descriptor.float().cpu().numpy()
-
-        return (lambda: loc._database_descriptors(database, None)), batches, forward
-    if isinstance(loc, GlobalDescriptorLocalizer):
-        batches = [loc._network_input([database[i] for i in c]) for c in chunks]
-        return (lambda: loc.build(database)), batches, loc._describe_batch
-    raise TypeError(f"no extraction split for {type(loc).__name__}")
+    batches = [loc.preprocess([database[i] for i in range(s, min(n, s + bs))]) for s in range(0, n, bs)]
+    return (lambda: loc._database_descriptors(database, None)), batches, loc._describe_rows
 
 
 def measure_extraction(loc: Any, database: Any, *, rounds: int = 3) -> dict[str, Any]:

@@ -43,7 +43,7 @@ from placebench.errors import (
     PlacebenchError,
     UnknownNameError,
 )
-from placebench.localizer import Answer, RunEnvironment
+from placebench.localizer import Answer, EnvironmentBinding, RunEnvironment, ThreadSettings, TimedParts
 from placebench.progress import show_progress
 from placebench.report import Report, latency_summary
 from placebench.scene_names import SceneNameError, canonical_scene_name
@@ -123,10 +123,11 @@ def _timed_localize(localizer: Any, obs: Mapping[str, np.ndarray],
 
 def _last_timings(localizer: Any) -> Mapping[str, float]:
     """The localizer's ``last_timings()`` (seconds per part of the step just taken), checked; ``{}`` without it."""
-    method = getattr(localizer, "last_timings", None)
-    if not callable(method):
+    if isinstance(localizer, _Guarded):  # the capability is the localizer's own, not its guard's
+        localizer = localizer.inner
+    if not isinstance(localizer, TimedParts):
         return {}
-    timings = method()
+    timings = localizer.last_timings()
     if not isinstance(timings, Mapping) or not all(
             isinstance(k, str) and isinstance(v, (int, float, np.floating)) and not isinstance(v, bool)
             for k, v in timings.items()):
@@ -149,9 +150,8 @@ def _threads_meta(localizer: Any, *, partial: bool = False) -> dict[str, Any]:
     from placebench.threads import thread_info
 
     out: dict[str, Any] = thread_info()
-    method = getattr(localizer, "thread_settings", None)
     try:
-        settings = method() if callable(method) else None
+        settings = localizer.thread_settings() if isinstance(localizer, ThreadSettings) else None
     except Exception:
         if not partial:
             raise
@@ -369,10 +369,9 @@ class _Guarded:
             raise _Fault(phase, self.stream, exc) from exc
 
     def bind_environment(self, recipe: RunEnvironment | None) -> bool:
-        hook = getattr(self.inner, "bind_environment", None)
-        if recipe is None or not callable(hook):
+        if recipe is None or not isinstance(self.inner, EnvironmentBinding):
             return False
-        self._call("bind_environment", hook, recipe)
+        self._call("bind_environment", self.inner.bind_environment, recipe)
         return True
 
     def build(self, database: Any) -> None:

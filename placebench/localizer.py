@@ -11,11 +11,18 @@ frames of the past and the present::
 
 Register a localizer under the entry-point group ``placebench.localizers`` (see the README).
 
-One optional hook, for test localizers that must know the environment a run uses (the sanity ``oracle``
-reads its ground truth; a real method never needs this): a localizer that defines
-``bind_environment(environment: RunEnvironment) -> None`` is called once by ``placebench.evaluate``,
-before ``build``, with the run's environment id and keyword arguments (only when the run's environment
-has a registered id). Reports record that it was called (``metadata["localizer"]["bound_environment"]``).
+Optional capabilities are small protocols (:class:`typing.Protocol`, checked with ``isinstance``): a localizer
+has one when it defines its methods, whether or not it subclasses :class:`Localizer`.
+
+* :class:`TimedParts` and :class:`ThreadSettings`: ``last_timings()`` (seconds per part of the last step) and
+  ``thread_settings()``; ``evaluate`` records them in ``metadata.timings.steps_ms`` and ``metadata.threads``.
+* :class:`ShardedExtraction`: ``extract(database, indices)`` and ``store_descriptors(database, descriptors)``;
+  ``placebench.sweep.extraction`` computes one database's descriptors as parallel shards with them.
+* :class:`EnvironmentBinding`: for test localizers that must know the environment a run uses (the sanity
+  ``oracle`` reads its ground truth; a real method never needs this): ``bind_environment(environment:
+  RunEnvironment) -> None`` is called once by ``placebench.evaluate``, before ``build``, with the run's
+  environment id and keyword arguments (only when the run's environment has a registered id). Reports record
+  that it was called (``metadata["localizer"]["bound_environment"]``).
 """
 
 from __future__ import annotations
@@ -23,7 +30,7 @@ from __future__ import annotations
 import abc
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -43,6 +50,50 @@ class RunEnvironment:
 
     id: str
     kwargs: Mapping[str, Any]
+
+
+@runtime_checkable
+class TimedParts(Protocol):
+    """A localizer that times the parts of its steps (see :meth:`Localizer.last_timings`)."""
+
+    def last_timings(self) -> Mapping[str, float]:
+        """Wall seconds of each part of the last ``localize()`` (any part names)."""
+        ...
+
+
+@runtime_checkable
+class ThreadSettings(Protocol):
+    """A localizer that reports the thread sizes its steps ran with (see :meth:`Localizer.thread_settings`)."""
+
+    def thread_settings(self) -> Mapping[str, Any]:
+        """JSON-serialisable thread sizes."""
+        ...
+
+
+@runtime_checkable
+class ShardedExtraction(Protocol):
+    """A localizer whose database descriptors can be computed in shards and stored where ``build`` reads them.
+
+    ``extract(database, [])`` does only the database-level preparation (e.g. a cached fit) and returns a
+    ``(0, D)`` array. A localizer with a ``batch_size`` attribute gets shard boundaries at multiples of it, so
+    every shard runs the very batches an unsharded build runs.
+    """
+
+    def extract(self, database: Traverse, indices: Sequence[int]) -> np.ndarray:
+        """float32 ``[len(indices), D]``: exactly the rows ``build(database)`` computes for these images."""
+        ...
+
+    def store_descriptors(self, database: Traverse, descriptors: np.ndarray) -> Any:
+        """Put the full ``[len(database), D]`` matrix where ``build`` reads it; returns its path."""
+        ...
+
+
+@runtime_checkable
+class EnvironmentBinding(Protocol):
+    """A (test) localizer told the run's environment before ``build`` (module docstring)."""
+
+    def bind_environment(self, environment: RunEnvironment) -> None:
+        ...
 
 
 @dataclass(frozen=True)

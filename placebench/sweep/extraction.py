@@ -1,6 +1,7 @@
 """Sharded descriptor extraction: one database's descriptors computed as N Ray tasks, merged into the cache.
 
-**The localizer protocol** (optional methods; ``global-descriptor`` localizers and ``unified`` implement it)::
+**The localizer protocol** (:class:`placebench.localizer.ShardedExtraction`; every localizer on the descriptor
+pipeline, ``baselines.descriptor_localizer``, implements it)::
 
     localizer.extract(database, indices) -> np.ndarray     # float32 [len(indices), D]: exactly the rows
                                                            # build(database) computes for these images
@@ -30,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from placebench.errors import LocalizerError, PlacebenchError
+from placebench.localizer import ShardedExtraction
 from placebench.sweep.cells import Cell, make_localizer
 
 __all__ = ["ShardingError", "extract_for_cells", "extract_sharded", "shard_ranges"]
@@ -60,8 +62,8 @@ def _database(env_id: str, env_args: dict[str, Any]) -> tuple[Any, Any]:
 
 
 def _check_protocol(localizer: Any, name: str) -> None:
-    missing = [m for m in ("extract", "store_descriptors") if not callable(getattr(localizer, m, None))]
-    if missing:
+    if not isinstance(localizer, ShardedExtraction):
+        missing = [m for m in ("extract", "store_descriptors") if not callable(getattr(localizer, m, None))]
         raise ShardingError(f"localizer {name!r} ({type(localizer).__name__}) does not implement the sharded "
                             f"extraction protocol (missing {', '.join(missing)}; see placebench.sweep.extraction)")
 
