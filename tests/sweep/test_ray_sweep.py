@@ -218,7 +218,7 @@ def test_sharded_extraction_equals_the_unsharded_build(tmp_path: Path) -> None:
     args = [f"--arg={k}={json.dumps(v)}" for k, v in small.items()]
     assert main(["extract", "unified", "--env-arg", "num_frames=20", "--env-arg", "image_size=[32, 32]",
                  *args, f"--arg=cache_dir={json.dumps(str(sharded_cache))}", "--shards", "3"]) == 0
-    stored = sorted(sharded_cache.glob("descriptors-*.npy"))
+    stored = sorted(sharded_cache.glob("unified-*.npy"))
     assert len(stored) == 1
     database = gymnasium.make("placebench/Synthetic-v0", **TINY).unwrapped.database
     reuse = UnifiedLocalizer(cache_dir=sharded_cache, **small)
@@ -228,7 +228,7 @@ def test_sharded_extraction_equals_the_unsharded_build(tmp_path: Path) -> None:
     with one_thread():  # what each shard task ran with (--cpus-per-shard 1): float sums depend on threads
         plain.build(database)
     assert plain.extracted > 0
-    (unsharded,) = sorted((tmp_path / "plain").glob("descriptors-*.npy"))
+    (unsharded,) = sorted((tmp_path / "plain").glob("unified-*.npy"))
     assert unsharded.name == stored[0].name  # the same cache key: same model fit, same database
     assert np.array_equal(np.load(stored[0]), np.load(unsharded))
 
