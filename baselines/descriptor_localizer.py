@@ -115,6 +115,9 @@ class DescriptorLocalizer(Localizer):
         self.device = torch.device(device)
         self.decision = Decision(ranking_k=ranking_k, top_k=top_k, sequence=sequence, n_q=n_q, v_min=v_min,
                                  v_max=v_max, window=window, mu=mu, confidence=self.confidence, who=who)
+        d = self.decision
+        self.ranking_k, self.top_k, self.sequence, self.mu, self.matcher_params = (
+            d.ranking_k, d.top_k, d.sequence, d.mu, d.matcher_params)
         self.index, self.index_params = index, self._check_index(index, index_params)
         self.precision = check_precision(precision, who)
         self._threads = OnlineThreads(threads, who)
@@ -142,26 +145,6 @@ class DescriptorLocalizer(Localizer):
             return check_index_spec(index, params)
         except PlacebenchError as exc:
             raise LocalizerError(f"{self.name}: {exc}") from exc
-
-    @property
-    def ranking_k(self) -> int:
-        return self.decision.ranking_k
-
-    @property
-    def top_k(self) -> int:
-        return self.decision.top_k
-
-    @property
-    def sequence(self) -> bool:
-        return self.decision.sequence
-
-    @property
-    def mu(self) -> float | None:
-        return self.decision.mu
-
-    @property
-    def matcher_params(self) -> dict[str, Any]:
-        return dict(self.decision.matcher_params)
 
     # --- the method ---------------------------------------------------------------------------------
     @abc.abstractmethod
