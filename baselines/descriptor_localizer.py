@@ -65,6 +65,7 @@ from baselines.precision import autocast, check_precision, prepare_input, prepar
 from baselines.threads import OnlineThreads
 from placebench.errors import EnvStateError, LocalizerError, PlacebenchError
 from placebench.localizer import Answer, Localizer
+from placebench.progress import show_progress
 from placebench.threads import cpu_count
 from placebench.traverse import Traverse
 
@@ -218,7 +219,7 @@ class DescriptorLocalizer(Localizer):
         def load(chunk: list[int]) -> torch.Tensor:
             return self.preprocess([database[int(i)] for i in chunk])
 
-        bar = tqdm(total=len(indices), desc=desc, unit="img", disable=not self.progress, leave=False)
+        bar = tqdm(total=len(indices), desc=desc, unit="img", disable=not show_progress(self.progress), leave=False)
         pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"{self.name}-prefetch") \
             if cpu_count() > torch.get_num_threads() else None
         try:

@@ -28,6 +28,7 @@ from baselines.unified.netvlad import INIT_VARIANTS, kmeans_centroids, sample_lo
 from placebench.arguments import check_int
 from placebench.atomic import atomic_path
 from placebench.errors import LocalizerError, TrainingDataError
+from placebench.progress import show_progress
 from placebench.traverse import Traverse
 
 if TYPE_CHECKING:
@@ -138,7 +139,7 @@ class DatabaseFit:
         try:
             with torch.no_grad():
                 bar = tqdm(total=len(indices), desc="unified: batchnorm statistics", unit="img",
-                           disable=not loc.progress, leave=False)
+                           disable=not show_progress(loc.progress), leave=False)
                 for chunk in chunks:
                     x = loc.preprocess([database[int(i)] for i in chunk]).to(loc.device)
                     try:
