@@ -213,7 +213,9 @@ class DescriptorLocalizer(Localizer):
         a core free (torch runs on fewer threads than the process has cores) the next batch is decoded and
         preprocessed in a background thread while the network runs on this one (PIL and torch release the GIL);
         otherwise one after the other, since a third thread on the forward's cores slows every one of its
-        parallel regions. Only one thread reads the database, so frame sources need not be thread-safe."""
+        parallel regions (measured for ``unified`` on 2 idle cores, 64 frames at 224 in memory, torch at 2 threads:
+        0.85 s with the background thread, 0.74 s without, against 0.69 s for the bare forward). Only one thread
+        reads the database, so frame sources need not be thread-safe."""
         chunks = [list(indices[s:s + self.batch_size]) for s in range(0, len(indices), self.batch_size)]
 
         def load(chunk: list[int]) -> torch.Tensor:
