@@ -9,7 +9,8 @@ and is either
   with confidence 0; or
 - **online cone sequence matching** (``sequence=True``, docs/algorithms.md, cone matching): the first
   ``top_k`` rows get the sparse similarity ``1 / max(d, 1e-12)`` and are one step of the shared
-  :class:`baselines.sequence.ConeMatcher` (a frame with no row is a step with an empty row, so the cone stays
+  :class:`baselines.sequence.ConeMatcher`, which counts the ``cone_hits`` strongest of them (default 1, the
+  authors' top-1 hit per frame; ``None``: all) (a frame with no row is a step with an empty row, so the cone stays
   aligned with the frames); the match is the cone's best index and the confidence its uniqueness ratio; with
   ``mu`` set the frame abstains when the ratio is ``<= mu``.
 """
@@ -36,7 +37,7 @@ class Decision:
     """Top-1 or cone matching over a database of ``n`` rows (module docstring); options checked at once."""
 
     def __init__(self, *, ranking_k: int, top_k: int, sequence: bool, n_q: int, v_min: float, v_max: float,
-                 window: int, mu: float | None, confidence: str, who: str) -> None:
+                 window: int, mu: float | None, cone_hits: int | None, confidence: str, who: str) -> None:
         self.ranking_k = check_int(ranking_k, "ranking_k", minimum=1, who=who)
         self.top_k = check_int(top_k, "top_k", minimum=1, who=who)
         if not isinstance(sequence, (bool, np.bool_)):
@@ -47,7 +48,8 @@ class Decision:
             "n_q": check_int(n_q, "n_q", minimum=1, who=who),
             "v_min": check_number(v_min, "v_min", minimum=0, who=who),
             "v_max": check_number(v_max, "v_max", minimum=0, who=who),
-            "window": check_int(window, "window", minimum=0, who=who)}
+            "window": check_int(window, "window", minimum=0, who=who),
+            "cone_hits": None if cone_hits is None else check_int(cone_hits, "cone_hits", minimum=1, who=who)}
         if self.matcher_params["v_min"] > self.matcher_params["v_max"]:
             raise LocalizerArgumentError(f"{who}: speeds must satisfy v_min <= v_max, got v_min={v_min}, "
                                          f"v_max={v_max}")
@@ -97,4 +99,7 @@ class Decision:
 
     def config(self) -> Mapping[str, Any]:
         """The matching parameters (``sequence`` off: none)."""
-        return {"top_k": self.top_k, **self.matcher_params, "mu": self.mu} if self.sequence else {}
+        if not self.sequence:
+            return {}
+        cone = {k: v for k, v in self.matcher_params.items() if k != "cone_hits"}
+        return {"top_k": self.top_k, **cone, "mu": self.mu, "cone_hits": self.matcher_params["cone_hits"]}

@@ -87,7 +87,9 @@ class DescriptorLocalizer(Localizer):
             retrieval index :func:`baselines.index.make_index` builds (``"float32"`` exact, ``"pq"`` with e.g.
             ``{"candidates": 200}``, ``"HNSW32,Flat"`` with ``{"ef_search": 128}``...); rows an approximate
             index does not find are left out.
-        sequence, top_k, n_q, v_min, v_max, window, mu: the decision (:class:`baselines.decision.Decision`).
+        sequence, top_k, n_q, v_min, v_max, window, mu, cone_hits: the decision
+            (:class:`baselines.decision.Decision`; ``cone_hits`` changes no descriptor, so it is in ``config()``
+            but not in the cache keys).
         cache, cache_dir: keep the database descriptors in the descriptor store (default folder
             ``$PLACEBENCH_CACHE/descriptors``), so a second build on the same database runs no image.
         precision: ``"fp32"`` or ``"bf16"`` (:mod:`baselines.precision`); part of the cache key.
@@ -107,7 +109,8 @@ class DescriptorLocalizer(Localizer):
     def __init__(self, *, batch_size: int = 32, device: str = "cpu", ranking_k: int = 20, index: str | None = None,
                  index_params: Mapping[str, Any] | None = None, sequence: bool = False, top_k: int = 5,
                  n_q: int = 10, v_min: float = 0.4, v_max: float = 2.5, window: int = 10, mu: float | None = None,
-                 cache: bool = False, cache_dir: str | os.PathLike[str] | None = None, precision: str = "fp32",
+                 cone_hits: int | None = 1, cache: bool = False, cache_dir: str | os.PathLike[str] | None = None,
+                 precision: str = "fp32",
                  threads: int | str = "auto", progress: bool = True) -> None:
         from placebench.arguments import check_int
 
@@ -115,7 +118,8 @@ class DescriptorLocalizer(Localizer):
         self.batch_size = check_int(batch_size, "batch_size", minimum=1, who=who)
         self.device = torch.device(device)
         self.decision = Decision(ranking_k=ranking_k, top_k=top_k, sequence=sequence, n_q=n_q, v_min=v_min,
-                                 v_max=v_max, window=window, mu=mu, confidence=self.confidence, who=who)
+                                 v_max=v_max, window=window, mu=mu, cone_hits=cone_hits,
+                                 confidence=self.confidence, who=who)
         d = self.decision
         self.ranking_k, self.top_k, self.sequence, self.mu, self.matcher_params = (
             d.ranking_k, d.top_k, d.sequence, d.mu, d.matcher_params)

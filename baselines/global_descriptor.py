@@ -10,7 +10,8 @@ cosine similarity to database image ``j`` is ``c_j = <q, d_j>``, and each query 
 - by **single-image nearest neighbour** (the default): the match is ``argmax_j c_j`` (first index on ties), the
   confidence that best cosine (docs/algorithms.md, off-the-shelf CNN baselines); or
 - by **online cone sequence matching** (``sequence=True``): the top ``top_k`` hits get ``1 / ||q - d_x||``
-  (``||q - d_x||^2 = 2 - 2 c_x``) and feed the shared cone matcher (:mod:`baselines.decision`).
+  (``||q - d_x||^2 = 2 - 2 c_x``) and feed the shared cone matcher (:mod:`baselines.decision`), which counts
+  each frame's top ``cone_hits`` hits (default 1).
 
 Weights are never downloaded: :func:`find_checkpoint` looks in the local torch hub cache and otherwise
 raises :class:`~placebench.errors.WeightsNotFoundError` saying how to get the file.
@@ -97,6 +98,7 @@ class GlobalDescriptorLocalizer(DescriptorLocalizer):
         **options: the pipeline's (:class:`~baselines.descriptor_localizer.DescriptorLocalizer`): ``batch_size``,
             ``device``, ``ranking_k``, ``index``/``index_params`` (default ``None``: an exact cosine scan),
             ``sequence`` (default off) with ``top_k``, ``n_q``, ``v_min``, ``v_max``, ``window``, ``mu``,
+            ``cone_hits`` (default 1: the cone counts each frame's top hit; ``None``: all ``top_k``),
             ``cache`` (default off) and ``cache_dir``, ``precision``, ``threads``, ``progress``.
     """
 

@@ -8,7 +8,8 @@ Per episode (docs/algorithms.md: preprocessing, NetVLAD, cone matching)::
     localize(frame):  one forward (BaseNet once: descriptor and scene logits)
                       exact L2 retrieval of max(ranking_k, K) rows; the top K = 5 give the sparse similarity
                       S[i, x] = 1 / max(d, 1e-12)
-                      cone matching over the last n_q = 10 rows (v_min 0.4, v_max 2.5) -> best j*, ratio
+                      cone matching over the last n_q = 10 rows (v_min 0.4, v_max 2.5), each row counting its
+                      top cone_hits = 1 hit (the authors' counting) -> best j*, ratio
                       answer j* if ratio > mu (1.2), else abstain; confidence = ratio (inf when unique)
                       ranking = the retrieval top ranking_k (default 20, the deepest Recall@K a report
                       states; the cone still sees only the top K = 5); scenes = the top-5 scene classes
@@ -108,9 +109,11 @@ class UnifiedLocalizer(DescriptorLocalizer):
         **options: the pipeline's (:class:`~baselines.descriptor_localizer.DescriptorLocalizer`), with these
             defaults: ``batch_size=16``, ``index="float32"`` (exact; ``"pq"``, ``"HNSW32,Flat"``...),
             ``sequence=True``, ``top_k=5`` (the sparse similarity's support K), ``ranking_k=20``, ``n_q``,
-            ``v_min``, ``v_max``, ``window``, ``mu=1.2``, ``cache=True``, ``cache_dir``, ``device``,
-            ``progress``, ``precision`` (``"bf16"``: every forward under autocast bfloat16, the stem and
-            NetVLAD/PCA in float32: :mod:`baselines.unified.forward`), ``threads``.
+            ``v_min``, ``v_max``, ``window``, ``mu=1.2``, ``cone_hits=1`` (how many of each frame's top-K hits the
+            cone counts: 1 the authors' top-1 hit, 5 the earlier sum of all five, ``None`` every one),
+            ``cache=True``, ``cache_dir``, ``device``, ``progress``, ``precision`` (``"bf16"``: every forward
+            under autocast bfloat16, the stem and NetVLAD/PCA in float32: :mod:`baselines.unified.forward`),
+            ``threads``.
     """
 
     name = "unified"
