@@ -99,7 +99,7 @@ def machine_info() -> dict:
             ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--", "baselines/retrieval.py", "benchmarks"],
+            ["git", "status", "--porcelain", "--", "baselines/retrieval.py", "baselines/index", "benchmarks"],
             cwd=ROOT,
             capture_output=True,
             text=True,
@@ -388,7 +388,7 @@ def _pytest_benchmark_section(path: Path) -> list[str]:
 
 def _large_code_status(date: str) -> str:
     """Whether the code the 1M measurement ran has been committed to since (the JSON records its date)."""
-    files = ["baselines/retrieval.py", "benchmarks/large_database.py"]
+    files = ["baselines/retrieval.py", "baselines/index", "benchmarks/large_database.py"]
     try:
         last = subprocess.run(
             ["git", "log", "-1", "--format=%cd", "--date=format-local:%Y-%m-%d %H:%M UTC", "--", *files],
