@@ -19,6 +19,7 @@ from baselines.index.kernels import (
     _exact_sq_of,
     _gamma,
     _partial_dots,
+    _sq_norm,
     _torch_matvec,
     _torch_view,
 )
@@ -157,7 +158,7 @@ class ExactIndex:
             # the online path, fewest calls: a float32 query is in float32's range iff it is finite, and its
             # float64 squared norm (needed for the bound anyway) is finite iff every entry is
             q = query.astype(np.float64)
-            qq = float(q @ q)
+            qq = _sq_norm(q)
             if math.isfinite(qq):
                 return self._search_direct(q, query, min(k, self.n), qq)
         q, single = self._check_query(query)
@@ -165,7 +166,7 @@ class ExactIndex:
         if single and self._refine is not None and kk < self.candidates < self.n:
             raw = np.asarray(query)
             q32 = raw if raw.dtype == np.float32 and raw.flags.c_contiguous else None
-            found = self._refine.search(q, math.sqrt(float(q @ q)), kk, self.candidates, q32)
+            found = self._refine.search(q, math.sqrt(_sq_norm(q)), kk, self.candidates, q32)
             if found is not None:
                 return found
         if single and self._first_pass is None:  # the online path: as little work as possible after the scan
@@ -230,7 +231,7 @@ class ExactIndex:
     def _search_direct(self, q: np.ndarray, q32: np.ndarray, k: int, qq: float | None = None
                        ) -> tuple[np.ndarray, np.ndarray]:
         """One query (float64 ``q``, its float32 ``q32``) over the in-memory float32 database: scan, candidates
-        within the bound, narrowed when many, exact re-rank; ``qq``: ``q @ q`` when known."""
+        within the bound, narrowed when many, exact re-rank; ``qq``: ``q @ q`` (:func:`_sq_norm`) when known."""
         approx, terms = self._approx_sq_single(q32)
         cand = self._tighten(q, q32, self._exact_candidates(q, approx, k, qq, terms), k, terms, qq)
         return self._rerank(q, cand, k)
@@ -287,7 +288,7 @@ class ExactIndex:
         ``terms``: the length of each float32 partial dot product (default: ``dim``, one sum). With partial
         sums over ``terms`` columns accumulated in float64, sum_b gamma_terms |q_b| . |d_b| <= gamma_terms
         ||q|| ||d|| (Cauchy-Schwarz); the float64 accumulation is covered by the float64 term below."""
-        qn = math.sqrt(float(q @ q) if qq is None else qq)
+        qn = math.sqrt(_sq_norm(q) if qq is None else qq)
         big = self._max_norm
         t = 2.0 * _gamma(self.dim if terms is None else terms, _U32) * qn * big  # float32 dots (times 2 in a)
         t += 4.0 * _U32 * qn * big  # float64 -> float32 conversion of query (and database, if not float32)

@@ -28,6 +28,21 @@ _DOT_COLUMNS = 2048
 _RERANK_ELEMENTS = 1 << 15
 
 
+#: Longest float64 dot product OpenBLAS runs on one thread (its ``ddot`` threads above 10,000 elements): a
+#: query's squared norm is summed in pieces of this length, so it never wakes a BLAS worker thread (measured
+#: at d = 20,480 on the shared 2-core machine: one threaded ``q @ q`` 6 us at best, 390 us median under load,
+#: as it waits for the worker; in pieces 3 calls of about 1.5 us)
+_NORM_PIECE = 8192
+
+
+def _sq_norm(q: np.ndarray) -> float:
+    """``q @ q`` of a 1-D float64 query, single-threaded (pieces of :data:`_NORM_PIECE`); it only sizes error
+    bounds (which carry a factor 2 of margin), so the summation order does not matter."""
+    if q.shape[0] <= _NORM_PIECE:
+        return float(q @ q)
+    return float(sum(float(q[s:s + _NORM_PIECE] @ q[s:s + _NORM_PIECE]) for s in range(0, q.shape[0], _NORM_PIECE)))
+
+
 def _gamma(n: int, u: float) -> float:
     """Higham's gamma_n = n u / (1 - n u): bounds the rounding error of any n-term dot product ordering."""
     nu = n * u
