@@ -12,7 +12,8 @@ and is either
   :class:`baselines.sequence.ConeMatcher`, which counts the ``cone_hits`` strongest of them (default 1, the
   authors' top-1 hit per frame; ``None``: all) (a frame with no row is a step with an empty row, so the cone stays
   aligned with the frames); the match is the cone's best index and the confidence its uniqueness ratio; with
-  ``mu`` set the frame abstains when the ratio is ``<= mu``.
+  ``mu`` set the frame abstains when the ratio is ``<= mu``, naming the cone's best index as its
+  ``candidate`` (none when nothing scored, ratio 0), so the PR curve still covers every ratio.
 """
 
 from __future__ import annotations
@@ -86,8 +87,9 @@ class Decision:
             hits = rows[: self.top_k]
             result = self._matcher.step(hits, 1.0 / np.maximum(distances[: self.top_k], 1e-12))
             ratio = float(result.ratio)
-            if self.mu is not None and not ratio > self.mu:
-                return Answer.abstain(ratio, ranking=ranking, scenes=scenes)
+            if self.mu is not None and not ratio > self.mu:  # the cone's best is the guess; ratio 0: none
+                return Answer.abstain(ratio, ranking=ranking, scenes=scenes,
+                                      candidate=int(result.best) if ratio > 0 else None)
             return Answer(int(result.best), ratio, ranking=ranking, scenes=scenes)
         if not rows.size:  # an approximate index found nothing: no answer for this frame
             return Answer.abstain(0.0, ranking=ranking, scenes=scenes)
