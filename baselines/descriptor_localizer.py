@@ -130,7 +130,6 @@ class DescriptorLocalizer(Localizer):
         self.store = DescriptorStore(cache_dir)
         self._db: np.ndarray | None = None
         self._index: Any = None
-        self._parts: list[tuple[str, Callable[[Any], Any], int]] = []
         self._prepared = False
         self.extracted = 0  # images run through the network by the last build()
         self.cache_hits: list[str] = []  # what the last build() took from the cache
@@ -280,32 +279,42 @@ class DescriptorLocalizer(Localizer):
         with self._threads.batched():
             self.extracted, self.cache_hits = 0, []
             self.fit_database(database)
-            self._db = db = self._database_descriptors(database, self._entry(database))
+            self._db = self._index = None  # a build that fails leaves no half-built localizer
+            db = self._database_descriptors(database, self._entry(database))
             if self.index is None:
-                self._index = CosineScan(db)
+                index: Any = CosineScan(db)
             else:
                 from baselines.index import STORAGES, make_index
 
                 params = dict(self.index_params)
                 if self.index in STORAGES:  # the exact scan on torch's pool, awake after the forward (same answer)
                     params.setdefault("scan", "torch")
-                self._index = make_index(db, self.index, params)
+                index = make_index(db, self.index, params)
             self.decision.build(len(database))
-        k = self.decision.rows_needed
-        self._parts = [("preprocess", lambda image: self.preprocess([image]), 0),
-                       ("network", self._query_descriptor, 0),
-                       ("search", lambda found: (self._index.search(found[0], k), found[1]), int(db.nbytes)),
-                       ("matching", lambda found: self.decision.decide(*found[0], scenes=found[1]), 0)]
+            self._db, self._index = db, index
 
     def reset(self) -> None:
         self.decision.reset()
 
     def step_parts(self) -> list[tuple[str, Callable[[Any], Any], int]]:
         """``[(part, fn, database bytes)]``: ``localize()`` is ``fn``'s applied in turn to the frame, each timed
-        and thread-sized as its part (``database bytes``: the search part's, for its BLAS sizing)."""
-        if not self._parts:
+        and thread-sized as its part (``database bytes``: the search part's, for its BLAS sizing). Bound methods,
+        so a deep copy of a built localizer (one per vector-env stream) steps its own state."""
+        if self._db is None:
             raise NotBuiltError(f"{self.name}: localize() called before build(database)")
-        return self._parts
+        return [("preprocess", self._preprocess_frame, 0), ("network", self._query_descriptor, 0),
+                ("search", self._search, int(self._db.nbytes)), ("matching", self._decide, 0)]
+
+    def _preprocess_frame(self, image: np.ndarray) -> torch.Tensor:
+        return self.preprocess([image])
+
+    def _search(self, found: tuple[np.ndarray, Any]) -> tuple[tuple[np.ndarray, ...], Any]:
+        """The search part: the ranked rows the decision reads (and the scenes, passed on)."""
+        return self._index.search(found[0], self.decision.rows_needed), found[1]
+
+    def _decide(self, found: tuple[tuple[np.ndarray, ...], Any]) -> Answer:
+        """The matching part: the answer from the search's rows."""
+        return self.decision.decide(*found[0], scenes=found[1])
 
     def localize(self, observation: Mapping[str, np.ndarray]) -> Answer:
         parts = self.step_parts()

@@ -72,6 +72,19 @@ def test_capabilities_are_protocols_and_the_step_is_its_parts() -> None:
         loc.localize({"frame": frame})
 
 
+def test_a_deep_copy_of_a_built_localizer_steps_its_own_cone() -> None:
+    """Vector envs run a deep copy per stream: the copy's steps must not move the original's matcher."""
+    import copy
+
+    db = traverse(9, 2)
+    loc = Tiny(sequence=True, mu=None)
+    loc.build(db)
+    twin = copy.deepcopy(loc)
+    for i in (2, 3, 4):
+        twin.localize({"image": np.asarray(db[i])})
+    assert twin.decision._matcher.steps == 3 and loc.decision._matcher.steps == 0
+
+
 def test_top_k_breaks_ties_by_index_also_across_the_kth_place() -> None:
     scores = np.array([0.5, 0.9, 0.5, 0.9, 0.5, 0.1])
     assert top_k_indices(scores, 3).tolist() == [1, 3, 0]
