@@ -29,6 +29,13 @@ from placebench.threads import cpu_count, spare_cores
 
 __all__ = ["STORAGES", "ExactIndex", "Storage"]
 
+#: Narrowest rows whose single-query scan is summed in column blocks (:data:`_DOT_COLUMNS` each, a bound 10x
+#: tighter at d = 20,480): below it one contiguous scan with its full-length bound leaves about k candidates
+#: anyway (measured per call, best of 30, loaded 2-core machine: 100 x 2560 81 us against 90 us in blocks,
+#: 1,000 x 2560 184 against 233, 1,000 x 4096 278 against 361; at 111 x 20,480 the blocks win, 453 against
+#: 564 us, as the loose bound keeps 15 candidates)
+_PARTIAL_MIN_DIM = 4 * _DOT_COLUMNS
+
 Storage = Literal["float32", "float16", "int8", "binary", "pq", "prefix"]
 #: First-pass storages. ``float32`` is exact; the others scan compressed codes, keep the best ``candidates``
 #: rows and re-rank them exactly in float64 from the original descriptors (which may stay on disk, memory-mapped).
@@ -242,10 +249,10 @@ class ExactIndex:
         and combined in float64; ``terms``: the length of one float32 partial sum (for the error bound).
         With ``scan="torch"``: one full-length float32 ``torch.mv`` (``terms = dim``; :meth:`_tighten` narrows
         a wide database's candidates afterwards)."""
-        if self._torch_db is not None or self.dim <= _DOT_COLUMNS or self._db.nbytes > _ONE_THREAD_MAX_BYTES:
-            # torch's scan (then _tighten), or large databases: one contiguous scan (column blocks are strided
-            # BLAS calls, measured 2-11x slower at 10,000 x 2560 and 1,000 x 20,480), where the scan, not the
-            # few re-ranked rows, dominates
+        if self._torch_db is not None or self.dim < _PARTIAL_MIN_DIM or self._db.nbytes > _ONE_THREAD_MAX_BYTES:
+            # torch's scan (then _tighten), narrow rows, or large databases: one contiguous scan (column blocks
+            # are strided BLAS calls, measured 2-11x slower at 10,000 x 2560 and 1,000 x 20,480), where the scan,
+            # not the few re-ranked rows, dominates
             return self._approx_sq(q32[None, :])[0], self.dim
         dots = _partial_dots(self._db, q32, one_thread=self._one_blas_thread())
         dots *= -2.0
