@@ -20,10 +20,14 @@ A *set* of files that only make sense together (a report's ``queries.csv``, ``me
   exactly as they were;
 - a reader takes the folder's files when they are consistent (the caller's ``check``: for a report, the
   hashes ``summary.json`` names), else the journal's (a save in progress or killed half-way: the old set,
-  complete); when neither is, it reads again only if the bytes changed under it, so a hand-edited file is
-  reported, never retried. Each file is read once; the caller parses the bytes it checked.
+  complete), but only a journal made for this very folder: it records the folder's device and inode
+  (``.placebench-folder``), which a copied, unpacked or hand-made folder does not share. When neither is
+  consistent, it reads again only if the bytes changed under it, so a hand-edited file is reported, never
+  retried. Each file is read once; the caller parses the bytes it checked.
 
-So at every instant, SIGKILL and power loss included, a reader finds the old set or the new one. Temporary
+So at every instant, SIGKILL and power loss included, a reader finds the old set or the new one; and a folder
+someone sent is exactly its visible files: a hidden ``.placebench-previous/`` in it is never read in their
+place (the error mentions it), and the next save into the folder discards it. Temporary
 names (``.placebench-previous``, ``.placebench-staging-*``, ``.placebench-done-*``, ``.NAME.*.tmp``) exist only
 during a save; those of a killed save are rolled back and removed by the next save into the folder.
 
@@ -36,6 +40,7 @@ from __future__ import annotations
 import errno
 import os
 import shutil
+import stat
 import tempfile
 import uuid
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -57,6 +62,8 @@ __all__ = ["LOCK_NAME", "PREVIOUS_NAME", "atomic_file", "atomic_path", "atomic_w
 LOCK_NAME = ".placebench.lock"
 #: rollback journal of :func:`replace_files`: the previous set of files, complete, while a save runs
 PREVIOUS_NAME = ".placebench-previous"
+#: inside the journal: the device and inode of the folder it was made for (see :func:`_own_journal`)
+JOURNAL_OWNER_NAME = ".placebench-folder"
 _STAGING_PREFIX = ".placebench-staging-"
 _DONE_PREFIX = ".placebench-done-"
 #: how often :func:`read_files` reads again while the bytes keep changing under it
@@ -248,14 +255,44 @@ def _link_or_copy(src: Path, dst: Path) -> None:
         _fsync(dst)
 
 
-def _read_set(folder: Path, names: Sequence[str]) -> dict[str, bytes | None]:
+#: ``limit(name, files read so far) -> the most bytes to read of name`` (see :func:`read_files`)
+Limit = Callable[[str, Mapping[str, "bytes | None"]], "int | None"]
+
+
+def _read_regular(path: Path, limit: int | None) -> bytes:
+    """The bytes of the regular file ``path``, at most ``limit + 1`` of them (so a file longer than its limit
+    is seen to be, without reading it all). Anything else (a FIFO, a device such as ``/dev/zero`` behind a
+    link, a folder) raises ``OSError`` before a byte is read: opened non-blocking, so a FIFO cannot hang."""
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    try:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            kind = ("a FIFO" if stat.S_ISFIFO(mode) else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode)
+                    else "a folder" if stat.S_ISDIR(mode) else "a socket" if stat.S_ISSOCK(mode) else "not a file")
+            raise OSError(errno.EINVAL, f"{kind}, not a regular file; only plain files are read", str(path))
+        chunks, left = [], (limit + 1 if limit is not None else -1)
+        while left:
+            chunk = os.read(fd, min(left, 1 << 20) if left > 0 else 1 << 20)
+            if not chunk:
+                break
+            chunks.append(chunk)
+            if left > 0:
+                left -= len(chunk)
+        return b"".join(chunks)
+    finally:
+        os.close(fd)
+
+
+def _read_set(folder: Path, names: Sequence[str], limit: Limit | None = None) -> dict[str, bytes | None]:
+    """Each of ``names`` in ``folder`` (``None``: absent), the committing file (the last) first, so that
+    ``limit`` can size the others from it."""
     out: dict[str, bytes | None] = {}
-    for name in names:
+    for name in reversed(names):
         try:
-            out[name] = (folder / name).read_bytes()
+            out[name] = _read_regular(folder / name, None if limit is None else limit(name, out))
         except FileNotFoundError:
             out[name] = None
-    return out
+    return {name: out[name] for name in names}
 
 
 def _remove_tree(path: Path) -> None:
@@ -286,10 +323,13 @@ def _restore(folder: Path, previous: Path, names: Sequence[str]) -> None:
 def _recover(folder: Path, names: Sequence[str], check: Check) -> None:
     """Under the lock: finish what a killed save left (journal, staging folders, temporary files)."""
     previous = folder / PREVIOUS_NAME
-    if previous.is_dir():
-        if check(folder, _read_set(folder, names)) is not None:  # killed half-way: roll back
-            _restore(folder, previous, names)
-        _remove_tree(previous)  # else it had completed: its journal is stale
+    if previous.is_dir() or previous.is_symlink():
+        if _own_journal(folder, previous) and check(folder, _read_set(folder, names)) is not None:
+            _restore(folder, previous, names)  # killed half-way: roll back
+        if previous.is_symlink():
+            previous.unlink()
+        else:
+            _remove_tree(previous)  # it had completed (a stale journal), or it was not this folder's
     for entry in folder.iterdir():
         stale = entry.name.startswith((_STAGING_PREFIX, _DONE_PREFIX)) or any(
             entry.name.startswith(f".{n}.") and entry.name.endswith((".tmp", ".restore")) for n in names)
@@ -323,6 +363,7 @@ def replace_files(directory: str | os.PathLike[str], files: Mapping[str, bytes],
             for name in names:
                 if (folder / name).exists():
                     _link_or_copy(folder / name, staging / name)
+            (staging / JOURNAL_OWNER_NAME).write_bytes(_folder_id(folder))
             _fsync_dir(staging)
             os.rename(staging, previous)  # the journal exists, whole, from here on
         except BaseException:
@@ -345,29 +386,65 @@ def replace_files(directory: str | os.PathLike[str], files: Mapping[str, bytes],
 
 
 def read_files(directory: str | os.PathLike[str], names: Sequence[str], *,
-               check: Check) -> tuple[Path, dict[str, bytes | None]]:
+               check: Check, limit: Limit | None = None) -> tuple[Path, dict[str, bytes | None]]:
     """Read a set of files written by :func:`replace_files`: ``(folder read, {name: bytes or None})``.
 
     Each file is read once per attempt and the bytes returned are those ``check`` passed, so the caller
     parses exactly what was checked. The folder's own files are taken when consistent; otherwise those of
     the rollback journal (a save in progress or killed: the previous, complete set). When neither is
     consistent, the folder is read again only if its bytes changed meanwhile (a writer was active); if they
-    did not, ``check``'s exception for the folder is raised. No lock is taken: readers never block
-    writers, nor each other.
+    did not, ``check``'s exception for the folder is raised. Only a journal :func:`replace_files` made for
+    this very folder is read (:func:`_own_journal`); any other (a copied or hand-made folder) only adds a
+    note to the error. No lock is taken: readers never block writers, nor each other.
+
+    Only regular files are read (a FIFO, a device or a folder under one of ``names`` raises ``OSError``
+    naming it, without blocking), and at most ``limit(name, files read so far) + 1`` bytes of each (``None``:
+    no limit); the last of ``names`` is read first, so ``limit`` can take the others' sizes from it.
     """
     folder = Path(directory)
     seen: dict[str, bytes | None] | None = None
     for _ in range(READ_ATTEMPTS):
-        current = _read_set(folder, names)
+        current = _read_set(folder, names, limit)
         problem = check(folder, current)
         if problem is None:
             return folder, current
         previous = folder / PREVIOUS_NAME
-        if previous.is_dir():
-            journal = _read_set(previous, names)
+        journal_present = previous.is_dir()
+        if journal_present and _own_journal(folder, previous):
+            journal = _read_set(previous, names, limit)
             if check(previous, journal) is None:
                 return previous, journal
         if current == seen:
-            raise problem
+            raise _interrupted(problem, folder) if journal_present else problem
         seen = current
     raise problem
+
+
+def _folder_id(folder: Path) -> bytes:
+    st = os.stat(folder)
+    return f"{st.st_dev}:{st.st_ino}\n".encode()
+
+
+def _own_journal(folder: Path, previous: Path) -> bool:
+    """Whether ``previous`` is the journal :func:`replace_files` made for ``folder`` itself: its
+    ``.placebench-folder`` names this folder's device and inode (a copy, an unpacked archive or a hand-made
+    folder has other ones, or none), and it is a real folder, not a link to one elsewhere."""
+    try:
+        if previous.is_symlink():
+            return False
+        return (previous / JOURNAL_OWNER_NAME).read_bytes() == _folder_id(folder)
+    except OSError:
+        return False
+
+
+def _interrupted(problem: Exception, folder: Path) -> Exception:
+    """``problem`` (same type) with a note that a rollback journal is present and why it is not read."""
+    if _own_journal(folder, folder / PREVIOUS_NAME):
+        return problem  # the folder's own journal was read and is inconsistent too: the problem says it all
+    note = (f"; the hidden {folder / PREVIOUS_NAME} was not made by a save into this folder (a copied, "
+            f"unpacked or hand-made folder), so placebench does not read it in place of the visible files")
+    try:
+        out = type(problem)(f"{problem}{note}")
+    except Exception:  # an exception type with another constructor: keep it as it was
+        return problem
+    return out

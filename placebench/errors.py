@@ -35,6 +35,12 @@ class GroundTruthError(PlacebenchError, ValueError):
     """Ground truth is inconsistent with the traverses (index out of range, wrong number of queries)."""
 
 
+class UnsafeFileError(PlacebenchError, ValueError):
+    """A file handed in asks to run code or build objects placebench does not admit (a pickle naming a class
+    outside the allowed numpy arrays, dtypes and scalars); nothing from it was called. The message names the
+    file and the refused class."""
+
+
 class ManifestError(PlacebenchError, ValueError):
     """A dataset manifest fails validation (unknown field, wrong type, inconsistent counts)."""
 
@@ -73,6 +79,12 @@ class ReportError(PlacebenchError, ValueError):
     """A saved report is missing, truncated or inconsistent."""
 
 
+class ComparisonError(PlacebenchError, ValueError):
+    """Two runs cannot be compared query by query (``placebench compare``): they scored different queries,
+    against different ground truth or databases, or the metric is undefined for one of them; the message
+    names what differs."""
+
+
 class LocalizerError(PlacebenchError, RuntimeError):
     """A localizer broke the localizer protocol (found by ``placebench.testing.check_localizer``)."""
 
@@ -107,6 +119,11 @@ class TrainingDataError(PlacebenchError, ValueError):
     no query with a positive, malformed class list); raised before any training starts."""
 
 
+class TrainingDivergedError(PlacebenchError, FloatingPointError):
+    """Training diverged: the loss or the network's descriptors became NaN or infinite (a learning rate too
+    high for the data, most often); the message says where, and that the state on disk is the last good one."""
+
+
 class MatcherInputError(PlacebenchError, ValueError):
     """Parameters or similarity input handed to a matcher (sequence matching, retrieval) are malformed:
     wrong shape, NaN/negative similarities, database indices out of range, non-positive speeds."""
@@ -131,6 +148,18 @@ class ModelStateError(PlacebenchError, RuntimeError):
 
 class SyntheticConfigError(PlacebenchError, ValueError):
     """A synthetic-route parameter has a bad value (wrong type, out of range, inconsistent with another)."""
+
+
+class ThresholdError(PlacebenchError, ValueError):
+    """``placebench.testing.assert_scores`` got no threshold, or one that is not a finite number."""
+
+
+class ScaffoldError(PlacebenchError, ValueError):
+    """``placebench new-localizer`` got a name that cannot be a Python package or an entry-point name."""
+
+
+class ScaffoldExistsError(PlacebenchError, FileExistsError):
+    """``placebench new-localizer`` would write into a folder that already holds something (nothing is touched)."""
 
 
 class FolderLockedError(PlacebenchError, BlockingIOError):

@@ -35,8 +35,10 @@ import numpy as np
 
 from placebench.env.core import PROTOCOLS, PlaceRecognitionEnv, parse_action
 from placebench.env.registration import DEFAULT_ENV_ID, env_ids
+from placebench.episode_fence import EpisodeFence
 from placebench.errors import (
     EnvConfigError,
+    EnvStateError,
     EvaluationCancelled,
     EvaluationInterrupted,
     InvalidActionError,
@@ -73,9 +75,11 @@ def answer_to_action(answer: Any, *, n_db: int, ranking_k: int, scene_classes: S
     ``match=None`` becomes ``-1`` (abstain); ``candidate`` (an abstention's best guess, see
     :class:`Answer`) becomes the action's ``candidate`` (``-1`` = none; a candidate beside a match raises
     :class:`LocalizerError`); the ranking is cut to ``ranking_k`` and padded with ``-1``;
-    scene guesses given by name are mapped to class indices and cut to 5. Range checks are left to
-    ``env.step`` (so a bad answer fails there, with the environment's error message); type errors that
-    cannot be converted raise :class:`LocalizerError`.
+    scene guesses given by name are mapped to class indices and cut to 5. The ranking's and the scenes'
+    entries are range-checked in the type they were given, before the cast to ``int64`` (a ``uint64``
+    ``2**64 - 1`` must not become ``-1`` padding), raising :class:`InvalidActionError`; the match's and the
+    candidate's ranges are left to ``env.step`` (its error message); type errors that cannot be converted
+    raise :class:`LocalizerError`.
     """
     if not isinstance(answer, Answer):
         if not all(hasattr(answer, a) for a in ("match", "confidence")):
@@ -95,9 +99,10 @@ def answer_to_action(answer: Any, *, n_db: int, ranking_k: int, scene_classes: S
         if arr.ndim != 1 or (arr.size and (arr.dtype == bool or not np.issubdtype(arr.dtype, np.integer))):
             raise LocalizerError(f"Answer.ranking must be a 1-D sequence of database indices, got shape "
                                  f"{arr.shape} dtype {arr.dtype}")
+        arr = arr[:ranking_k]
+        _check_range(arr, "Answer.ranking", n_db, "database indices")
         out = np.full(ranking_k, -1, dtype=np.int64)
-        arr = arr[:ranking_k].astype(np.int64)
-        out[:arr.size] = arr
+        out[:arr.size] = arr.astype(np.int64)
         action["ranking"] = out
     scenes = getattr(answer, "scenes", None)
     if scenes is not None:
@@ -114,10 +119,21 @@ def answer_to_action(answer: Any, *, n_db: int, ranking_k: int, scene_classes: S
                 guesses.append(int(s))
             else:
                 raise LocalizerError(f"Answer.scenes entries must be class indices or names, got {s!r}")
+        _check_range(guesses, "Answer.scenes", len(scene_classes), "scene class indices")
         out = np.full(5, -1, dtype=np.int64)
         out[:len(guesses)] = guesses
         action["scenes"] = out
     return action
+
+
+def _check_range(values: Any, what: str, n: int, kind: str) -> None:
+    """:class:`InvalidActionError` naming the first entry of ``values`` outside ``[-1, n)``, compared in the
+    values' own type (Python ints or the array's dtype), so nothing wraps before the check."""
+    arr = values if isinstance(values, np.ndarray) else np.array(values, dtype=object)
+    bad = np.flatnonzero((arr < -1) | (arr >= n)) if arr.size else arr
+    if bad.size:
+        raise InvalidActionError(f"{what}[{int(bad[0])}] = {int(arr[bad[0]])} is out of range: expected {kind} "
+                                 f"in [0, {n}) with -1 as padding")
 
 
 def _timed_localize(localizer: Any, obs: Mapping[str, np.ndarray],
@@ -376,12 +392,16 @@ class _Fault(Exception):
 class _Guarded:
     """Delegates ``bind_environment``/``build``/``reset``/``localize`` to a localizer and tags whatever they
     raise (``SystemExit`` included: a plugin calling ``sys.exit`` is a localizer error, not an exit) with the
-    method, so a stopped run can say where it stopped. ``KeyboardInterrupt`` passes through untouched."""
+    method, so a stopped run can say where it stopped. ``KeyboardInterrupt`` passes through untouched.
 
-    __slots__ = ("inner", "stream")
+    With a ``fence`` (:class:`~placebench.episode_fence.EpisodeFence`), the run's environment refuses
+    ``reset``/``step`` while the method runs, and an attempt stops the run even if the localizer caught the
+    refusal: the runner owns the episode."""
 
-    def __init__(self, inner: Any, stream: int | None = None) -> None:
-        self.inner, self.stream = inner, stream
+    __slots__ = ("fence", "inner", "stream")
+
+    def __init__(self, inner: Any, stream: int | None = None, fence: EpisodeFence | None = None) -> None:
+        self.inner, self.stream, self.fence = inner, stream, fence
 
     def __getattr__(self, name: str) -> Any:  # anything else (name, config, ...) is the localizer's own
         if name in _Guarded.__slots__:
@@ -389,10 +409,19 @@ class _Guarded:
         return getattr(self.inner, name)
 
     def _call(self, phase: str, method: Callable[..., Any], *args: Any) -> Any:
+        if self.fence is None:
+            try:
+                return method(*args)
+            except (Exception, SystemExit) as exc:
+                raise _Fault(phase, self.stream, exc) from exc
         try:
-            return method(*args)
+            with self.fence.guard(phase):
+                result = method(*args)
         except (Exception, SystemExit) as exc:
             raise _Fault(phase, self.stream, exc) from exc
+        if self.fence.violation is not None:  # refused, and the localizer swallowed the refusal
+            raise _Fault(phase, self.stream, EnvStateError(self.fence.violation))
+        return result
 
     def bind_environment(self, recipe: RunEnvironment | None) -> bool:
         if recipe is None or not isinstance(self.inner, EnvironmentBinding):
@@ -468,7 +497,8 @@ def _evaluate_single(localizer: Any, env: gymnasium.Env, env_id: str | None, env
                              f"{protocol!r}; make the env with protocol={protocol!r}")
     wall0 = time.perf_counter()
     obs, info = env.reset(seed=int(seed))
-    raw, localizer = localizer, _Guarded(localizer)
+    label = name or getattr(localizer, "name", None) or type(localizer).__name__
+    raw, localizer = localizer, _Guarded(localizer, fence=EpisodeFence(env, label))
     build_s = math.nan
     bound = False
     classes = core.scene_classes
@@ -486,7 +516,6 @@ def _evaluate_single(localizer: Any, env: gymnasium.Env, env_id: str | None, env
                        threads=_threads_meta(raw, partial=incomplete is not None))
         return Report.from_records(records, n_db=core.n_db, metadata=md, tolerance=dataset["tolerance"])
 
-    label = name or getattr(raw, "name", None) or type(raw).__name__
     episode: int | None = None
     bar = tqdm(total=episodes * core.episode_length, desc=label, unit="frame", disable=not progress, leave=False)
     try:
@@ -562,13 +591,14 @@ def _evaluate_vector(localizer: Any, venv: gymnasium.vector.VectorEnv, env_id: s
         return Report.from_records(records, n_db=n_db, metadata=md, tolerance=dataset["tolerance"])
 
     label = name or getattr(raw, "name", None) or type(raw).__name__
+    fence = EpisodeFence(venv, label)
     episode_of: list[int | None] = []
     actions: list[Any] = []
     bar = tqdm(total=episodes * length, desc=f"{label} x{n}", unit="frame", disable=not progress, leave=False)
     try:
-        bound = _Guarded(raw).bind_environment(recipe)
-        build_s = _build(_Guarded(raw), infos["database"][0])
-        locs = [_Guarded(loc, k) for k, loc in enumerate([raw] + [copy.deepcopy(raw) for _ in range(n - 1)])]
+        bound = _Guarded(raw, fence=fence).bind_environment(recipe)
+        build_s = _build(_Guarded(raw, fence=fence), infos["database"][0])
+        locs = [_Guarded(loc, k, fence) for k, loc in enumerate([raw] + [copy.deepcopy(raw) for _ in range(n - 1)])]
         next_episode = 0
         for k in range(n):
             episode_of.append(next_episode if next_episode < episodes else None)

@@ -116,6 +116,9 @@ def test_a_save_killed_before_any_step_leaves_the_old_or_the_new_report(tmp_path
     def crash_image(k, name):  # what a SIGKILL before this call leaves on disk
         image = tmp_path / f"killed-before-{k:02d}-{name}"
         shutil.copytree(target, image, symlinks=True)
+        journal_owner = image / atomic.PREVIOUS_NAME / atomic.JOURNAL_OWNER_NAME
+        if journal_owner.is_file():  # the copy stands for the folder itself: its journal names the image
+            journal_owner.write_bytes(atomic._folder_id(image))
         images.append(image)
 
     with monkeypatch.context() as m:
@@ -194,17 +197,17 @@ def test_load_parses_the_bytes_it_hashed(tmp_path, monkeypatch, reports):
     old.save(target)
     other = tmp_path / "other"
     new.save(other)
-    real = type(target).read_bytes
+    real = atomic._read_regular
     swapped = []
 
-    def read_then_swap(self):
-        data = real(self)
-        if self.name == "queries.csv" and not swapped:
-            swapped.append(self)
+    def read_then_swap(path, limit):
+        data = real(path, limit)
+        if path.name == "queries.csv" and not swapped:
+            swapped.append(path)
             (target / "queries.csv").write_bytes((other / "queries.csv").read_bytes())
         return data
 
-    monkeypatch.setattr(type(target), "read_bytes", read_then_swap)
+    monkeypatch.setattr(atomic, "_read_regular", read_then_swap)
     assert Report.load(target) == old
     assert swapped
 
