@@ -325,6 +325,10 @@ def _row_notes(runs: Sequence[tuple[Path | str, Report]], kept: list[int], twins
     for report in reports:
         if not report.complete:
             parts.append(_incomplete_note(report))
+    scored = sum(1 for r in reports if r.metadata.get("scored_from_predictions"))  # placebench score: not run here
+    if scored:
+        of = f" ({scored} of {len(reports)} runs)" if len(reports) > 1 else ""
+        parts.append(f"scored from predictions{of} (causality and latency not measured)")
     parts.extend(dict.fromkeys(note for note in map(_curve_note, reports) if note))
     undefined = sorted({n for r in reports for n in names if n in r.undefined})
     if undefined:  # "-" in the table; the reason is in the run's summary.json "undefined"
