@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from baselines.cosine_scan import top_k_indices
 from baselines.image_input import check_image
 from placebench.arguments import check_int, check_number
 from placebench.errors import LocalizerArgumentError, LocalizerError, LocalizerInputError
@@ -63,11 +64,9 @@ def as_uint8(image: Any, who: str, what: str) -> np.ndarray:
     return np.ascontiguousarray(np.rint(arr).astype(np.uint8))
 
 
-def top_scores(scores: np.ndarray, k: int) -> np.ndarray:
-    """Indices of the ``k`` highest scores, best first (ties: the lower index first), int64."""
-    k = min(int(k), scores.size)
-    part = np.argpartition(-scores, k - 1)[:k] if k < scores.size else np.arange(scores.size)
-    return part[np.lexsort((part, -scores[part]))].astype(np.int64)
+#: indices of the ``k`` highest scores, best first (ties: the lower index first), int64: the baselines' one
+#: top-k selection (:func:`baselines.cosine_scan.top_k_indices`)
+top_scores = top_k_indices
 
 
 class _PartTimer:
