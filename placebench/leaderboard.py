@@ -226,12 +226,19 @@ def build_table(runs: Sequence[tuple[Path | str, Report]], *, metrics: Sequence[
     if sort not in table.columns:
         raise UnknownNameError("sort column", sort, [c for c in table.columns if c not in ("note", "run")])
     if ascending is None:
-        lower_first = (*ID_COLUMNS, "run", *LATENCY_COLUMNS)
-        ascending = not M.METRICS[sort].higher_is_better if sort in M.METRICS else sort in lower_first
+        ascending = default_ascending(sort)
     table = table.sort_values(["group", sort], ascending=[True, ascending], na_position="last", kind="stable")
     table["rank"] = table.groupby("group", sort=False).cumcount() + 1
     tail = [c for c in TAIL_COLUMNS if c not in names]  # n_queries asked for as a metric: shown there, once
     return table[[*ID_COLUMNS, *names, *tail]].reset_index(drop=True)
+
+
+def default_ascending(column: str) -> bool:
+    """Whether ``column`` ranks best first in ascending order: a registered metric by its direction
+    (``higher_is_better``), latencies, identity columns and ``run`` ascending, any other column descending."""
+    if column in M.METRICS:
+        return not M.METRICS[column].higher_is_better
+    return column in (*ID_COLUMNS, "run", *LATENCY_COLUMNS)
 
 
 def _latency(report: Report, column: str) -> float:
@@ -305,6 +312,6 @@ class _CallableModule(types.ModuleType):
 sys.modules[__name__].__class__ = _CallableModule
 
 __all__ = ["DEFAULT_METRICS", "DEFAULT_SORT", "SkippedRunWarning", "build_table", "check_complete",
-           "check_metric_selection", "find_runs",
+           "check_metric_selection", "default_ascending", "find_runs",
            "leaderboard",
            "load_runs", "to_markdown"]

@@ -1,7 +1,8 @@
-"""``placebench leaderboard RUN_DIR... [--format markdown|csv] [--sort COLUMN] [--plot FILE.png] [--skip-invalid]``.
+"""``placebench leaderboard RUN_DIR... [--format markdown|csv] [--sort COLUMN] [--plot FILE.png] [--html DIR]
+[--skip-invalid]``.
 
-Output paths (``--plot``, ``--output``) and the plot metric are checked before any run is loaded, so a bad
-one fails before anything is printed.
+Output paths (``--plot``, ``--output``, ``--html``) and the plot metric are checked before any run is loaded,
+so a bad one fails before anything is printed.
 """
 
 from __future__ import annotations
@@ -33,6 +34,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--plot-metric", default=None, metavar="NAME", help="metric of the bar chart (default: --sort)")
     p.add_argument("--recall", choices=("standard", "paper"), default="standard",
                    help="recall on the PR curves' x axis (default: standard)")
+    p.add_argument("--html", default=None, metavar="DIR",
+                   help="also write the leaderboard as a static web site into DIR (index.html, its assets and "
+                        "figures; no request to any other host): a sortable table per group with the numbers "
+                        "of --format csv, row details, PR and accuracy-vs-latency plots (docs/leaderboard_html.md)")
+    p.add_argument("--html-title", default="placebench leaderboard", metavar="TEXT", help="the --html page's title")
     p.add_argument("--output", "-o", default=None, metavar="FILE", help="write the table here instead of stdout")
     p.add_argument("--skip-invalid", action="store_true",
                    help="rank the runs that load and list the others on stderr, one line each with the reason "
@@ -55,6 +61,10 @@ def run(args: argparse.Namespace) -> int:
     for option, path in (("--output", args.output), ("--plot", args.plot)):  # before any work is lost
         if path is not None:
             check_writable_target(path, what=option)
+    if args.html is not None:
+        from placebench.site import check_site_folder
+
+        check_site_folder(args.html)
     if args.plot:
         from placebench.plots import leaderboard_figure
 
@@ -80,4 +90,10 @@ def run(args: argparse.Namespace) -> int:
         metric = args.plot_metric or args.sort
         path = leaderboard_figure(runs, table, args.plot, metric=metric, recall=args.recall)
         print(f"placebench leaderboard: wrote {path}", file=sys.stderr)
+    if args.html is not None:
+        from placebench.site import write_site
+
+        index = write_site(runs, table, args.html, sort=args.sort, sources=args.runs, recall=args.recall,
+                           title=args.html_title)
+        print(f"placebench leaderboard: wrote {index}", file=sys.stderr)
     return 0

@@ -1,0 +1,185 @@
+"""The page's figures, one pair per comparable group: the PR curves (:func:`placebench.plots.draw_pr_curves`)
+and accuracy against latency (a metric against the median step latency, ``step_ms_p50``).
+
+Curves and points are labelled ``"<rank>. <label>"``, the rank being the row's in the page's first order, so
+a reader finds a curve's row in the table. Every text that comes from a report (names, dataset, ground truth)
+is drawn literally: mathtext is switched off on it (a ``$`` in a localizer's name shows as ``$``), and TeX is
+never used. A run without the plotted numbers is not drawn and the caption says which runs are missing;
+when no run has them the figure is absent and the page says why.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from placebench.atomic import atomic_path
+from placebench.report import Report
+
+__all__ = ["FigureFile", "accuracy_latency_figure", "group_figures", "pr_figure"]
+
+DPI = 100
+LATENCY_COLUMN = "step_ms_p50"
+
+
+@dataclass(frozen=True)
+class FigureFile:
+    """A figure written for the page: its file (relative to the site folder), alt text and caption;
+    ``missing`` explains why it is absent (``file`` is then ``None``)."""
+
+    title: str
+    file: str | None
+    alt: str
+    caption: str = ""
+    missing: str = ""
+    width: int = 0
+    height: int = 0
+
+
+def _literal(ax: Any) -> None:
+    """No mathtext in the texts that come from reports: the title and the legend entries."""
+    ax.title.set_parse_math(False)
+    legend = ax.get_legend()
+    if legend is not None:
+        for text in legend.get_texts():
+            text.set_parse_math(False)
+
+
+def _figure(width: float, height: float) -> Any:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig: Any, path: Path) -> dict[str, int]:
+    """Write ``fig`` as a PNG (atomically); its pixel size (no tight bounding box: figsize x DPI exactly)."""
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=DPI, format="png")
+    width, height = fig.get_size_inches() * DPI
+    return {"width": round(width), "height": round(height)}
+
+
+def pr_figure(members: Sequence[tuple[str, Report]], *, title: str, colors: Mapping[str, str],
+              recall: str = "standard") -> Any:
+    """The PR curves of one group's runs (``(label, report)``), legend to the right."""
+    from placebench.plots import _text_size, draw_pr_curves, legend_entries
+
+    lines = _text_size(legend_entries(members, recall=recall))[1]
+    fig = _figure(7.5, max(3.8, 0.19 * lines + 1.0))
+    ax = fig.add_subplot()
+    draw_pr_curves(ax, members, recall=recall, title=title, colors=colors, legend="right")
+    _literal(ax)
+    return fig
+
+
+def accuracy_latency_figure(points: Sequence[tuple[str, float, float, tuple[float, float] | None]], *,
+                            metric: str, title: str, colors: Mapping[str, str]) -> Any:
+    """``metric`` (y) against the median step latency in ms (x, log scale when it spans more than 20x) of
+    one group's runs: ``(label, latency_ms, value, interval or None)``; an interval draws an error bar."""
+    from placebench.plots import fit_labels
+
+    fig = _figure(7.5, max(3.6, 0.19 * len(points) + 1.2))
+    ax = fig.add_subplot()
+    labels = fit_labels([p[0] for p in points])
+    for (label, x, y, interval), shown in zip(points, labels):
+        style = {"color": colors[label]} if label in colors else {}
+        if interval is not None:
+            ax.errorbar([x], [y], yerr=[[y - interval[0]], [interval[1] - y]], fmt="o", capsize=3, label=shown,
+                        **style)
+        else:
+            ax.plot([x], [y], "o", markersize=7, label=shown, **style)
+    xs = [p[1] for p in points]
+    if xs and min(xs) > 0 and max(xs) / min(xs) > 20:
+        ax.set_xscale("log")
+    ax.set_xlabel("median step latency (ms), lower is better")
+    ax.set_ylabel(metric)
+    ax.grid(True, alpha=0.3)
+    ax.set_title(title, fontsize="medium")
+    if points:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small", frameon=False,
+                  borderaxespad=0.0, numpoints=1)
+    _literal(ax)
+    return fig
+
+
+def _number(value: Any) -> float | None:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return None
+    return None if math.isnan(number) else number
+
+
+def _metric_for(table: pd.DataFrame, sort: str) -> str | None:
+    from placebench.metrics import METRICS
+
+    if sort in METRICS and sort in table.columns:
+        return sort
+    return "max_f1" if "max_f1" in table.columns else None
+
+
+def group_figures(table: pd.DataFrame, runs: Sequence[tuple[Path | str, Report]], folder: Path, *,
+                  group: str, stem: str, sort: str, recall: str = "standard") -> list[FigureFile]:
+    """Write the PR and accuracy-vs-latency PNGs of ``group`` into ``folder`` (as ``<stem>-pr.png`` and
+    ``<stem>-latency.png``); returns what the page shows for each (file relative to ``folder.parent``)."""
+    import matplotlib
+
+    from placebench.plots import run_labels
+
+    by_dir = {str(d): r for d, r in runs}
+    rows = table.assign(plot_label=run_labels(table))
+    rows = rows[rows["group"] == group]
+    cycle = list(matplotlib.rcParams["axes.prop_cycle"].by_key()["color"])
+    labels = [f"{r['rank']}. {r['plot_label']}" for _, r in rows.iterrows()]
+    colors = {label: cycle[k % len(cycle)] for k, label in enumerate(labels)}
+    first = rows.iloc[0]
+    title = f"{group}: {first['ground_truth']}, protocol {first['protocol']}"
+    out: list[FigureFile] = []
+
+    members = [(label, by_dir[str(r["run"])]) for label, (_, r) in zip(labels, rows.iterrows())
+               if str(r["run"]) in by_dir]
+    without = [label for label, (_, r) in zip(labels, rows.iterrows()) if str(r["run"]) not in by_dir]
+    name = f"{stem}-pr.png"
+    if members:
+        size = _save(pr_figure(members, title=title, colors=colors, recall=recall), folder / name)
+        out.append(FigureFile(title="Precision-recall curves", file=f"{folder.name}/{name}",
+                              alt=f"Precision-recall curves of the {len(members)} runs of group {group}",
+                              caption=("Not drawn (no single report): " + ", ".join(without)) if without else "",
+                              **size))
+    else:
+        out.append(FigureFile(title="Precision-recall curves", file=None, alt="",
+                              missing="no row of this group names one loaded report"))
+
+    metric = _metric_for(table, sort)
+    name = f"{stem}-latency.png"
+    title_l = f"{metric} against latency" if metric else "accuracy against latency"
+    if metric is None or LATENCY_COLUMN not in table.columns:
+        out.append(FigureFile(title=title_l, file=None, alt="",
+                              missing=f"the table has no {'metric' if metric is None else LATENCY_COLUMN} column"))
+        return out
+    low, high = f"{metric}_ci95_low", f"{metric}_ci95_high"
+    points, skipped = [], []
+    for label, (_, r) in zip(labels, rows.iterrows()):
+        x, y = _number(r[LATENCY_COLUMN]), _number(r[metric])
+        if x is None or y is None:
+            skipped.append(f"{label} ({'no step latency recorded' if x is None else metric + ' undefined'})")
+            continue
+        bounds = (_number(r[low]), _number(r[high])) if low in rows.columns and high in rows.columns else None
+        points.append((label, x, y, bounds if bounds and None not in bounds else None))
+    if not points:
+        out.append(FigureFile(title=title_l, file=None, alt="",
+                              missing=f"no run of this group has both {metric} and a recorded step latency"))
+        return out
+    size = _save(accuracy_latency_figure(points, metric=metric, title=title, colors=colors), folder / name)
+    out.append(FigureFile(title=title_l, file=f"{folder.name}/{name}",
+                          alt=f"{metric} against median step latency of the {len(points)} runs of group {group}",
+                          caption=("Not plotted: " + "; ".join(skipped)) if skipped else "", **size))
+    return out
