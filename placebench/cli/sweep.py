@@ -21,8 +21,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "sweep", help="run a grid of localizer x env x protocol x seed cells on Ray",
         description="Run every cell of the grid SPEC.toml ([fixed] values, [axes] alternatives) as a Ray task, "
                     "each writing its report to DIR/<cell id>/; DIR/sweep.json records the cells' states and "
-                    "the engine, DIR/leaderboard.md and DIR/leaderboard.png summarise. A rerun skips the cells "
-                    "whose report is complete. Needs Ray: pip install 'placebench[ray]'.")
+                    "the engine, DIR/leaderboard.md and DIR/leaderboard.png summarise ([output] html = true: also "
+                    "the web site DIR/site/). A rerun skips the cells whose report is complete. Needs Ray: "
+                    "pip install 'placebench[ray]'.")
     p.add_argument("spec", nargs="?", metavar="SPEC.toml", help="the sweep spec (TOML)")
     p.add_argument("--out", metavar="DIR", help="sweep directory (reports, sweep.json, leaderboard)")
     p.add_argument("--status", metavar="DIR", help="print the done / running / failed cells of a sweep and exit")
@@ -79,6 +80,8 @@ def run(args: argparse.Namespace) -> int:
           f"{counts['failed']} failed; state in {result.state.path}")
     if result.leaderboard is not None:
         print(f"placebench sweep: wrote {result.leaderboard} and {result.plot}")
+    if result.site is not None:
+        print(f"placebench sweep: wrote the leaderboard site {result.site}")
     if result.failed:
         for cell_id, error in result.failed.items():
             print(f"  failed {cell_id}: {error}", file=sys.stderr)

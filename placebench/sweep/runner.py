@@ -10,7 +10,9 @@ Order of work (each step's output is durable before the next starts):
 4. cells run as Ray tasks (:func:`placebench.sweep.engine.run_cells`); ``sweep.json`` is rewritten as each
    one starts and ends, a tqdm bar counts them;
 5. ``DIR/leaderboard.md`` and ``DIR/leaderboard.png`` (PR curves per comparable group and a bar chart) are
-   written from the done cells' reports (:mod:`placebench.leaderboard`, :mod:`placebench.plots`).
+   written from the done cells' reports (:mod:`placebench.leaderboard`, :mod:`placebench.plots`), and with
+   ``[output] html = true`` the leaderboard web site ``DIR/site/`` (:func:`placebench.site.write_site`; its
+   folder is checked in step 1, before any cell runs).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from placebench.sweep.state import SweepState
 
 __all__ = ["SweepResult", "run_sweep", "write_leaderboard"]
 
-LEADERBOARD_FILE, PLOT_FILE = "leaderboard.md", "leaderboard.png"
+LEADERBOARD_FILE, PLOT_FILE, SITE_DIR = "leaderboard.md", "leaderboard.png", "site"
 
 
 @dataclass
@@ -43,28 +45,36 @@ class SweepResult:
     extraction: list[dict[str, Any]] = field(default_factory=list)
     leaderboard: Path | None = None
     plot: Path | None = None
+    site: Path | None = None
 
     @property
     def ok(self) -> bool:
         return not self.failed
 
 
-def write_leaderboard(out: Path, cells: list[Cell], axes: list[str]) -> tuple[Path | None, Path | None]:
+def write_leaderboard(out: Path, cells: list[Cell], axes: list[str], *,
+                      html: bool = False) -> tuple[Path | None, Path | None, Path | None]:
     """``leaderboard.md`` and ``leaderboard.png`` (:func:`placebench.sweep.plot.sweep_figure`) of the given
-    (done) cells' reports; ``(None, None)`` when there is none."""
+    (done) cells' reports, and with ``html`` the site ``site/`` (its ``index.html`` is returned third);
+    ``(None, None, None)`` when there is none."""
     from placebench.atomic import atomic_write
     from placebench.leaderboard import build_table, load_runs, to_markdown
     from placebench.sweep.plot import cell_labels, sweep_figure
 
     if not cells:
-        return None, None
+        return None, None, None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         runs = load_runs([out / c.id for c in cells])
     table = build_table(runs)
     md = atomic_write(out / LEADERBOARD_FILE, to_markdown(table))
     png = sweep_figure(runs, table, cell_labels(cells, axes), out / PLOT_FILE)
-    return md, png
+    site = None
+    if html:
+        from placebench.site import write_site
+
+        site = write_site(runs, table, out / SITE_DIR, sources=[str(out)])
+    return md, png, site
 
 
 def run_sweep(spec: SweepSpec, out: str | Path, config: EngineConfig, *, overwrite: bool = False,
@@ -78,6 +88,10 @@ def run_sweep(spec: SweepSpec, out: str | Path, config: EngineConfig, *, overwri
     out = Path(out)
     cells = list(spec.cells)
     check_cells(cells, source=spec.path)
+    if spec.html:
+        from placebench.site import check_site_folder
+
+        check_site_folder(out / SITE_DIR)
     out.mkdir(parents=True, exist_ok=True)
     todo, resumed = [], []
     for cell in cells:
@@ -125,6 +139,6 @@ def run_sweep(spec: SweepSpec, out: str | Path, config: EngineConfig, *, overwri
     finally:
         bar.close()
     done = [c for c in cells if state.cell(c.id)["state"] == "done"]
-    result.leaderboard, result.plot = write_leaderboard(out, done, list(spec.axes))
+    result.leaderboard, result.plot, result.site = write_leaderboard(out, done, list(spec.axes), html=spec.html)
     state.save(finished=True)
     return result

@@ -9,14 +9,16 @@
     localizer = ["random", "pixel-nn"]
     "env_args.preset" = ["easy", "hard"]     # a dotted key addresses one field of args / env_args
     seed = [0, 1]
+    [output]                                 # optional: what the sweep writes besides the reports
+    html = true                              # also the leaderboard web site, DIR/site/ (default false)
 
 The keys are those of :data:`KEYS` (one ``placebench run`` each): ``localizer`` (a registered name, or
 ``module:attribute`` for a factory that is not registered as an entry point), ``args`` (the localizer's
 keyword arguments), ``env`` (a Gymnasium id), ``env_args`` (its keyword arguments), ``protocol``,
 ``episodes`` and ``seed``. Everything is checked by :func:`parse_spec` before any cell runs: an unknown
 table or key, a value of the wrong type, an empty axis, a field given twice; :func:`check_cells` then
-checks that every localizer and environment exists and accepts its arguments. Errors are
-:class:`SweepSpecError` naming the file, the key and the value.
+checks that every localizer and environment exists and accepts its arguments. The ``[output]`` keys are
+those of :data:`OUTPUT_KEYS`. Errors are :class:`SweepSpecError` naming the file, the key and the value.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib
 
-__all__ = ["DEFAULTS", "KEYS", "SweepSpec", "SweepSpecError", "check_cells", "load_spec", "parse_spec"]
+__all__ = ["DEFAULTS", "KEYS", "OUTPUT_KEYS", "SweepSpec", "SweepSpecError", "check_cells", "load_spec", "parse_spec"]
 
 
 class SweepSpecError(PlacebenchError, ValueError):
@@ -60,17 +62,24 @@ TABLE_KEYS = ("args", "env_args")
 #: values of keys a spec leaves out (those of ``placebench run``)
 DEFAULTS: dict[str, Any] = {"args": {}, "env": "placebench/Synthetic-v0", "env_args": {}, "protocol": "full",
                             "episodes": 1, "seed": 0}
-_TABLES = ("fixed", "axes")
+#: ``[output]`` key -> (expected type, description): what the sweep writes besides reports and leaderboard
+OUTPUT_KEYS: dict[str, tuple[type, str]] = {
+    "html": (bool, "true or false: also write the leaderboard web site into DIR/site/ "
+                   "(placebench leaderboard --html)"),
+}
+_TABLES = ("fixed", "axes", "output")
 
 
 @dataclass(frozen=True)
 class SweepSpec:
-    """A parsed spec: where it came from and its cells, in grid order (the last axis varies fastest)."""
+    """A parsed spec: where it came from and its cells, in grid order (the last axis varies fastest);
+    ``html``: ``[output] html = true``, the sweep also writes the leaderboard site ``DIR/site/``."""
 
     path: str
     fixed: dict[str, Any]
     axes: dict[str, list[Any]]
     cells: tuple[Cell, ...]
+    html: bool = False
 
 
 def load_spec(path: str | Path) -> SweepSpec:
@@ -131,9 +140,9 @@ def parse_spec(data: Mapping[str, Any], *, source: str = "<spec>") -> SweepSpec:
     """The cells of a spec given as parsed TOML data (see the module docstring for the format)."""
     for table in data:
         if table not in _TABLES:
-            raise SweepSpecError(f"{source}: unknown table [{table}]; a spec has [fixed] and [axes]")
-    fixed_raw, axes_raw = data.get("fixed", {}), data.get("axes", {})
-    for name, table in (("fixed", fixed_raw), ("axes", axes_raw)):
+            raise SweepSpecError(f"{source}: unknown table [{table}]; a spec has [fixed], [axes] and [output]")
+    fixed_raw, axes_raw, output_raw = data.get("fixed", {}), data.get("axes", {}), data.get("output", {})
+    for name, table in (("fixed", fixed_raw), ("axes", axes_raw), ("output", output_raw)):
         if not isinstance(table, Mapping):
             raise SweepSpecError(f"{source}: [{name}] must be a table, got {type(table).__name__}")
     fixed: dict[str, Any] = {}
@@ -179,7 +188,20 @@ def parse_spec(data: Mapping[str, Any], *, source: str = "<spec>") -> SweepSpec:
                                  "an axis lists a value twice")
         seen[cell.id] = len(cells)
         cells.append(cell)
-    return SweepSpec(path=source, fixed=fixed, axes=axes, cells=tuple(cells))
+    return SweepSpec(path=source, fixed=fixed, axes=axes, cells=tuple(cells), **_output(output_raw, source))
+
+
+def _output(table: Mapping[str, Any], source: str) -> dict[str, Any]:
+    """The ``[output]`` table checked against :data:`OUTPUT_KEYS` (absent keys: false)."""
+    out = {}
+    for key, value in table.items():
+        if key not in OUTPUT_KEYS:
+            raise SweepSpecError(f"{source}: output.{key}: unknown key; known: {', '.join(OUTPUT_KEYS)}")
+        kind, expected = OUTPUT_KEYS[key]
+        if not isinstance(value, kind):
+            raise SweepSpecError(f"{source}: output.{key} = {value!r} ({type(value).__name__}): expected {expected}")
+        out[key] = value
+    return out
 
 
 def check_cells(cells: tuple[Cell, ...] | list[Cell], *, source: str = "<spec>") -> None:
