@@ -1,0 +1,125 @@
+"""The leaderboard page's content: the same rows, order and numbers as ``--format csv``, intervals, escaping,
+undefined values with their reasons, and row details from the reports."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from placebench import leaderboard as LB
+from placebench.cli.main import main
+from placebench.site.page import GROUP_COLUMNS, build_groups
+from placebench.site.write import render_page
+
+
+def csv_records(path: Path) -> tuple[list[str], list[dict[str, str]]]:
+    header, *rows = list(csv.reader(io.StringIO(path.read_text(encoding="utf-8"))))
+    return header, [dict(zip(header, r)) for r in rows]
+
+
+@pytest.mark.parametrize("sort", ["max_f1", "step_ms_p50", "localizer"])
+def test_page_cells_are_the_csv_cells_in_the_csv_order(runs_dir: Path, parse_page, tmp_path: Path, sort: str,
+                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    out, site = tmp_path / "board.csv", tmp_path / "site"
+    assert main(["leaderboard", str(runs_dir), "--format", "csv", "-o", str(out), "--sort", sort,
+                 "--html", str(site)]) == 0
+    assert f"wrote {site / 'index.html'}" in capsys.readouterr().err
+    header, records = csv_records(out)
+    page = parse_page(site / "index.html")
+    groups = list(dict.fromkeys(r["group"] for r in records))
+    assert len(page.tables) == len(groups) == 2
+    for table, group in zip(page.tables.values(), groups):
+        expected = [r for r in records if r["group"] == group]
+        assert table["columns"] == [c for c in header if c not in GROUP_COLUMNS]
+        assert len(table["rows"]) == len(expected)
+        for cells, record in zip(table["rows"], expected):
+            for column, cell in zip(table["columns"], cells):
+                assert cell["data-value"] == record[column], (group, column)
+                raw = record[column]
+                if column in LB.DEFAULT_METRICS or column == "step_ms_p50":  # float columns: to_markdown's text
+                    assert cell["text"] == ("-" if raw == "" else format(float(raw), ".3f")), (group, column)
+                else:
+                    assert cell["text"] == raw, (group, column)
+    names = [cells[table["columns"].index("localizer")]["text"] for table in page.tables.values()
+             for cells in table["rows"]]
+    assert names == [r["localizer"] for r in records]
+
+
+def test_the_groups_key_is_stated_once_above_the_table(runs_dir: Path) -> None:
+    runs = LB.load_runs([runs_dir])
+    groups = build_groups(LB.build_table(runs), runs, sort="max_f1")
+    assert [g.name for g in groups] == ["toyset#1", "toyset#2"]
+    assert dict(groups[1].key) == {"dataset": "toyset", "fingerprint": "fp-1", "ground_truth": "tolerance=5",
+                                   "protocol": "full"}
+    assert groups[0].row_header == "localizer" and not groups[0].ascending
+
+
+def test_interval_columns_show_mean_and_bounds_in_one_cell(runs_dir: Path) -> None:
+    """The fair-comparison columns (a mean, ``_ci95_low``/``_ci95_high``, ``_std``): one cell per mean,
+    ``mean [low, high]``, the raw numbers kept for sorting; a column without both bounds stays as it is."""
+    runs = LB.load_runs([runs_dir])
+    table = LB.build_table(runs)
+    mean = table.columns.get_loc("max_f1")
+    table.insert(mean + 1, "max_f1_ci95_low", table["max_f1"] - 0.05)
+    table.insert(mean + 2, "max_f1_ci95_high", [0.99, math.nan, 0.9, 0.95])
+    table.insert(mean + 3, "max_f1_std", 0.02)
+    table.insert(mean + 4, "auprc_ci95_low", 0.1)  # no _ci95_high: not an interval, an ordinary column
+    table["runs"] = 3
+    group = build_groups(table, runs, sort="max_f1")[0]
+    names = [c.name for c in group.columns]
+    assert "max_f1_ci95_low" not in names and "max_f1_ci95_high" not in names
+    assert {"max_f1_std", "auprc_ci95_low", "runs"} <= set(names)
+    col = names.index("max_f1")
+    assert group.columns[col].interval == ("max_f1_ci95_low", "max_f1_ci95_high")
+    first = group.rows[0].cells[col]
+    low = table.loc[0, "max_f1_ci95_low"]
+    assert first.text == f"{table.loc[0, 'max_f1']:.3f} [{low:.3f}, 0.990]"
+    assert float(first.value) == table.loc[0, "max_f1"] and float(first.low) == low and first.high == "0.99"
+    second = group.rows[1].cells[col]  # an undefined bound: the mean alone, never a made-up interval
+    assert second.high == "" and "[" not in second.text
+    html = render_page([group], {group.id: []}, runs=["r"], sources=["r"], built=pd.Timestamp("2026-01-01", tz="UTC"))
+    assert f'data-low="{first.low}" data-high="0.99"' in html
+
+
+def test_report_text_is_escaped(runs_dir: Path, tmp_path: Path) -> None:
+    site = tmp_path / "site"
+    assert main(["leaderboard", str(runs_dir), "--html", str(site), "--html-title", "<i>my</i> board"]) == 0
+    html = (site / "index.html").read_text(encoding="utf-8")
+    assert "<script>alert" not in html and "&lt;script&gt;alert(1)&lt;/script&gt;" in html
+    assert "<b>config</b>" not in html and "&lt;b&gt;config&lt;/b&gt;" in html  # from the localizer config
+    assert "<i>my</i>" not in html and "<title>&lt;i&gt;my&lt;/i&gt; board</title>" in html
+    assert html.count("<script") == 1  # the page's own script only
+
+
+def test_undefined_numbers_show_a_dash_with_their_reason(runs_dir: Path) -> None:
+    runs = LB.load_runs([runs_dir])
+    group = build_groups(LB.build_table(runs), runs, sort="max_f1")[0]
+    names = [c.name for c in group.columns]
+    bad = next(r for r in group.rows if r.label == "bad")  # ranks 5 candidates: Recall@10 undefined
+    cell = bad.cells[names.index("recall_at_10_with_positive")]
+    assert cell.text == "-" and cell.value == "" and cell.undefined
+    report = next(r for _, r in runs if r.localizer == "bad")
+    assert cell.reason == report.undefined["recall_at_10_with_positive"] and cell.reason
+    no_latency = next(r for r in group.rows if r.label.startswith("<script>"))
+    assert no_latency.cells[names.index("step_ms_p50")].text == "-"
+
+
+def test_row_details_come_from_the_report(runs_dir: Path) -> None:
+    runs = LB.load_runs([runs_dir])
+    group = build_groups(LB.build_table(runs), runs, sort="max_f1")[0]
+    good = next(r for r in group.rows if r.label == "good")
+    details = {d.label: d for d in good.details}
+    assert details["report folder"].text == "run-1"
+    assert '"k": 1' in details["localizer configuration"].text
+    assert "placebench/Synthetic-v0" in details["environment"].text
+    assert details["placebench version"].text == "0.1.0" and '"python": "3.11.7"' in details["machine"].text
+    latency = details["latency (ms)"].rows
+    assert latency[0] == ("part", "p50", "p90", "p99", "mean")
+    assert latency[1] == ("step", "4.000", "6.000", "-", "4.400") and latency[2][:2] == ("network", "2.400")
+    without = next(r for r in group.rows if r.label.startswith("<script>"))
+    assert {d.label: d.text for d in without.details}["latency (ms)"] == "not recorded"
