@@ -118,7 +118,7 @@ def _parse_page(path: Path) -> TableParser:
     return parser
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def make_run():
     """:func:`save_run`."""
     return save_run
