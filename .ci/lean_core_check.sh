@@ -39,8 +39,11 @@ for loc in pixel-nn seqslam; do
     "$lean/placebench" run "$loc" --out "runs/$loc" --env-arg num_frames=24 --no-progress >/dev/null \
         || fail "placebench run $loc exited $?"
 done
-"$lean/placebench" leaderboard runs >board.txt || fail "placebench leaderboard exited $?"
+"$lean/placebench" leaderboard runs --html site >board.txt || fail "placebench leaderboard exited $?"
 grep -q "pixel-nn" board.txt && grep -q "seqslam" board.txt || fail "the leaderboard misses a run"$'\n'"$(cat board.txt)"
+# the web page's template and assets are package data of the wheel
+grep -q "pixel-nn" site/index.html && [ -s site/assets/leaderboard.js ] && [ -s site/assets/leaderboard.css ] \
+    || fail "placebench leaderboard --html did not write the site from the installed wheel"
 
 # without torch: one line naming what to install, a non-zero exit, no traceback
 expect_install_line() {
@@ -55,4 +58,4 @@ expect_install_line() {
 expect_install_line run unified --out runs/unified --env-arg num_frames=24
 expect_install_line train scene --out train-out
 [ ! -e runs/unified ] || fail "the failed run left runs/unified behind"
-echo "lean core check: OK (wheel $(basename "$wheel") without torch: help, localizers list, run pixel-nn/seqslam, leaderboard; unified and train say to install placebench[torch])"
+echo "lean core check: OK (wheel $(basename "$wheel") without torch: help, localizers list, run pixel-nn/seqslam, leaderboard (and its --html site); unified and train say to install placebench[torch])"
