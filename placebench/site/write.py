@@ -5,6 +5,7 @@
     DIR/index.html                  the page (templates/leaderboard.html.j2, rendered by Jinja2, autoescaped)
     DIR/assets/leaderboard.css      its style (system fonts: no web font)
     DIR/assets/leaderboard.js       sorting and row details (the page reads the same without it)
+    DIR/assets/leaderboard-noscript.css   without JavaScript: every row's details shown
     DIR/figures/group-<k>-pr.png    per comparable group: PR curves and accuracy against latency
     DIR/figures/group-<k>-latency.png
     DIR/placebench-site.json        the files above, so a rebuild replaces exactly them
@@ -43,7 +44,7 @@ MANIFEST = "placebench-site.json"
 INDEX = "index.html"
 ASSETS_DIR, FIGURES_DIR = "assets", "figures"
 #: the static files copied from the package's templates folder into ``DIR/assets``
-ASSETS: tuple[str, ...] = ("leaderboard.css", "leaderboard.js")
+ASSETS: tuple[str, ...] = ("leaderboard.css", "leaderboard-noscript.css", "leaderboard.js")
 TEMPLATE = "leaderboard.html.j2"
 #: files in DIR that are not the site's and are left alone (besides hidden ones)
 KEPT = ("CNAME",)

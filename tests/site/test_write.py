@@ -26,14 +26,14 @@ def test_the_site_is_self_contained(runs_dir: Path, tmp_path: Path, parse_page) 
     site = tmp_path / "site"
     index = build(runs_dir, site, sources=[str(runs_dir)])
     files = sorted(p.relative_to(site).as_posix() for p in site.rglob("*") if p.is_file())
-    assert files == ["assets/leaderboard.css", "assets/leaderboard.js", "figures/group-1-latency.png",
-                     "figures/group-1-pr.png", "figures/group-2-latency.png", "figures/group-2-pr.png",
-                     "index.html", MANIFEST]
+    assert files == ["assets/leaderboard-noscript.css", "assets/leaderboard.css", "assets/leaderboard.js",
+                     "figures/group-1-latency.png", "figures/group-1-pr.png", "figures/group-2-latency.png",
+                     "figures/group-2-pr.png", "index.html", MANIFEST]
     links = parse_page(index).links
     assert links and all(not re.match(r"^[a-z][a-z0-9+.-]*:|^//|^/", link) for link in links), links
     local = [link for link in links if not link.startswith("#")]
     assert all((site / link).is_file() for link in local), local
-    for asset in ("assets/leaderboard.css", "assets/leaderboard.js"):
+    for asset in ("assets/leaderboard.css", "assets/leaderboard-noscript.css", "assets/leaderboard.js"):
         text = (site / asset).read_text(encoding="utf-8")
         assert not re.search(r"https?:|url\(|@import|fetch\(|XMLHttpRequest", text), asset
     for png in site.glob("figures/*.png"):

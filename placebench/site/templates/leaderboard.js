@@ -1,7 +1,8 @@
 /* Sorting and row details for the leaderboard page (placebench/site). The page is complete without this
  * script: it only adds sort buttons to the column headers (aria-sort says the order; numbers sort as numbers,
  * undefined values last in either direction; the rank column is renumbered) and a toggle to every row that
- * folds its details away. No request, no dependency. */
+ * unfolds its details (hidden in the HTML; leaderboard-noscript.css shows them all when scripts are off).
+ * No request, no dependency. */
 (function () {
   "use strict";
 
