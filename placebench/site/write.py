@@ -127,17 +127,22 @@ def _write_manifest(folder: Path, files: set[str]) -> None:
 def write_site(runs: Sequence[tuple[Path | str, Report]], table: pd.DataFrame, folder: str | os.PathLike[str], *,
                sort: str = "max_f1", ascending: bool | None = None, sources: Sequence[str] | None = None,
                recall: str = "standard", title: str = "placebench leaderboard",
-               built: datetime | None = None) -> Path:
+               built: datetime | None = None, progress: bool = True) -> Path:
     """Write the site of a leaderboard ``table`` (:func:`placebench.leaderboard.build_table` of ``runs``,
     built with ``sort``/``ascending``) into ``folder`` (see the module docstring); returns
     ``folder/index.html``.
 
     ``sources`` are the paths the runs were found under (shown in the header; default the run folders),
     ``recall`` the PR curves' x axis (``"standard"`` or ``"paper"``), ``built`` the time the header states
-    (default now).
+    (default now). ``progress``: a tqdm bar on stderr counts the groups whose figures are drawn (the long
+    part; ``TQDM_DISABLE`` turns it off).
     """
+    import sys
     from importlib.resources import files as package_files
 
+    from tqdm.auto import tqdm
+
+    from placebench.progress import show_progress
     from placebench.site.figures import group_figures
 
     out = Path(folder)
@@ -154,7 +159,8 @@ def write_site(runs: Sequence[tuple[Path | str, Report]], table: pd.DataFrame, f
             atomic_write(out / ASSETS_DIR / name, (templates / name).read_bytes())
             written.add(f"{ASSETS_DIR}/{name}")
         figures = {}
-        for g in groups:
+        for g in tqdm(groups, desc="leaderboard site figures", unit="group", disable=not show_progress(progress),
+                      file=sys.stderr):
             figures[g.id] = group_figures(table, runs, out / FIGURES_DIR, group=g.name, stem=g.id, sort=sort,
                                           recall=recall)
             written |= {f.file for f in figures[g.id] if f.file}

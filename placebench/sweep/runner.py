@@ -52,8 +52,8 @@ class SweepResult:
         return not self.failed
 
 
-def write_leaderboard(out: Path, cells: list[Cell], axes: list[str], *,
-                      html: bool = False) -> tuple[Path | None, Path | None, Path | None]:
+def write_leaderboard(out: Path, cells: list[Cell], axes: list[str], *, html: bool = False,
+                      progress: bool = False) -> tuple[Path | None, Path | None, Path | None]:
     """``leaderboard.md`` and ``leaderboard.png`` (:func:`placebench.sweep.plot.sweep_figure`) of the given
     (done) cells' reports, and with ``html`` the site ``site/`` (its ``index.html`` is returned third);
     ``(None, None, None)`` when there is none."""
@@ -73,7 +73,7 @@ def write_leaderboard(out: Path, cells: list[Cell], axes: list[str], *,
     if html:
         from placebench.site import write_site
 
-        site = write_site(runs, table, out / SITE_DIR, sources=[str(out)])
+        site = write_site(runs, table, out / SITE_DIR, sources=[str(out)], progress=progress)
     return md, png, site
 
 
@@ -139,6 +139,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, config: EngineConfig, *, overwri
     finally:
         bar.close()
     done = [c for c in cells if state.cell(c.id)["state"] == "done"]
-    result.leaderboard, result.plot, result.site = write_leaderboard(out, done, list(spec.axes), html=spec.html)
+    result.leaderboard, result.plot, result.site = write_leaderboard(out, done, list(spec.axes), html=spec.html,
+                                                                          progress=progress)
     state.save(finished=True)
     return result

@@ -258,3 +258,19 @@ def test_screenshot(watched, site, tmp_path: Path) -> None:
     if extra:
         shutil.copyfile(shot, extra)
     print(f"screenshot: {shot}")
+
+
+def test_without_a_browser_the_tests_skip_saying_how_to_get_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    class NoDownload:
+        class chromium:  # the attribute Playwright's object has
+            executable_path = "/nonexistent/chrome"
+
+    monkeypatch.delenv("PLACEBENCH_CHROMIUM", raising=False)
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    real_is_file = Path.is_file
+    monkeypatch.setattr(Path, "is_file", lambda p: False if "chrom" in str(p) else real_is_file(p))
+    with pytest.raises(pytest.skip.Exception, match=r"apt-get install -y chromium.*playwright install chromium"):
+        find_chromium(NoDownload())
+    monkeypatch.setenv("PLACEBENCH_CHROMIUM", __file__)  # an existing file named by the variable wins
+    monkeypatch.setattr(Path, "is_file", real_is_file)
+    assert find_chromium(NoDownload()) == __file__
