@@ -67,15 +67,41 @@ def _save(fig: Any, path: Path) -> dict[str, int]:
     return {"width": round(width), "height": round(height)}
 
 
-def pr_figure(members: Sequence[tuple[str, Report]], *, title: str, colors: Mapping[str, str],
+def pr_figure(members: Sequence[tuple[str, Sequence[Report]]], *, title: str, colors: Mapping[str, str],
               recall: str = "standard") -> Any:
-    """The PR curves of one group's runs (``(label, report)``), legend to the right."""
-    from placebench.plots import _text_size, draw_pr_curves, legend_entries
+    """The PR curves of one group's rows (``(label, reports)``), legend to the right.
 
-    lines = _text_size(legend_entries(members, recall=recall))[1]
-    fig = _figure(7.5, max(3.8, 0.19 * lines + 1.0))
+    Rows of one run each: :func:`placebench.plots.draw_pr_curves` (the legend gives each run's max F1 and
+    AUPRC). A row that averages several runs draws each of its runs' curves in the row's colour, one legend
+    entry saying how many (a mean has no PR curve of its own; its numbers are in the table).
+    """
+    from placebench.plots import _RECALLS, _text_size, draw_pr_curves, fit_labels, legend_entries
+
+    if all(len(reports) == 1 for _, reports in members):
+        single = [(label, reports[0]) for label, reports in members]
+        lines = _text_size(legend_entries(single, recall=recall))[1]
+        fig = _figure(7.5, max(3.8, 0.19 * lines + 1.0))
+        ax = fig.add_subplot()
+        draw_pr_curves(ax, single, recall=recall, title=title, colors=colors, legend="right")
+        _literal(ax)
+        return fig
+    attr, xlabel = _RECALLS[recall]
+    entries = [f"{shown} ({len(reports)} runs)" if len(reports) > 1 else shown
+               for shown, (_, reports) in zip(fit_labels([label for label, _ in members]), members)]
+    fig = _figure(7.5, max(3.8, 0.19 * _text_size(entries)[1] + 1.0))
     ax = fig.add_subplot()
-    draw_pr_curves(ax, members, recall=recall, title=title, colors=colors, legend="right")
+    for (label, reports), entry in zip(members, entries):
+        for j, report in enumerate(reports):
+            curve = report.pr_curve()
+            ax.plot(getattr(curve, attr), curve.precision, linewidth=1.3, alpha=1.0 if len(reports) == 1 else 0.6,
+                    label=entry if j == 0 else "_nolegend_", **({"color": colors[label]} if label in colors else {}))
+    ax.set_xlim(-0.02, 1.02)
+    ax.set_ylim(-0.02, 1.05)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("precision")
+    ax.grid(True, alpha=0.3)
+    ax.set_title(title, fontsize="medium")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small", frameon=False, borderaxespad=0.0)
     _literal(ax)
     return fig
 
@@ -144,19 +170,25 @@ def group_figures(table: pd.DataFrame, runs: Sequence[tuple[Path | str, Report]]
     title = f"{group}: {first['ground_truth']}, protocol {first['protocol']}"
     out: list[FigureFile] = []
 
-    members = [(label, by_dir[str(r["run"])]) for label, (_, r) in zip(labels, rows.iterrows())
-               if str(r["run"]) in by_dir]
-    without = [label for label, (_, r) in zip(labels, rows.iterrows()) if str(r["run"]) not in by_dir]
+    from placebench.site.page import row_runs
+
+    members, without = [], []
+    for label, (_, r) in zip(labels, rows.iterrows()):
+        reports = [by_dir[m] for m in row_runs(table, str(r["run"])) if m in by_dir]
+        if reports:
+            members.append((label, reports))
+        else:
+            without.append(label)
     name = f"{stem}-pr.png"
     if members:
         size = _save(pr_figure(members, title=title, colors=colors, recall=recall), folder / name)
         out.append(FigureFile(title="Precision-recall curves", file=f"{folder.name}/{name}",
                               alt=f"Precision-recall curves of the {len(members)} runs of group {group}",
-                              caption=("Not drawn (no single report): " + ", ".join(without)) if without else "",
+                              caption=("Not drawn (no loaded report): " + ", ".join(without)) if without else "",
                               **size))
     else:
         out.append(FigureFile(title="Precision-recall curves", file=None, alt="",
-                              missing="no row of this group names one loaded report"))
+                              missing="no row of this group names a loaded report"))
 
     metric = _metric_for(table, sort)
     name = f"{stem}-latency.png"

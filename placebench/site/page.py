@@ -4,19 +4,20 @@ per comparable group, each cell carrying the exact text of ``--format csv`` for 
 Nothing here is HTML (the template, ``templates/leaderboard.html.j2``, does the markup and Jinja2 escapes
 every string); this module decides what the page says:
 
-- one :class:`Group` per value of the table's ``group`` column, in the table's order. The columns that define
-  a group (``group``, ``dataset``, ``fingerprint``, ``ground_truth``, ``protocol``: one value per group by
-  construction) are stated once above its table instead of repeated in every row; every other column of the
-  DataFrame is a table column, in the DataFrame's order, whatever columns it has.
+- one :class:`Group` per value of the table's ``group`` column, in the table's order. The columns that
+  describe a group (``dataset``, ``fingerprint``, ``ground_truth``, ``protocol``) are stated once above its
+  table when they have one value in all its rows; every other column of the DataFrame is a table column, in
+  the DataFrame's order, whatever columns it has.
 - a column ``X`` with companions ``X_ci95_low`` and ``X_ci95_high`` (a mean and its 95% interval) shows
-  ``mean [low, high]`` in one cell; the three raw numbers stay in the cell's data (``value``, ``low``,
-  ``high``).
+  ``mean [low, high]`` in one cell (as the markdown table: ``0.838 [0.77, 0.90]``); the three raw numbers
+  stay in the cell's data (``value``, ``low``, ``high``).
 - every cell keeps :attr:`Cell.value`, the cell's text in the table's CSV (``DataFrame.to_csv``, what
   ``placebench leaderboard --format csv`` prints), so the page sorts on, and can be checked against, exactly
   the CSV's numbers; the shown text rounds numbers as :func:`placebench.leaderboard.to_markdown` does
   (``.3f``) and shows an undefined number (an empty CSV cell) as ``-`` with its reason when the report gives one.
-- each row has its details from the report(s) its ``run`` names: localizer configuration, environment,
-  placebench version, machine, latency parts, why a metric is undefined, the report's folder name.
+- each row has its details from the report its ``run`` names (the first of the runs it averages, all of
+  which are listed): localizer configuration, environment, placebench version, machine, latency parts, why
+  a metric is undefined, the report's folder name.
 """
 
 from __future__ import annotations
@@ -37,13 +38,14 @@ from placebench.leaderboard import LATENCY_COLUMNS, LATENCY_PARTS, default_ascen
 from placebench.report import Report
 
 __all__ = ["GROUP_COLUMNS", "INTERVAL_SUFFIXES", "Cell", "Column", "Detail", "Group", "Row", "build_groups",
-           "csv_cells"]
+           "csv_cells", "row_runs"]
 
-#: the columns whose values define a comparable group (one value per group), shown above its table
+#: the columns that describe a comparable group, shown above its table when one value fits all its rows
 GROUP_COLUMNS: tuple[str, ...] = ("group", "dataset", "fingerprint", "ground_truth", "protocol")
 #: ``X_ci95_low`` / ``X_ci95_high`` beside a column ``X``: its 95% interval, shown in ``X``'s cell
 INTERVAL_SUFFIXES: tuple[str, str] = ("_ci95_low", "_ci95_high")
 FLOAT_FORMAT = ".3f"
+BOUND_FORMAT = ".2f"
 UNDEFINED = "-"
 
 
@@ -129,13 +131,21 @@ def _number_text(value: str) -> str:
         format(number, FLOAT_FORMAT)
 
 
+def _interval_text(value: str, low: str, high: str) -> str:
+    """``mean [low, high]`` (the mean as :data:`FLOAT_FORMAT`, the bounds as :data:`BOUND_FORMAT`, as the
+    markdown table prints them); the mean alone when a bound is undefined, ``-`` when the mean is."""
+    if value == "" or low == "" or high == "" or _number_text(value) == UNDEFINED:
+        return _number_text(value)
+    return f"{_number_text(value)} [{format(float(low), BOUND_FORMAT)}, {format(float(high), BOUND_FORMAT)}]"
+
+
 def _columns(table: pd.DataFrame) -> list[Column]:
     names = [str(c) for c in table.columns]
     bounds = {f"{n}{s}" for n in names for s in INTERVAL_SUFFIXES
               if all(f"{n}{t}" in names for t in INTERVAL_SUFFIXES)}
     out = []
     for name in names:
-        if name in GROUP_COLUMNS or name in bounds:
+        if name == "group" or name in bounds:
             continue
         dtype = table[name].dtype
         numeric = pd.api.types.is_numeric_dtype(dtype) and not pd.api.types.is_bool_dtype(dtype)
@@ -200,17 +210,26 @@ def _details(run: str, report: Report | None) -> tuple[Detail, ...]:
     return tuple(out)
 
 
+def row_runs(table: pd.DataFrame, run: str) -> list[str]:
+    """The run directories folded into the row whose ``run`` column is ``run``: the table's
+    ``attrs["members"]`` record when it has one (a leaderboard row averaging several runs), else ``[run]``."""
+    return list((table.attrs.get("members") or {}).get(str(run), [str(run)]))
+
+
 def build_groups(table: pd.DataFrame, runs: Sequence[tuple[Path | str, Report]], *, sort: str,
                  ascending: bool | None = None) -> list[Group]:
     """The page's groups from a :func:`placebench.leaderboard.build_table` DataFrame and the
-    ``(directory, Report)`` pairs it was built from; ``sort``/``ascending`` are those it was built with."""
+    ``(directory, Report)`` pairs it was built from; ``sort``/``ascending`` are those it was built with.
+
+    Of :data:`GROUP_COLUMNS`, those with one value in all of a group's rows are stated above its table; one
+    whose values differ within the group (a fingerprint per route, ``"3 routes"`` for a row averaging three)
+    stays a column of that group's table.
+    """
     header, *body = csv_cells(table)
     if len(body) != len(table):  # a cell holding a line break still parses as one record; anything else is a bug
         raise AssertionError(f"the table's CSV has {len(body)} records for {len(table)} rows")
     index = {name: i for i, name in enumerate(header)}
-    columns = _columns(table)
-    names = [c.name for c in columns]
-    row_header = "localizer" if "localizer" in names else (names[0] if names else "")
+    all_columns = _columns(table)
     by_dir = {str(d): r for d, r in runs}
     if ascending is None:
         ascending = default_ascending(sort)
@@ -220,27 +239,35 @@ def build_groups(table: pd.DataFrame, runs: Sequence[tuple[Path | str, Report]],
     out = []
     for k, (name, members) in enumerate(groups.items()):
         first = members[0][1]
+        constant = {c for c in GROUP_COLUMNS if c in index and len({r[index[c]] for _, r in members}) == 1}
+        columns = [c for c in all_columns if c.name not in constant]
+        names = [c.name for c in columns]
+        row_header = "localizer" if "localizer" in names else (names[0] if names else "")
         rows = []
         for i, record in members:
             run = record[index["run"]] if "run" in index else ""
-            report = by_dir.get(run)
+            member_runs = row_runs(table, run) if run else []
+            reports = [by_dir[m] for m in member_runs if m in by_dir]
+            report = reports[0] if len(reports) == 1 else None  # one report: its undefined reasons apply
             cells = []
             for col in columns:
                 value = record[index[col.name]]
                 reason = report.undefined.get(col.name, "") if report is not None and value == "" else ""
                 if col.interval is not None:
                     low, high = (record[index[b]] for b in col.interval)
-                    text = _number_text(value)
-                    if value != "" and low != "" and high != "":
-                        text = f"{text} [{_number_text(low)}, {_number_text(high)}]"
-                    cells.append(Cell(text=text, value=value, low=low, high=high, reason=reason))
+                    cells.append(Cell(text=_interval_text(value, low, high), value=value, low=low, high=high,
+                                      reason=reason))
                 elif col.numeric:
                     cells.append(Cell(text=_number_text(value), value=value, reason=reason))
                 else:
                     cells.append(Cell(text=value, value=value))
             label = str(table.iloc[i]["localizer"]) if "localizer" in table.columns else run
-            rows.append(Row(cells=tuple(cells), details=_details(run, report), label=label))
-        key = tuple((c, first[index[c]]) for c in GROUP_COLUMNS if c in index and c != "group")
+            details = _details(run, reports[0] if reports else None)
+            if len(member_runs) > 1:
+                details = (Detail("runs in this row", "\n".join(member_runs), pre=True),
+                           *(d for d in details if d.label != "run"))
+            rows.append(Row(cells=tuple(cells), details=details, label=label))
+        key = tuple((c, first[index[c]]) for c in GROUP_COLUMNS if c in constant and c != "group")
         out.append(Group(id=f"group-{k + 1}", name=name, key=key, columns=tuple(columns), rows=tuple(rows),
                          sort=sort, ascending=bool(ascending),
                          runs=tuple(record[index["run"]] for _, record in members) if "run" in index else (),

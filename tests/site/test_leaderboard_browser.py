@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from placebench.cli.main import main
-from placebench.site.page import GROUP_COLUMNS
+from placebench.site.page import GROUP_COLUMNS, INTERVAL_SUFFIXES
 
 playwright_api = pytest.importorskip(
     "playwright.sync_api", reason="Playwright is not installed: pip install playwright (in the [dev] extra)")
@@ -150,7 +150,10 @@ def test_the_page_shows_the_csv_rows_in_the_csv_order(watched, site) -> None:
         expected = [r for r in records if r["group"] == group]
         headers = page.eval_on_selector_all(f"#group-{k}-table > thead > tr > th",
                                             "hs => hs.map(h => h.dataset.column)")
-        assert headers == [c for c in site["header"] if c not in GROUP_COLUMNS]
+        constant = {c for c in GROUP_COLUMNS if len({r[c] for r in expected}) == 1}  # stated above the table
+        bounds = {c for c in site["header"] if c.endswith(INTERVAL_SUFFIXES)
+                  and all(c.rsplit("_ci95_", 1)[0] + s in site["header"] for s in INTERVAL_SUFFIXES)}
+        assert headers == [c for c in site["header"] if c not in constant and c not in bounds]
         for name in ("localizer", "rank", "max_f1", "step_ms_p50", "run"):
             assert column(page, f"group-{k}", name) == [r[name] for r in expected], (group, name)
     assert page.title() == "placebench leaderboard"

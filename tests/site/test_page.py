@@ -13,13 +13,26 @@ import pytest
 
 from placebench import leaderboard as LB
 from placebench.cli.main import main
-from placebench.site.page import GROUP_COLUMNS, build_groups
+from placebench.site.page import GROUP_COLUMNS, INTERVAL_SUFFIXES, build_groups
 from placebench.site.write import render_page
 
 
 def csv_records(path: Path) -> tuple[list[str], list[dict[str, str]]]:
     header, *rows = list(csv.reader(io.StringIO(path.read_text(encoding="utf-8"))))
     return header, [dict(zip(header, r)) for r in rows]
+
+
+def expected_text(record: dict[str, str], column: str, numeric: bool) -> str:
+    """What the page shows for a CSV cell: the markdown table's text (``.3f``; ``mean [low, high]`` with
+    ``.2f`` bounds for a column with a 95% interval; ``-`` when undefined; integers and text as written)."""
+    raw = record[column]
+    if not numeric:
+        return raw
+    if raw == "":
+        return "-"
+    text = raw if "." not in raw and "e" not in raw.lower() and "n" not in raw.lower() else format(float(raw), ".3f")
+    low, high = record.get(f"{column}_ci95_low", ""), record.get(f"{column}_ci95_high", "")
+    return f"{text} [{float(low):.2f}, {float(high):.2f}]" if low != "" and high != "" else text
 
 
 @pytest.mark.parametrize("sort", ["max_f1", "step_ms_p50", "localizer"])
@@ -30,21 +43,25 @@ def test_page_cells_are_the_csv_cells_in_the_csv_order(runs_dir: Path, parse_pag
                  "--html", str(site)]) == 0
     assert f"wrote {site / 'index.html'}" in capsys.readouterr().err
     header, records = csv_records(out)
+    table_dtypes = pd.read_csv(out).dtypes
+    bounds = {f"{c}{s}" for c in header for s in INTERVAL_SUFFIXES if f"{c}_ci95_low" in header
+              and f"{c}_ci95_high" in header}
     page = parse_page(site / "index.html")
     groups = list(dict.fromkeys(r["group"] for r in records))
     assert len(page.tables) == len(groups) == 2
     for table, group in zip(page.tables.values(), groups):
         expected = [r for r in records if r["group"] == group]
-        assert table["columns"] == [c for c in header if c not in GROUP_COLUMNS]
+        constant = {c for c in GROUP_COLUMNS if len({r[c] for r in expected}) == 1}  # stated above the table
+        assert table["columns"] == [c for c in header if c not in constant and c not in bounds]
         assert len(table["rows"]) == len(expected)
         for cells, record in zip(table["rows"], expected):
             for column, cell in zip(table["columns"], cells):
                 assert cell["data-value"] == record[column], (group, column)
-                raw = record[column]
-                if column in LB.DEFAULT_METRICS or column == "step_ms_p50":  # float columns: to_markdown's text
-                    assert cell["text"] == ("-" if raw == "" else format(float(raw), ".3f")), (group, column)
-                else:
-                    assert cell["text"] == raw, (group, column)
+                numeric = pd.api.types.is_numeric_dtype(table_dtypes[column])
+                assert cell["text"] == expected_text(record, column, numeric), (group, column)
+                if f"{column}_ci95_low" in bounds:
+                    assert (cell["data-low"], cell["data-high"]) == (record[f"{column}_ci95_low"],
+                                                                     record[f"{column}_ci95_high"])
     names = [cells[table["columns"].index("localizer")]["text"] for table in page.tables.values()
              for cells in table["rows"]]
     assert names == [r["localizer"] for r in records]
@@ -78,7 +95,7 @@ def test_interval_columns_show_mean_and_bounds_in_one_cell(runs_dir: Path) -> No
     assert group.columns[col].interval == ("max_f1_ci95_low", "max_f1_ci95_high")
     first = group.rows[0].cells[col]
     low = table.loc[0, "max_f1_ci95_low"]
-    assert first.text == f"{table.loc[0, 'max_f1']:.3f} [{low:.3f}, 0.990]"
+    assert first.text == f"{table.loc[0, 'max_f1']:.3f} [{low:.2f}, 0.99]"  # as the markdown table prints it
     assert float(first.value) == table.loc[0, "max_f1"] and float(first.low) == low and first.high == "0.99"
     second = group.rows[1].cells[col]  # an undefined bound: the mean alone, never a made-up interval
     assert second.high == "" and "[" not in second.text

@@ -100,7 +100,7 @@ def test_figure_text_from_reports_is_drawn_literally(tmp_path: Path, make_run) -
     root = tmp_path / "runs"
     make_run(root, "cash$money$", error_rate=0.1, seed=1)
     runs = LB.load_runs([root])
-    fig = pr_figure([("1. cash$money$", runs[0][1])], title="t$x$", colors={})
+    fig = pr_figure([("1. cash$money$", [runs[0][1]])], title="t$x$", colors={})
     fig.savefig(tmp_path / "pr.png")
     ax = fig.axes[0]
     texts = [ax.title, *ax.get_legend().get_texts()]
@@ -109,6 +109,11 @@ def test_figure_text_from_reports_is_drawn_literally(tmp_path: Path, make_run) -
                                   colors={})
     fig.savefig(tmp_path / "lat.png")
     assert not fig.axes[0].get_legend().get_texts()[0].get_parse_math()
+    fig = pr_figure([("1. cash$money$", [runs[0][1], runs[0][1]])], title="t", colors={})  # a row of 2 runs
+    fig.savefig(tmp_path / "pr2.png")
+    legend = fig.axes[0].get_legend().get_texts()
+    assert [t.get_text() for t in legend] == ["1. cash$money$ (2 runs)"] and not legend[0].get_parse_math()
+    assert len(fig.axes[0].lines) == 2
 
 
 def test_a_figure_without_data_is_absent_and_the_page_says_why(tmp_path: Path, make_run) -> None:
@@ -153,3 +158,21 @@ def test_sweep_leaderboard_writes_the_site(tmp_path: Path) -> None:
     html = site.read_text(encoding="utf-8")
     assert "pixel-nn" in html and "random" in html
     assert write_leaderboard(out, list(spec.cells), list(spec.axes))[2] is None
+
+
+def test_a_row_of_several_runs_lists_them_and_draws_each(runs_dir: Path, tmp_path: Path) -> None:
+    """A leaderboard row averaging runs (the table's ``attrs["members"]``): its details list them all, the
+    PR figure draws each run's curve under the row's one legend entry."""
+    from placebench.site.page import build_groups
+
+    runs = LB.load_runs([runs_dir])
+    table = LB.build_table(runs)
+    first = str(table.loc[0, "run"])
+    others = [str(d) for d, _ in runs if str(d) != first and str(d) in set(table.loc[1:, "run"].astype(str))][:1]
+    table.attrs["members"] = {first: [first, *others]}
+    group = build_groups(table, runs, sort="max_f1")[0]
+    details = {d.label: d.text for d in group.rows[0].details}
+    assert details["runs in this row"].split("\n") == [first, *others] and "run" not in details
+    site = tmp_path / "site"
+    write_site(runs, table, site, progress=False)
+    assert (site / "figures" / "group-1-pr.png").read_bytes()[:8] == PNG
