@@ -6,6 +6,7 @@
     DIR/assets/leaderboard.css      its style (system fonts: no web font)
     DIR/assets/leaderboard.js       sorting and row details (the page reads the same without it)
     DIR/assets/leaderboard-noscript.css   without JavaScript: every row's details shown
+    DIR/assets/favicon.svg          the tab's icon (so a server is not asked for /favicon.ico)
     DIR/figures/group-<k>-pr.png    per comparable group: PR curves and accuracy against latency
     DIR/figures/group-<k>-latency.png
     DIR/placebench-site.json        the files above, so a rebuild replaces exactly them
@@ -44,7 +45,7 @@ MANIFEST = "placebench-site.json"
 INDEX = "index.html"
 ASSETS_DIR, FIGURES_DIR = "assets", "figures"
 #: the static files copied from the package's templates folder into ``DIR/assets``
-ASSETS: tuple[str, ...] = ("leaderboard.css", "leaderboard-noscript.css", "leaderboard.js")
+ASSETS: tuple[str, ...] = ("leaderboard.css", "leaderboard-noscript.css", "leaderboard.js", "favicon.svg")
 TEMPLATE = "leaderboard.html.j2"
 #: files in DIR that are not the site's and are left alone (besides hidden ones)
 KEPT = ("CNAME",)

@@ -91,9 +91,11 @@ def site(tmp_path_factory, make_run) -> dict:
 
 
 class Watched:
-    """A page whose console errors, uncaught errors, dialogs and non-file requests are recorded."""
+    """A page whose console errors, uncaught errors, dialogs and requests to anything but ``allowed`` (URL
+    prefixes; default ``file://``) are recorded."""
 
-    def __init__(self, context) -> None:
+    def __init__(self, context, allowed: tuple[str, ...] = ("file://",)) -> None:
+        self.allowed = allowed
         self.page = context.new_page()
         self.problems: list[str] = []
         self.requests: list[str] = []
@@ -108,7 +110,7 @@ class Watched:
         dialog.dismiss()
 
     def _route(self, route) -> None:
-        if route.request.url.startswith("file://"):
+        if route.request.url.startswith(self.allowed):
             route.continue_()
         else:
             self.problems.append(f"request to {route.request.url}")
@@ -119,7 +121,7 @@ class Watched:
         return self.page
 
     def check(self) -> None:
-        outside = [u for u in self.requests if not u.startswith("file://")]
+        outside = [u for u in self.requests if not u.startswith(self.allowed)]
         assert not outside and not self.problems, (outside, self.problems)
 
 
@@ -234,6 +236,46 @@ def test_without_javascript_the_tables_and_details_are_all_there(launch, site) -
     assert page.locator("#group-1-table tr.details").first.is_visible()
     assert "run-1" in page.locator("#group-1-table tr.details").first.inner_text()
     w.check()
+
+
+def test_from_a_static_server_too(browser, site) -> None:
+    """Served over HTTP (Python's http.server on 127.0.0.1) the page works the same and asks for nothing the
+    folder lacks (a browser asks a server for /favicon.ico unless the page names an icon)."""
+    import functools
+    import http.server
+    import threading
+
+    missing: list[str] = []
+
+    class Handler(http.server.SimpleHTTPRequestHandler):
+        def log_message(self, *args) -> None:
+            pass
+
+        def send_error(self, code, *args, **kwargs):
+            missing.append(f"{code} {self.path}")
+            return super().send_error(code, *args, **kwargs)
+
+    folder = Path(site["url"].removeprefix("file://")).parent
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), functools.partial(Handler, directory=str(folder)))
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    base = f"http://127.0.0.1:{server.server_address[1]}/"
+    try:
+        w = Watched(browser, allowed=(base,))
+        with w.page.expect_request(lambda r: "favicon" in r.url, timeout=10_000) as icon:
+            page = w.open(base)
+        assert icon.value.url == base + "assets/favicon.svg"
+        page.locator("#group-1-table th[data-column=auprc] button").click()
+        assert page.locator("#group-1-table th[data-column=auprc]").get_attribute("aria-sort") == "descending"
+        for img in page.locator("img").all():
+            img.scroll_into_view_if_needed()
+        page.wait_for_function("[...document.images].every(i => i.complete && i.naturalWidth > 0)")
+        w.check()
+        w.page.close()
+    finally:
+        server.shutdown()
+        server.server_close()
+    assert not missing
 
 
 def test_the_watcher_catches_a_request_to_another_host(watched, tmp_path: Path) -> None:

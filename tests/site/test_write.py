@@ -26,7 +26,8 @@ def test_the_site_is_self_contained(runs_dir: Path, tmp_path: Path, parse_page) 
     site = tmp_path / "site"
     index = build(runs_dir, site, sources=[str(runs_dir)])
     files = sorted(p.relative_to(site).as_posix() for p in site.rglob("*") if p.is_file())
-    assert files == ["assets/leaderboard-noscript.css", "assets/leaderboard.css", "assets/leaderboard.js",
+    assert files == ["assets/favicon.svg", "assets/leaderboard-noscript.css", "assets/leaderboard.css",
+                     "assets/leaderboard.js",
                      "figures/group-1-latency.png", "figures/group-1-pr.png", "figures/group-2-latency.png",
                      "figures/group-2-pr.png", "index.html", MANIFEST]
     links = parse_page(index).links
@@ -36,6 +37,8 @@ def test_the_site_is_self_contained(runs_dir: Path, tmp_path: Path, parse_page) 
     for asset in ("assets/leaderboard.css", "assets/leaderboard-noscript.css", "assets/leaderboard.js"):
         text = (site / asset).read_text(encoding="utf-8")
         assert not re.search(r"https?:|url\(|@import|fetch\(|XMLHttpRequest", text), asset
+    icon = (site / "assets" / "favicon.svg").read_text(encoding="utf-8")  # its namespace URI names, fetches nothing
+    assert "<script" not in icon and not re.search(r"href|url\(", icon)
     for png in site.glob("figures/*.png"):
         assert png.read_bytes()[:8] == PNG
     html = index.read_text(encoding="utf-8")
