@@ -149,12 +149,11 @@ def _columns(table: pd.DataFrame) -> list[Column]:
             continue
         dtype = table[name].dtype
         numeric = pd.api.types.is_numeric_dtype(dtype) and not pd.api.types.is_bool_dtype(dtype)
-        interval = tuple(f"{name}{s}" for s in INTERVAL_SUFFIXES)
+        low, high = (f"{name}{s}" for s in INTERVAL_SUFFIXES)
         metric = M.METRICS.get(name)
         description = metric.description if metric else _DESCRIPTIONS.get(name, "")
         out.append(Column(name=name, numeric=numeric, first_ascending=default_ascending(name),
-                          description=description,
-                          interval=interval if interval[0] in bounds else None))  # type: ignore[arg-type]
+                          description=description, interval=(low, high) if low in bounds else None))
     return out
 
 
@@ -172,14 +171,31 @@ def _json(value: Any) -> str:
     return json.dumps(value, indent=2, sort_keys=True, ensure_ascii=False, default=str)
 
 
+def _mapping(value: Any) -> Mapping[str, Any]:
+    """``value`` when it is a JSON object, else ``{}`` (metadata is any JSON; the page never fails on it)."""
+    return value if isinstance(value, Mapping) else {}
+
+
 def _latency_rows(timings: Mapping[str, Any]) -> tuple[tuple[str, ...], ...]:
+    """The step and its parts (``timings.step_latency_ms``, ``timings.steps_ms.<part>``): a header row, then
+    one row per part with p50, p90, p99 and mean (ms); empty when none is recorded."""
+    steps = _mapping(timings.get("steps_ms"))
     parts = [("step", timings.get("step_latency_ms"))]
-    parts += [(p, (timings.get("steps_ms") or {}).get(p)) for p in LATENCY_PARTS]
-    parts += [(str(p), v) for p, v in (timings.get("steps_ms") or {}).items() if p not in LATENCY_PARTS]
+    parts += [(p, steps.get(p)) for p in LATENCY_PARTS]
+    parts += [(str(p), v) for p, v in steps.items() if p not in LATENCY_PARTS]
     stats = ("p50", "p90", "p99", "mean")
-    rows = [(p, *(UNDEFINED if not isinstance(v, Mapping) or v.get(s) is None else format(float(v[s]), FLOAT_FORMAT)
-                  for s in stats)) for p, v in parts if isinstance(v, Mapping) and v]
+    rows = [(p, *(_ms(v.get(s)) for s in stats)) for p, v in parts if isinstance(v, Mapping) and v]
     return (("part", *stats), *rows) if rows else ()
+
+
+def _ms(value: Any) -> str:
+    """A latency from a report's metadata as shown: a number to :data:`FLOAT_FORMAT`, absent as ``-``, and
+    anything else (hand-edited metadata) as it was written, never dropped."""
+    if value is None:
+        return UNDEFINED
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return format(float(value), FLOAT_FORMAT)
+    return str(value)
 
 
 def _details(run: str, report: Report | None) -> tuple[Detail, ...]:
@@ -188,7 +204,7 @@ def _details(run: str, report: Report | None) -> tuple[Detail, ...]:
         return (Detail("report folder", folder), Detail("run", run),
                 Detail("report", "no single report: this row does not name one loaded run directory"))
     md = report.metadata
-    loc = md.get("localizer") or {}
+    loc = _mapping(md.get("localizer"))
     machine = md.get("machine") or {}
     out = [Detail("report folder", folder), Detail("run", run),
            Detail("localizer", " ".join(str(x) for x in (loc.get("name", report.localizer),
@@ -200,8 +216,13 @@ def _details(run: str, report: Report | None) -> tuple[Detail, ...]:
            Detail("protocol", _json(md.get("protocol") or {}), pre=True),
            Detail("placebench version", str(md.get("placebench_version", UNDEFINED))),
            Detail("machine", _json(machine), pre=True) if machine else Detail("machine", "not recorded")]
-    latency = _latency_rows(md.get("timings") or {})
+    timings = md.get("timings")
+    latency = _latency_rows(_mapping(timings))
     out.append(Detail("latency (ms)", rows=latency) if latency else Detail("latency (ms)", "not recorded"))
+    other = {k: v for k, v in _mapping(timings).items() if k not in ("step_latency_ms", "steps_ms")} \
+        if isinstance(timings, Mapping) else timings
+    if other:  # build time, throughput, wall time; or timings not in the usual form, shown as written
+        out.append(Detail("timings", _json(other), pre=True))
     if report.undefined:
         out.append(Detail("undefined metrics", "\n".join(f"{k}: {v}" for k, v in sorted(report.undefined.items())),
                           pre=True))

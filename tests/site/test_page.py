@@ -140,3 +140,20 @@ def test_row_details_come_from_the_report(runs_dir: Path) -> None:
     assert latency[1] == ("step", "4.000", "6.000", "-", "4.400") and latency[2][:2] == ("network", "2.400")
     without = next(r for r in group.rows if r.label.startswith("<script>"))
     assert {d.label: d.text for d in without.details}["latency (ms)"] == "not recorded"
+
+
+def test_odd_metadata_is_shown_as_written_never_a_crash(tmp_path: Path, make_run) -> None:
+    """Metadata is any JSON: a configuration that is a string, timings that are not objects."""
+    from placebench.report import Report
+
+    path = make_run(tmp_path / "runs", "odd", error_rate=0.1, seed=1)
+    report = Report.load(path)
+    timings = {"steps_ms": [1, 2], "step_latency_ms": {"p50": 2, "p99": "fast"}, "build_s": 1.5}
+    md = {**report.metadata, "localizer": {"name": "odd", "config": "fast=1"}, "timings": timings}
+    Report(report.queries, n_db=report.n_db, metadata=md, tolerance=report.tolerance).save(path)
+    runs = LB.load_runs([path])
+    group = build_groups(LB.build_table(runs), runs, sort="max_f1")[0]
+    details = {d.label: d for d in group.rows[0].details}
+    assert details["latency (ms)"].rows[1:] == (("step", "2.000", "-", "fast", "-"),)
+    assert '"build_s": 1.5' in details["timings"].text
+    assert details["localizer configuration"].text == '{\n  "config": "fast=1"\n}'
