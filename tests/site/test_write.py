@@ -179,3 +179,18 @@ def test_a_row_of_several_runs_lists_them_and_draws_each(runs_dir: Path, tmp_pat
     site = tmp_path / "site"
     write_site(runs, table, site, progress=False)
     assert (site / "figures" / "group-1-pr.png").read_bytes()[:8] == PNG
+
+
+def test_a_sweep_refuses_a_site_folder_of_other_files_before_any_cell_runs(tmp_path: Path) -> None:
+    from placebench.sweep.engine import EngineConfig
+    from placebench.sweep.runner import run_sweep
+    from placebench.sweep.spec import parse_spec
+
+    spec = parse_spec({"fixed": {"localizer": "random", "env_args": {"num_frames": 12, "image_size": [16, 16]}},
+                       "output": {"html": True}})
+    out = tmp_path / "sweep"
+    (out / "site").mkdir(parents=True)
+    (out / "site" / "notes.txt").write_text("mine\n")
+    with pytest.raises(SiteFolderError, match=r"notes\.txt"):
+        run_sweep(spec, out, EngineConfig(), progress=False)
+    assert sorted(p.name for p in out.iterdir()) == ["site"]  # no cell ran, no sweep.json
