@@ -1,4 +1,5 @@
-"""Packaging: the wheel carries the dataset manifests (placebench/_manifests) and the console script."""
+"""Packaging: the wheel carries the dataset manifests (placebench/_manifests), the leaderboard page's template
+and assets, and the console script."""
 
 from __future__ import annotations
 
@@ -39,6 +40,10 @@ def test_wheel_contains_manifests(tmp_path):
             assert member in names, f"{member} missing from {wheels[0].name}"
             assert json.loads(zf.read(member))["name"] == n
         assert "placebench/datasets/manifest.py" in names
+        from placebench.site.write import ASSETS, TEMPLATE  # the leaderboard page's package data
+
+        for name in (TEMPLATE, *ASSETS):
+            assert f"placebench/site/templates/{name}" in names, f"{name} missing from {wheels[0].name}"
         entry_points = next(n for n in names if n.endswith(".dist-info/entry_points.txt"))
         eps = zf.read(entry_points).decode()
         assert "placebench = placebench.cli.main:main" in eps
