@@ -57,7 +57,8 @@ def test_page_cells_are_the_csv_cells_in_the_csv_order(runs_dir: Path, parse_pag
         for cells, record in zip(table["rows"], expected):
             for column, cell in zip(table["columns"], cells):
                 assert cell["data-value"] == record[column], (group, column)
-                numeric = pd.api.types.is_numeric_dtype(table_dtypes[column])
+                dtype = table_dtypes[column]  # booleans (curve_complete) are text: True / False
+                numeric = pd.api.types.is_numeric_dtype(dtype) and not pd.api.types.is_bool_dtype(dtype)
                 assert cell["text"] == expected_text(record, column, numeric), (group, column)
                 if f"{column}_ci95_low" in bounds:
                     assert (cell["data-low"], cell["data-high"]) == (record[f"{column}_ci95_low"],
