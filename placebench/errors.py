@@ -73,6 +73,12 @@ class ReportError(PlacebenchError, ValueError):
     """A saved report is missing, truncated or inconsistent."""
 
 
+class ComparisonError(PlacebenchError, ValueError):
+    """Two runs cannot be compared query by query (``placebench compare``): they scored different queries,
+    against different ground truth or databases, or the metric is undefined for one of them; the message
+    names what differs."""
+
+
 class LocalizerError(PlacebenchError, RuntimeError):
     """A localizer broke the localizer protocol (found by ``placebench.testing.check_localizer``)."""
 
@@ -131,6 +137,18 @@ class ModelStateError(PlacebenchError, RuntimeError):
 
 class SyntheticConfigError(PlacebenchError, ValueError):
     """A synthetic-route parameter has a bad value (wrong type, out of range, inconsistent with another)."""
+
+
+class ThresholdError(PlacebenchError, ValueError):
+    """``placebench.testing.assert_scores`` got no threshold, or one that is not a finite number."""
+
+
+class ScaffoldError(PlacebenchError, ValueError):
+    """``placebench new-localizer`` got a name that cannot be a Python package or an entry-point name."""
+
+
+class ScaffoldExistsError(PlacebenchError, FileExistsError):
+    """``placebench new-localizer`` would write into a folder that already holds something (nothing is touched)."""
 
 
 class FolderLockedError(PlacebenchError, BlockingIOError):
