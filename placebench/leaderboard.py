@@ -303,7 +303,11 @@ def leaderboard(paths: Iterable[str | os.PathLike[str]], *, metrics: Sequence[st
 
 
 def to_markdown(table: pd.DataFrame, *, floatfmt: str = ".3f") -> str:
-    """A GitHub-flavoured markdown table (no dependency on ``tabulate``); NaN prints as ``-``."""
+    """A GitHub-flavoured markdown table (no dependency on ``tabulate``); NaN prints as ``-``. Text cells are
+    :func:`~placebench.display.printable` (a newline, carriage return or terminal escape in a name is shown
+    escaped) and ``|`` is escaped."""
+    from placebench.display import printable
+
     def cell(v: Any) -> str:
         if v is None:
             return "?"
@@ -311,7 +315,7 @@ def to_markdown(table: pd.DataFrame, *, floatfmt: str = ".3f") -> str:
             return "yes" if v else "no"
         if isinstance(v, float):
             return "-" if math.isnan(v) else format(v, floatfmt)
-        return str(v).replace("|", "\\|").replace("\n", " ")
+        return printable(v).replace("|", "\\|")
 
     header = [str(c) for c in table.columns]
     body = [[cell(v) for v in row] for row in table.itertuples(index=False)]
@@ -320,6 +324,19 @@ def to_markdown(table: pd.DataFrame, *, floatfmt: str = ".3f") -> str:
              "|" + "|".join("---:" if num else "---" for num in numeric) + "|"]
     lines += ["| " + " | ".join(r) + " |" for r in body]
     return "\n".join(lines) + "\n"
+
+
+def to_csv(table: pd.DataFrame) -> str:
+    """The table as CSV (RFC 4180 quoting: a cell holding a comma or a quote is quoted, its quotes doubled),
+    text cells :func:`~placebench.display.printable`: a name holding a comma, a quote, a newline or a terminal
+    escape stays in its one cell and is shown escaped, so every row is one line."""
+    from placebench.display import printable
+
+    text = table.copy()
+    for col in text.columns:
+        if not pd.api.types.is_numeric_dtype(text[col]):
+            text[col] = [v if isinstance(v, float) and math.isnan(v) else printable(v) for v in text[col]]
+    return text.to_csv(index=False, lineterminator="\n")
 
 
 class _CallableModule(types.ModuleType):
@@ -338,4 +355,4 @@ sys.modules[__name__].__class__ = _CallableModule
 __all__ = ["DEFAULT_METRICS", "DEFAULT_SORT", "SkippedRunWarning", "build_table", "check_complete",
            "check_metric_selection", "default_ascending", "find_runs",
            "leaderboard",
-           "load_runs", "to_markdown"]
+           "load_runs", "to_csv", "to_markdown"]

@@ -2,10 +2,10 @@
 and accuracy against latency (a metric against the median step latency, ``step_ms_p50``).
 
 Curves and points are labelled ``"<rank>. <label>"``, the rank being the row's in the page's first order, so
-a reader finds a curve's row in the table. Every text that comes from a report (names, dataset, ground truth)
-is drawn literally: mathtext is switched off on it (a ``$`` in a localizer's name shows as ``$``), and TeX is
-never used. A run without the plotted numbers is not drawn and the caption says which runs are missing;
-when no run has them the figure is absent and the page says why.
+a reader finds a curve's row in the table. Every text is drawn literally (:func:`placebench.plots.plain_text`:
+no mathtext, no TeX; a ``$`` in a localizer's name shows as ``$``); a log axis labels its ticks as plain
+numbers. A run without the plotted numbers is not drawn and the caption says which runs are missing; when no
+run has them the figure is absent and the page says why.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from typing import Any
 import pandas as pd
 
 from placebench.atomic import atomic_path
+from placebench.plots import plain_text
 from placebench.report import Report
 
 __all__ = ["FigureFile", "accuracy_latency_figure", "group_figures", "pr_figure"]
@@ -41,15 +42,6 @@ class FigureFile:
     height: int = 0
 
 
-def _literal(ax: Any) -> None:
-    """No mathtext in the texts that come from reports: the title and the legend entries."""
-    ax.title.set_parse_math(False)
-    legend = ax.get_legend()
-    if legend is not None:
-        for text in legend.get_texts():
-            text.set_parse_math(False)
-
-
 def _figure(width: float, height: float) -> Any:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -67,6 +59,7 @@ def _save(fig: Any, path: Path) -> dict[str, int]:
     return {"width": round(width), "height": round(height)}
 
 
+@plain_text
 def pr_figure(members: Sequence[tuple[str, Sequence[Report]]], *, title: str, colors: Mapping[str, str],
               recall: str = "standard") -> Any:
     """The PR curves of one group's rows (``(label, reports)``), legend to the right.
@@ -83,7 +76,6 @@ def pr_figure(members: Sequence[tuple[str, Sequence[Report]]], *, title: str, co
         fig = _figure(7.5, max(3.8, 0.19 * lines + 1.0))
         ax = fig.add_subplot()
         draw_pr_curves(ax, single, recall=recall, title=title, colors=colors, legend="right")
-        _literal(ax)
         return fig
     attr, xlabel = _RECALLS[recall]
     entries = [f"{shown} ({len(reports)} runs)" if len(reports) > 1 else shown
@@ -102,10 +94,10 @@ def pr_figure(members: Sequence[tuple[str, Sequence[Report]]], *, title: str, co
     ax.grid(True, alpha=0.3)
     ax.set_title(title, fontsize="medium")
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small", frameon=False, borderaxespad=0.0)
-    _literal(ax)
     return fig
 
 
+@plain_text
 def accuracy_latency_figure(points: Sequence[tuple[str, float, float, tuple[float, float] | None]], *,
                             metric: str, title: str, colors: Mapping[str, str]) -> Any:
     """``metric`` (y) against the median step latency in ms (x, log scale when it spans more than 20x) of
@@ -124,7 +116,11 @@ def accuracy_latency_figure(points: Sequence[tuple[str, float, float, tuple[floa
             ax.plot([x], [y], "o", markersize=7, label=shown, **style)
     xs = [p[1] for p in points]
     if xs and min(xs) > 0 and max(xs) / min(xs) > 20:
-        ax.set_xscale("log")
+        from matplotlib.ticker import FuncFormatter, NullFormatter
+
+        ax.set_xscale("log")  # ticks as plain numbers (0.1, 1, 10): under plain text, 10^k would print raw
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_xlabel("median step latency (ms), lower is better")
     ax.set_ylabel(metric)
     ax.grid(True, alpha=0.3)
@@ -132,7 +128,6 @@ def accuracy_latency_figure(points: Sequence[tuple[str, float, float, tuple[floa
     if points:
         ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small", frameon=False,
                   borderaxespad=0.0, numpoints=1)
-    _literal(ax)
     return fig
 
 
@@ -152,6 +147,7 @@ def _metric_for(table: pd.DataFrame, sort: str) -> str | None:
     return "max_f1" if "max_f1" in table.columns else None
 
 
+@plain_text
 def group_figures(table: pd.DataFrame, runs: Sequence[tuple[Path | str, Report]], folder: Path, *,
                   group: str, stem: str, sort: str, recall: str = "standard") -> list[FigureFile]:
     """Write the PR and accuracy-vs-latency PNGs of ``group`` into ``folder`` (as ``<stem>-pr.png`` and

@@ -11,8 +11,8 @@ every string); this module decides what the page says:
 - a column ``X`` with companions ``X_ci95_low`` and ``X_ci95_high`` (a mean and its 95% interval) shows
   ``mean [low, high]`` in one cell (as the markdown table: ``0.838 [0.77, 0.90]``); the three raw numbers
   stay in the cell's data (``value``, ``low``, ``high``).
-- every cell keeps :attr:`Cell.value`, the cell's text in the table's CSV (``DataFrame.to_csv``, what
-  ``placebench leaderboard --format csv`` prints), so the page sorts on, and can be checked against, exactly
+- every cell keeps :attr:`Cell.value`, the cell's text in the table's CSV (:func:`placebench.leaderboard.to_csv`,
+  what ``placebench leaderboard --format csv`` prints), so the page sorts on, and can be checked against, exactly
   the CSV's numbers; the shown text rounds numbers as :func:`placebench.leaderboard.to_markdown` does
   (``.3f``) and shows an undefined number (an empty CSV cell) as ``-`` with its reason when the report gives one.
 - each row has its details from the report its ``run`` names (the first of the runs it averages, all of
@@ -34,7 +34,7 @@ from typing import Any
 import pandas as pd
 
 from placebench import metrics as M
-from placebench.leaderboard import LATENCY_COLUMNS, LATENCY_PARTS, default_ascending
+from placebench.leaderboard import LATENCY_COLUMNS, LATENCY_PARTS, default_ascending, to_csv
 from placebench.report import Report
 
 __all__ = ["GROUP_COLUMNS", "INTERVAL_SUFFIXES", "Cell", "Column", "Detail", "Group", "Row", "build_groups",
@@ -116,9 +116,9 @@ class Group:
 
 
 def csv_cells(table: pd.DataFrame) -> list[list[str]]:
-    """The table's CSV (``placebench leaderboard --format csv``), header first, as lists of cell strings."""
-    text = table.to_csv(index=False, lineterminator="\n")
-    return list(csv.reader(io.StringIO(text)))
+    """The table's CSV (:func:`placebench.leaderboard.to_csv`, what ``placebench leaderboard --format csv``
+    prints: text cells :func:`~placebench.display.printable`), header first, as lists of cell strings."""
+    return list(csv.reader(io.StringIO(to_csv(table))))
 
 
 def _number_text(value: str) -> str:
