@@ -1,8 +1,10 @@
 """The page's figures, one pair per comparable group: the PR curves (:func:`placebench.plots.draw_pr_curves`)
-and accuracy against latency (a metric against the median step latency, ``step_ms_p50``).
+and accuracy against latency (:func:`placebench.plots.draw_accuracy_latency`: a metric against the median
+step latency, ``step_ms_p50``), as in ``placebench leaderboard --plot``.
 
-Curves and points are labelled ``"<rank>. <label>"``, the rank being the row's in the page's first order, so
-a reader finds a curve's row in the table. Every text is drawn literally (:func:`placebench.plots.plain_text`:
+Curves and points are labelled ``"#<rank> <label>"`` (points marked ``#<rank>``), the rank being the row's
+in the page's first order, so a reader finds a curve's row in the table; a row of several runs draws each
+run's curve, its legend giving the row's means. Every text is drawn literally (:func:`placebench.plots.plain_text`:
 no mathtext, no TeX; a ``$`` in a localizer's name shows as ``$``); a log axis labels its ticks as plain
 numbers. A run without the plotted numbers is not drawn and the caption says which runs are missing; when no
 run has them the figure is absent and the page says why.
@@ -61,73 +63,39 @@ def _save(fig: Any, path: Path) -> dict[str, int]:
 
 @plain_text
 def pr_figure(members: Sequence[tuple[str, Sequence[Report]]], *, title: str, colors: Mapping[str, str],
-              recall: str = "standard") -> Any:
-    """The PR curves of one group's rows (``(label, reports)``), legend to the right.
+              recall: str = "standard", stats: Mapping[str, tuple[float, float]] | None = None) -> Any:
+    """The PR curves of one group's rows (``(label, reports)``), legend to the right
+    (:func:`placebench.plots.draw_pr_curves`): a row of several runs draws each run's curve in its colour,
+    the first labelled, with the row's mean ``(max F1, AUPRC)`` from ``stats``."""
+    from placebench.plots import _text_size, draw_pr_curves, legend_entries
 
-    Rows of one run each: :func:`placebench.plots.draw_pr_curves` (the legend gives each run's max F1 and
-    AUPRC). A row that averages several runs draws each of its runs' curves in the row's colour, one legend
-    entry saying how many (a mean has no PR curve of its own; its numbers are in the table).
-    """
-    from placebench.plots import _RECALLS, _text_size, draw_pr_curves, fit_labels, legend_entries
-
-    if all(len(reports) == 1 for _, reports in members):
-        single = [(label, reports[0]) for label, reports in members]
-        lines = _text_size(legend_entries(single, recall=recall))[1]
-        fig = _figure(7.5, max(3.8, 0.19 * lines + 1.0))
-        ax = fig.add_subplot()
-        draw_pr_curves(ax, single, recall=recall, title=title, colors=colors, legend="right")
-        return fig
-    attr, xlabel = _RECALLS[recall]
-    entries = [f"{shown} ({len(reports)} runs)" if len(reports) > 1 else shown
-               for shown, (_, reports) in zip(fit_labels([label for label, _ in members]), members)]
-    fig = _figure(7.5, max(3.8, 0.19 * _text_size(entries)[1] + 1.0))
-    ax = fig.add_subplot()
-    for (label, reports), entry in zip(members, entries):
-        for j, report in enumerate(reports):
-            curve = report.pr_curve()
-            ax.plot(getattr(curve, attr), curve.precision, linewidth=1.3, alpha=1.0 if len(reports) == 1 else 0.6,
-                    label=entry if j == 0 else "_nolegend_", **({"color": colors[label]} if label in colors else {}))
-    ax.set_xlim(-0.02, 1.02)
-    ax.set_ylim(-0.02, 1.05)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel("precision")
-    ax.grid(True, alpha=0.3)
-    ax.set_title(title, fontsize="medium")
-    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small", frameon=False, borderaxespad=0.0)
+    first = [(label, reports[0]) for label, reports in members]
+    lines = _text_size(legend_entries(first, recall=recall, stats=stats))[1]
+    fig = _figure(7.5, max(3.8, 0.19 * lines + 1.0))
+    draw_pr_curves(fig.add_subplot(), first, recall=recall, title=title, colors=colors, legend="right",
+                   stats=stats, more={label: reports[1:] for label, reports in members if len(reports) > 1})
     return fig
 
 
 @plain_text
-def accuracy_latency_figure(points: Sequence[tuple[str, float, float, tuple[float, float] | None]], *,
-                            metric: str, title: str, colors: Mapping[str, str]) -> Any:
-    """``metric`` (y) against the median step latency in ms (x, log scale when it spans more than 20x) of
-    one group's runs: ``(label, latency_ms, value, interval or None)``; an interval draws an error bar."""
-    from placebench.plots import fit_labels
+def accuracy_latency_figure(rows: pd.DataFrame, labels: Sequence[str], *, metric: str, title: str,
+                            colors: Mapping[str, str]) -> Any:
+    """``metric`` against the median step latency of one group's rows
+    (:func:`placebench.plots.draw_accuracy_latency`: the 95% interval as an error bar where the table has
+    one, the Pareto front dashed, each point marked with its rank), with a legend naming the rows."""
+    from matplotlib.lines import Line2D
 
-    fig = _figure(7.5, max(3.6, 0.19 * len(points) + 1.2))
+    from placebench.plots import draw_accuracy_latency, fit_labels
+
+    fig = _figure(7.5, max(3.6, 0.19 * len(labels) + 1.2))
     ax = fig.add_subplot()
-    labels = fit_labels([p[0] for p in points])
-    for (label, x, y, interval), shown in zip(points, labels):
-        style = {"color": colors[label]} if label in colors else {}
-        if interval is not None:
-            ax.errorbar([x], [y], yerr=[[y - interval[0]], [interval[1] - y]], fmt="o", capsize=3, label=shown,
-                        **style)
-        else:
-            ax.plot([x], [y], "o", markersize=7, label=shown, **style)
-    xs = [p[1] for p in points]
-    if xs and min(xs) > 0 and max(xs) / min(xs) > 20:
-        from matplotlib.ticker import FuncFormatter, NullFormatter
-
-        ax.set_xscale("log")  # ticks as plain numbers (0.1, 1, 10): under plain text, 10^k would print raw
-        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
-        ax.xaxis.set_minor_formatter(NullFormatter())
-    ax.set_xlabel("median step latency (ms), lower is better")
-    ax.set_ylabel(metric)
-    ax.grid(True, alpha=0.3)
-    ax.set_title(title, fontsize="medium")
-    if points:
-        ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small", frameon=False,
-                  borderaxespad=0.0, numpoints=1)
+    draw_accuracy_latency(ax, rows, list(labels), metric=metric, colors=colors, title=title,
+                          marks=[f"#{r}" for r in rows["rank"]])
+    handles = [Line2D([], [], marker="o", linestyle="", color=colors.get(label)) for label in labels]
+    legend = ax.legend(handles, fit_labels(list(labels)), loc="upper left", bbox_to_anchor=(1.02, 1.0),
+                       fontsize="small", frameon=False, borderaxespad=0.0)
+    for text in legend.get_texts():
+        text.set_parse_math(False)
     return fig
 
 
@@ -154,32 +122,36 @@ def group_figures(table: pd.DataFrame, runs: Sequence[tuple[Path | str, Report]]
     ``<stem>-latency.png``); returns what the page shows for each (file relative to ``folder.parent``)."""
     import matplotlib
 
+    from placebench.leaderboard import row_members
     from placebench.plots import run_labels
 
     by_dir = {str(d): r for d, r in runs}
-    rows = table.assign(plot_label=run_labels(table))
+    counts = table["runs"] if "runs" in table.columns else [1] * len(table)
+    names = [label if n <= 1 else f"{label} ({n} runs)" for label, n in zip(run_labels(table), counts)]
+    rows = table.assign(plot_label=[f"#{r} {label}" for r, label in zip(table["rank"], names)])
     rows = rows[rows["group"] == group]
     cycle = list(matplotlib.rcParams["axes.prop_cycle"].by_key()["color"])
-    labels = [f"{r['rank']}. {r['plot_label']}" for _, r in rows.iterrows()]
+    labels = list(rows["plot_label"])
     colors = {label: cycle[k % len(cycle)] for k, label in enumerate(labels)}
     first = rows.iloc[0]
     title = f"{group}: {first['ground_truth']}, protocol {first['protocol']}"
     out: list[FigureFile] = []
 
-    from placebench.site.page import row_runs
-
-    members, without = [], []
-    for label, (_, r) in zip(labels, rows.iterrows()):
-        reports = [by_dir[m] for m in row_runs(table, str(r["run"])) if m in by_dir]
-        if reports:
-            members.append((label, reports))
-        else:
+    members, without, stats = [], [], {}
+    for label, (i, r) in zip(labels, rows.iterrows()):
+        reports = [by_dir[m] for m in row_members(table, str(r["run"])) if m in by_dir]
+        if not reports:
             without.append(label)
+            continue
+        members.append((label, reports))
+        if len(reports) > 1:  # the legend shows the row's means, not its first run's numbers
+            pair = ("max_f1", "auprc") if recall == "standard" else ("max_f1_paper", "auprc_paper")
+            stats[label] = tuple(float(table.at[i, n]) if n in table.columns else math.nan for n in pair)
     name = f"{stem}-pr.png"
     if members:
-        size = _save(pr_figure(members, title=title, colors=colors, recall=recall), folder / name)
+        size = _save(pr_figure(members, title=title, colors=colors, recall=recall, stats=stats), folder / name)
         out.append(FigureFile(title="Precision-recall curves", file=f"{folder.name}/{name}",
-                              alt=f"Precision-recall curves of the {len(members)} runs of group {group}",
+                              alt=f"Precision-recall curves of the {len(members)} rows of group {group}",
                               caption=("Not drawn (no loaded report): " + ", ".join(without)) if without else "",
                               **size))
     else:
@@ -193,6 +165,22 @@ def group_figures(table: pd.DataFrame, runs: Sequence[tuple[Path | str, Report]]
         out.append(FigureFile(title=title_l, file=None, alt="",
                               missing=f"the table has no {'metric' if metric is None else LATENCY_COLUMN} column"))
         return out
+    skipped = []
+    for label, (_, r) in zip(labels, rows.iterrows()):
+        if _number(r[LATENCY_COLUMN]) is None:
+            skipped.append(f"{label} (no step latency recorded)")
+        elif _number(r[metric]) is None:
+            skipped.append(f"{label} ({metric} undefined)")
+    if len(skipped) == len(rows):
+        out.append(FigureFile(title=title_l, file=None, alt="",
+                              missing=f"no run of this group has both {metric} and a recorded step latency"))
+        return out
+    fig = accuracy_latency_figure(rows, labels, metric=metric, title=f"{group}: ", colors=colors)
+    size = _save(fig, folder / name)
+    out.append(FigureFile(title=title_l, file=f"{folder.name}/{name}",
+                          alt=f"{metric} against median step latency of the rows of group {group}",
+                          caption=("Not plotted: " + "; ".join(skipped)) if skipped else "", **size))
+    return out
     low, high = f"{metric}_ci95_low", f"{metric}_ci95_high"
     points, skipped = [], []
     for label, (_, r) in zip(labels, rows.iterrows()):

@@ -34,18 +34,24 @@ from typing import Any
 import pandas as pd
 
 from placebench import metrics as M
-from placebench.leaderboard import LATENCY_COLUMNS, LATENCY_PARTS, default_ascending, to_csv
+from placebench.leaderboard import (
+    LATENCY_COLUMNS,
+    LATENCY_PARTS,
+    default_ascending,
+    format_interval,
+    row_members,
+    to_csv,
+)
 from placebench.report import Report
 
 __all__ = ["GROUP_COLUMNS", "INTERVAL_SUFFIXES", "Cell", "Column", "Detail", "Group", "Row", "build_groups",
-           "csv_cells", "row_runs"]
+           "csv_cells"]
 
 #: the columns that describe a comparable group, shown above its table when one value fits all its rows
 GROUP_COLUMNS: tuple[str, ...] = ("group", "dataset", "fingerprint", "ground_truth", "protocol")
 #: ``X_ci95_low`` / ``X_ci95_high`` beside a column ``X``: its 95% interval, shown in ``X``'s cell
 INTERVAL_SUFFIXES: tuple[str, str] = ("_ci95_low", "_ci95_high")
 FLOAT_FORMAT = ".3f"
-BOUND_FORMAT = ".2f"
 UNDEFINED = "-"
 
 
@@ -132,11 +138,12 @@ def _number_text(value: str) -> str:
 
 
 def _interval_text(value: str, low: str, high: str) -> str:
-    """``mean [low, high]`` (the mean as :data:`FLOAT_FORMAT`, the bounds as :data:`BOUND_FORMAT`, as the
-    markdown table prints them); the mean alone when a bound is undefined, ``-`` when the mean is."""
-    if value == "" or low == "" or high == "" or _number_text(value) == UNDEFINED:
-        return _number_text(value)
-    return f"{_number_text(value)} [{format(float(low), BOUND_FORMAT)}, {format(float(high), BOUND_FORMAT)}]"
+    """``mean [low, high]`` as the markdown table prints it (:func:`placebench.leaderboard.format_interval`:
+    ``0.838 [0.77, 0.90]``); the mean alone when a bound is undefined, ``-`` when the mean is."""
+    def number(text: str) -> float:
+        return math.nan if text == "" else float(text)
+
+    return format_interval(number(value), number(low), number(high), floatfmt=FLOAT_FORMAT)
 
 
 def _columns(table: pd.DataFrame) -> list[Column]:
@@ -231,12 +238,6 @@ def _details(run: str, report: Report | None) -> tuple[Detail, ...]:
     return tuple(out)
 
 
-def row_runs(table: pd.DataFrame, run: str) -> list[str]:
-    """The run directories folded into the row whose ``run`` column is ``run``: the table's
-    ``attrs["members"]`` record when it has one (a leaderboard row averaging several runs), else ``[run]``."""
-    return list((table.attrs.get("members") or {}).get(str(run), [str(run)]))
-
-
 def build_groups(table: pd.DataFrame, runs: Sequence[tuple[Path | str, Report]], *, sort: str,
                  ascending: bool | None = None) -> list[Group]:
     """The page's groups from a :func:`placebench.leaderboard.build_table` DataFrame and the
@@ -267,7 +268,7 @@ def build_groups(table: pd.DataFrame, runs: Sequence[tuple[Path | str, Report]],
         rows = []
         for i, record in members:
             run = record[index["run"]] if "run" in index else ""
-            member_runs = row_runs(table, run) if run else []
+            member_runs = row_members(table, run) if run else []
             reports = [by_dir[m] for m in member_runs if m in by_dir]
             report = reports[0] if len(reports) == 1 else None  # one report: its undefined reasons apply
             cells = []

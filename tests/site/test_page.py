@@ -78,30 +78,28 @@ def test_the_groups_key_is_stated_once_above_the_table(runs_dir: Path) -> None:
 
 
 def test_interval_columns_show_mean_and_bounds_in_one_cell(runs_dir: Path) -> None:
-    """The fair-comparison columns (a mean, ``_ci95_low``/``_ci95_high``, ``_std``): one cell per mean,
-    ``mean [low, high]``, the raw numbers kept for sorting; a column without both bounds stays as it is."""
+    """The leaderboard's mean, ``_ci95_low``/``_ci95_high`` and ``_std`` columns: one cell per mean,
+    ``mean [low, high]`` as the markdown table prints it, the raw numbers kept for sorting; ``_std``, ``runs``
+    and ``duplicates`` are columns of their own; a column without both bounds stays as it is."""
     runs = LB.load_runs([runs_dir])
-    table = LB.build_table(runs)
-    mean = table.columns.get_loc("max_f1")
-    table.insert(mean + 1, "max_f1_ci95_low", table["max_f1"] - 0.05)
-    table.insert(mean + 2, "max_f1_ci95_high", [0.99, math.nan, 0.9, 0.95])
-    table.insert(mean + 3, "max_f1_std", 0.02)
-    table.insert(mean + 4, "auprc_ci95_low", 0.1)  # no _ci95_high: not an interval, an ordinary column
-    table["runs"] = 3
+    table = LB.build_table(runs, bootstrap=200)
+    assert {"max_f1_ci95_low", "max_f1_ci95_high", "max_f1_std", "runs", "duplicates"} <= set(table.columns)
+    table.loc[1, "max_f1_ci95_high"] = math.nan  # an undefined bound: the mean alone, never a made-up interval
+    table["auprc_ci95_low_only"] = 0.1
     group = build_groups(table, runs, sort="max_f1")[0]
     names = [c.name for c in group.columns]
     assert "max_f1_ci95_low" not in names and "max_f1_ci95_high" not in names
-    assert {"max_f1_std", "auprc_ci95_low", "runs"} <= set(names)
+    assert {"max_f1_std", "runs", "duplicates", "auprc_ci95_low_only"} <= set(names)
     col = names.index("max_f1")
     assert group.columns[col].interval == ("max_f1_ci95_low", "max_f1_ci95_high")
     first = group.rows[0].cells[col]
-    low = table.loc[0, "max_f1_ci95_low"]
-    assert first.text == f"{table.loc[0, 'max_f1']:.3f} [{low:.2f}, 0.99]"  # as the markdown table prints it
-    assert float(first.value) == table.loc[0, "max_f1"] and float(first.low) == low and first.high == "0.99"
-    second = group.rows[1].cells[col]  # an undefined bound: the mean alone, never a made-up interval
-    assert second.high == "" and "[" not in second.text
+    mean, low, high = (float(table.loc[0, c]) for c in ("max_f1", "max_f1_ci95_low", "max_f1_ci95_high"))
+    assert first.text == f"{mean:.3f} [{low:.2f}, {high:.2f}]" == LB.format_interval(mean, low, high)
+    assert (float(first.value), float(first.low), float(first.high)) == (mean, low, high)
+    second = group.rows[1].cells[col]
+    assert second.high == "" and second.text == f"{float(table.loc[1, 'max_f1']):.3f}"
     html = render_page([group], {group.id: []}, runs=["r"], sources=["r"], built=pd.Timestamp("2026-01-01", tz="UTC"))
-    assert f'data-low="{first.low}" data-high="0.99"' in html
+    assert f'data-value="{first.value}" data-low="{first.low}" data-high="{first.high}"' in html
 
 
 def test_report_text_is_escaped(runs_dir: Path, tmp_path: Path) -> None:

@@ -97,25 +97,28 @@ def test_a_manifest_never_deletes_outside_the_site(runs_dir: Path, tmp_path: Pat
 
 
 def test_figure_text_from_reports_is_drawn_literally(tmp_path: Path, make_run) -> None:
-    """A ``$`` in a name never starts mathtext: the figures' report texts have it switched off."""
+    """A ``$`` in a name never starts mathtext: the figures' texts are plain; a row of two runs draws both
+    curves under one legend entry giving the row's means."""
     from placebench.site.figures import accuracy_latency_figure, pr_figure
 
     root = tmp_path / "runs"
     make_run(root, "cash$money$", error_rate=0.1, seed=1)
     runs = LB.load_runs([root])
-    fig = pr_figure([("1. cash$money$", [runs[0][1]])], title="t$x$", colors={})
+    table = LB.build_table(runs, bootstrap=50)
+    fig = pr_figure([("#1 cash$money$", [runs[0][1]])], title="t$x$", colors={})
     fig.savefig(tmp_path / "pr.png")
     ax = fig.axes[0]
     texts = [ax.title, *ax.get_legend().get_texts()]
-    assert texts[1].get_text().startswith("1. cash$money$") and not any(t.get_parse_math() for t in texts)
-    fig = accuracy_latency_figure([("1. cash$money$", 2.0, 0.5, (0.4, 0.6))], metric="max_f1", title="a$b$",
-                                  colors={})
+    assert texts[1].get_text().startswith("#1 cash$money$") and not any(t.get_parse_math() for t in texts)
+    fig = accuracy_latency_figure(table, ["#1 cash$money$"], metric="max_f1", title="a$b$: ", colors={})
     fig.savefig(tmp_path / "lat.png")
-    assert not fig.axes[0].get_legend().get_texts()[0].get_parse_math()
-    fig = pr_figure([("1. cash$money$", [runs[0][1], runs[0][1]])], title="t", colors={})  # a row of 2 runs
+    legend = fig.axes[0].get_legend().get_texts()
+    assert legend[0].get_text() == "#1 cash$money$" and not legend[0].get_parse_math()
+    fig = pr_figure([("#1 cash$money$", [runs[0][1], runs[0][1]])], title="t", colors={},
+                    stats={"#1 cash$money$": (0.5, 0.25)})  # a row of 2 runs
     fig.savefig(tmp_path / "pr2.png")
     legend = fig.axes[0].get_legend().get_texts()
-    assert [t.get_text() for t in legend] == ["1. cash$money$ (2 runs)"] and not legend[0].get_parse_math()
+    assert [t.get_text() for t in legend] == ["#1 cash$money$ (max F1 0.50, AUPRC 0.25)"]
     assert len(fig.axes[0].lines) == 2
 
 
@@ -131,7 +134,7 @@ def test_a_figure_without_data_is_absent_and_the_page_says_why(tmp_path: Path, m
 
 def test_a_run_without_latency_is_named_under_the_plot(runs_dir: Path, tmp_path: Path) -> None:
     html = build(runs_dir, tmp_path / "site").read_text(encoding="utf-8")
-    assert "Not plotted: 2. &lt;script&gt;alert(1)&lt;/script&gt; (no step latency recorded)" in html
+    assert "Not plotted: #2 &lt;script&gt;alert(1)&lt;/script&gt; (no step latency recorded)" in html
 
 
 def test_sweep_spec_output_html(tmp_path: Path) -> None:
