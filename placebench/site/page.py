@@ -13,8 +13,9 @@ every string); this module decides what the page says:
   stay in the cell's data (``value``, ``low``, ``high``).
 - every cell keeps :attr:`Cell.value`, the cell's text in the table's CSV (:func:`placebench.leaderboard.to_csv`,
   what ``placebench leaderboard --format csv`` prints), so the page sorts on, and can be checked against, exactly
-  the CSV's numbers; the shown text rounds numbers as :func:`placebench.leaderboard.to_markdown` does
-  (``.3f``) and shows an undefined number (an empty CSV cell) as ``-`` with its reason when the report gives one.
+  the CSV's numbers; the shown text is :func:`placebench.leaderboard.to_markdown`'s (numbers to ``.3f``,
+  booleans ``yes``/``no``), an undefined number (an empty CSV cell) ``-`` with its reason when the report
+  gives one.
 - each row has its details from the report its ``run`` names (the first of the runs it averages, all of
   which are listed): localizer configuration, environment, placebench version, machine, latency parts, why
   a metric is undefined, the report's folder name.
@@ -52,6 +53,7 @@ GROUP_COLUMNS: tuple[str, ...] = ("group", "dataset", "fingerprint", "ground_tru
 #: ``X_ci95_low`` / ``X_ci95_high`` beside a column ``X``: its 95% interval, shown in ``X``'s cell
 INTERVAL_SUFFIXES: tuple[str, str] = ("_ci95_low", "_ci95_high")
 FLOAT_FORMAT = ".3f"
+_BOOLEAN_TEXT = {"True": "yes", "False": "no"}
 UNDEFINED = "-"
 
 
@@ -66,6 +68,7 @@ class Column:
     first_ascending: bool
     description: str = ""
     interval: tuple[str, str] | None = None
+    boolean: bool = False
 
 
 @dataclass(frozen=True)
@@ -160,7 +163,8 @@ def _columns(table: pd.DataFrame) -> list[Column]:
         metric = M.METRICS.get(name)
         description = metric.description if metric else _DESCRIPTIONS.get(name, "")
         out.append(Column(name=name, numeric=numeric, first_ascending=default_ascending(name),
-                          description=description, interval=(low, high) if low in bounds else None))
+                          description=description, interval=(low, high) if low in bounds else None,
+                          boolean=pd.api.types.is_bool_dtype(dtype)))
     return out
 
 
@@ -281,6 +285,8 @@ def build_groups(table: pd.DataFrame, runs: Sequence[tuple[Path | str, Report]],
                                       reason=reason))
                 elif col.numeric:
                     cells.append(Cell(text=_number_text(value), value=value, reason=reason))
+                elif col.boolean:  # as the markdown table prints it; the CSV's True / False stays the value
+                    cells.append(Cell(text=_BOOLEAN_TEXT.get(value, value), value=value))
                 else:
                     cells.append(Cell(text=value, value=value))
             label = str(table.iloc[i]["localizer"]) if "localizer" in table.columns else run

@@ -24,8 +24,11 @@ def csv_records(path: Path) -> tuple[list[str], list[dict[str, str]]]:
 
 def expected_text(record: dict[str, str], column: str, numeric: bool) -> str:
     """What the page shows for a CSV cell: the markdown table's text (``.3f``; ``mean [low, high]`` with
-    ``.2f`` bounds for a column with a 95% interval; ``-`` when undefined; integers and text as written)."""
+    ``.2f`` bounds for a column with a 95% interval; ``-`` when undefined; booleans yes/no; integers and text
+    as written)."""
     raw = record[column]
+    if raw in ("True", "False") and not numeric:  # a boolean column (curve_complete)
+        return {"True": "yes", "False": "no"}[raw]
     if not numeric:
         return raw
     if raw == "":
