@@ -300,9 +300,7 @@ def build_table(runs: Sequence[tuple[Path | str, Report]], *, metrics: Sequence[
     if sort not in columns:
         raise UnknownNameError("sort column", sort, [c for c in columns if c not in ("note", "run")])
     if ascending is None:
-        lower_first = (*ID_COLUMNS, "run", *LATENCY_COLUMNS)
-        base = next((n for n in names for suffix in STAT_SUFFIXES[1:] if sort == n + suffix), sort)
-        ascending = not M.METRICS[base].higher_is_better if base in M.METRICS else base in lower_first
+        ascending = default_ascending(sort)
     table = table.sort_values(["group", sort], ascending=[True, ascending], na_position="last", kind="stable")
     table["rank"] = table.groupby("group", sort=False).cumcount() + 1
     out = table[columns].reset_index(drop=True)
@@ -342,6 +340,17 @@ def row_members(table: pd.DataFrame, run: str) -> list[str]:
     """The directories of the distinct runs folded into the row whose ``run`` column is ``run`` (the row's
     first run); ``[run]`` for a table without that record."""
     return list((table.attrs.get("members") or {}).get(str(run), [str(run)]))
+
+
+def default_ascending(column: str) -> bool:
+    """Whether ``column`` ranks best first in ascending order: a registered metric by its direction
+    (``higher_is_better``; its ``_ci95_low``/``_ci95_high``/``_std`` columns as the metric), latencies, identity
+    columns and ``run`` ascending, any other column descending."""
+    base = next((column[:-len(suffix)] for suffix in STAT_SUFFIXES[1:] if column.endswith(suffix)
+                 and column[:-len(suffix)] in (*M.METRICS, *LATENCY_COLUMNS)), column)
+    if base in M.METRICS:
+        return not M.METRICS[base].higher_is_better
+    return base in (*ID_COLUMNS, "run", *LATENCY_COLUMNS)
 
 
 def _latency(report: Report, column: str) -> float:
@@ -460,5 +469,5 @@ def to_csv(table: pd.DataFrame) -> str:
 
 
 __all__ = ["DEFAULT_METRICS", "DEFAULT_SORT", "SkippedRunWarning", "build_table", "check_complete",
-           "check_metric_selection", "find_runs",
+           "check_metric_selection", "default_ascending", "find_runs",
            "format_interval", "leaderboard", "load_runs", "row_members", "to_csv", "to_markdown"]

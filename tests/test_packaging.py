@@ -1,4 +1,5 @@
-"""Packaging: the wheel carries the dataset manifests (placebench/_manifests) and the console script."""
+"""Packaging: the wheel carries the dataset manifests (placebench/_manifests), the leaderboard page's template
+and assets, and the console script."""
 
 from __future__ import annotations
 
@@ -39,9 +40,13 @@ def test_wheel_contains_manifests(tmp_path):
             assert member in names, f"{member} missing from {wheels[0].name}"
             assert json.loads(zf.read(member))["name"] == n
         assert "placebench/datasets/manifest.py" in names
-        # `placebench new-localizer` reads its templates as package data
+        # package data: `placebench new-localizer`'s templates, the leaderboard page's template and assets
         from placebench.scaffold import FILES
+        from placebench.site.write import ASSETS, TEMPLATE
+
         assert {f"placebench/templates/localizer/{t}" for t in FILES.values()} <= names
+        for name in (TEMPLATE, *ASSETS):
+            assert f"placebench/site/templates/{name}" in names, f"{name} missing from {wheels[0].name}"
         entry_points = next(n for n in names if n.endswith(".dist-info/entry_points.txt"))
         eps = zf.read(entry_points).decode()
         assert "placebench = placebench.cli.main:main" in eps

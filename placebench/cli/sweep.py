@@ -21,7 +21,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "sweep", help="run a grid of localizer x env x protocol x route cells on Ray",
         description="Run every cell of the grid SPEC.toml ([fixed] values, [axes] alternatives) as a Ray task, "
                     "each writing its report to DIR/<cell id>/; DIR/sweep.json records the cells' states and "
-                    "the engine, DIR/leaderboard.md and DIR/leaderboard.png summarise. A rerun skips the cells "
+                    "the engine, DIR/leaderboard.md and DIR/leaderboard.png summarise ([output] html = true: also "
+                    "the web site DIR/site/). A rerun skips the cells "
                     "whose report is complete. Seeds: the axis \"env_args.seed\" varies the synthetic route "
                     "(each value another route: a sample); reset_seed only seeds the first reset (where "
                     "random-starts episodes begin; nothing under full), and seed is its deprecated spelling. "
@@ -89,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
           f"{counts['failed']} failed; state in {result.state.path}")
     if result.leaderboard is not None:
         print(f"placebench sweep: wrote {result.leaderboard} and {result.plot}")
+    if result.site is not None:
+        print(f"placebench sweep: wrote the leaderboard site {result.site}")
     if result.failed:
         for cell_id, error in result.failed.items():
             print(f"  failed {cell_id}: {error}", file=sys.stderr)

@@ -269,6 +269,10 @@ COVERAGE: dict[str, Coverage] = {
     "placebench run pixel-nn --out runs/pixel-nn": Coverage("long", "the default 500-frame route"),
     "placebench compare runs/pixel-nn runs/my-method": Coverage("install", _SCAFFOLD),
     "placebench leaderboard runs/": Coverage("long", "after the runs"),
+    # docs/leaderboard_html.md (issue 24)
+    "placebench leaderboard runs/ --html site/": Coverage("long", "renders the site's figures", files=("runs",)),
+    "python -m pytest benchmarks/test_leaderboard_html_speed.py --benchmark-only -p no:cacheprovider -s":
+        Coverage("long", "the page's load time in headless Chromium", cwd="copy"),
     # docs/classics.md (issue 22)
     "pip install 'placebench[classics]'": Coverage("install", "installs the classics extra from a package index"),
     "placebench run hog --out runs/synthetic/hog": Coverage("long", "HOG at 512 x 512 over the default 500-frame route",
