@@ -12,7 +12,8 @@ What each target runs (the numbers it prints beside ours are docs/algorithms.md 
 IEEE Access 2020):
 
 - ``gardens-point`` (Table 11): query ``day_left`` vs database ``day_right``, scored at tolerance 5 and
-  re-scored at 3 from the same answers. "Ours" = ``unified`` with the checkpoint (cone sequence matching)
+  re-scored at 3 from the same answers. "Ours" = ``unified`` with the checkpoint (cone sequence matching,
+  each frame's top-1 hit counted: ``cone_hits=1``, the authors' counting, docs/algorithms.md section 6)
   run with ``mu = 0``, so it answers every frame with its best match and the uniqueness ratio as confidence:
   precision, paper recall ``TP/(TP+FN)`` and paper F1 at the paper's operating point ``mu = 1.2`` (read
   off those answers by keeping ``ratio > 1.2``: exactly a ``mu = 1.2`` run), plus the best F1 of the sweep
@@ -194,7 +195,10 @@ def plan_gardens_point(args: argparse.Namespace) -> Plan:
     plan = Plan()
     _check_dataset("gardens_point", args.root, problems, tolerance=5)
     _one_checkpoint(args, problems)
-    unified_kw = {"sequence": True, "mu": SWEEP_MU, "device": args.device, "progress": args.progress}
+    # cone_hits=1 (the default, written out because Table 11 is its reason: the authors' code counts one top-1
+    # hit per query; the earlier sum of all five hits fell below single-image retrieval on a real sequence)
+    unified_kw = {"sequence": True, "mu": SWEEP_MU, "cone_hits": 1, "device": args.device,
+                  "progress": args.progress}
     if not args.checkpoint:
         msg = "--checkpoint (the trained unified network) is required for the 'Ours' rows"
         if args.skip_missing:
