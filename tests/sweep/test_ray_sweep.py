@@ -150,7 +150,7 @@ def test_a_driver_killed_mid_sweep_loses_nothing_and_the_rerun_completes(tmp_pat
     spec.write_text(f'[fixed]\nlocalizer = "{TESTING}:KillProcessLocalizer"\n'
                     f'env_args = {{ num_frames = 20, image_size = [32, 32] }}\n'
                     f'[fixed.args]\npid_file = "{pid_file}"\nsignal_name = "{signal_name}"\n'
-                    f'[axes]\n"args.kill" = [false, true]\nseed = [0, 1]\n')
+                    f'[axes]\n"args.kill" = [false, true]\nreset_seed = [0, 1]\n')
     out = tmp_path / "killdriver"
     cmd = [sys.executable, "-m", "placebench.cli.main", "sweep", str(spec), "--out", str(out), "--num-cpus", "2",
            "--max-parallel", "1", "--no-progress"]
