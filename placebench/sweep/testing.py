@@ -98,24 +98,7 @@ class KillProcessLocalizer(_Guess):
             pid = int(path.read_text())
             path.rename(path.with_suffix(".done"))
             os.kill(pid, self.signal)
-            if self.signal == signal.SIGINT:
-                self._repeat_until_gone(pid)
         super().build(database)
-
-    def _repeat_until_gone(self, pid: int, *, every_s: float = 15.0, times: int = 3) -> None:
-        """A Ctrl-C is sent again if the process is still there ``every_s`` later (at most ``times`` in all), as
-        a person presses it again: rarely, on a loaded machine, the driver's first SIGINT arrives inside Ray's
-        own code and is lost (seen once in CI), while the stop it starts takes a second or two (the driver's
-        ``ray.shutdown`` also ends this worker)."""
-        for _ in range(times - 1):
-            deadline = time.monotonic() + every_s
-            while time.monotonic() < deadline:
-                try:
-                    os.kill(pid, 0)
-                except ProcessLookupError:
-                    return
-                time.sleep(0.1)
-            os.kill(pid, signal.SIGINT)
 
 
 class BusyLocalizer(_Guess):

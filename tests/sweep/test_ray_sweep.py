@@ -154,7 +154,10 @@ def test_a_driver_killed_mid_sweep_loses_nothing_and_the_rerun_completes(tmp_pat
     out = tmp_path / "killdriver"
     cmd = [sys.executable, "-m", "placebench.cli.main", "sweep", str(spec), "--out", str(out), "--num-cpus", "2",
            "--max-parallel", "1", "--no-progress"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env={**os.environ})
+    # SIGINT at its default in the driver: a shell runs background jobs (a CI script started with `&`) with
+    # SIGINT ignored, and a child inherits that, so the Ctrl-C would never arrive
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env={**os.environ},
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     pid_file.write_text(str(proc.pid))  # the cell with kill = true SIGKILLs this process
     _, err = proc.communicate(timeout=240)
     state = SweepState.load(out)
