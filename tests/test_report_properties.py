@@ -23,15 +23,13 @@ from hypothesis import strategies as st
 from placebench import leaderboard_table as LB
 from placebench.errors import PlacebenchError
 from placebench.report import Report
+from tests import json_documents as documents
 
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                          HealthCheck.function_scoped_fixture])
 
-json_values = st.recursive(
-    st.one_of(st.none(), st.booleans(), st.integers(), st.integers(-2, 5), st.floats(allow_nan=False),
-              st.text(max_size=6), st.just("$x^2$"), st.just(2**64 - 1)),
-    lambda inner: st.one_of(st.lists(inner, max_size=3), st.dictionaries(st.text(max_size=6), inner, max_size=3)),
-    max_leaves=8)
+json_values = documents.json_values(text_size=6, max_leaves=8,
+                                    extra=(st.integers(-2, 5), st.just("$x^2$"), st.just(2**64 - 1)))
 
 
 DEEP = "@@deep@@"
@@ -51,27 +49,6 @@ def template(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("tpl") / "run"
     Report.from_records(recs, n_db=6, metadata=md, tolerance=0).save(path)
     return path
-
-
-def _paths(obj, prefix=()):
-    yield prefix
-    if isinstance(obj, dict):
-        for k, v in obj.items():
-            yield from _paths(v, (*prefix, k))
-    elif isinstance(obj, list):
-        for i, v in enumerate(obj):
-            yield from _paths(v, (*prefix, i))
-
-
-def _replace(obj, path, value):
-    if not path:
-        return value
-    obj = json.loads(json.dumps(obj))  # a copy (obj is never deep here: the deep value comes next)
-    cur = obj
-    for key in path[:-1]:
-        cur = cur[key]
-    cur[path[-1]] = value
-    return obj
 
 
 def _dumps(obj: object, depth: int) -> str:
@@ -112,9 +89,9 @@ def test_one_odd_field_loads_or_is_a_typed_error(template, data, which, value):
         metadata = json.loads((run / "metadata.json").read_text())
         summary = json.loads((run / "summary.json").read_text())
         doc = metadata if which == "metadata.json" else summary
-        path = data.draw(st.sampled_from(list(_paths(doc))))
+        path = data.draw(st.sampled_from(list(documents.paths(doc))))
         depth = value[1] if isinstance(value, tuple) else 0
-        doc = _replace(doc, path, DEEP if depth else value)
+        doc = documents.replaced(doc, path, DEEP if depth else value)
         if which == "metadata.json":
             metadata = doc
         else:

@@ -22,6 +22,7 @@ from placebench.datasets.importers import parse_utm_name
 from placebench.datasets.manifest import get_manifest, manifest_path, parse_manifest
 from placebench.errors import PlacebenchError
 from placebench.ground_truth import GroundTruth
+from tests import json_documents as documents
 
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -128,25 +129,11 @@ def test_damaged_npz(vprbench_root, content, header):
 
 
 # --- manifests ----------------------------------------------------------------------------------------------
-json_values = st.recursive(st.one_of(st.none(), st.booleans(), st.integers(), st.floats(allow_nan=False),
-                                     st.text(max_size=8)),
-                           lambda inner: st.one_of(st.lists(inner, max_size=3),
-                                                   st.dictionaries(st.text(max_size=8), inner, max_size=3)),
-                           max_leaves=10)
-
-
-def _paths(obj, prefix=()):
-    yield prefix
-    if isinstance(obj, dict):
-        for k, v in obj.items():
-            yield from _paths(v, (*prefix, k))
-    elif isinstance(obj, list):
-        for i, v in enumerate(obj):
-            yield from _paths(v, (*prefix, i))
+json_values = documents.json_values(text_size=8, max_leaves=10)
 
 
 BASE = {name: json.loads(manifest_path(name).read_text()) for name in ("gardens_point", "west_lake", "pittsburgh30k")}
-PATHS = {name: [p for p in _paths(m) if p] for name, m in BASE.items()}
+PATHS = {name: [p for p in documents.paths(m) if p] for name, m in BASE.items()}
 
 
 @SETTINGS
@@ -165,12 +152,7 @@ def test_manifest_random_text(text):
 @given(name=st.sampled_from(sorted(BASE)), data=st.data(),
        value=st.one_of(json_values, st.text(max_size=12).map(lambda t: "{index" + t + "}")))
 def test_manifest_one_field_replaced(name, data, value):
-    doc = json.loads(json.dumps(BASE[name]))
-    path = data.draw(st.sampled_from(PATHS[name]))
-    target = doc
-    for key in path[:-1]:
-        target = target[key]
-    target[path[-1]] = value
+    doc = documents.replaced(BASE[name], data.draw(st.sampled_from(PATHS[name])), value)
     m = _ok_or_typed(parse_manifest, json.dumps(doc), "<hypothesis>")
     if m is not None:
         _ok_or_typed(m.resolve_options, {})

@@ -17,6 +17,7 @@ from placebench.cli.main import main
 from placebench.errors import FolderLockedError, PlacebenchError
 from placebench.sweep.cells import Cell
 from placebench.sweep.state import LOG_FILE, STATE_FILE, SweepState, SweepStateError
+from tests import json_documents as documents
 
 ENGINE = {"name": "test"}
 
@@ -108,20 +109,7 @@ def test_status_on_a_malformed_sweep_json_names_the_field(tmp_path: Path, capsys
     assert err.count("\n") == 1 and "sweep.json" in err
 
 
-json_values = st.recursive(
-    st.one_of(st.none(), st.booleans(), st.integers(), st.floats(allow_nan=False), st.text(max_size=5)),
-    lambda inner: st.one_of(st.lists(inner, max_size=3), st.dictionaries(st.text(max_size=5), inner, max_size=3)),
-    max_leaves=8)
-
-
-def _paths(obj, prefix=()):
-    yield prefix
-    if isinstance(obj, dict):
-        for k, v in obj.items():
-            yield from _paths(v, (*prefix, k))
-    elif isinstance(obj, list):
-        for i, v in enumerate(obj):
-            yield from _paths(v, (*prefix, i))
+json_values = documents.json_values(text_size=5, max_leaves=8)
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -135,14 +123,7 @@ def test_any_sweep_json_loads_or_is_a_typed_error(tmp_path: Path, data, value, l
     state = SweepState.new(run, plan(2), spec="s.toml", engine=ENGINE)
     state.save()
     doc = json.loads((run / STATE_FILE).read_text())
-    path = data.draw(st.sampled_from(list(_paths(doc))))
-    if path:
-        cur = doc
-        for key in path[:-1]:
-            cur = cur[key]
-        cur[path[-1]] = value
-    else:
-        doc = value
+    doc = documents.replaced(doc, data.draw(st.sampled_from(list(documents.paths(doc)))), value)
     (run / STATE_FILE).write_text(json.dumps(doc))
     if log_line is not None:
         with (run / LOG_FILE).open("a") as f:
