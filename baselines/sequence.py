@@ -152,7 +152,9 @@ class ConeMatcher:
         # each row as arrays (the numpy form) and as lists (the plain-Python form), and its entry count
         self._rows: deque[tuple[np.ndarray, np.ndarray, list[int], list[float]]] = deque(maxlen=self._p.n_q)
         self._entries: deque[int] = deque(maxlen=self._p.n_q)
-        self._segments: tuple[np.ndarray, np.ndarray] = (np.zeros(0, np.int64), np.zeros(0))
+        # the last step's score segments (starts, values): arrays from the numpy form, lists from the plain one
+        # (made into arrays only by scores(), which an online step never calls)
+        self._segments: tuple[np.ndarray | list[int], np.ndarray | list[float]] = (_EMPTY_INT, _EMPTY_FLOAT)
         self.steps = 0
 
     # --- parameters ---------------------------------------------------------------------------------
@@ -325,7 +327,7 @@ class ConeMatcher:
                 seg_start.append(at)
                 values.append(total if coverage else 0.0)
             t = u
-        self._segments = (np.asarray(seg_start, dtype=np.int64), np.asarray(values, dtype=np.float64))
+        self._segments = (seg_start, values)
         s_best = max(values)
         best_seg = values.index(s_best)
         if s_best <= 0.0:
@@ -398,7 +400,8 @@ class ConeMatcher:
     def scores(self) -> np.ndarray:
         """The last step's dense cone scores ``s[i, :]`` (Eq. 5, divided by ``n_q``), shape ``[n_db]``."""
         out = np.zeros(self._p.n_db)
-        seg_start, values = self._segments
+        seg_start = np.asarray(self._segments[0], dtype=np.int64)
+        values = np.asarray(self._segments[1], dtype=np.float64)
         if seg_start.size:
             lengths = np.diff(np.append(seg_start, self._p.n_db))
             out[seg_start[0]:] = np.repeat(values, lengths)
