@@ -86,7 +86,7 @@ def test_core_dependencies_leave_torch_to_the_torch_extra() -> None:
     core = {_req_name(r) for r in project["dependencies"]}
     assert not core & set(HEAVY), f"the core pulls {sorted(core & set(HEAVY))}"
     torch_extra = {Requirement(r).name: Requirement(r).specifier for r in project["optional-dependencies"]["torch"]}
-    assert set(torch_extra) == {"torch", "torchvision", "faiss-cpu"}
+    assert set(torch_extra) == {"torch", "torchvision", "faiss-cpu", "numba", "llvmlite"}  # numba: the exact index
     assert torch_extra["torch"].contains("2.14.1") and not torch_extra["torch"].contains("2.14.2")
     assert torch_extra["torchvision"].contains("0.29.1") and not torch_extra["torchvision"].contains("0.29.2")
     for extra in ("dev", "lite0"):  # the test suite and the quick start get torch through dev

@@ -22,15 +22,18 @@ that is slower still) and it parallelises over *queries*, so one query runs its 
 loop on one core while the other core idles: about 8-9 ms at 10,000 x 2560, versus about 2 ms for one
 OpenBLAS ``sgemv`` (two threads, memory-bandwidth bound). :class:`ExactIndex` therefore computes
 ``||d||^2 - 2 q.d`` with one BLAS mat-vec over the (contiguous, float32) database with ``||d||^2``
-precomputed, selects candidates with ``argpartition``-style selection, and re-ranks the few candidates
-exactly. When other processes hold a core a threaded sgemv waits for a descheduled OpenBLAS worker, so the
+precomputed, selects the candidates within a proven rounding-error bound of the k-th, and re-ranks them
+exactly: compiled (numba, :mod:`~baselines.index.pairwise_sums`), in numpy's own float64 summation order, so
+the distances equal numpy's brute force bit for bit, and stopping as soon as the bound excludes the next row.
+When other processes hold a core a threaded sgemv waits for a descheduled OpenBLAS worker, so the
 single-query scan of a small (<= 32 MiB) database then runs single-threaded (``blas_threads="auto"``). See
 docs/performance.md for the measurements.
 
 The modules: :mod:`~baselines.index.exact` (:class:`ExactIndex`), :mod:`~baselines.index.first_passes` and
 :mod:`~baselines.index.refined_pq` (its compressed first passes), :mod:`~baselines.index.faiss_index`
 (:class:`ApproximateIndex` and faiss's threads), :mod:`~baselines.index.choice` (a localizer's ``index=``),
-:mod:`~baselines.index.kernels` and :mod:`~baselines.index.checks` (the numerics and input checks).
+:mod:`~baselines.index.kernels`, :mod:`~baselines.index.pairwise_sums` (the compiled re-rank) and
+:mod:`~baselines.index.checks` (the numerics and input checks).
 """
 
 from __future__ import annotations

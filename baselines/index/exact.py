@@ -22,6 +22,8 @@ from baselines.index.kernels import (
     _sq_norm,
     _torch_matvec,
     _torch_view,
+    compiled_sums,
+    kernel_array,
 )
 from baselines.index.refined_pq import _refine_index, _RefinedPQ
 from placebench.errors import RetrievalInputError
@@ -95,7 +97,11 @@ class ExactIndex:
     ``tau = 2 (2 gamma_dim ||q|| max||d|| + ...)`` (conversion and float64 terms included, factor 2 of safety
     margin). Every true top-k row then satisfies ``a_i <= a_(k) + 2 tau`` (``a_(k)``: k-th smallest ``a``),
     so re-ranking exactly all rows under that threshold returns the brute-force answer, ties included; the
-    threshold keeps typically k to a few dozen rows.
+    threshold keeps typically k to a few dozen rows. Single queries for ``k <= 64`` re-rank them compiled
+    (:mod:`baselines.index.pairwise_sums`: numpy's own float64 summation order, a fifth of its cost per row) in
+    increasing ``a_i``, and stop at the first row with ``a_i > e_k - ||q||^2 + tau`` (``e_k``: the k-th smallest
+    exact distance so far), whose true distance, and every later row's, exceeds ``e_k``; without numba they
+    re-rank with numpy.
     """
 
     def __init__(
@@ -135,6 +141,12 @@ class ExactIndex:
         self._first_pass = None
         self._refine: _RefinedPQ | None = None
         self._torch_db = _torch_view(db) if scan == "torch" and self._direct else None
+        # the compiled selection and re-rank of single queries (baselines/index/pairwise_sums.py), or None
+        self._sums = compiled_sums() if self._direct else None
+        self._kernel_db = np.asarray(db)  # a plain ndarray view (a memmap is a subclass, which numba does not take)
+        self._plan = self._sums.summation_plan(self.dim) if self._sums is not None else None
+        self._tau_scan = self._tau_coefficients()  # the bound of one full-length float32 scan (the kernels')
+        self._cores = cpu_count()  # a syscall: once, not on every single query
         if storage != "float32":
             self._first_pass = _FIRST_PASSES[storage](self, pq_m=pq_m, prefix_dim=prefix_dim)
             self._refine = _refine_index(self)
@@ -164,6 +176,11 @@ class ExactIndex:
                 and query.dtype == np.float32 and query.shape[0] == self.dim and query.flags.c_contiguous):
             # the online path, fewest calls: a float32 query is in float32's range iff it is finite, and its
             # float64 squared norm (needed for the bound anyway) is finite iff every entry is
+            kk = min(k, self.n)
+            if self._compiled_for(kk) and query.flags.writeable:  # NaN or inf: the checks below say so
+                found = self._compiled_top_k(query, query, kk)
+                if found is not None:
+                    return found
             q = query.astype(np.float64)
             qq = _sq_norm(q)
             if math.isfinite(qq):
@@ -238,10 +255,29 @@ class ExactIndex:
     def _search_direct(self, q: np.ndarray, q32: np.ndarray, k: int, qq: float | None = None
                        ) -> tuple[np.ndarray, np.ndarray]:
         """One query (float64 ``q``, its float32 ``q32``) over the in-memory float32 database: scan, candidates
-        within the bound, narrowed when many, exact re-rank; ``qq``: ``q @ q`` (:func:`_sq_norm`) when known."""
+        within the bound, exact re-rank; ``qq``: ``q @ q`` (:func:`_sq_norm`) when known. With the compiled
+        kernels, one float32 scan and then one call for the rest (:func:`baselines.index.pairwise_sums.top_k`);
+        without them, column-blocked partial sums for a tighter bound and candidates narrowed when many, as
+        numpy's re-rank costs 4x as much per row."""
+        if self._compiled_for(k):
+            found = self._compiled_top_k(q32, kernel_array(q, np.float64), k)
+            if found is not None:  # always: the caller checked that q is finite
+                return found
         approx, terms = self._approx_sq_single(q32)
         cand = self._tighten(q, q32, self._exact_candidates(q, approx, k, qq, terms), k, terms, qq)
         return self._rerank(q, cand, k)
+
+    def _compiled_for(self, k: int) -> bool:
+        """Whether a single query for ``k`` rows goes through the compiled kernels (:meth:`_compiled_top_k`)."""
+        return self._sums is not None and k <= self._sums.top_k_max and k < self.n
+
+    def _compiled_top_k(self, q32: np.ndarray, q: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """The exact top ``k`` of one query by the compiled kernels: the float32 scan of ``q32`` here, then
+        :func:`baselines.index.pairwise_sums.top_k` with ``q`` (``q32`` itself, or the float64 query whose
+        float32 rounding it is); None when ``q`` is not finite."""
+        idx, sq, finite, _ = self._sums.top_k(self._kernel_db, self._dots_single(q32), self._sqnorms, q, k,
+                                              self._tau_scan, *self._plan)
+        return (idx, np.sqrt(sq)) if finite else None
 
     def _approx_sq_single(self, q32: np.ndarray) -> tuple[np.ndarray, int]:
         """One query over the in-memory float32 database: ``(a, terms)``, ``a_i = ||d_i||^2 - 2 q . d_i`` with the
@@ -264,14 +300,7 @@ class ExactIndex:
         query with ``scan="torch"``, then in place)."""
         m = q32.shape[0]
         if self._direct:
-            if m > 1:
-                dots = q32 @ self._db.T
-            elif self._torch_db is not None:
-                dots = _torch_matvec(self._torch_db, q32[0])[None, :]
-            elif self._one_blas_thread():
-                dots = _blocked_matvec(self._db, q32[0])[None, :]
-            else:
-                dots = (self._db @ q32[0])[None, :]
+            dots = q32 @ self._db.T if m > 1 else self._dots_single(q32[0])[None, :]
         else:
             dots = np.empty((m, self.n), dtype=np.float32)
             for start, stop, rows in self._row_blocks():
@@ -279,6 +308,15 @@ class ExactIndex:
         dots *= -2.0
         dots += self._sqnorms32
         return dots
+
+    def _dots_single(self, q32: np.ndarray) -> np.ndarray:
+        """``db @ q32`` (float32) of one query over the in-memory database: ``torch.mv`` with ``scan="torch"``,
+        else one OpenBLAS sgemv, threaded or in single-threaded row blocks (``blas_threads``)."""
+        if self._torch_db is not None:
+            return _torch_matvec(self._torch_db, q32)
+        if self._one_blas_thread():
+            return _blocked_matvec(self._db, q32)
+        return self._db @ q32
 
     def _one_blas_thread(self) -> bool:
         """Whether the single-query mat-vec runs as single-threaded blocks (see ``blas_threads``)."""
@@ -288,20 +326,28 @@ class ExactIndex:
             return False
         # the cores the *other* processes leave (this process's own threads do not count, unlike in the load
         # average, which also lags a minute behind): sampled at most once a second
-        return spare_cores() < cpu_count() - 0.5
+        return spare_cores() < self._cores - 0.5
 
     def _tau(self, q: np.ndarray, qq: float | None = None, terms: int | None = None) -> float:
         """Bound on |a_i - (e_i - ||q||^2)| for every row i (see the class docstring); ``qq``: ``q @ q``;
-        ``terms``: the length of each float32 partial dot product (default: ``dim``, one sum). With partial
-        sums over ``terms`` columns accumulated in float64, sum_b gamma_terms |q_b| . |d_b| <= gamma_terms
-        ||q|| ||d|| (Cauchy-Schwarz); the float64 accumulation is covered by the float64 term below."""
+        ``terms``: the length of each float32 partial dot product (default: ``dim``, one sum)."""
+        c0, c1, c2 = self._tau_coefficients(terms)
         qn = math.sqrt(_sq_norm(q) if qq is None else qq)
+        return c0 + qn * (c1 + qn * c2)
+
+    def _tau_coefficients(self, terms: int | None = None) -> tuple[float, float, float]:
+        """``(c0, c1, c2)`` with ``tau = c0 + c1 |q| + c2 |q|^2`` (:meth:`_tau`), twice the sum of: the float32
+        dot products ``2 gamma_terms |q| max|d|`` (times 2 in a), the float64 -> float32 conversion of query and
+        database ``4 u32 |q| max|d|``, the float32 norms and combination ``2 u32 (max|d|^2 + |q| max|d|)``, and the
+        float64 norms and exact distances ``4 gamma_(dim+2) (|q| + max|d|)^2`` (factor 2: safety margin).
+        With partial sums over ``terms`` columns accumulated in float64, sum_b gamma_terms |q_b| . |d_b| <=
+        gamma_terms |q| |d| (Cauchy-Schwarz); the float64 accumulation is covered by the float64 term."""
         big = self._max_norm
-        t = 2.0 * _gamma(self.dim if terms is None else terms, _U32) * qn * big  # float32 dots (times 2 in a)
-        t += 4.0 * _U32 * qn * big  # float64 -> float32 conversion of query (and database, if not float32)
-        t += 2.0 * _U32 * (big * big + qn * big)  # float32 norms and the in-place float32 combination
-        t += 4.0 * _gamma(self.dim + 2, _U64) * (qn + big) ** 2  # float64 norms and exact distances
-        return 2.0 * t + 1e-30  # factor 2: safety margin
+        g32 = _gamma(self.dim if terms is None else terms, _U32)
+        g64 = 4.0 * _gamma(self.dim + 2, _U64)
+        c0 = 2.0 * (2.0 * _U32 * big * big + g64 * big * big) + 1e-30
+        c1 = 2.0 * ((2.0 * g32 + 6.0 * _U32) * big + 2.0 * g64 * big)
+        return c0, c1, 2.0 * g64
 
     def _exact_candidates(self, q: np.ndarray, approx: np.ndarray, k: int, qq: float | None = None,
                           terms: int | None = None) -> np.ndarray:

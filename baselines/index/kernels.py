@@ -1,8 +1,11 @@
 """The numeric kernels of the exact search: rounding-error bounds, single-threaded and column-blocked mat-vecs,
-torch's mat-vec, and the exact float64 re-rank (the reasons and measurements are beside each constant)."""
+torch's mat-vec, and the exact float64 re-rank, compiled (:mod:`baselines.index.pairwise_sums`) or with numpy
+(the reasons and measurements are beside each constant)."""
 
 from __future__ import annotations
 
+import functools
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -95,7 +98,47 @@ def _blocked_matvec(rows: np.ndarray, q: np.ndarray) -> np.ndarray:
     return out
 
 
+@functools.lru_cache(maxsize=1)
+def compiled_sums() -> SimpleNamespace | None:
+    """The compiled exact re-rank (:mod:`baselines.index.pairwise_sums`: ``exact_rows``, ``top_k``, with
+    ``summation_plan`` and ``top_k_max``), loaded and
+    checked once per process; None when numba is not installed or the check failed (then numpy sums)."""
+    try:
+        from baselines.index import pairwise_sums
+
+        return pairwise_sums.checked()
+    except ModuleNotFoundError:  # numba or llvmlite missing: numpy's sum, the same answers
+        return None
+    except (RuntimeError, OSError) as exc:  # e.g. numba finds no writable cache directory for its compiled code
+        import warnings
+
+        warnings.warn(f"the compiled exact re-rank could not be loaded ({type(exc).__name__}: {exc}); ExactIndex "
+                      "uses numpy's sum instead (same answers, slower). numba caches its compiled code in "
+                      "NUMBA_CACHE_DIR, if set, else beside baselines/index/pairwise_sums.py or in the user's "
+                      "cache directory: make one of them writable", RuntimeWarning, stacklevel=2)
+        return None
+
+
+def kernel_array(a: np.ndarray, dtype: type) -> np.ndarray:
+    """``a`` as the compiled kernels take it: C-contiguous, writable, of ``dtype`` (a copy only when it is not;
+    numba compiles one variant per layout and per read-only flag, and the kernels have only these)."""
+    if a.dtype == dtype and a.flags.c_contiguous and a.flags.writeable and type(a) is np.ndarray:
+        return a
+    return np.array(a, dtype=dtype, order="C")
+
+
 def _exact_sq_of(db: np.ndarray, rows: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """The reference squared distances ``((db[rows] - q) ** 2).sum(axis=1)`` in float64, bit for bit: compiled
+    (:mod:`baselines.index.pairwise_sums`) for an in-memory C-contiguous float32 ``db``, else
+    :func:`_numpy_exact_sq_of`."""
+    sums = compiled_sums()
+    if sums is None or db.dtype != np.float32 or not db.flags.c_contiguous or db.ndim != 2:
+        return _numpy_exact_sq_of(db, rows, q)
+    return sums.exact_rows(np.asarray(db), kernel_array(rows, np.int64), kernel_array(q, np.float64),
+                           *sums.summation_plan(q.shape[0]))
+
+
+def _numpy_exact_sq_of(db: np.ndarray, rows: np.ndarray, q: np.ndarray) -> np.ndarray:
     """The reference squared distances ``((db[rows] - q) ** 2).sum(axis=1)`` in float64 (numpy's pairwise sum),
     bit for bit, a block of rows at a time in one float64 buffer of at most
     :data:`_RERANK_ELEMENTS`: the rows are gathered, converted, differenced, squared and summed while they stay

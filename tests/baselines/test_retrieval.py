@@ -35,6 +35,36 @@ def assert_same(result: tuple[np.ndarray, np.ndarray], db: np.ndarray, queries: 
         np.testing.assert_allclose(dist[r], ref_d, rtol=1e-12, atol=0)
 
 
+@pytest.fixture(autouse=True, params=["compiled", "numpy"])
+def rerank(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Every test here runs twice: with the compiled exact re-rank (baselines/index/pairwise_sums.py) and with
+    numpy's, which ExactIndex uses where numba is missing or the kernels' check failed; both must be exact."""
+    import baselines.index.exact as exact
+    import baselines.index.kernels as kernels
+
+    if request.param == "compiled":
+        if kernels.compiled_sums() is None:
+            pytest.skip("numba is not installed (or the compiled kernels failed their check): numpy re-rank only")
+    else:
+        monkeypatch.setattr(exact, "compiled_sums", lambda: None)
+        monkeypatch.setattr(kernels, "compiled_sums", lambda: None)
+    return request.param
+
+
+def _count_compiled_reranks(index: ExactIndex, counts: list[int]) -> None:
+    """Record how many rows each compiled single query re-ranked exactly (``top_k``'s fourth output)."""
+    from types import SimpleNamespace
+
+    sums = index._sums
+
+    def top_k(*args):
+        found = sums.top_k(*args)
+        counts.append(int(found[3]))
+        return found
+
+    index._sums = SimpleNamespace(**{**vars(sums), "top_k": top_k})
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(1234)
@@ -89,10 +119,14 @@ def test_near_ties_at_float32_resolution(rng: np.random.Generator, scan: str) ->
 
 
 def test_wide_single_query_is_exact_and_reranks_only_the_rows_near_the_kth(rng: np.random.Generator,
-                                                                        monkeypatch: pytest.MonkeyPatch) -> None:
-    """At d = 20,480 the single-query scan sums float32 partial dot products of 2048 columns in float64: exact
-    (ties and near ties included, float32 and float64 queries, 1 and all BLAS threads) while its error bound,
-    10x tighter than one float32 sum's, leaves about k rows for the float64 re-rank (16 on average before)."""
+                                                                        monkeypatch: pytest.MonkeyPatch,
+                                                                        rerank: str) -> None:
+    """At d = 20,480, exact (ties and near ties included, float32 and float64 queries, 1 and all BLAS threads,
+    numpy's and torch's scans), re-ranking few rows. numpy's re-rank: the scan sums float32 partial dot
+    products of 2048 columns in float64, an error bound 10x tighter than one float32 sum's, which leaves about
+    k rows (16 on average before). The compiled one scans with one float32 sum and stops re-ranking, in
+    increasing approximate distance, once the bound excludes the next row: about k + 4 rows here, at a fifth
+    of numpy's cost per row."""
     import baselines.retrieval as R
 
     d = 20_480
@@ -106,27 +140,37 @@ def test_wide_single_query_is_exact_and_reranks_only_the_rows_near_the_kth(rng: 
     original = R.ExactIndex._rerank
     monkeypatch.setattr(R.ExactIndex, "_rerank", lambda self, q, cand, k: (reranked.append(len(cand)),
                                                                            original(self, q, cand, k))[1])
+    compiled: list[int] = []
+    limit = 8 if rerank == "numpy" else 12
     for threads in ("one", "all"):
         index = ExactIndex(db, blas_threads=threads)
+        if rerank == "compiled":
+            _count_compiled_reranks(index, compiled)
         for q in [*queries, db[23], db[81]]:
             assert_same(index.search(q, 5), db, q, 5)
             assert_same(index.search(q.astype(np.float64), 5), db, q, 5)
-    assert np.mean(reranked) < 8
-    # torch's scan is one float32 sum (bound gamma_20480); its many candidates are narrowed by the same
-    # partial sums over their rows only (ExactIndex._tighten), so the re-rank stays as small and as exact
+    assert np.mean(reranked if rerank == "numpy" else compiled) < limit
+    assert not (compiled if rerank == "numpy" else reranked)  # each path alone
+    # torch's scan is one float32 sum (bound gamma_20480); numpy's re-rank narrows its many candidates by the
+    # same partial sums over their rows only (ExactIndex._tighten), so the re-rank stays as small and as exact
     reranked.clear()
+    compiled.clear()
     index = ExactIndex(db, scan="torch")
+    if rerank == "compiled":
+        _count_compiled_reranks(index, compiled)
     for q in [*queries, db[23], db[81]]:
         assert_same(index.search(q, 5), db, q, 5)
         assert_same(index.search(q.astype(np.float64), 5), db, q, 5)
-    assert np.mean(reranked) < 8
+    assert np.mean(reranked if rerank == "numpy" else compiled) < limit
 
 
 def test_the_torch_scan_keeps_the_candidates_of_a_crowded_database_exact(rng: np.random.Generator,
-                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+                                                                       monkeypatch: pytest.MonkeyPatch,
+                                                                       rerank: str) -> None:
     """200 unit rows close together at d = 20,480: the loose bound of one long float32 sum (torch's scan) takes
-    nearly all of them; the tightened pass keeps a few dozen for the float64 re-rank, and the answer is still
-    the brute-force one."""
+    nearly all of them; numpy's re-rank narrows them to a few dozen by a tighter pass first (the compiled one
+    re-ranks what its bound cannot exclude, at a fifth of the cost per row), and the answer is still the
+    brute-force one."""
     import baselines.retrieval as R
 
     d = 20_480
@@ -144,7 +188,8 @@ def test_the_torch_scan_keeps_the_candidates_of_a_crowded_database_exact(rng: np
     for q in (db[120], base.astype(np.float32), db[5]):
         for k in (1, 5):
             assert_same(index.search(q, k), db, q, k)
-    assert max(reranked) < 60  # of 200 (the loose bound alone took 179-200 of them)
+    if rerank == "numpy":
+        assert max(reranked) < 60  # of 200 (the loose bound alone took 179-200 of them)
 
 
 def test_a_torch_scan_over_a_read_only_memmap_is_exact_and_silent(tmp_path, rng: np.random.Generator) -> None:
