@@ -1,6 +1,6 @@
 """``ExactIndex.search`` of one query against a numpy mat-vec + ``argpartition`` over the same database
-(issue 15, goal e: <= 1.1x), answered back to back and interleaved, for n from 100 to 100,000 rows and
-d in {2560, 4096, 20480}.
+(issues 15 and 23: within 1.1x + 0.05 ms), answered back to back and interleaved, for n from 100 to 100,000 rows
+and d in {2560, 4096, 20480}.
 
 Per size, a fixed set of queries near database rows (``0.05`` Gaussian noise, unit length) is answered
 round by round: each round runs all queries through numpy (``db @ q`` then ``np.argpartition(-s, k)[:k]``,
@@ -23,11 +23,15 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["DIMS", "SIZES", "ratio", "sweep"]
+__all__ = ["DIMS", "GOAL_RATIO", "GOAL_SLACK_MS", "SIZES", "ratio", "sweep"]
 
 SIZES: tuple[int, ...] = (100, 1_000, 10_000, 100_000)
 DIMS: tuple[int, ...] = (2560, 4096, 20480)
 K = 5
+#: the goal (issues 15 and 23): ExactIndex within GOAL_RATIO x the numpy side plus GOAL_SLACK_MS (the exact,
+#: sorted answer's fixed work, at least k exact distances, does not shrink with a small database's mat-vec)
+GOAL_RATIO = 1.1
+GOAL_SLACK_MS = 0.05
 
 
 def _database(n: int, d: int, queries: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -60,8 +64,10 @@ def ratio(db: np.ndarray, queries: np.ndarray, *, rounds: int = 5, k: int = K) -
                 fn(q)
             times[name].append((time.perf_counter() - t0) / len(queries))
     best = {name: min(ts) for name, ts in times.items()}
+    over = (best["exact"] - GOAL_RATIO * best["numpy"]) * 1e3
     return {"n": int(db.shape[0]), "d": int(db.shape[1]), "numpy_ms": best["numpy"] * 1e3,
             "exact_ms": best["exact"] * 1e3, "ratio": best["exact"] / best["numpy"],
+            "over_goal_ratio_ms": over, "goal_met": bool(over <= GOAL_SLACK_MS),
             "median_round_ratio": float(np.median(np.divide(times["exact"], times["numpy"]))),
             "queries": len(queries), "rounds": rounds, "load": os.getloadavg()[0]}
 
@@ -83,8 +89,8 @@ def sweep(sizes: tuple[int, ...] = SIZES, dims: tuple[int, ...] = DIMS, *, max_g
             rows.append(row)
             if progress:
                 print(f"n {n:>7,} d {d:>5}: numpy {row['numpy_ms']:8.3f} ms  ExactIndex {row['exact_ms']:8.3f} ms  "
-                      f"ratio {row['ratio']:.3f} (median round {row['median_round_ratio']:.3f})  load "
-                      f"{row['load']:.2f}", flush=True)
+                      f"ratio {row['ratio']:.3f} (median round {row['median_round_ratio']:.3f})  over "
+                      f"{GOAL_RATIO}x {row['over_goal_ratio_ms']:+.3f} ms  load {row['load']:.2f}", flush=True)
     return rows
 
 

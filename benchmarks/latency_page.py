@@ -23,6 +23,8 @@ from typing import Any
 __all__ = ["measure_section", "plot", "section_lines"]
 
 GOAL_A, GOAL_B, GOAL_C, GOAL_E = 1.15, 1.3, 0.9, 1.1
+#: goal e as issue 23 states it: ExactIndex within GOAL_E x the numpy side plus this
+GOAL_E_SLACK_MS = 0.05
 PARTS = ("preprocess", "network", "search", "matching")
 
 
@@ -185,20 +187,24 @@ def section_lines(lat: dict[str, Any], number: int = 7) -> list[str]:
         lines += ["The quick start's cold and warm runs were not measured in this run (`--quick` or "
                   "`--no-quickstart`).", ""]
     lines += [
-        "**ExactIndex single query against a numpy mat-vec + `argpartition` (goal e: <= 1.1x).** The same float32 "
-        "unit vectors, queries near database rows, interleaved rounds back to back (no pause), best round of each; "
-        "numpy's answer is an unsorted, inexact top-5, ExactIndex's the exact sorted one (its float64 re-rank of "
-        "the rows within the float32 error bound is what remains above the mat-vec at small n):",
+        f"**ExactIndex single query against a numpy mat-vec + `argpartition` (goal e: within {GOAL_E}x + "
+        f"{GOAL_E_SLACK_MS} ms).** The same float32 unit vectors, queries near database rows, interleaved rounds "
+        "back to back (no pause), best round of each; numpy's answer is an unsorted, inexact top-5, ExactIndex's "
+        "the exact sorted one (its exact float64 distances of the rows within the float32 error bound, at least "
+        "5, are what remains above the mat-vec at small n):",
         "",
-        "| n | d | numpy ms | ExactIndex ms | ratio | median round ratio | load |",
-        "|---|---|---|---|---|---|---|",
+        f"| n | d | numpy ms | ExactIndex ms | ratio | ms over {GOAL_E}x (goal <= {GOAL_E_SLACK_MS}) | "
+        "median round ratio | load |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for e in lat["exact"]:
         if "skipped" in e:
-            lines.append(f"| {e['n']:,} | {e['d']} | | | not run: {e['skipped']} | | |")
+            lines.append(f"| {e['n']:,} | {e['d']} | | | not run: {e['skipped']} | | | |")
         else:
-            lines.append(f"| {e['n']:,} | {e['d']} | {e['numpy_ms']:.3f} | {e['exact_ms']:.3f} | "
-                         f"{_fmt_ratio(e['ratio'], GOAL_E)} | {e['median_round_ratio']:.2f} | {e['load']:.1f} |")
+            over = e["exact_ms"] - GOAL_E * e["numpy_ms"]
+            lines.append(f"| {e['n']:,} | {e['d']} | {e['numpy_ms']:.3f} | {e['exact_ms']:.3f} | {e['ratio']:.2f} | "
+                         f"{over:+.3f} (**{'yes' if over <= GOAL_E_SLACK_MS else 'no'}**) | "
+                         f"{e['median_round_ratio']:.2f} | {e['load']:.1f} |")
     lines.append("")
     return lines
 

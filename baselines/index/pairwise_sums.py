@@ -48,12 +48,17 @@ _ADD = -1
 
 
 @functools.lru_cache(maxsize=64)
-def summation_plan(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """numpy's pairwise summation tree of ``n`` contiguous numbers (module docstring): ``(leaves, program)``.
+def summation_plan(n: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """numpy's pairwise summation tree of ``n`` contiguous numbers (module docstring):
+    ``(leaves, program, levels)``.
 
     ``leaves``: ``(L, 2)`` int64 ``(start, length)`` of each block summed directly, left to right.
     ``program``: the tree in postfix order, one int64 per step: ``i >= 0`` pushes the sum of leaf ``i``,
-    ``-1`` replaces the top two sums ``a, b`` by ``a + b``. Read-only arrays, cached per ``n``."""
+    ``-1`` replaces the top two sums ``a, b`` by ``a + b``. Read-only arrays, cached per ``n``.
+    ``levels``: ``h`` when the tree is perfect, ``2^h`` leaves of one length, a multiple of 8, each pair of
+    neighbours added level by level (every dimension of the form ``8 m 2^h`` with ``8 m <= 128``: 320 to
+    20,480, 4096, ...); the kernels then skip the program and the leaves' remainders (measured 12-18% faster
+    per row). ``-1`` otherwise."""
     if n < 1:
         raise ValueError(f"summation_plan needs n >= 1, got {n}")
     leaves: list[tuple[int, int]] = []
@@ -73,7 +78,21 @@ def summation_plan(n: int) -> tuple[np.ndarray, np.ndarray]:
     arrays = np.array(leaves, dtype=np.int64), np.array(program, dtype=np.int64)
     for a in arrays:
         a.flags.writeable = False
-    return arrays
+    return (*arrays, _perfect_levels(leaves, program))
+
+
+def _perfect_levels(leaves: list[tuple[int, int]], program: list[int]) -> int:
+    """``h`` when ``leaves`` and ``program`` are a perfect tree of ``2^h`` equal leaves whose length is a multiple
+    of 8 (:func:`summation_plan`), else -1."""
+    count, length = len(leaves), leaves[0][1]
+    h = count.bit_length() - 1
+    if count != 1 << h or length % 8 or any(n != length for _, n in leaves):
+        return -1
+    perfect = [0]
+    for level in range(h):  # the postfix program of a perfect tree, one level deeper at a time
+        width = 1 << level
+        perfect = [*perfect, *(i + width if i >= 0 else i for i in perfect), _ADD]
+    return h if perfect == program else -1
 
 
 _F64X4 = ir.VectorType(ir.DoubleType(), 4)
@@ -143,11 +162,25 @@ GROUP = 4
 
 
 @njit(nogil=True, inline="always")
-def _exact_group(db: Any, rows: Any, q: Any, leaves: Any, program: Any, sums: Any, stack: Any,
+def _exact_group(db: Any, rows: Any, q: Any, leaves: Any, program: Any, levels: int, sums: Any, stack: Any,
                  out: Any) -> None:  # pragma: no cover (compiled)
     """``out[g] = float64 ((db[rows[g]] - q) ** 2).sum()`` in numpy's order for the (at most :data:`GROUP`) rows:
-    every leaf of :func:`summation_plan` summed into ``sums[g]``, then ``program`` run on ``stack``. (Running
-    the program and summing each leaf as it comes, without ``sums``, measured 1.6x slower: its branches.)"""
+    every leaf of :func:`summation_plan` summed into ``sums[g]``, then the leaves' sums combined: neighbours level
+    by level for a perfect tree (``levels >= 0``), else by running ``program`` on ``stack``. (Running the program
+    and summing each leaf as it comes, without ``sums``, measured 1.6x slower: its branches.)"""
+    if levels >= 0:
+        length = leaves[0, 1]
+        for leaf in range(leaves.shape[0]):
+            for g in range(rows.shape[0]):
+                sums[g, leaf] = _combine(_lanes(db[rows[g]], q, leaf * length, length // 8), 0)
+        for g in range(rows.shape[0]):
+            width = leaves.shape[0]
+            for _ in range(levels):
+                width //= 2
+                for i in range(width):
+                    sums[g, i] = sums[g, 2 * i] + sums[g, 2 * i + 1]
+            out[g] = sums[g, 0]
+        return
     for leaf in range(leaves.shape[0]):
         start, length = leaves[leaf, 0], leaves[leaf, 1]
         steps = length // 8
@@ -168,7 +201,8 @@ def _exact_group(db: Any, rows: Any, q: Any, leaves: Any, program: Any, sums: An
 
 
 @njit(nogil=True, cache=True)
-def exact_rows(db: Any, rows: Any, q: Any, leaves: Any, program: Any) -> Any:  # pragma: no cover (compiled)
+def exact_rows(db: Any, rows: Any, q: Any, leaves: Any, program: Any,
+               levels: int) -> Any:  # pragma: no cover (compiled)
     """float64 ``((db[rows] - q) ** 2).sum(axis=1)`` in numpy's order (module docstring)."""
     n, dim = db.shape
     if q.shape[0] != dim:
@@ -179,7 +213,7 @@ def exact_rows(db: Any, rows: Any, q: Any, leaves: Any, program: Any) -> Any:  #
     out = np.empty(rows.shape[0])
     sums, stack = np.empty((GROUP, leaves.shape[0])), np.empty(leaves.shape[0])
     for j in range(0, rows.shape[0], GROUP):
-        _exact_group(db, rows[j:j + GROUP], q, leaves, program, sums, stack, out[j:j + GROUP])
+        _exact_group(db, rows[j:j + GROUP], q, leaves, program, levels, sums, stack, out[j:j + GROUP])
     return out
 
 
@@ -220,8 +254,8 @@ def _sq_norm(q: Any) -> float:  # pragma: no cover (compiled)
 
 
 @njit(nogil=True, cache=True)
-def top_k(db: Any, dots: Any, sqnorms: Any, q: Any, k: int, tau_coefficients: Any, leaves: Any,
-          program: Any) -> Any:  # pragma: no cover (compiled)
+def top_k(db: Any, dots: Any, sqnorms: Any, q: Any, k: int, tau_coefficients: Any, leaves: Any, program: Any,
+          levels: int) -> Any:  # pragma: no cover (compiled)
     """The exact top ``k`` (``1 <= k <= TOP_K_MAX``, ``k < n``) of one query after its float32 scan
     ``dots = db @ q``. Returns ``(indices int64, squared distances float64, ok, reranked)``, sorted by
     (distance, index); ``ok`` is False, with empty arrays, when ``q`` holds NaN or inf (the caller's checks then
@@ -279,7 +313,7 @@ def top_k(db: Any, dots: Any, sqnorms: Any, q: Any, k: int, tau_coefficients: An
                 end += 1
         if end == done:
             break
-        _exact_group(db, cand[done:end], q, leaves, program, sums, stack, group_sq)
+        _exact_group(db, cand[done:end], q, leaves, program, levels, sums, stack, group_sq)
         for g in range(end - done):
             c, e = cand[done + g], group_sq[g]
             if e > best_sq[k - 1] or (e == best_sq[k - 1] and c > best_idx[k - 1]):

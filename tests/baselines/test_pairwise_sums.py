@@ -60,13 +60,31 @@ def _plan_sum(x: np.ndarray, leaves: np.ndarray, program: np.ndarray) -> float:
 def test_the_summation_plan_is_numpys_tree(n: int) -> None:
     from baselines.index.pairwise_sums import summation_plan
 
-    leaves, program = summation_plan(n)
+    leaves, program, levels = summation_plan(n)
     assert leaves[:, 0].tolist() == np.concatenate([[0], np.cumsum(leaves[:, 1])[:-1]]).tolist()  # contiguous
     assert int(leaves[:, 1].sum()) == n and leaves[:, 1].max() <= 128
     assert (leaves[:, 0] % 8 == 0).all()  # every leaf starts on a multiple of 8, as numpy's splits do
     assert not leaves.flags.writeable and not program.flags.writeable
     x = np.random.default_rng(n).standard_normal(n) ** 2 * 10.0 ** np.random.default_rng(n).integers(-8, 8, n)
     assert _plan_sum(x, leaves, program) == x.sum() == _python_pairwise(x.tolist())
+    # perfect: n = m 2^h, every halving exact (m a multiple of 8) and stopping at m (m <= 128 < 2m, or h = 0)
+    perfect = any(n == m << h and m % 8 == 0 and m <= 128 and (h == 0 or m > 64)
+                  for h in range(20) for m in (n >> h,))
+    assert (levels >= 0) == perfect, (n, levels)
+    if levels >= 0:  # the level-by-level combination is the tree's own
+        assert len(leaves) == 2 ** levels and len(set(leaves[:, 1].tolist())) == 1
+        sums = [_python_pairwise(x[s:s + m].tolist()) for s, m in leaves.tolist()]
+        while len(sums) > 1:
+            sums = [sums[i] + sums[i + 1] for i in range(0, len(sums), 2)]
+        assert sums[0] == x.sum()
+
+
+@pytest.mark.parametrize(("n", "levels"), [(8, 0), (128, 0), (320, 2), (1280, 4), (2560, 5), (4096, 5),
+                                           (9216, 7), (20_480, 8), (136, -1), (1000, -1), (127, -1)])
+def test_common_dimensions_are_perfect_trees(n: int, levels: int) -> None:
+    from baselines.index.pairwise_sums import summation_plan
+
+    assert summation_plan(n)[2] == levels
 
 
 def test_the_summation_plan_refuses_an_empty_row() -> None:
