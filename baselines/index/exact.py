@@ -177,7 +177,7 @@ class ExactIndex:
             # the online path, fewest calls: a float32 query is in float32's range iff it is finite, and its
             # float64 squared norm (needed for the bound anyway) is finite iff every entry is
             kk = min(k, self.n)
-            if self._compiled_for(kk) and query.flags.writeable:  # NaN or inf: the checks below say so
+            if self._compiled_for(kk):  # NaN or inf: the general checks below say so
                 found = self._compiled_top_k(query, query, kk)
                 if found is not None:
                     return found

@@ -120,9 +120,9 @@ def compiled_sums() -> SimpleNamespace | None:
 
 
 def kernel_array(a: np.ndarray, dtype: type) -> np.ndarray:
-    """``a`` as the compiled kernels take it: C-contiguous, writable, of ``dtype`` (a copy only when it is not;
-    numba compiles one variant per layout and per read-only flag, and the kernels have only these)."""
-    if a.dtype == dtype and a.flags.c_contiguous and a.flags.writeable and type(a) is np.ndarray:
+    """``a`` as the compiled kernels take it: a plain C-contiguous ndarray of ``dtype`` (a copy only when it is
+    not; the kernels are compiled for these types only)."""
+    if a.dtype == dtype and a.flags.c_contiguous and type(a) is np.ndarray:
         return a
     return np.array(a, dtype=dtype, order="C")
 

@@ -98,6 +98,18 @@ def _perfect_levels(leaves: list[tuple[int, int]], program: list[int]) -> int:
 _F64X4 = ir.VectorType(ir.DoubleType(), 4)
 _F32X4 = ir.VectorType(ir.FloatType(), 4)
 
+
+def _array(dtype: Any, ndim: int) -> Any:
+    """numba's type of a read-only C-contiguous array (which writable ones convert to, so that one compiled
+    variant serves both: each variant costs seconds to compile the first time)."""
+    return types.Array(dtype, ndim, "C", readonly=True)
+
+
+_DB, _ROWS, _SUMS = _array(types.float32, 2), _array(types.int64, 1), _array(types.float64, 1)
+_LEAVES, _PROGRAM, _DOTS = _array(types.int64, 2), _array(types.int64, 1), _array(types.float32, 1)
+#: the query types the kernels take: float32 (the online path's own query) and float64
+_QUERIES = (_array(types.float32, 1), _array(types.float64, 1))
+
 def _typed_row_and_query(row: Any, q: Any) -> bool:
     """Whether the kernels' vector loads are valid: a C-contiguous float32 row and a C-contiguous float64 or
     float32 query (a float32 query's numbers are converted exactly, as ``astype(float64)`` would)."""
@@ -200,7 +212,7 @@ def _exact_group(db: Any, rows: Any, q: Any, leaves: Any, program: Any, levels: 
         out[g] = stack[0]
 
 
-@njit(nogil=True, cache=True)
+@njit([(_DB, _ROWS, _QUERIES[1], _LEAVES, _PROGRAM, types.int64)], nogil=True, cache=True)
 def exact_rows(db: Any, rows: Any, q: Any, leaves: Any, program: Any,
                levels: int) -> Any:  # pragma: no cover (compiled)
     """float64 ``((db[rows] - q) ** 2).sum(axis=1)`` in numpy's order (module docstring)."""
@@ -253,7 +265,8 @@ def _sq_norm(q: Any) -> float:  # pragma: no cover (compiled)
     return total
 
 
-@njit(nogil=True, cache=True)
+@njit([(_DB, _DOTS, _SUMS, query, types.int64, types.UniTuple(types.float64, 3), _LEAVES, _PROGRAM, types.int64)
+       for query in _QUERIES], nogil=True, cache=True)
 def top_k(db: Any, dots: Any, sqnorms: Any, q: Any, k: int, tau_coefficients: Any, leaves: Any, program: Any,
           levels: int) -> Any:  # pragma: no cover (compiled)
     """The exact top ``k`` (``1 <= k <= TOP_K_MAX``, ``k < n``) of one query after its float32 scan
@@ -331,9 +344,8 @@ def top_k(db: Any, dots: Any, sqnorms: Any, q: Any, k: int, tau_coefficients: An
 
 def _self_check(kernels: SimpleNamespace) -> str | None:
     """None when both kernels equal numpy's sum bit for bit on this machine, else what differed: lengths
-    around every block edge, magnitudes from 1e-30 to 1e30, writable and read-only databases, float64 and
-    float32 queries (numba compiles a variant for each, so the check also compiles every variant a search
-    uses, or loads it from numba's cache, before the first timed search)."""
+    around every block edge (perfect trees and others), magnitudes from 1e-30 to 1e30, writable and read-only
+    databases, float64 and float32 queries (each of top_k's two compiled variants)."""
     rng = np.random.default_rng(20261223)
     rows = np.array([2, 0], dtype=np.int64)  # top_k: every row is a candidate (dots 0, tau infinite)
     for dim in (*range(1, 41), 127, 128, 129, 255, 256, 257, 1000, 2560, 8193, 20480):

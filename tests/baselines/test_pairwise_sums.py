@@ -97,17 +97,32 @@ def test_the_summation_plan_refuses_an_empty_row() -> None:
 @pytest.mark.parametrize("read_only", [False, True])
 @pytest.mark.parametrize("query_dtype", [np.float64, np.float32])
 def test_exact_rows_equal_numpys_sum_bit_for_bit(read_only: bool, query_dtype: type) -> None:
-    """Every edge length and some random ones, magnitudes from 1e-20 to 1e20, rows repeated and out of order."""
+    """Every edge length and some random ones, magnitudes from 1e-20 to 1e20, rows repeated and out of order;
+    float32 queries as the float64 numbers they are (exact_rows takes float64 queries only)."""
     sums = kernels.compiled_sums()
     rng = np.random.default_rng(7)
     for dim in (*EDGE_LENGTHS, *rng.integers(1, 3000, 20).tolist()):
         db = (rng.standard_normal((9, dim)) * 10.0 ** rng.integers(-20, 20, (9, 1))).astype(np.float32)
         db.flags.writeable = not read_only
-        q = (rng.standard_normal(dim) * 10.0 ** float(rng.integers(-2, 3))).astype(query_dtype)
+        q = (rng.standard_normal(dim) * 10.0 ** float(rng.integers(-2, 3))).astype(query_dtype).astype(np.float64)
         rows = np.array([8, 0, 3, 3, 5], dtype=np.int64)
         reference = ((db[rows].astype(np.float64) - q.astype(np.float64)) ** 2).sum(axis=1)
         np.testing.assert_array_equal(sums.exact_rows(db, rows, q, *sums.summation_plan(dim)), reference)
     assert sums.exact_rows(db, np.empty(0, np.int64), q, *sums.summation_plan(dim)).shape == (0,)
+
+
+def test_the_kernels_take_only_the_types_they_were_compiled_for() -> None:
+    """One compiled variant per query type (numba would otherwise compile another, for seconds, inside a
+    search): other dtypes and layouts are a TypeError, and kernels._exact_sq_of converts before calling."""
+    sums = kernels.compiled_sums()
+    db = np.ones((4, 16), np.float32)
+    plan = sums.summation_plan(16)
+    rows = np.array([0, 1], dtype=np.int64)
+    for bad_db, bad_q in ((db.astype(np.float64), np.zeros(16)), (db, np.zeros(32)[::2]),
+                          (np.ones((4, 32), np.float32)[:, ::2], np.zeros(16)), (db, np.zeros(16, "f2"))):
+        with pytest.raises(TypeError, match="No matching definition"):
+            sums.exact_rows(bad_db, rows, bad_q, *plan)
+    np.testing.assert_array_equal(kernels._exact_sq_of(db, rows.astype(np.int32), np.zeros(32)[::2]), [16.0, 16.0])
 
 
 def test_exact_rows_refuse_rows_outside_the_database_and_a_query_of_another_length() -> None:
