@@ -206,6 +206,8 @@ COVERAGE: dict[str, Coverage] = {
         Coverage("long", "the whole performance page: 8-13 min", cwd="copy", requires=("mobilenet_v2",)),
     "python -m benchmarks.make_performance_page --section latency":
         Coverage("long", "the end-to-end section: minutes", cwd="copy", requires=("mobilenet_v2", "lite0")),
+    "python -m benchmarks.make_performance_page --section sequence":
+        Coverage("long", "the sequence matcher's section: about a minute at 10,000 database rows", cwd="copy"),
     "python -m benchmarks.make_performance_page --quick": Coverage("long", "a few minutes", cwd="copy"),
     "python -m benchmarks.make_performance_page --replot": Coverage("long", "redraws every plot", cwd="copy"),
     "python -m benchmarks.real_descriptors": Coverage("long", "NetVLAD descriptors of a route: ~15 min", cwd="copy",
