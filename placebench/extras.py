@@ -18,7 +18,7 @@ from packaging.utils import canonicalize_name
 
 from placebench.errors import MissingDependencyError
 
-__all__ = ["entry_point_extras", "install_hint", "is_missing_dependency", "missing_module_error",
+__all__ = ["ACCELERATORS", "entry_point_extras", "install_hint", "is_missing_dependency", "missing_module_error",
            "missing_requirements"]
 
 
@@ -37,6 +37,12 @@ def install_hint(ep: EntryPoint) -> str:
     if dist is None or not extras:
         return ""
     return f"pip install '{dist.metadata['Name']}[{','.join(extras)}]'"
+
+
+#: Distributions an extra lists that only make its plugins faster: the plugins run without them, with the same
+#: answers (numba and its llvmlite: the exact index's compiled re-rank, which falls back to numpy's sum), so
+#: they never mark a plugin unavailable; installing the extra still brings them.
+ACCELERATORS: frozenset[str] = frozenset({"numba", "llvmlite"})
 
 
 def _installed_version(name: str) -> str | None:
@@ -70,7 +76,8 @@ def _extra_requirements(dist: Distribution, extra: str, seen: set[tuple[str, str
 
 def missing_requirements(ep: EntryPoint) -> list[str]:
     """The requirements of ``ep``'s declared extras that are not installed (``"torch"``) or of another version
-    (``"torch>=2.1 (found 2.0.1)"``); ``[]`` when all are there or it declares none. Imports nothing."""
+    (``"torch>=2.1 (found 2.0.1)"``), :data:`ACCELERATORS` aside; ``[]`` when all are there or it declares none.
+    Imports nothing."""
     dist = _dist_of(ep)
     if dist is None:
         return []
@@ -78,6 +85,8 @@ def missing_requirements(ep: EntryPoint) -> list[str]:
     missing = []
     for extra in entry_point_extras(ep):
         for req in _extra_requirements(dist, extra, seen):
+            if canonicalize_name(req.name) in ACCELERATORS:
+                continue
             found = _installed_version(req.name)
             if found is None:
                 missing.append(req.name)

@@ -25,10 +25,13 @@ Version: 0.1
 Provides-Extra: heavy
 Provides-Extra: all
 Provides-Extra: newer
+Provides-Extra: fast
 Requires-Dist: numpy
 Requires-Dist: {ABSENT}>=1; extra == "heavy"
 Requires-Dist: needy-plugin[heavy]; extra == "all"
 Requires-Dist: numpy>=999; extra == "newer"
+Requires-Dist: numba>=999; extra == "fast"
+Requires-Dist: llvmlite>=999; extra == "fast"
 """
 
 ENTRY_POINTS = """[placebench.localizers]
@@ -36,6 +39,7 @@ needy = needy_plugin.loc:Needy [heavy]
 needy-all = needy_plugin.loc:Needy [all]
 needy-newer = needy_plugin.loc:Needy [newer]
 needy-undeclared = needy_plugin.loc:Needy
+needy-fast = needy_plugin.loc:Needy [fast]
 gone = needy_plugin.no_such_module:Gone [heavy]
 
 [placebench.commands]
@@ -108,6 +112,8 @@ def test_localizers_list_marks_the_unavailable_ones_without_importing(needy_plug
     assert rows["needy"].endswith(f"no: needs {ABSENT} ({HINT})")
     assert rows["needy-newer"].split("no: needs ")[1].startswith("numpy>=999 (found ")
     assert rows["pixel-nn"].endswith("yes") and rows["needy-undeclared"].endswith("yes")
+    # numba and llvmlite only speed a plugin up (the exact index falls back to numpy): never "needs numba"
+    assert rows["needy-fast"].endswith("yes")
     assert "needy_plugin.loc" not in sys.modules  # nothing was imported to decide
     entry = next(e for e in localizer_entries() if e.name == "needy")
     assert entry.target == "needy_plugin.loc:Needy" and entry.missing() == [ABSENT]
