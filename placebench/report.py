@@ -54,12 +54,15 @@ Metadata keys the leaderboard reads (the runner fills them; all optional, all JS
      "complete": true}                  # false: a partial report of a run that stopped early, and then
                                         # "incomplete": {"reason": "error"|"interrupted", "phase", "error",
                                         #                "episode", "frame", "frames_scored"}; absent: true
+
+This module is the data model and its metric views (:class:`Report`); beside it are the per-query record
+schema and its coercion (:mod:`placebench.report_records`), the files' names, encoding and every check a load
+makes on their bytes (:mod:`placebench.report_files`), the metadata's types (:mod:`placebench.report_schema`)
+and the partial report of a killed run (:mod:`placebench.report_rescue`).
 """
 
 from __future__ import annotations
 
-import hashlib
-import io
 import json
 import math
 import os
@@ -75,40 +78,27 @@ import pandas as pd
 from placebench import metrics as M
 from placebench.atomic import atomic_write, read_files, replace_files
 from placebench.errors import MetricInputError, ReportError
+from placebench.report_files import (
+    FORMAT,
+    FORMAT_VERSION,
+    METADATA_FILE,
+    NEW_IN_VERSION_2,
+    NO_CANDIDATES,
+    QUERIES_FILE,
+    READABLE_VERSIONS,
+    REPORT_FILES,
+    SUMMARY_FILE,
+    check_completeness,
+    check_files,
+    dumps,
+    jsonable,
+    read_queries,
+    sha256,
+    size_limit,
+    summary_fields,
+)
+from placebench.report_records import COLUMNS, LIST_COLUMNS, RECORD_KEYS, coerce, default_value
 from placebench.report_schema import check_depth, check_metadata, parse_json
-
-FORMAT = "placebench-report"
-FORMAT_VERSION = 2
-#: the format versions :meth:`Report.load` reads (see the module docstring)
-READABLE_VERSIONS = (1, 2)
-#: metrics format 1 did not store (a format-1 ``summary.json`` is checked without them)
-NEW_IN_VERSION_2 = frozenset({*(f"operating_{k}" for k in M.OPERATING_NAMES), "n_candidates", "n_no_guess"})
-#: why a format-1 report has no candidates (:attr:`Report.lacks`)
-_NO_CANDIDATES = ("written in report format 1, which has no candidate column: its abstentions name no candidate "
-                  "(their best guess was not recorded), so its PR curve covers only the answered queries")
-SUMMARY_FILE, QUERIES_FILE, METADATA_FILE = "summary.json", "queries.csv", "metadata.json"
-
-#: record key -> (required, kind); kinds: int, float, list (of ints), labels (ints or names)
-RECORD_KEYS: dict[str, tuple[bool, str]] = {
-    "episode": (True, "int"),
-    "query": (True, "int"),
-    "answer": (True, "int"),
-    "candidate": (False, "int"),
-    "confidence": (True, "float"),
-    "positives": (True, "list"),
-    "ranking": (False, "list"),
-    "scenes": (False, "labels"),
-    "scene_labels": (False, "labels"),
-    "step": (False, "int"),
-    "centre": (False, "int"),
-    "latency_s": (False, "float"),
-}
-#: column order of the per-query table (``outcome`` is derived)
-COLUMNS = ("episode", "step", "query", "answer", "candidate", "confidence", "ranking", "scenes", "positives",
-           "scene_labels", "centre", "latency_s", "outcome")
-_LIST_COLUMNS = ("ranking", "scenes", "positives", "scene_labels")
-_ABSENT_CENTRE = -1
-_NO_CANDIDATE = -1
 
 
 # --- helpers the runner can use -------------------------------------------------------------------------
@@ -139,34 +129,6 @@ def latency_summary(latencies_s: Iterable[float]) -> dict[str, float]:
     p50, p90, p99 = np.percentile(lat, [50, 90, 99])
     return {"p50": float(p50), "p90": float(p90), "p99": float(p99), "mean": float(lat.mean()),
             "max": float(lat.max()), "n": int(lat.size)}
-
-
-def _jsonable(value: Any, where: str) -> Any:
-    """A JSON-safe deep copy: numpy scalars/arrays -> Python, tuples -> lists, non-finite floats -> None."""
-    if isinstance(value, Mapping):
-        return {str(k): _jsonable(v, f"{where}.{k}") for k, v in value.items()}
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return [_jsonable(v, f"{where}[{i}]") for i, v in enumerate(list(value))]
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
-    if value is None or isinstance(value, str):
-        return value
-    if isinstance(value, Path):
-        return str(value)
-    raise ReportError(f"metadata field {where} = {value!r} ({type(value).__name__}) is not JSON-serialisable; "
-                      "expected numbers, strings, lists or dicts")
-
-
-def _dumps(obj: Any) -> bytes:
-    return (json.dumps(obj, indent=2, sort_keys=True, allow_nan=False) + "\n").encode("utf-8")
-
-
-def _sha256(data: bytes) -> str:
-    return hashlib.sha256(data).hexdigest()
 
 
 # --- the report -----------------------------------------------------------------------------------------
@@ -202,9 +164,9 @@ class Report:
         self.candidates_recorded = bool(candidates_recorded)
         self.queries = self._normalise(queries)
         check_depth(dict(metadata or {}), "metadata")
-        md = _jsonable(dict(metadata or {}), "metadata")
+        md = jsonable(dict(metadata or {}), "metadata")
         check_metadata(md, "metadata")
-        _check_completeness(md, "metadata")
+        check_completeness(md, "metadata")
         md.setdefault("placebench_version", _version())
         gt = md.setdefault("ground_truth", {})
         if self.tolerance is not None:
@@ -257,9 +219,9 @@ class Report:
                 if key not in rec or rec[key] is None:
                     if required and not (key == "positives" and key in rec):
                         raise ReportError(f"record {i} lacks the required key {key!r}")
-                    value = _default(key, rec, steps)
+                    value = default_value(key, rec, steps)
                 else:
-                    value = _coerce(rec[key], kind, f"record {i} field {key!r}")
+                    value = coerce(rec[key], kind, f"record {i} field {key!r}")
                 rows[key].append(value)
             steps[rows["episode"][-1]] = rows["step"][-1] + 1
             n += 1
@@ -289,7 +251,7 @@ class Report:
             elif col == "step":
                 values = list(queries.groupby("episode", sort=False).cumcount())
             else:
-                values = [_default(col, {}, {})] * len(queries)
+                values = [default_value(col, {}, {})] * len(queries)
             if kind in ("list", "labels"):
                 q[col] = pd.Series([tuple(v) for v in values], dtype=object)
             elif kind == "int":
@@ -420,7 +382,7 @@ class Report:
         """What this report cannot say, field -> why (empty for a report written with candidates)."""
         if self.candidates_recorded:
             return {}
-        out = {"candidate": _NO_CANDIDATES}
+        out = {"candidate": NO_CANDIDATES}
         if self.curve_complete is None:
             out["curve_complete"] = ("unknown: the run abstained on some queries and format 1 did not record whether "
                                      "those abstentions had a best guess")
@@ -463,21 +425,21 @@ class Report:
     # --- persistence ------------------------------------------------------------------------------------
     def _files(self) -> dict[str, bytes]:
         table = self.queries.copy()
-        for col in _LIST_COLUMNS:
+        for col in LIST_COLUMNS:
             table[col] = [json.dumps(list(v)) for v in table[col]]
         table["confidence"] = [repr(float(c)) for c in table["confidence"]]
         table["latency_s"] = [repr(float(c)) for c in table["latency_s"]]
         queries = table.to_csv(index=False, lineterminator="\n").encode("utf-8")
-        metadata = _dumps(self.metadata)
-        summary = _dumps({
+        metadata = dumps(self.metadata)
+        summary = dumps({
             "format": FORMAT, "format_version": FORMAT_VERSION, "n_db": self.n_db, "tolerance": self.tolerance,
             "n_rows": len(self), "localizer": self.localizer, "dataset": self.dataset,
             "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-            "metrics": _jsonable(self.summary, "metrics"),  # an undefined (NaN) value is written as null
+            "metrics": jsonable(self.summary, "metrics"),  # an undefined (NaN) value is written as null
             "undefined": dict(self.undefined),
             "curve_complete": self.curve_complete, "lacks": self.lacks,
-            "files": {QUERIES_FILE: {"sha256": _sha256(queries), "bytes": len(queries)},
-                      METADATA_FILE: {"sha256": _sha256(metadata), "bytes": len(metadata)}},
+            "files": {QUERIES_FILE: {"sha256": sha256(queries), "bytes": len(queries)},
+                      METADATA_FILE: {"sha256": sha256(metadata), "bytes": len(metadata)}},
         })
         return {QUERIES_FILE: queries, METADATA_FILE: metadata, SUMMARY_FILE: summary}
 
@@ -492,7 +454,7 @@ class Report:
         it, and writes nothing. Files are created with the umask's permissions; other files in
         ``directory`` are left alone. Returns the directory.
         """
-        return replace_files(directory, self._files(), check=_check_files)
+        return replace_files(directory, self._files(), check=check_files)
 
     @classmethod
     def load(cls, directory: str | os.PathLike[str]) -> Report:
@@ -506,16 +468,16 @@ class Report:
         (:func:`placebench.atomic.read_files`). Never writes.
         """
         try:
-            d, raw = read_files(directory, _REPORT_FILES, check=_check_files, limit=_size_limit)
+            d, raw = read_files(directory, REPORT_FILES, check=check_files, limit=size_limit)
         except OSError as exc:
             raise ReportError(f"{exc.filename or directory}: cannot be read ({exc.strerror or exc})") from None
-        summary = _summary_fields(d, raw)
+        summary = summary_fields(d, raw)
         n_db, tol, n_rows, stored = (summary[k] for k in ("n_db", "tolerance", "n_rows", "metrics"))
         version = summary["format_version"]
         metadata = parse_json(raw[METADATA_FILE], str(d / METADATA_FILE))  # type: ignore[arg-type]
         check_metadata(metadata, str(d / METADATA_FILE))
-        _check_completeness(metadata, d / METADATA_FILE)
-        table = _read_queries(d / QUERIES_FILE, raw[QUERIES_FILE], version)  # type: ignore[arg-type]
+        check_completeness(metadata, d / METADATA_FILE)
+        table = read_queries(d / QUERIES_FILE, raw[QUERIES_FILE], version)  # type: ignore[arg-type]
         if len(table) != n_rows:
             raise ReportError(f"{d / SUMMARY_FILE}: field n_rows = {n_rows} but {d / QUERIES_FILE} has "
                               f"{len(table)} rows")
@@ -548,85 +510,10 @@ class Report:
 
 
 # --- module helpers -------------------------------------------------------------------------------------
-def _check_completeness(md: Mapping[str, Any], where: Any) -> None:
-    """``complete``, when present, is a boolean; a ``false`` one comes with an ``incomplete`` object."""
-    if "complete" not in md:
-        return
-    if not isinstance(md["complete"], bool):
-        raise ReportError(f"{where}: field 'complete' = {md['complete']!r}; expected true or false")
-    if md["complete"] is False and not isinstance(md.get("incomplete"), dict):
-        raise ReportError(f"{where}: field 'complete' is false but field 'incomplete' = "
-                          f"{md.get('incomplete')!r}; expected an object saying why the run stopped")
-
-
 def _version() -> str:
     from placebench import __version__
 
     return __version__
-
-
-def _default(key: str, rec: Mapping[str, Any], steps: Mapping[int, int]) -> Any:
-    kind = RECORD_KEYS[key][1]
-    if key == "step":
-        return steps.get(int(rec.get("episode", 0)), 0)
-    if key == "centre":
-        return _ABSENT_CENTRE
-    if key == "candidate":
-        return _NO_CANDIDATE
-    if kind == "float":
-        return math.nan
-    return ()
-
-
-_INT64_MIN, _INT64_MAX = -(2 ** 63), 2 ** 63 - 1
-
-
-def _int64(value: int) -> int:
-    """``value`` if an ``int64`` holds it, else ``OverflowError``: checked before any cast, so ``2**64 - 1``
-    (a ``uint64`` index) is refused by its own value instead of wrapping to ``-1`` (padding)."""
-    if not _INT64_MIN <= value <= _INT64_MAX:
-        raise OverflowError(value)
-    return value
-
-
-def _coerce(value: Any, kind: str, where: str) -> Any:
-    # fast paths for the common, already-clean types (the general path below validates everything)
-    t = type(value)
-    if kind == "int" and t is int and _INT64_MIN <= value <= _INT64_MAX:
-        return value
-    if kind == "float" and t is float:
-        return value
-    if kind == "list" and (t is list or t is tuple):
-        arr = np.asarray(value)
-        if arr.ndim == 1 and arr.dtype.kind == "i":  # a signed dtype numpy chose: every entry fits int64
-            return tuple(arr.tolist())
-    try:
-        if kind == "int":
-            if isinstance(value, (bool, np.bool_)) or int(value) != value:
-                raise ValueError
-            return _int64(int(value))
-        if kind == "float":
-            return float(value)
-        items = list(np.asarray(value).ravel().tolist() if isinstance(value, np.ndarray) else value)
-        if isinstance(value, (str, bytes)):
-            raise ValueError
-        if kind == "list":
-            if any(isinstance(v, (bool, str)) or int(v) != v for v in items):
-                raise ValueError
-            return tuple(_int64(int(v)) for v in items)
-        out = []
-        for v in items:
-            if isinstance(v, str):
-                out.append(v)
-            elif isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)):
-                out.append(_int64(int(v)))
-            else:
-                raise ValueError
-        return tuple(out)
-    except (TypeError, ValueError, OverflowError):
-        expected = {"int": "a 64-bit integer", "float": "a number", "list": "a list of 64-bit integer indices",
-                    "labels": "a list of class indices or class names"}[kind]
-        raise ReportError(f"{where} = {value!r}; expected {expected}") from None
 
 
 def _windows(centres: np.ndarray, tolerance: int, n_db: int) -> list[tuple[int, ...]]:
@@ -660,144 +547,8 @@ def _same_number(a: Any, b: Any) -> bool:
     return a == b or math.isclose(float(a), float(b), rel_tol=1e-12, abs_tol=1e-15)
 
 
-_REPORT_FILES = (QUERIES_FILE, METADATA_FILE, SUMMARY_FILE)  # writing order: summary.json commits the set
 
 
-def _read_json(path: Path, data: bytes | None) -> dict[str, Any]:
-    if data is None:
-        raise ReportError(f"{path}: not found; expected a report directory written by Report.save")
-    obj = parse_json(data, str(path))
-    if not isinstance(obj, dict):
-        raise ReportError(f"{path}: expected a JSON object at the top level, got {type(obj).__name__}")
-    return obj
-
-
-#: the largest ``summary.json`` read (the runner writes a few kilobytes)
-MAX_SUMMARY_BYTES = 16 << 20
-
-
-def _size_limit(name: str, read: Mapping[str, bytes | None]) -> int:
-    """How many bytes of ``name`` a load reads: ``summary.json`` up to :data:`MAX_SUMMARY_BYTES`; the others
-    up to the size ``summary.json`` records for them (``files.<name>.bytes``), so a file that is larger, or a
-    link to an endless one, is never read whole (its hash then fails to match); 0 when it records none."""
-    if name == SUMMARY_FILE:
-        return MAX_SUMMARY_BYTES
-    try:
-        size = json.loads(read.get(SUMMARY_FILE) or b"")["files"][name]["bytes"]
-    except (ValueError, TypeError, KeyError, IndexError, RecursionError):
-        return 0
-    return size if type(size) is int and size >= 0 else 0
-
-
-def _summary_fields(d: Path, raw: Mapping[str, bytes | None]) -> dict[str, Any]:
-    """``summary.json``'s fields, type-checked, from its bytes in ``raw``."""
-    path = d / SUMMARY_FILE
-    summary = _read_json(path, raw[SUMMARY_FILE])
-    _field(summary, "format", str, path, lambda v: v == FORMAT, f"{FORMAT!r}")
-    readable = " or ".join(map(str, READABLE_VERSIONS))
-    version = _field(summary, "format_version", int, path, lambda v: v in READABLE_VERSIONS,
-                     f"{readable} (this placebench reads formats {readable})")
-    lacks = summary.get("lacks", {}) if version >= 2 else {"candidate": _NO_CANDIDATES}
-    if not isinstance(lacks, dict):
-        raise ReportError(f"{path}: field 'lacks' = {lacks!r}; expected an object")
-    return {
-        "format_version": version,
-        "candidates_recorded": "candidate" not in lacks,
-        "curve_complete": summary.get("curve_complete"),
-        "n_db": _field(summary, "n_db", int, path, lambda v: v > 0, "a positive integer"),
-        "tolerance": _field(summary, "tolerance", (int, type(None)), path, lambda v: v is None or v >= 0,
-                            "a non-negative integer or null"),
-        "n_rows": _field(summary, "n_rows", int, path, lambda v: v >= 0, "a non-negative integer"),
-        "metrics": _field(summary, "metrics", dict, path, lambda v: True, "an object"),
-        "files": _field(summary, "files", dict, path, lambda v: True, "an object"),
-    }
-
-
-def _check_files(d: Path, raw: Mapping[str, bytes | None]) -> ReportError | None:
-    """``None`` when ``raw`` is one complete report (``summary.json`` valid and naming the others' bytes)."""
-    try:
-        files = _summary_fields(d, raw)["files"]
-    except ReportError as exc:
-        return exc
-    for name in (QUERIES_FILE, METADATA_FILE):
-        data = raw[name]
-        if data is None:
-            return ReportError(f"{d / name}: missing (summary.json names it); the report directory is incomplete")
-        entry = files.get(name) if isinstance(files.get(name), dict) else {}
-        size = entry.get("bytes")
-        if type(size) is not int or size < 0:
-            return ReportError(f"{d / SUMMARY_FILE}: field files.{name}.bytes = {size!r}; expected the size of "
-                               f"{name} in bytes")
-        if len(data) > size:
-            return ReportError(f"{d / name}: larger than the {size} bytes {SUMMARY_FILE} records for it (file "
-                               f"edited or replaced, or a link to another file); only that much was read")
-        if entry.get("sha256") != _sha256(data):
-            return ReportError(f"{d / name}: its SHA-256 does not match field files.{name}.sha256 in "
-                               f"{d / SUMMARY_FILE} (file edited, or written by another save)")
-    return None
-
-
-def _field(obj: Mapping[str, Any], key: str, types: Any, path: Path, ok: Any, expected: str) -> Any:
-    if key not in obj:
-        raise ReportError(f"{path}: field {key!r} is missing; expected {expected}")
-    value = obj[key]
-    bad_type = isinstance(value, bool) or not isinstance(value, types)
-    if bad_type or not ok(value):
-        raise ReportError(f"{path}: field {key!r} = {value!r}; expected {expected}")
-    return value
-
-
-def _read_queries(path: Path, data: bytes, version: int = FORMAT_VERSION) -> pd.DataFrame:
-    """The per-query table parsed from ``data`` (the bytes of ``path`` that were hashed); format 1 has no
-    ``candidate`` column (every row then names none)."""
-    try:
-        table = pd.read_csv(io.BytesIO(data), dtype=str, keep_default_na=False)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise ReportError(f"{path}: not a readable CSV table ({exc})") from None
-    columns = [c for c in COLUMNS if version >= 2 or c != "candidate"]
-    missing = [c for c in columns if c not in table.columns]
-    if missing:
-        raise ReportError(f"{path}: column(s) {missing} missing")
-    out: dict[str, Any] = {}
-    for col in columns[:-1]:
-        kind = RECORD_KEYS[col][1]
-        cells = table[col].tolist()
-        try:  # fast path: the whole column at once
-            if kind == "int":
-                out[col] = np.array(cells, dtype=np.int64)
-            elif kind == "float":
-                out[col] = np.array(cells, dtype=np.float64)
-            else:
-                parsed = json.loads("[" + ",".join(cells) + "]")
-                if len(parsed) != len(cells) or not all(type(v) is list for v in parsed):
-                    raise ValueError
-                out[col] = [_coerce(v, kind, f"{path}: column {col!r}") for v in parsed]
-            continue
-        except (ValueError, TypeError, OverflowError, json.JSONDecodeError, ReportError):
-            pass
-        for row, cell in enumerate(cells):  # slow path: find and name the bad cell
-            where = f"{path}: row {row + 1} column {col!r}"
-            if kind == "int":
-                try:
-                    int(cell)
-                except ValueError:
-                    raise ReportError(f"{where} = {cell!r}; expected an integer") from None
-                continue
-            if kind == "float":
-                try:
-                    float(cell)
-                except ValueError:
-                    raise ReportError(f"{where} = {cell!r}; expected a number") from None
-                continue
-            try:
-                value = json.loads(cell)
-            except json.JSONDecodeError:
-                raise ReportError(f"{where} = {cell!r}; expected a JSON array") from None
-            if not isinstance(value, list):
-                raise ReportError(f"{where} = {cell!r}; expected a JSON array")
-            _coerce(value, kind, where)
-        raise ReportError(f"{path}: column {col!r} cannot be read")  # pragma: no cover - defensive
-    return pd.DataFrame(out)
-
-
-__all__ = ["COLUMNS", "RECORD_KEYS", "Report", "atomic_write", "latency_summary", "machine_info"]
+#: re-exported: the names other modules and users import from here (``report_files``/``report_records`` define them)
+__all__ = ["COLUMNS", "FORMAT_VERSION", "METADATA_FILE", "QUERIES_FILE", "READABLE_VERSIONS", "RECORD_KEYS",
+           "SUMMARY_FILE", "Report", "atomic_write", "latency_summary", "machine_info"]
