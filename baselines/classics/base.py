@@ -1,7 +1,7 @@
 """What the training-free classics share: one descriptor per image, a score per database image, an answer.
 
 :class:`ClassicLocalizer` describes every database image at :meth:`~ClassicLocalizer.build` (optionally
-through the on-disk descriptor cache, :mod:`baselines.descriptor_cache`) and answers each query in four
+through the descriptor store, :mod:`baselines.descriptor_store`) and answers each query in four
 timed parts, the part names the leaderboard reads (``placebench.leaderboard.LATENCY_PARTS``):
 
 - ``preprocess``: the frame checked, converted to uint8 and resized as the technique wants;
@@ -26,18 +26,16 @@ region) abstains with confidence 0 and no candidate.
 from __future__ import annotations
 
 import abc
-import hashlib
-import json
 import os
 import time
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from baselines.cosine_scan import top_k_indices
+from baselines.descriptor_store import DescriptorStore, StoreEntry
 from baselines.image_input import check_image
 from placebench.checks import check_int, check_number
 from placebench.errors import LocalizerArgumentError, LocalizerError, LocalizerInputError
@@ -99,10 +97,13 @@ class ClassicLocalizer(Localizer):
         sequence: online cone sequence matching instead of the single-image answer.
         top_k, n_q, v_min, v_max, window, mu: the cone matcher's parameters (:mod:`baselines.sequence`);
             ``mu=None`` always answers (the PR sweep thresholds the ratio).
-        cache: keep the database descriptors on disk (off by default), keyed by the class, its version,
-            :meth:`descriptor_config` and the database (fingerprint + sample images); a second build on the
-            same database describes no image (:attr:`extracted` counts what the last build described).
-        cache_dir: where (default ``$PLACEBENCH_CACHE/classics``, else ``~/.cache/placebench/classics``).
+        cache: keep the database descriptors on disk (off by default) in the descriptor store every descriptor
+            localizer uses (:mod:`baselines.descriptor_store`: one format, every read checked), keyed by the
+            class, its version, :meth:`descriptor_config` and the database (fingerprint + sample images); a
+            second build on the same database describes no image (:attr:`extracted` counts what the last
+            build described).
+        cache_dir: the store's folder (default ``$PLACEBENCH_CACHE/descriptors``, else
+            ``~/.cache/placebench/descriptors``).
     """
 
     def __init__(self, *, ranking_k: int = 20, sequence: bool = False, top_k: int = 5, n_q: int = 10,
@@ -124,8 +125,8 @@ class ClassicLocalizer(Localizer):
             raise LocalizerArgumentError(f"{who}: speeds must satisfy v_min <= v_max, got v_min={self.v_min}, "
                                          f"v_max={self.v_max}")
         self.mu = None if mu is None else check_number(mu, "mu", who=who)
-        root = os.environ.get("PLACEBENCH_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "placebench")
-        self.cache_dir = Path(cache_dir) if cache_dir is not None else Path(root) / "classics"
+        self.store = DescriptorStore(cache_dir)
+        self.cache_dir = self.store.folder
         self._db: np.ndarray | None = None
         self._matcher: Any = None
         self._timer = _PartTimer()
@@ -169,46 +170,25 @@ class ClassicLocalizer(Localizer):
             self.extracted += 1
         return np.stack(rows).astype(np.float32, copy=False)
 
-    def _cache_path(self, database: Traverse) -> Path | None:
-        from baselines.descriptor_cache import database_key
-
-        db_key = database_key(database)
-        if db_key is None:
+    def _entry(self, database: Traverse) -> StoreEntry | None:
+        """The descriptor store's entry of this technique's rows of ``database`` (``None``: no cache, or a
+        database without a fingerprint): keyed by the class, its version and :meth:`descriptor_config`."""
+        if not self.cache:
             return None
-        key = json.dumps({"class": f"{type(self).__module__}.{type(self).__qualname__}", "version": self.version,
-                          "descriptor": self.descriptor_config(), "database": db_key}, sort_keys=True)
-        return self.cache_dir / f"{self.name}-{hashlib.sha256(key.encode()).hexdigest()[:24]}.npy"
-
-    @staticmethod
-    def _load_cached(path: Path, n: int) -> np.ndarray | None:
-        if not path.is_file():
-            return None
-        try:
-            arr = np.load(path, allow_pickle=False)
-        except (OSError, ValueError):  # a damaged entry is recomputed, never trusted
-            return None
-        ok = arr.ndim == 2 and arr.shape[0] == n and arr.dtype == np.float32 and bool(np.isfinite(arr).all())
-        return arr if ok else None
+        config = {"class": f"{type(self).__module__}.{type(self).__qualname__}", "version": self.version,
+                  **self.descriptor_config()}
+        return self.store.entry(self.name, config, database)
 
     def build(self, database: Traverse) -> None:
         self.extracted = 0
         n = len(database)
         if n == 0:
             raise LocalizerError(f"{self.name}: the database is empty")
-        path = self._cache_path(database) if self.cache else None
-        if path is None:
+        entry = self._entry(database)
+        if entry is None:
             self._db = self._extract(database)
-        else:
-            from baselines.descriptor_cache import load_or_compute
-            from placebench.atomic import atomic_path
-
-            def compute() -> np.ndarray:
-                rows = self._extract(database)
-                with atomic_path(path, suffix=".npy") as tmp:
-                    np.save(tmp, rows, allow_pickle=False)
-                return rows
-
-            self._db = load_or_compute(path, lambda: self._load_cached(path, n), compute)
+        else:  # checked on every read (baselines/descriptor_store.py): a foreign or damaged entry is recomputed
+            self._db, _ = self.store.load_or_compute(entry, n, lambda: [self._extract(database)])
         self._matcher = None
         if self.sequence:
             from baselines.sequence import ConeMatcher

@@ -59,6 +59,29 @@ def test_hog_cache_describes_nothing_the_second_time(tmp_path) -> None:
     np.testing.assert_array_equal(first._db, second._db)
 
 
+def test_hog_cache_is_the_checked_descriptor_store(tmp_path) -> None:
+    """The classics keep their descriptors in the one store every descriptor localizer uses: an entry whose
+    bytes were replaced by another entry's rows (same shape, another route) is not used, said once, and
+    recomputed (it had its own unchecked .npy format before)."""
+    from baselines.descriptor_store import StaleEntryWarning
+
+    frames = _frames(6)
+    first, other = _traverse(frames[:3], "hog-store-a"), _traverse(frames[3:], "hog-store-b")
+    HOGLocalizer(cache=True, cache_dir=tmp_path).build(first)
+    HOGLocalizer(cache=True, cache_dir=tmp_path).build(other)
+    entries = sorted(tmp_path.glob("hog-*.npy"))
+    assert len(entries) == 2 and all(e.with_suffix(".json").is_file() for e in entries)  # sidecars
+    loc = HOGLocalizer(cache=True, cache_dir=tmp_path)
+    mine = loc._entry(first).path
+    mine.write_bytes(next(e for e in entries if e != mine).read_bytes())  # a copy over another entry
+    with pytest.warns(StaleEntryWarning, match="checksum|sidecar"):
+        loc.build(first)
+    fresh = HOGLocalizer()
+    fresh.build(first)
+    assert loc.extracted == 3
+    np.testing.assert_array_equal(loc._db, fresh._db)
+
+
 # --- cohog: an independent slow transcription of the reference steps ------------------------------------
 def _slow_regions(grey: np.ndarray) -> np.ndarray:
     """CoHOG_Python's hog.pyx, pixel by pixel: float32 locals for the votes, float64 cells, Python blocks."""
