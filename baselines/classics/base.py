@@ -14,7 +14,8 @@ ties), the confidence that best score, the ranking the ``ranking_k`` best scores
 index first).
 
 **Sequence matching** (``sequence=True``, off by default as in VPR-Bench): the ``top_k`` best database
-images of each frame go to the shared online cone matcher (:class:`baselines.sequence.ConeMatcher`) with the
+images of each frame go to the shared online cone decision of every descriptor localizer
+(:class:`baselines.decision.Decision`, :class:`baselines.sequence.ConeMatcher`, ``cone_hits`` of them counted) with the
 similarity ``1 / max(sqrt(2 - 2 score), 1e-12)``, the inverse distance of two unit vectors whose cosine is
 the score (the transform the other localizers use; both scores here lie in ``[0, 1]``); the match is the
 cone's best index, the confidence its uniqueness ratio, and with ``mu`` set the localizer abstains when the
@@ -35,9 +36,9 @@ from typing import Any
 import numpy as np
 
 from baselines.cosine_scan import top_k_indices
+from baselines.decision import Decision
 from baselines.descriptor_store import DescriptorStore, StoreEntry
 from baselines.image_input import check_image
-from placebench.checks import check_int, check_number
 from placebench.errors import LocalizerArgumentError, LocalizerError, LocalizerInputError
 from placebench.localizer import Answer, Localizer
 from placebench.traverse import Traverse
@@ -95,8 +96,9 @@ class ClassicLocalizer(Localizer):
     Args:
         ranking_k: length of the ranked candidate list in each answer (Recall@K).
         sequence: online cone sequence matching instead of the single-image answer.
-        top_k, n_q, v_min, v_max, window, mu: the cone matcher's parameters (:mod:`baselines.sequence`);
-            ``mu=None`` always answers (the PR sweep thresholds the ratio).
+        top_k, n_q, v_min, v_max, window, mu, cone_hits: the cone matcher's parameters
+            (:mod:`baselines.sequence`; ``cone_hits``: the strongest hits of a frame it counts, default 1, the
+            authors' counting); ``mu=None`` always answers (the PR sweep thresholds the ratio).
         cache: keep the database descriptors on disk (off by default) in the descriptor store every descriptor
             localizer uses (:mod:`baselines.descriptor_store`: one format, every read checked), keyed by the
             class, its version, :meth:`descriptor_config` and the database (fingerprint + sample images); a
@@ -108,27 +110,20 @@ class ClassicLocalizer(Localizer):
 
     def __init__(self, *, ranking_k: int = 20, sequence: bool = False, top_k: int = 5, n_q: int = 10,
                  v_min: float = 0.4, v_max: float = 2.5, window: int = 10, mu: float | None = None,
-                 cache: bool = False, cache_dir: str | os.PathLike[str] | None = None) -> None:
+                 cone_hits: int | None = 1, cache: bool = False,
+                 cache_dir: str | os.PathLike[str] | None = None) -> None:
         who = self.name
-        self.ranking_k = check_int(ranking_k, "ranking_k", minimum=1, who=who)
-        for flag, value in (("sequence", sequence), ("cache", cache)):
-            if not isinstance(value, (bool, np.bool_)):
-                raise LocalizerArgumentError(f"{who}: {flag} must be true or false, got {type(value).__name__} "
-                                             f"{value!r}")
-        self.sequence, self.cache = bool(sequence), bool(cache)
-        self.top_k = check_int(top_k, "top_k", minimum=1, who=who)
-        self.n_q = check_int(n_q, "n_q", minimum=1, who=who)
-        self.window = check_int(window, "window", minimum=0, who=who)
-        self.v_min = check_number(v_min, "v_min", minimum=0, who=who)
-        self.v_max = check_number(v_max, "v_max", minimum=0, who=who)
-        if self.v_min > self.v_max:
-            raise LocalizerArgumentError(f"{who}: speeds must satisfy v_min <= v_max, got v_min={self.v_min}, "
-                                         f"v_max={self.v_max}")
-        self.mu = None if mu is None else check_number(mu, "mu", who=who)
+        # the answer: the shared top-1 / cone decision of every descriptor localizer (its options checked now)
+        self.decision = Decision(ranking_k=ranking_k, top_k=top_k, sequence=sequence, n_q=n_q, v_min=v_min,
+                                 v_max=v_max, window=window, mu=mu, cone_hits=cone_hits, confidence="cosine",
+                                 who=who)
+        self.ranking_k, self.sequence = self.decision.ranking_k, self.decision.sequence
+        if not isinstance(cache, (bool, np.bool_)):
+            raise LocalizerArgumentError(f"{who}: cache must be true or false, got {type(cache).__name__} {cache!r}")
+        self.cache = bool(cache)
         self.store = DescriptorStore(cache_dir)
         self.cache_dir = self.store.folder
         self._db: np.ndarray | None = None
-        self._matcher: Any = None
         self._timer = _PartTimer()
         self.extracted = 0  # database images described by the last build()
 
@@ -189,15 +184,10 @@ class ClassicLocalizer(Localizer):
             self._db = self._extract(database)
         else:  # checked on every read (baselines/descriptor_store.py): a foreign or damaged entry is recomputed
             self._db, _ = self.store.load_or_compute(entry, n, lambda: [self._extract(database)])
-        self._matcher = None
-        if self.sequence:
-            from baselines.sequence import ConeMatcher
-
-            self._matcher = ConeMatcher(n, n_q=self.n_q, v_min=self.v_min, v_max=self.v_max, window=self.window)
+        self.decision.build(n)
 
     def reset(self) -> None:
-        if self._matcher is not None:
-            self._matcher.reset()
+        self.decision.reset()
 
     # --- one query ------------------------------------------------------------------------------------
     def localize(self, observation: Mapping[str, np.ndarray]) -> Answer:
@@ -215,28 +205,21 @@ class ClassicLocalizer(Localizer):
             return self._answer(scores)
 
     def _answer(self, scores: np.ndarray | None) -> Answer:
+        """The decision (:class:`baselines.decision.Decision`) over the best-scoring rows, with ``d = sqrt(2 - 2
+        score)`` (their distance as unit vectors whose cosine is the score) and the score as the top-1
+        confidence. A query that cannot be scored at all abstains with confidence 0 and no candidate; with
+        sequence matching the frame still ages the cone's window."""
         if scores is None:  # nothing to score the query by (CoHOG: no good region)
-            if self._matcher is not None:
-                self._matcher.step([], [])  # the frame still ages the cone's window
+            self.decision.decide(np.zeros(0, dtype=np.int64), np.zeros(0))
             return Answer.abstain(0.0, ranking=np.zeros(0, dtype=np.int64))
-        ranking = top_scores(scores, self.ranking_k)
-        if self._matcher is None:
-            return Answer(int(ranking[0]), float(scores[ranking[0]]), ranking=ranking)
-        hits = top_scores(scores, self.top_k)
-        dist = np.sqrt(np.maximum(2.0 - 2.0 * scores[hits], 0.0))
-        result = self._matcher.step(hits, 1.0 / np.maximum(dist, 1e-12))
-        ratio = float(result.ratio)
-        if self.mu is not None and not ratio > self.mu:  # the cone's best stays the candidate (its guess)
-            return Answer.abstain(ratio, ranking=ranking, candidate=int(result.best) if ratio > 0 else None)
-        return Answer(int(result.best), ratio, ranking=ranking)
+        rows = top_scores(scores, self.decision.rows_needed)
+        best = scores[rows]
+        return self.decision.decide(rows, np.sqrt(np.maximum(2.0 - 2.0 * best, 0.0)), best)
 
     def last_timings(self) -> Mapping[str, float]:
         """Wall seconds of the last ``localize()``'s parts: preprocess, network, search, matching."""
         return dict(self._timer.last)
 
     def config(self) -> dict[str, Any]:
-        cfg: dict[str, Any] = {**self.descriptor_config(), "ranking_k": self.ranking_k, "sequence": self.sequence}
-        if self.sequence:
-            cfg.update(top_k=self.top_k, n_q=self.n_q, v_min=self.v_min, v_max=self.v_max, window=self.window,
-                       mu=self.mu)
-        return cfg
+        return {**self.descriptor_config(), "ranking_k": self.ranking_k, "sequence": self.sequence,
+                **self.decision.config()}

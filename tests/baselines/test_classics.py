@@ -214,3 +214,26 @@ def test_sequence_abstention_names_the_cones_best_as_candidate() -> None:
     answers = [loc.localize({"image": f}) for f in frames[4:]]
     abstained = [a for a in answers if a.match is None]
     assert abstained and all(a.candidate is not None and 0 <= a.candidate < 4 for a in abstained)
+
+
+@pytest.mark.parametrize("cone_hits", [1, 2, None])
+def test_sequence_answers_are_the_cone_over_the_best_scores(cone_hits) -> None:
+    """With sequence matching each frame's ``top_k`` best scores, as similarities ``1 / sqrt(2 - 2 score)``,
+    are one step of the shared cone matcher with the localizer's own ``cone_hits``; its best index and ratio
+    are the answer, and the options are in config()."""
+    from baselines.classics.base import top_scores
+    from baselines.sequence import ConeMatcher
+
+    frames = _frames(6)
+    loc = HOGLocalizer(sequence=True, top_k=3, n_q=3, window=2, cone_hits=cone_hits)
+    loc.build(_traverse(frames[:4], f"hog-cone-{cone_hits}"))
+    loc.reset()
+    assert loc.config()["cone_hits"] == cone_hits and loc.config()["top_k"] == 3
+    cone = ConeMatcher(4, n_q=3, window=2, cone_hits=cone_hits)
+    for frame in frames[4:]:
+        answer = loc.localize({"image": frame})
+        scores = loc.scores(loc._db, loc.describe_query(loc._prep(frame, "q")))
+        hits = top_scores(scores, 3)
+        want = cone.step(hits, 1.0 / np.maximum(np.sqrt(np.maximum(2.0 - 2.0 * scores[hits], 0.0)), 1e-12))
+        assert (answer.match, answer.confidence) == (int(want.best), float(want.ratio))
+        assert list(answer.ranking) == list(top_scores(scores, 20))
