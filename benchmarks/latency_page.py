@@ -20,11 +20,13 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from benchmarks import exact_vs_matvec
+
 __all__ = ["measure_section", "plot", "section_lines"]
 
-GOAL_A, GOAL_B, GOAL_C, GOAL_E = 1.15, 1.3, 0.9, 1.1
-#: goal e as issue 23 states it: ExactIndex within GOAL_E x the numpy side plus this
-GOAL_E_SLACK_MS = 0.05
+GOAL_A, GOAL_B, GOAL_C = 1.15, 1.3, 0.9
+#: goal e as issue 23 states it: ExactIndex within GOAL_E x the numpy side plus GOAL_E_SLACK_MS
+GOAL_E, GOAL_E_SLACK_MS = exact_vs_matvec.GOAL_RATIO, exact_vs_matvec.GOAL_SLACK_MS
 PARTS = ("preprocess", "network", "search", "matching")
 
 
@@ -41,7 +43,7 @@ def measure_section(*, quick: bool = False, quickstart: bool = True, max_gib: fl
     each with the date and load average of its own run (``part_runs``)."""
     save = checkpoint or (lambda _: None)
     previous = previous or {}
-    from benchmarks import exact_vs_matvec, latency
+    from benchmarks import latency
 
     now = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     out: dict[str, Any] = {"date": now, "quick": quick, "load_start": os.getloadavg(), "part_runs": {}}

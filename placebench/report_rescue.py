@@ -70,11 +70,11 @@ def _fresh_folder(parent: Path, target: Path) -> Path:
 def summary_json(report: Report) -> str:
     """The report's headline figures as one line of JSON (localizer, dataset, rows, metrics, undefined);
     an undefined metric is ``null`` with its reason under ``"undefined"``."""
-    from placebench.report_files import jsonable as _jsonable
+    from placebench.report_files import jsonable
 
     return json.dumps({"localizer": report.localizer, "dataset": report.dataset, "n_rows": len(report),
                        "n_db": report.n_db, "complete": report.complete,
-                       "metrics": _jsonable(report.summary, "metrics"), "undefined": dict(report.undefined)},
+                       "metrics": jsonable(report.summary, "metrics"), "undefined": dict(report.undefined)},
                       sort_keys=True, allow_nan=False)
 
 

@@ -23,7 +23,6 @@ from baselines.index.kernels import (
     _torch_matvec,
     _torch_view,
     compiled_sums,
-    kernel_array,
 )
 from baselines.index.refined_pq import _refine_index, _RefinedPQ
 from placebench.errors import RetrievalInputError
@@ -260,7 +259,7 @@ class ExactIndex:
         without them, column-blocked partial sums for a tighter bound and candidates narrowed when many, as
         numpy's re-rank costs 4x as much per row."""
         if self._compiled_for(k):
-            found = self._compiled_top_k(q32, kernel_array(q, np.float64), k)
+            found = self._compiled_top_k(q32, np.ascontiguousarray(q, dtype=np.float64), k)
             if found is not None:  # always: the caller checked that q is finite
                 return found
         approx, terms = self._approx_sq_single(q32)

@@ -101,8 +101,8 @@ def _blocked_matvec(rows: np.ndarray, q: np.ndarray) -> np.ndarray:
 @functools.lru_cache(maxsize=1)
 def compiled_sums() -> SimpleNamespace | None:
     """The compiled exact re-rank (:mod:`baselines.index.pairwise_sums`: ``exact_rows``, ``top_k``, with
-    ``summation_plan`` and ``top_k_max``), loaded and
-    checked once per process; None when numba is not installed or the check failed (then numpy sums)."""
+    ``summation_plan`` and ``top_k_max``), loaded and checked once per process; None when numba is not
+    installed, cannot cache its code or the check failed (then numpy sums)."""
     try:
         from baselines.index import pairwise_sums
 
@@ -119,14 +119,6 @@ def compiled_sums() -> SimpleNamespace | None:
         return None
 
 
-def kernel_array(a: np.ndarray, dtype: type) -> np.ndarray:
-    """``a`` as the compiled kernels take it: a plain C-contiguous ndarray of ``dtype`` (a copy only when it is
-    not; the kernels are compiled for these types only)."""
-    if a.dtype == dtype and a.flags.c_contiguous and type(a) is np.ndarray:
-        return a
-    return np.array(a, dtype=dtype, order="C")
-
-
 def _exact_sq_of(db: np.ndarray, rows: np.ndarray, q: np.ndarray) -> np.ndarray:
     """The reference squared distances ``((db[rows] - q) ** 2).sum(axis=1)`` in float64, bit for bit: compiled
     (:mod:`baselines.index.pairwise_sums`) for an in-memory C-contiguous float32 ``db``, else
@@ -134,7 +126,8 @@ def _exact_sq_of(db: np.ndarray, rows: np.ndarray, q: np.ndarray) -> np.ndarray:
     sums = compiled_sums()
     if sums is None or db.dtype != np.float32 or not db.flags.c_contiguous or db.ndim != 2:
         return _numpy_exact_sq_of(db, rows, q)
-    return sums.exact_rows(np.asarray(db), kernel_array(rows, np.int64), kernel_array(q, np.float64),
+    return sums.exact_rows(np.asarray(db), np.ascontiguousarray(rows, dtype=np.int64),
+                           np.ascontiguousarray(q, dtype=np.float64),
                            *sums.summation_plan(q.shape[0]))
 
 

@@ -372,11 +372,11 @@ def _read_only(a: np.ndarray) -> np.ndarray:
     return view
 
 
-@functools.lru_cache(maxsize=1)
 def checked() -> SimpleNamespace | None:
     """The kernels (``exact_rows``, ``top_k``, with ``summation_plan`` and ``top_k_max``), compiled (or loaded
-    from numba's cache) and checked once per process; None, with a warning, when they do not equal numpy's sum
-    on this machine: the callers then use numpy's own sum (same answers, slower)."""
+    from numba's cache) and checked against numpy; None, with a warning, when they do not equal numpy's sum on
+    this machine: the callers then use numpy's own sum (same answers, slower). Called once per process, by
+    :func:`baselines.index.kernels.compiled_sums`, which keeps the result."""
     kernels = SimpleNamespace(exact_rows=exact_rows, top_k=top_k, summation_plan=summation_plan,
                               top_k_max=TOP_K_MAX)
     problem = _self_check(kernels)

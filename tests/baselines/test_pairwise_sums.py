@@ -217,10 +217,8 @@ def fresh_kernel_caches():
     from baselines.index import pairwise_sums
 
     kernels.compiled_sums.cache_clear()
-    pairwise_sums.checked.cache_clear()
     yield pairwise_sums
     kernels.compiled_sums.cache_clear()
-    pairwise_sums.checked.cache_clear()
 
 
 def test_kernels_that_differ_from_numpy_here_are_not_used(monkeypatch, fresh_kernel_caches) -> None:
