@@ -127,6 +127,24 @@ def _declared_core_modules(*extras: str) -> dict[str, str]:
     return {**{name.replace("-", "_"): name for name in core}, **found}
 
 
+def _third_party_imports_from(paths: tuple[str, ...]) -> dict[str, str]:
+    """Third-party module -> the file importing it, over ``paths`` and every ``baselines`` module they import,
+    transitively (lazy imports inside functions included)."""
+    todo, seen, used = [ROOT / p for p in paths], set(), {}
+    while todo:
+        f = todo.pop()
+        if f in seen:
+            continue
+        seen.add(f)
+        mods = _imports(f)
+        used.update({m: str(f.relative_to(ROOT)) for m in _third_party(mods)})
+        for m in mods:
+            if m.startswith("baselines."):
+                target = ROOT / (m.replace(".", "/") + ".py")
+                todo.append(target if target.is_file() else ROOT / m.replace(".", "/") / "__init__.py")
+    return used
+
+
 #: core subpackages that may import the modules of an extra (lazily: only when that feature is used)
 EXTRA_SUBPACKAGES = {"placebench/sweep": "ray"}
 #: core modules that only ever run inside a host program, which brings the module they import: pytest loads
@@ -150,18 +168,7 @@ def test_numpy_localizers_import_only_the_core() -> None:
     """pixel-nn and seqslam (and every baselines module they import) run on a lean install: the lean-core CI
     check (.ci/lean_core_check.sh) runs them from the built wheel; this is the quick static half."""
     declared = _declared_core_modules()
-    todo, seen, used = [ROOT / p for p in NUMPY_LOCALIZERS], set(), {}
-    while todo:
-        f = todo.pop()
-        if f in seen:
-            continue
-        seen.add(f)
-        mods = _imports(f)
-        used.update({m: str(f.relative_to(ROOT)) for m in _third_party(mods)})
-        for m in mods:
-            if m.startswith("baselines."):
-                target = ROOT / (m.replace(".", "/") + ".py")
-                todo.append(target if target.is_file() else ROOT / m.replace(".", "/") / "__init__.py")
+    used = _third_party_imports_from(NUMPY_LOCALIZERS)
     assert not {m: f for m, f in used.items() if m not in declared}
 
 
@@ -172,18 +179,7 @@ def test_classic_localizers_import_only_the_core_and_the_classics_extra() -> Non
     """hog and cohog (and the baselines modules they import) need no torch: only the core and opencv /
     scikit-image, the ``classics`` extra their entry points declare."""
     declared = _declared_core_modules("classics")
-    todo, seen, used = [ROOT / p for p in CLASSICS], set(), {}
-    while todo:
-        f = todo.pop()
-        if f in seen:
-            continue
-        seen.add(f)
-        mods = _imports(f)
-        used.update({m: str(f.relative_to(ROOT)) for m in _third_party(mods)})
-        for m in mods:
-            if m.startswith("baselines."):
-                target = ROOT / (m.replace(".", "/") + ".py")
-                todo.append(target if target.is_file() else ROOT / m.replace(".", "/") / "__init__.py")
+    used = _third_party_imports_from(CLASSICS)
     assert {"cv2", "skimage"} <= set(used)
     assert not {m: f for m, f in used.items() if m not in declared}
     eps = _pyproject()["project"]["entry-points"]["placebench.localizers"]
