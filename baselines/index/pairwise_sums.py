@@ -110,6 +110,7 @@ _LEAVES, _PROGRAM, _DOTS = _array(types.int64, 2), _array(types.int64, 1), _arra
 #: the query types the kernels take: float32 (the online path's own query) and float64
 _QUERIES = (_array(types.float32, 1), _array(types.float64, 1))
 
+
 def _typed_row_and_query(row: Any, q: Any) -> bool:
     """Whether the kernels' vector loads are valid: a C-contiguous float32 row and a C-contiguous float64 or
     float32 query (a float32 query's numbers are converted exactly, as ``astype(float64)`` would)."""
